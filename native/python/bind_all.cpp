@@ -1,0 +1,12 @@
+#include "bindings.hpp"
+
+namespace bodymodel::python {
+
+// Declared here, defined in bind_<capability>.cpp. Uncomment as each lands.
+// void bind_tps(pybind11::module_& m);
+
+void bind_all(pybind11::module_& m) {
+  (void)m;
+}
+
+}  // namespace bodymodel::python
