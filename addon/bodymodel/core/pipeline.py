@@ -1,0 +1,400 @@
+"""The paper's chain, end to end, on arrays and files (bpy-free).
+
+    template mesh + landmarks --TPS--> warped template --normal rays--> registered scan
+    registered scans --(Procrustes)--> PCA --> model file
+
+Every registered shape has exactly the template's vertex count, order and faces, and lies in
+the scan's frame and units. The heavy lifting is native (bodymodel.core.tps / correspondence /
+pca); this module only orchestrates, times, and writes files atomically.
+"""
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from .correspondence import CorrespondenceResult, RayScene, correspond
+from .landmarks import LandmarkError, find_landmark_file, match_landmarks, read_landmarks, write_landmarks
+from .mesh_io import Mesh, MeshFormatError, atomic_write, read_mesh, write_mesh
+from .model_file import FORMAT_VERSION, BodyModelData, save_model
+from .pca import fit_pca
+from .tps import ThinPlateSpline
+
+MESH_SUFFIXES = (".ply", ".obj", ".stl")
+KERNELS = ("r2logr2", "r")
+MODES = ("paper", "robust")
+ALIGNMENTS = ("none", "rigid", "similarity")
+
+
+class RegistrationError(ValueError):
+    """A scan (or the template) cannot be registered; the message names the file and the problem."""
+
+
+@dataclass
+class RegistrationOptions:
+    kernel: str = "r2logr2"          # the paper's TPS kernel; "r" is the 3D biharmonic one
+    mode: str = "robust"             # "paper": plain normal rays; "robust": bounded, checked, filled
+    smoothing: float = 0.0           # TPS lambda (K + lambda I); > 0 tolerates landmark noise
+    max_distance: float = 0.0        # robust mode hit bound, scan units; 0 = 3% of the body's size
+    max_normal_angle_deg: float = 60.0
+    normal_weighting: str = "mean"   # the paper's vertex normal: mean of adjacent face normals
+    threads: int = 0                 # native threads per scan; 0 = all cores
+
+    def validate(self) -> "RegistrationOptions":
+        if self.kernel not in KERNELS:
+            raise ValueError(f"unknown TPS kernel {self.kernel!r}; use one of {', '.join(KERNELS)}")
+        if self.mode not in MODES:
+            raise ValueError(f"unknown correspondence mode {self.mode!r}; use one of {', '.join(MODES)}")
+        if not (self.smoothing >= 0.0 and np.isfinite(self.smoothing)):
+            raise ValueError(f"TPS smoothing must be a finite number >= 0, got {self.smoothing}")
+        if not (self.max_distance >= 0.0):
+            raise ValueError(f"max distance must be >= 0 (0 = automatic), got {self.max_distance}")
+        return self
+
+
+@dataclass
+class Template:
+    mesh: Mesh
+    landmarks: dict[str, np.ndarray]
+    source: str = "template"
+
+    @property
+    def vertex_count(self) -> int:
+        return int(self.mesh.vertices.shape[0])
+
+
+@dataclass
+class RegistrationResult:
+    vertices: np.ndarray                  # (k,3) the template's topology on the scan
+    correspondence: CorrespondenceResult
+    landmark_names: list[str]
+    stats: dict
+    timings: dict
+
+
+def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLike | None = None) -> Template:
+    """Reads a template mesh and its landmarks (beside it unless given)."""
+    mesh_path = Path(mesh_path)
+    mesh = read_mesh(mesh_path)
+    if landmarks_path is None:
+        landmarks_path = find_landmark_file(mesh_path)
+        if landmarks_path is None:
+            raise LandmarkError(
+                f"template {mesh_path}: no landmark file beside it ({mesh_path.stem}.landmarks.json "
+                "or .pp); pass --template-landmarks")
+    landmarks = read_landmarks(landmarks_path)
+    if len(landmarks) < 5:
+        raise LandmarkError(f"template landmarks {landmarks_path}: {len(landmarks)} landmarks; "
+                            "the TPS needs at least 5 (the standard set has 25)")
+    return Template(mesh=mesh, landmarks=landmarks, source=str(mesh_path))
+
+
+def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.ndarray],
+                  options: RegistrationOptions | None = None, *, scan_label: str = "scan",
+                  scene: RayScene | None = None) -> RegistrationResult:
+    """TPS from the template's landmarks onto the scan's, then dense correspondence by normal rays."""
+    options = (options or RegistrationOptions()).validate()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    names, src, dst = match_landmarks(template.landmarks, scan_landmarks, scan_label=scan_label)
+    tps = ThinPlateSpline(kernel=options.kernel, smoothing=options.smoothing).fit(src, dst)
+    warped = tps.apply(template.mesh.vertices)
+    t1 = time.perf_counter()
+    timings["tps_s"] = t1 - t0
+    if scene is None:
+        scene = RayScene(scan.vertices, scan.faces)
+    t2 = time.perf_counter()
+    timings["scene_s"] = t2 - t1
+    corr = correspond(scene, warped, template.mesh.faces, mode=options.mode,
+                      max_distance=options.max_distance,
+                      max_normal_angle_deg=options.max_normal_angle_deg,
+                      normal_weighting=options.normal_weighting, threads=options.threads)
+    timings["correspond_s"] = time.perf_counter() - t2
+    stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
+    return RegistrationResult(vertices=corr.positions, correspondence=corr, landmark_names=names,
+                              stats=stats, timings=timings)
+
+
+def registration_stats(corr: CorrespondenceResult, names, template: Template, scan_landmarks,
+                       tps: ThinPlateSpline, src: np.ndarray, dst: np.ndarray) -> dict:
+    """QA figures of one registration: how vertices were matched and how far rays travelled."""
+    fractions = corr.fractions()
+    hit = corr.status == 0
+    hit_d = np.abs(corr.distance[hit])
+    landmark_residual = np.linalg.norm(tps.apply(src) - dst, axis=1)
+    return {
+        "fractions": fractions,
+        "hit_distance_median": float(np.median(hit_d)) if hit_d.size else None,
+        "hit_distance_p95": float(np.percentile(hit_d, 95)) if hit_d.size else None,
+        "mean_confidence": float(np.mean(corr.confidence)),
+        "landmarks_used": list(names),
+        "landmarks_missing": [n for n in template.landmarks if n not in scan_landmarks],
+        "landmark_residual_max": float(landmark_residual.max()),
+    }
+
+
+def confidence_colors(confidence: np.ndarray) -> np.ndarray:
+    """Per-vertex RGB (uint8): red where nothing matched, green where the ray hit with confidence."""
+    c = np.clip(np.asarray(confidence, dtype=np.float64), 0.0, 1.0)[:, None]
+    red = np.array([220.0, 40.0, 40.0])
+    green = np.array([40.0, 200.0, 60.0])
+    return np.round(red * (1.0 - c) + green * c).astype(np.uint8)
+
+
+def find_scans(scans_dir: str | os.PathLike) -> list[Path]:
+    scans_dir = Path(scans_dir)
+    if not scans_dir.is_dir():
+        raise RegistrationError(f"scan folder {scans_dir} does not exist")
+    scans = sorted(p for p in scans_dir.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
+    if not scans:
+        raise RegistrationError(f"scan folder {scans_dir} holds no .ply, .obj or .stl mesh")
+    return scans
+
+
+@dataclass
+class ScanOutcome:
+    scan: str
+    ok: bool
+    error: str | None = None
+    stats: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
+
+@dataclass
+class RegistrationSummary:
+    outcomes: list[ScanOutcome]
+    out_dir: Path
+    cancelled: bool = False
+
+    @property
+    def failed(self) -> list[ScanOutcome]:
+        return [o for o in self.outcomes if not o.ok]
+
+    @property
+    def succeeded(self) -> list[ScanOutcome]:
+        return [o for o in self.outcomes if o.ok]
+
+
+def _write_json(path: Path, payload: dict) -> None:
+    with atomic_write(path, "w") as fh:
+        json.dump(payload, fh, indent=1)
+        fh.write("\n")
+
+
+def write_template(template: Template, out_dir: Path) -> None:
+    """OUT/template.ply (+ its landmarks): the template exactly as used by every registration."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_mesh(out_dir / "template.ply", template.mesh.vertices, template.mesh.faces)
+    write_landmarks(out_dir / "template.landmarks.json", template.landmarks)
+
+
+def register_one_file(template: Template, scan_path: Path, out_dir: Path,
+                      options: RegistrationOptions) -> ScanOutcome:
+    """Registers one scan file and writes registered/<stem>.ply and .json; errors become an outcome."""
+    label = str(scan_path)
+    timings: dict[str, float] = {}
+    try:
+        t0 = time.perf_counter()
+        lm_path = find_landmark_file(scan_path)
+        if lm_path is None:
+            raise LandmarkError(f"scan {scan_path}: no landmark file beside it "
+                                f"({scan_path.stem}.landmarks.json or {scan_path.stem}.pp)")
+        scan = read_mesh(scan_path)
+        scan_landmarks = read_landmarks(lm_path)
+        timings["read_s"] = time.perf_counter() - t0
+        result = register_scan(template, scan, scan_landmarks, options, scan_label=label)
+        timings.update(result.timings)
+        t1 = time.perf_counter()
+        reg_dir = out_dir / "registered"
+        write_mesh(reg_dir / f"{scan_path.stem}.ply", result.vertices, template.mesh.faces,
+                   vertex_colors=confidence_colors(result.correspondence.confidence))
+        timings["write_s"] = time.perf_counter() - t1
+        timings["total_s"] = time.perf_counter() - t0
+        report = {
+            "scan": str(scan_path), "landmarks": str(lm_path),
+            "scan_vertices": int(scan.vertices.shape[0]), "scan_faces": int(scan.faces.shape[0]),
+            "template_vertices": template.vertex_count,
+            "options": asdict(options), **result.stats, "seconds": timings,
+        }
+        _write_json(reg_dir / f"{scan_path.stem}.json", report)
+        return ScanOutcome(scan=label, ok=True, stats=result.stats, timings=timings)
+    except (MeshFormatError, LandmarkError, RegistrationError, ValueError, OSError) as exc:
+        return ScanOutcome(scan=label, ok=False, error=str(exc), timings=timings)
+    except Exception as exc:  # a native failure: report it for this scan, keep going with the others
+        return ScanOutcome(scan=label, ok=False, error=f"{label}: {type(exc).__name__}: {exc}",
+                           timings=timings)
+
+
+def register_directory(template: Template, scans: Iterable[Path] | str | os.PathLike, out_dir,
+                       options: RegistrationOptions | None = None, *, jobs: int = 1,
+                       progress: Callable[[int, int, ScanOutcome], None] | None = None,
+                       cancel: threading.Event | None = None) -> RegistrationSummary:
+    """Registers every scan; a failing scan is reported and the others still done.
+
+    `jobs` scans run at once on threads (the native calls release the GIL); each gets
+    cores/jobs native threads. `cancel` stops before the next scan and keeps what is finished.
+    """
+    options = (options or RegistrationOptions()).validate()
+    out_dir = Path(out_dir)
+    scan_paths = find_scans(scans) if isinstance(scans, (str, os.PathLike)) else list(scans)
+    if jobs < 1:
+        raise ValueError(f"--jobs must be at least 1, got {jobs}")
+    if options.threads == 0:
+        options = RegistrationOptions(**{**asdict(options),
+                                         "threads": max(1, (os.cpu_count() or 1) // jobs)})
+    write_template(template, out_dir)
+    (out_dir / "registered").mkdir(parents=True, exist_ok=True)
+    outcomes: list[ScanOutcome | None] = [None] * len(scan_paths)
+    done = 0
+    lock = threading.Lock()
+
+    def work(i: int) -> None:
+        nonlocal done
+        if cancel is not None and cancel.is_set():
+            return
+        outcome = register_one_file(template, scan_paths[i], out_dir, options)
+        outcomes[i] = outcome
+        with lock:
+            done += 1
+            if progress is not None:
+                progress(done, len(scan_paths), outcome)
+
+    if jobs == 1:
+        for i in range(len(scan_paths)):
+            work(i)
+    else:
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            list(pool.map(work, range(len(scan_paths))))
+    finished = [o for o in outcomes if o is not None]
+    return RegistrationSummary(outcomes=finished, out_dir=out_dir,
+                               cancelled=len(finished) < len(scan_paths))
+
+
+# --------------------------------------------------------------------------- model building
+
+def _registered_folder(path: Path) -> Path:
+    return path / "registered" if (path / "registered").is_dir() else path
+
+
+def load_registered(registered: str | os.PathLike) -> tuple[list[str], np.ndarray, np.ndarray, dict]:
+    """Reads every registered shape of a `register` output; all must share the template topology.
+
+    Returns (stems, shapes (N,k,3), faces (m,3), info) where info has the template landmarks
+    and the registration options read from the per-scan reports.
+    """
+    root = Path(registered)
+    folder = _registered_folder(root)
+    if not folder.is_dir():
+        raise RegistrationError(f"registered folder {root} does not exist")
+    paths = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".ply")
+    if not paths:
+        raise RegistrationError(f"{folder} holds no registered .ply shapes; run 'register' first")
+    template_path = folder.parent / "template.ply"
+    reference_faces = None
+    if template_path.is_file():
+        reference_faces = read_mesh(template_path).faces
+    shapes, stems = [], []
+    for p in paths:
+        mesh = read_mesh(p)
+        if reference_faces is None:
+            reference_faces = mesh.faces
+        if mesh.faces.shape != reference_faces.shape or not np.array_equal(mesh.faces, reference_faces):
+            raise RegistrationError(
+                f"{p} does not have the template's faces ({reference_faces.shape[0]} triangles); "
+                "every registered shape must come from the same template")
+        if shapes and mesh.vertices.shape != shapes[0].shape:
+            raise RegistrationError(f"{p} has {mesh.vertices.shape[0]} vertices, the others "
+                                    f"{shapes[0].shape[0]}")
+        shapes.append(mesh.vertices)
+        stems.append(p.stem)
+    info: dict = {"template_landmarks": {}, "options": {}}
+    lm_path = folder.parent / "template.landmarks.json"
+    if lm_path.is_file():
+        info["template_landmarks"] = read_landmarks(lm_path)
+    first_report = folder / f"{stems[0]}.json"
+    if first_report.is_file():
+        info["options"] = json.loads(first_report.read_text()).get("options", {})
+    if template_path.is_file():
+        info["template_vertices"] = read_mesh(template_path).vertices
+    return stems, np.stack(shapes), np.ascontiguousarray(reference_faces, dtype=np.int32), info
+
+
+def rigid_fit(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares rotation R and translation t with target ≈ source @ R.T + t (Kabsch)."""
+    cs, ct = source.mean(axis=0), target.mean(axis=0)
+    h = (source - cs).T @ (target - ct)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return r, ct - cs @ r.T
+
+
+def nearest_vertices(vertices: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Index of the nearest vertex to each point (brute force; a few dozen points)."""
+    d = ((vertices[None, :, :] - points[:, None, :]) ** 2).sum(axis=2)
+    return np.argmin(d, axis=1).astype(np.int32)
+
+
+def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
+                components: int = 20, align: str = "rigid") -> tuple[BodyModelData, np.ndarray, list[str]]:
+    """PCA of the registered shapes → model file. Returns (model, coefficients (N,t), stems).
+
+    With alignment, the shapes are Procrustes-aligned first and the model is then rigidly
+    placed in the template's frame, so the mean stands where the template stood.
+    """
+    if align not in ALIGNMENTS:
+        raise ValueError(f"unknown alignment {align!r}; use one of {', '.join(ALIGNMENTS)}")
+    if components < 1:
+        raise ValueError(f"--components must be at least 1, got {components}")
+    stems, shapes, faces, info = load_registered(registered)
+    if shapes.shape[0] < 2:
+        raise RegistrationError(f"a model needs at least 2 registered shapes, {registered} has "
+                                f"{shapes.shape[0]}")
+    pca = fit_pca(shapes, components, align=align)
+    mean, comps = pca.mean, pca.components
+    if align != "none" and "template_vertices" in info:
+        r, t = rigid_fit(mean, info["template_vertices"])
+        mean = mean @ r.T + t
+        comps = comps @ r.T
+    names = list(info["template_landmarks"].keys())
+    template_lms = (np.array([info["template_landmarks"][n] for n in names], dtype=np.float64)
+                    if names else np.zeros((0, 3)))
+    extras = {}
+    if names:
+        base = info.get("template_vertices", mean)
+        extras["landmark_vertices"] = nearest_vertices(base, template_lms)
+    opts = info.get("options", {})
+    metadata = {
+        "format_version": FORMAT_VERSION,
+        "kernel": opts.get("kernel"), "mode": opts.get("mode"),
+        "alignment": align, "variance_normalisation": "1/N",
+        "scans": stems, "n_scans": len(stems),
+        "created_by": "bodymodel build-model",
+    }
+    model = BodyModelData(
+        mean=np.ascontiguousarray(mean), components=np.ascontiguousarray(comps),
+        variances=np.asarray(pca.variances, dtype=np.float64),
+        explained_ratio=np.asarray(pca.explained_ratio, dtype=np.float64),
+        faces=faces, landmark_names=names, template_landmarks=template_lms,
+        metadata=metadata, extras=extras)
+    save_model(out_path, model)
+    coeffs = coefficients_of(pca, shapes)
+    return model, coeffs, stems
+
+
+def coefficients_of(pca, shapes: np.ndarray) -> np.ndarray:
+    """Shape coefficients b (N,t) of the training shapes, in the PCA's own (aligned) frame."""
+    if getattr(pca, "aligned", None) is not None:
+        aligned = pca.aligned
+    elif pca.alignment is not None and "aligned" in pca.alignment:
+        aligned = pca.alignment["aligned"]
+    else:
+        aligned = shapes
+    return np.stack([pca.project(s) for s in aligned])
