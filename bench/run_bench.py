@@ -30,8 +30,9 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(HERE))
-if str(REPO / "addon") not in sys.path:
-    sys.path.append(str(REPO / "addon"))
+for _p in (REPO / "addon", Path(os.environ.get("BODYMODEL_BUILD_DIR", REPO / "build")) / "python"):
+    if str(_p) not in sys.path:
+        sys.path.append(str(_p))
 
 import meshgen  # noqa: E402
 
