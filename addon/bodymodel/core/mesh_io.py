@@ -521,6 +521,8 @@ def _read_ply(path: Path) -> Mesh:
         col = v[c]
         if isinstance(col, tuple):
             raise _err(path, f"PLY vertex property '{c}' is a list, not a number")
+        if fmt == "ascii":  # text holds the declared type's value (e.g. 9 digits of a float32)
+            col = np.asarray(col).astype(next(q.dtype for q in vertex_el.props if q.name == c))
         vertices[:, i] = col
     colors = None
     if all(c in names for c in ("red", "green", "blue")):
@@ -645,6 +647,8 @@ def _read_stl_ascii(path: Path, data: bytes) -> Mesh:
                          f"(only triangles are allowed)")
     try:
         corners = np.array([tokens[i + k] for i in idx for k in (1, 2, 3)], dtype=np.float64).reshape(-1, 3)
+        with np.errstate(over="ignore"):  # STL coordinates are float32 (inf on overflow, caught later)
+            corners = corners.astype(np.float32).astype(np.float64)
     except (ValueError, IndexError):
         raise _err(path, "a vertex coordinate in the ascii STL is not a number") from None
     return _merge_corners(path, corners)
