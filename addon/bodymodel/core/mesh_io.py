@@ -146,13 +146,23 @@ def _err(path: Path, problem: str) -> MeshFormatError:
     return MeshFormatError(f"{path}: {problem}")
 
 
-def _fan_triangulate(flat: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Polygons given as concatenated corner indices `flat` and per-polygon `counts` -> (T,3).
+def _fan_triangulate(flat: np.ndarray, counts) -> np.ndarray:
+    """Polygons -> (T,3) triangles, in polygon order; polygons with < 3 corners give none.
 
-    Triangles stay in polygon order; polygons with < 3 corners give no triangle.
+    Either `flat` is (P,c) with every polygon of `c` = `counts` (an int) corners, or `flat` is
+    the concatenated corner indices and `counts` the (P,) corner counts.
     """
+    if isinstance(counts, (int, np.integer)):
+        c = int(counts)
+        P = np.asarray(flat).reshape(-1, c) if c > 0 else np.zeros((0, 0), np.int64)
+        if c == 3:
+            return P
+        if c < 3 or P.shape[0] == 0:
+            return np.zeros((0, 3), dtype=np.int64)
+        j = np.arange(1, c - 1)
+        return np.stack([np.repeat(P[:, :1], c - 2, axis=1), P[:, j], P[:, j + 1]], axis=2).reshape(-1, 3)
     counts = np.asarray(counts, dtype=np.int64)
-    flat = np.asarray(flat, dtype=np.int64)
+    flat = np.asarray(flat).reshape(-1)
     if counts.size == 0:
         return np.zeros((0, 3), dtype=np.int64)
     if np.all(counts == 3):
@@ -171,40 +181,38 @@ def _fan_triangulate(flat: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.stack([flat[s], flat[s + j], flat[s + j + 1]], axis=1)
 
 
-def _check_indices(path: Path, flat: np.ndarray, n_vertices: int) -> None:
-    if flat.size == 0:
+def _check_indices(path: Path, idx: np.ndarray, n_vertices: int) -> None:
+    if idx.size == 0:
         return
-    bad = (flat < 0) | (flat >= n_vertices)
-    if bad.any():
-        value = int(flat[np.argmax(bad)])
-        raise _err(path, f"face index {value} out of range for {n_vertices} vertices")
+    if idx.dtype.kind == "f":  # ascii PLY parses as float
+        if not np.isfinite(idx).all() or not np.all(idx == np.round(idx)):
+            raise _err(path, "a face index is not an integer")
+    if idx.min() < 0 or idx.max() >= n_vertices:
+        flat = idx.reshape(-1)
+        bad = (flat < 0) | (flat >= n_vertices)
+        raise _err(path, f"face index {int(flat[np.argmax(bad)])} out of range for {n_vertices} vertices")
 
 
 def _check_vertices(path: Path, vertices: np.ndarray) -> None:
     if vertices.shape[0] == 0:
         raise _err(path, "empty mesh: the file contains no vertices")
-    finite = np.isfinite(vertices).all(axis=1)
-    if not finite.all():
-        i = int(np.argmin(finite))
+    if not np.isfinite(vertices).all():
+        i = int(np.argmin(np.isfinite(vertices).all(axis=1)))
         x, y, z = (float(c) for c in vertices[i])
         raise _err(path, f"non-finite coordinate in vertex {i} ({x}, {y}, {z})")
 
 
-def _finish(path: Path, vertices: np.ndarray, flat: np.ndarray, counts: Optional[np.ndarray],
+def _finish(path: Path, vertices: np.ndarray, flat: np.ndarray, counts,
             colors: Optional[np.ndarray] = None) -> Mesh:
+    """Check and assemble; `flat`/`counts` as in _fan_triangulate (counts None = triangles)."""
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     _check_vertices(path, vertices)
-    flat = np.asarray(flat).reshape(-1)
-    if flat.dtype.kind == "f":  # ascii PLY parses as float
-        if not np.all(flat == np.round(flat)):
-            raise _err(path, "a face index is not an integer")
-    flat = flat.astype(np.int64, copy=False)
+    flat = np.asarray(flat)
+    if flat.dtype.kind in "iu" and flat.dtype.itemsize <= 4 and flat.dtype != np.uint32:
+        flat = np.ascontiguousarray(flat, dtype=np.int32)  # lossless; the check runs on contiguous data
     _check_indices(path, flat, vertices.shape[0])
-    if counts is None:
-        faces = flat.reshape(-1, 3)
-    else:
-        faces = _fan_triangulate(flat, counts)
-    return Mesh(vertices, faces.astype(np.int32), colors)
+    faces = _fan_triangulate(flat, 3 if counts is None else counts)
+    return Mesh(vertices, np.ascontiguousarray(faces, dtype=np.int32), colors)
 
 
 # --------------------------------------------------------------------------- PLY
@@ -345,7 +353,7 @@ def _read_binary_element(path: Path, data: bytes, buf: np.ndarray, offset: int,
                 for i, p in enumerate(props):
                     if p.is_list:
                         vals = arr[f"f{i}"]
-                        out[p.name] = (vals.reshape(-1), np.full(el.count, vals.shape[1], np.int64))
+                        out[p.name] = (vals, int(vals.shape[1]))  # (count, c): uniform rows
                     else:
                         out[p.name] = arr[f"f{i}"]
                 return out, offset + nbytes
@@ -448,7 +456,7 @@ def _read_ascii_elements(path: Path, data: bytes, offset: int, elements: list) -
                     if c is None:
                         out[p.name] = block[:, k]
                     else:
-                        out[p.name] = (block[:, k + 1:k + 1 + c].reshape(-1), np.full(el.count, c, np.int64))
+                        out[p.name] = (block[:, k + 1:k + 1 + c], int(c))
                 pos += rowlen * el.count
                 done = True
         if not done:
