@@ -361,34 +361,78 @@ def _read_binary_element(path: Path, data: bytes, buf: np.ndarray, offset: int,
     # General path: walk the rows once to find where each property starts (the only Python
     # loop), then gather all values with vectorised fancy indexing.
     nprops = len(props)
-    starts = np.empty((el.count, nprops), dtype=np.int64)
-    counts = np.zeros((el.count, nprops), dtype=np.int64)
-    steps = []
-    for p in props:
-        if p.is_list:
-            cs = struct.Struct(("<" if endian == "<" else ">") + np.dtype(p.count_dtype).char)
-            steps.append((True, cs, np.dtype(p.dtype).itemsize))
-        else:
-            steps.append((False, None, np.dtype(p.dtype).itemsize))
+    sizes = [np.dtype(p.dtype).itemsize for p in props]
+    list_idx = [j for j, p in enumerate(props) if p.is_list]
     n = len(data)
     pos = offset
-    try:
-        for r in range(el.count):
-            srow = starts[r]
-            for j, (is_list, cs, isz) in enumerate(steps):
-                if is_list:
-                    c = cs.unpack_from(data, pos)[0]
-                    pos += cs.size
-                    srow[j] = pos
+    if len(list_idx) == 1:
+        # one list per row (the usual face element): a tight loop over row starts only
+        L = list_idx[0]
+        cdt = np.dtype(props[L].count_dtype)
+        csz = cdt.itemsize
+        pre = sum(sizes[:L])
+        fixed = sum(sizes) - sizes[L] + csz
+        isz = sizes[L]
+        row_start = [0] * el.count
+        try:
+            if props[L].count_dtype == "u1":
+                for r in range(el.count):
+                    row_start[r] = pos
+                    pos += fixed + data[pos + pre] * isz
+            else:
+                unpack = struct.Struct(("<" if endian == "<" else ">") + cdt.char).unpack_from
+                for r in range(el.count):
+                    row_start[r] = pos
+                    c = unpack(data, pos + pre)[0]
                     if c < 0:
                         raise _err(path, f"negative list length in element '{el.name}' row {r}")
-                    counts[r, j] = c
-                    pos += c * isz
-                else:
-                    srow[j] = pos
-                    pos += isz
-    except struct.error:
-        raise _truncated(path, el) from None
+                    pos += fixed + c * isz
+        except (IndexError, struct.error):
+            raise _truncated(path, el) from None
+        rs = np.array(row_start, dtype=np.int64)
+        cidx = (rs + pre)[:, None] + np.arange(csz)
+        cnt = buf[cidx.reshape(-1)].view(endian + props[L].count_dtype).astype(np.int64)
+        counts = np.zeros((el.count, nprops), dtype=np.int64)
+        counts[:, L] = cnt
+        starts = np.empty((el.count, nprops), dtype=np.int64)
+        acc = 0
+        for j in range(nprops):
+            if j < L:
+                starts[:, j] = rs + acc
+                acc += sizes[j]
+            elif j == L:
+                acc += csz
+                starts[:, j] = rs + acc
+            else:
+                starts[:, j] = rs + acc + cnt * isz
+                acc += sizes[j]
+    else:
+        starts = np.empty((el.count, nprops), dtype=np.int64)
+        counts = np.zeros((el.count, nprops), dtype=np.int64)
+        steps = []
+        for p in props:
+            if p.is_list:
+                cs = struct.Struct(("<" if endian == "<" else ">") + np.dtype(p.count_dtype).char)
+                steps.append((True, cs, np.dtype(p.dtype).itemsize))
+            else:
+                steps.append((False, None, np.dtype(p.dtype).itemsize))
+        try:
+            for r in range(el.count):
+                srow = starts[r]
+                for j, (is_list, cs, isz) in enumerate(steps):
+                    if is_list:
+                        c = cs.unpack_from(data, pos)[0]
+                        pos += cs.size
+                        srow[j] = pos
+                        if c < 0:
+                            raise _err(path, f"negative list length in element '{el.name}' row {r}")
+                        counts[r, j] = c
+                        pos += c * isz
+                    else:
+                        srow[j] = pos
+                        pos += isz
+        except struct.error:
+            raise _truncated(path, el) from None
     if pos > n:
         raise _truncated(path, el)
     for j, p in enumerate(props):
