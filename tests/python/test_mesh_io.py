@@ -167,6 +167,18 @@ def test_binary_polygons_and_extra_face_props(tmp_path):
                                             [1, 2, 3], [1, 3, 4], [1, 4, 5]])
 
 
+def test_ply_faces_before_vertices(tmp_path):
+    hdr = (b"ply\nformat binary_little_endian 1.0\nelement face 1\n"
+           b"property list uchar int vertex_indices\nelement vertex 3\nproperty float x\n"
+           b"property float y\nproperty float z\nend_header\n")
+    V = np.eye(3, dtype="<f4")
+    p = tmp_path / "fv.ply"
+    p.write_bytes(hdr + struct.pack("<B3i", 3, 2, 1, 0) + V.tobytes())
+    m = read_mesh(p)
+    np.testing.assert_array_equal(m.vertices, np.eye(3))
+    np.testing.assert_array_equal(m.faces, [[2, 1, 0]])
+
+
 def test_ascii_ply_polygons_and_types(tmp_path):
     text = ("ply\r\nformat ascii 1.0\r\ncomment crlf header\r\nelement vertex 5\r\n"
             "property int x\r\nproperty uchar nx\r\nproperty double y\r\nproperty float z\r\n"

@@ -565,8 +565,8 @@ def _read_ply(path: Path) -> Mesh:
                 _, offset = _read_binary_element(path, data, buf, offset, el, endian)
                 continue
             res[el.name], offset = _read_binary_element(path, data, buf, offset, el, endian)
-            if el is face_el:
-                break  # nothing after the faces is needed
+            if "vertex" in res and (face_el is None or "face" in res):
+                break  # nothing after the vertices and faces is needed
     v = res["vertex"]
     vertices = np.empty((vertex_el.count, 3), dtype=np.float64)
     for i, c in enumerate("xyz"):
