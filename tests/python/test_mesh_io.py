@@ -86,6 +86,18 @@ def test_stl_round_trip_merges_vertices(tmp_path, binary):
     np.testing.assert_array_equal(m.faces, rank[F])
 
 
+def test_stl_merges_signed_zero_and_keeps_distinct_points(tmp_path):
+    tri = np.zeros(2, dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    tri["v"][0] = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
+    tri["v"][1] = [[-0.0, 0, 0], [0, 1, 0], [0, 1, 1e-7]]
+    s = tmp_path / "z.stl"
+    s.write_bytes(b"solid but actually binary".ljust(80) + struct.pack("<I", 2) + tri.tobytes())
+    m = read_mesh(s)
+    np.testing.assert_array_equal(m.vertices, np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 1, 1e-7]],
+                                                        dtype=np.float32).astype(np.float64))
+    np.testing.assert_array_equal(m.faces, [[0, 1, 2], [0, 2, 3]])
+
+
 def test_vertex_colors_round_trip(tmp_path):
     V, F = tetra()
     C = np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255], [10, 20, 30]], dtype=np.uint8)

@@ -654,13 +654,21 @@ def _merge_corners(path: Path, corners: np.ndarray) -> Mesh:
     if corners.shape[0] == 0:
         raise _err(path, "empty mesh: the file contains no triangles")
     _check_finite_corners(path, corners)
-    corners = corners + 0.0  # -0.0 -> +0.0 so that equal coordinates compare equal bytewise
-    uniq, first, inv = np.unique(corners, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(first, kind="stable")
-    rank = np.empty(order.size, dtype=np.int64)
-    rank[order] = np.arange(order.size)
-    vertices = uniq[order]
-    faces = rank[np.asarray(inv).reshape(-1)].reshape(-1, 3)
+    # stable lexicographic sort: within a run of equal rows the first-seen corner comes first
+    o = np.lexsort((corners[:, 2], corners[:, 1], corners[:, 0]))
+    srt = corners[o]
+    new = np.empty(srt.shape[0], dtype=bool)
+    new[0] = True
+    np.any(srt[1:] != srt[:-1], axis=1, out=new[1:])  # -0.0 == 0.0 here, NaN excluded above
+    group = np.cumsum(new) - 1                 # group of each sorted corner
+    first = o[new]                             # first-seen corner of each group
+    perm = np.argsort(first, kind="stable")    # groups in first-seen order
+    rank = np.empty(perm.size, dtype=np.int64)
+    rank[perm] = np.arange(perm.size)
+    inv = np.empty(corners.shape[0], dtype=np.int64)
+    inv[o] = group
+    vertices = corners[first[perm]]
+    faces = rank[inv].reshape(-1, 3)
     return Mesh(vertices, faces.astype(np.int32))
 
 
@@ -687,18 +695,19 @@ def _read_stl(path: Path) -> Mesh:
 
 
 def _read_stl_ascii(path: Path, data: bytes) -> Mesh:
-    tokens = data.split()
-    low = [t.lower() for t in tokens]
-    idx = [i for i, t in enumerate(low) if t == b"vertex"]
+    tokens = data.lower().split()
+    idx = [i for i, t in enumerate(tokens) if t == b"vertex"]
     if not idx:
         raise _err(path, "empty mesh: the ascii STL contains no vertices")
-    if b"endsolid" not in low[-2:]:
+    if b"endsolid" not in tokens[-2:]:
         raise _err(path, "truncated file: the ascii STL does not end with 'endsolid'")
     if len(idx) % 3:
         raise _err(path, f"the ascii STL has {len(idx)} vertices, not a multiple of 3 "
                          f"(only triangles are allowed)")
     try:
-        corners = np.array([tokens[i + k] for i in idx for k in (1, 2, 3)], dtype=np.float64).reshape(-1, 3)
+        ii = np.asarray(idx)[:, None] + np.arange(1, 4)
+        corners = np.array(np.array(tokens, dtype=object)[ii.reshape(-1)].tolist(),
+                           dtype=np.float64).reshape(-1, 3)
         with np.errstate(over="ignore"):  # STL coordinates are float32 (inf on overflow, caught later)
             corners = corners.astype(np.float32).astype(np.float64)
     except (ValueError, IndexError):
