@@ -574,7 +574,8 @@ def _read_ply(path: Path) -> Mesh:
         if isinstance(col, tuple):
             raise _err(path, f"PLY vertex property '{c}' is a list, not a number")
         if fmt == "ascii":  # text holds the declared type's value (e.g. 9 digits of a float32)
-            col = np.asarray(col).astype(next(q.dtype for q in vertex_el.props if q.name == c))
+            with np.errstate(over="ignore", invalid="ignore"):  # overflow -> inf, reported below
+                col = np.asarray(col).astype(next(q.dtype for q in vertex_el.props if q.name == c))
         vertices[:, i] = col
     colors = None
     if all(c in names for c in ("red", "green", "blue")):
