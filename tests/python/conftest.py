@@ -7,7 +7,17 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-SHARED_BODIES = Path(os.environ.get("BODYMODEL_SHARED_BODIES", REPO.parent / "shared" / "bodies"))
+
+
+def _find_shared_bodies() -> Path:
+    """../shared/bodies beside the clone (CI), or one level up (developer worktrees), or $BODYMODEL_SHARED_BODIES."""
+    if os.environ.get("BODYMODEL_SHARED_BODIES"):
+        return Path(os.environ["BODYMODEL_SHARED_BODIES"])
+    candidates = [REPO.parent / "shared" / "bodies", REPO.parent.parent / "shared" / "bodies"]
+    return next((c for c in candidates if c.is_dir()), candidates[0])
+
+
+SHARED_BODIES = _find_shared_bodies()
 
 
 @pytest.fixture(scope="session")
