@@ -1,0 +1,104 @@
+// Ray casting and closest-point queries on a triangle mesh (Embree 3 BVH, built once, queried many times).
+//
+//   RayScene scene(V, F);                 // V #V by 3 double, F #F by 3 int (0-based)
+//   LineHits h = scene.intersect_lines(O, D, max_distance);   // both directions of each line
+//   ClosestHits c = scene.closest_points(P, max_distance);    // exact point-triangle distance
+//
+// Embree works in float32: the BVH holds a float copy of V, but every reported quantity (hit point,
+// t, normal, closest point, distance) is recomputed in double from the original mesh.
+// The class owns its RTCDevice/RTCScene (RAII, move-only); queries are const and thread-safe.
+#pragma once
+#include <cstdint>
+#include <limits>
+#include <memory>
+#include <vector>
+
+#include "bodymodel/types.hpp"
+
+namespace bodymodel {
+
+// Result of intersect_lines for k lines.
+struct LineHits {
+  std::vector<std::uint8_t> hit;  // #k, 1 where either direction hit within max_distance
+  Eigen::VectorXd t;              // #k signed distance along the unit direction (NaN on a miss)
+  Points points;                  // #k by 3 hit point (NaN on a miss)
+  Eigen::VectorXi face;           // #k hit triangle (-1 on a miss)
+  Points normals;                 // #k by 3 unit geometric normal of the hit triangle (winding order; NaN on a miss)
+};
+
+// Result of closest_points for k query points.
+struct ClosestHits {
+  std::vector<std::uint8_t> found;  // #k, 1 where a surface point lies within max_distance
+  Points points;                    // #k by 3 closest surface point (NaN where not found)
+  Eigen::VectorXi face;             // #k triangle containing it (-1 where not found)
+  Eigen::VectorXd distance;         // #k Euclidean distance (NaN where not found)
+  Points normals;                   // #k by 3 unit geometric normal of that triangle (NaN where not found)
+};
+
+// One closest-point result (used by correspondence's filtered fallback).
+struct ClosestPoint {
+  bool found = false;
+  int face = -1;
+  double distance = std::numeric_limits<double>::quiet_NaN();
+  Eigen::RowVector3d point;
+};
+
+// One line-intersection result (used by correspondence).
+struct LineHit {
+  bool hit = false;
+  int face = -1;
+  double t = std::numeric_limits<double>::quiet_NaN();  // signed, along the unit direction
+  Eigen::RowVector3d point;
+};
+
+class RayScene {
+ public:
+  // V #V by 3 finite, F #F by 3 indices into V; both non-empty. Throws InvalidInput naming the
+  // offending vertex/face, NumericalError when Embree fails. Degenerate (zero-area) faces are allowed
+  // (Embree never hits them; their normal is zero and closest-point queries skip them).
+  RayScene(const PointsRef& V, const FacesRef& F);
+  ~RayScene();
+  RayScene(RayScene&&) noexcept;
+  RayScene& operator=(RayScene&&) noexcept;
+  RayScene(const RayScene&) = delete;
+  RayScene& operator=(const RayScene&) = delete;
+
+  // For each line (O.row(i), D.row(i)): cast forward and backward from the origin (tnear 0,
+  // tfar max_distance, measured along the normalised direction) and keep the nearer hit by |t|.
+  // Directions need not be unit but must be finite and non-zero. threads <= 0: all OpenMP threads.
+  LineHits intersect_lines(const PointsRef& O, const PointsRef& D,
+                           double max_distance = std::numeric_limits<double>::infinity(),
+                           int threads = 0) const;
+
+  // Exact closest surface point within max_distance for each query point (rtcPointQuery + an exact
+  // double-precision point-triangle distance in the callback).
+  ClosestHits closest_points(const PointsRef& P,
+                             double max_distance = std::numeric_limits<double>::infinity(),
+                             int threads = 0) const;
+
+  // --- single queries (thread-safe; used inside parallel loops elsewhere) ---
+  // First hit along the unit direction d (t in [0, max_distance]); d must be unit length.
+  LineHit cast(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d, double max_distance) const;
+  // Closest point within max_distance restricted to faces whose unit normal n_f satisfies
+  // n_f . normal >= min_cos (pass min_cos = -2 for no restriction). normal must be unit (or ignored
+  // when min_cos <= -1).
+  ClosestPoint closest_point(const Eigen::RowVector3d& p, double max_distance,
+                             const Eigen::RowVector3d& normal, double min_cos) const;
+
+  int n_vertices() const;
+  int n_faces() const;
+  const Points& vertices() const;      // the double-precision copy
+  const Faces& faces() const;
+  const Points& face_normals() const;  // #F by 3 unit (zero rows for degenerate faces)
+  double bbox_diagonal() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Exact closest point on triangle (a,b,c) to p (Ericson, Real-Time Collision Detection 5.1.5).
+Eigen::RowVector3d closest_point_on_triangle(const Eigen::RowVector3d& p, const Eigen::RowVector3d& a,
+                                             const Eigen::RowVector3d& b, const Eigen::RowVector3d& c);
+
+}  // namespace bodymodel

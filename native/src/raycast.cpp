@@ -1,0 +1,421 @@
+// Embree 3 scene (RAII) with double-precision answers. See raycast.hpp.
+#include "bodymodel/raycast.hpp"
+
+#include <Eigen/Geometry>
+#include <embree3/rtcore.h>
+#include <omp.h>
+
+#include <atomic>
+#include <cmath>
+#include <cstring>
+#include <mutex>
+#include <sstream>
+#include <string>
+
+#include "bodymodel/errors.hpp"
+
+namespace bodymodel {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+const char* embree_error_name(RTCError e) {
+  switch (e) {
+    case RTC_ERROR_NONE: return "no error";
+    case RTC_ERROR_UNKNOWN: return "unknown error";
+    case RTC_ERROR_INVALID_ARGUMENT: return "invalid argument";
+    case RTC_ERROR_INVALID_OPERATION: return "invalid operation";
+    case RTC_ERROR_OUT_OF_MEMORY: return "out of memory";
+    case RTC_ERROR_UNSUPPORTED_CPU: return "unsupported CPU";
+    case RTC_ERROR_CANCELLED: return "cancelled";
+  }
+  return "unrecognised error";
+}
+
+// What Embree's error callback records. The callback never throws: it only copies the message
+// (inside a try/catch) and the error is turned into an exception by check() after the call.
+struct ErrorRecord {
+  std::mutex mutex;
+  std::string message;
+  std::atomic<int> code{RTC_ERROR_NONE};
+};
+
+void error_callback(void* user, RTCError code, const char* str) noexcept {
+  auto* rec = static_cast<ErrorRecord*>(user);
+  if (!rec) return;
+  try {
+    std::lock_guard<std::mutex> lock(rec->mutex);
+    if (rec->code.load() == RTC_ERROR_NONE) {
+      rec->message = str ? str : "";
+      rec->code.store(static_cast<int>(code));
+    }
+  } catch (...) {
+    rec->code.store(static_cast<int>(code));
+  }
+}
+
+int thread_count(int threads) { return threads > 0 ? threads : omp_get_max_threads(); }
+
+// Nearly-unit direction check shared by the line queries.
+bool unit_direction(const Eigen::RowVector3d& d, Eigen::RowVector3d& out) {
+  const double n = d.norm();
+  if (!std::isfinite(n) || n <= 0.0) return false;
+  out = d / n;
+  return true;
+}
+
+}  // namespace
+
+Eigen::RowVector3d closest_point_on_triangle(const Eigen::RowVector3d& p, const Eigen::RowVector3d& a,
+                                             const Eigen::RowVector3d& b, const Eigen::RowVector3d& c) {
+  const Eigen::RowVector3d ab = b - a, ac = c - a, ap = p - a;
+  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0.0 && d2 <= 0.0) return a;
+  const Eigen::RowVector3d bp = p - b;
+  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0.0 && d4 <= d3) return b;
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0) return a + (d1 / (d1 - d3)) * ab;
+  const Eigen::RowVector3d cp = p - c;
+  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0.0 && d5 <= d6) return c;
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0) return a + (d2 / (d2 - d6)) * ac;
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0)
+    return b + ((d4 - d3) / ((d4 - d3) + (d5 - d6))) * (c - b);
+  const double denom = va + vb + vc;
+  if (!(std::abs(denom) > 0.0)) return a;  // degenerate triangle (callers skip these)
+  const double v = vb / denom, w = vc / denom;
+  return a + v * ab + w * ac;
+}
+
+struct RayScene::Impl {
+  Points V;
+  Faces F;
+  Points N;              // unit face normals (zero for degenerate faces)
+  double pad = 0.0;      // float32 slack for BVH bounds, in mesh units
+  double diag = 0.0;
+  ErrorRecord errors;
+  RTCDevice device = nullptr;
+  RTCScene scene = nullptr;
+
+  ~Impl() {
+    if (scene) rtcReleaseScene(scene);
+    if (device) rtcReleaseDevice(device);
+  }
+
+  // Throws NumericalError if Embree reported anything since the last check.
+  void check(const char* what) {
+    RTCError e = device ? rtcGetDeviceError(device) : RTC_ERROR_NONE;
+    const int recorded = errors.code.exchange(RTC_ERROR_NONE);
+    if (e == RTC_ERROR_NONE && recorded != RTC_ERROR_NONE) e = static_cast<RTCError>(recorded);
+    if (e == RTC_ERROR_NONE) return;
+    std::string msg;
+    {
+      std::lock_guard<std::mutex> lock(errors.mutex);
+      msg.swap(errors.message);
+    }
+    std::ostringstream os;
+    os << "Embree failed while " << what << " (" << embree_error_name(e) << (msg.empty() ? "" : ": ")
+       << msg << ").";
+    throw NumericalError(os.str());
+  }
+};
+
+RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_unique<Impl>()) {
+  Impl& s = *impl_;
+  const Eigen::Index nv = V.rows(), nf = F.rows();
+  if (nv == 0) throw InvalidInput("The mesh has no vertices; a ray scene needs a non-empty triangle mesh.");
+  if (nf == 0) throw InvalidInput("The mesh has no faces; a ray scene needs at least one triangle.");
+  if (nv > std::numeric_limits<int>::max() / 2 || nf > std::numeric_limits<int>::max() / 2)
+    throw InvalidInput("The mesh is too large for 32-bit indices.");
+  constexpr double kFloatMax = 1e37;
+  double amax = 0.0;
+  for (Eigen::Index i = 0; i < nv; ++i) {
+    for (int k = 0; k < 3; ++k) {
+      const double x = V(i, k);
+      if (!std::isfinite(x) || std::abs(x) > kFloatMax) {
+        std::ostringstream os;
+        os << "Vertex " << i << " has a non-finite or out-of-float-range coordinate (" << x
+           << "); remove or fix it before building the ray scene.";
+        throw InvalidInput(os.str());
+      }
+      amax = std::max(amax, std::abs(x));
+    }
+  }
+  for (Eigen::Index f = 0; f < nf; ++f) {
+    for (int k = 0; k < 3; ++k) {
+      const int v = F(f, k);
+      if (v < 0 || v >= nv) {
+        std::ostringstream os;
+        os << "Face " << f << " refers to vertex " << v << " but the mesh has " << nv
+           << " vertices (indices are 0-based).";
+        throw InvalidInput(os.str());
+      }
+    }
+  }
+  s.V = V;
+  s.F = F;
+  s.N.setZero(nf, 3);
+  for (Eigen::Index f = 0; f < nf; ++f) {
+    const Eigen::RowVector3d a = s.V.row(F(f, 0)), b = s.V.row(F(f, 1)), c = s.V.row(F(f, 2));
+    const Eigen::RowVector3d n = (b - a).cross(c - a);
+    const double len = n.norm();
+    if (len > 0.0 && std::isfinite(len)) s.N.row(f) = n / len;
+  }
+  s.diag = (s.V.colwise().maxCoeff() - s.V.colwise().minCoeff()).norm();
+  s.pad = 1e-6 * std::max(amax, s.diag) + 1e-30;
+
+  s.device = rtcNewDevice(nullptr);
+  if (!s.device) {
+    throw NumericalError(std::string("Embree could not create a device (") +
+                         embree_error_name(rtcGetDeviceError(nullptr)) + ").");
+  }
+  rtcSetDeviceErrorFunction(s.device, error_callback, &s.errors);
+  s.check("creating the device");
+  s.scene = rtcNewScene(s.device);
+  s.check("creating the scene");
+  // Robust mode: watertight triangle test, so fewer rays slip through shared edges.
+  rtcSetSceneFlags(s.scene, RTC_SCENE_FLAG_ROBUST);
+  rtcSetSceneBuildQuality(s.scene, RTC_BUILD_QUALITY_HIGH);
+  RTCGeometry geom = rtcNewGeometry(s.device, RTC_GEOMETRY_TYPE_TRIANGLE);
+  s.check("creating the triangle geometry");
+  auto* vb = static_cast<float*>(
+      rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv));
+  auto* ib = static_cast<unsigned*>(
+      rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), nf));
+  if (!vb || !ib) {
+    rtcReleaseGeometry(geom);
+    s.check("allocating the mesh buffers");
+    throw NumericalError("Embree could not allocate the mesh buffers.");
+  }
+  for (Eigen::Index i = 0; i < nv; ++i)
+    for (int k = 0; k < 3; ++k) vb[3 * i + k] = static_cast<float>(s.V(i, k));
+  for (Eigen::Index f = 0; f < nf; ++f)
+    for (int k = 0; k < 3; ++k) ib[3 * f + k] = static_cast<unsigned>(s.F(f, k));
+  rtcCommitGeometry(geom);
+  rtcAttachGeometry(s.scene, geom);
+  rtcReleaseGeometry(geom);
+  s.check("committing the geometry");
+  rtcCommitScene(s.scene);
+  s.check("building the BVH");
+}
+
+RayScene::~RayScene() = default;
+RayScene::RayScene(RayScene&&) noexcept = default;
+RayScene& RayScene::operator=(RayScene&&) noexcept = default;
+
+int RayScene::n_vertices() const { return static_cast<int>(impl_->V.rows()); }
+int RayScene::n_faces() const { return static_cast<int>(impl_->F.rows()); }
+const Points& RayScene::vertices() const { return impl_->V; }
+const Faces& RayScene::faces() const { return impl_->F; }
+const Points& RayScene::face_normals() const { return impl_->N; }
+double RayScene::bbox_diagonal() const { return impl_->diag; }
+
+LineHit RayScene::cast(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d, double max_distance) const {
+  const Impl& s = *impl_;
+  LineHit out;
+  RTCIntersectContext ctx;
+  rtcInitIntersectContext(&ctx);
+  RTCRayHit rh;
+  std::memset(&rh, 0, sizeof(rh));
+  rh.ray.org_x = static_cast<float>(o[0]);
+  rh.ray.org_y = static_cast<float>(o[1]);
+  rh.ray.org_z = static_cast<float>(o[2]);
+  rh.ray.dir_x = static_cast<float>(d[0]);
+  rh.ray.dir_y = static_cast<float>(d[1]);
+  rh.ray.dir_z = static_cast<float>(d[2]);
+  rh.ray.tnear = 0.0f;
+  // float(max_distance) may round down; widen by the float slack and re-check in double below.
+  rh.ray.tfar = std::isfinite(max_distance) ? static_cast<float>(max_distance + s.pad)
+                                            : std::numeric_limits<float>::infinity();
+  rh.ray.mask = 0xFFFFFFFFu;  // Debian's Embree is built with ray masks: 0 would miss everything
+  rh.ray.flags = 0;
+  rh.ray.time = 0.0f;
+  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+  rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
+  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+  rtcIntersect1(s.scene, &ctx, &rh);
+  if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return out;
+  const int f = static_cast<int>(rh.hit.primID);
+  if (f < 0 || f >= s.F.rows()) return out;
+  // Recompute t in double: the line against the plane of the double-precision triangle.
+  double t = rh.ray.tfar;
+  const Eigen::RowVector3d n = s.N.row(f);
+  const double denom = n.dot(d);
+  if (std::abs(denom) > 1e-9) {
+    const double te = n.dot(s.V.row(s.F(f, 0)) - o) / denom;
+    if (std::isfinite(te) && std::abs(te - t) <= 1e-3 * std::abs(t) + 10.0 * s.pad) t = te;
+  }
+  if (t < 0.0) t = 0.0;  // a hit at the origin seen as slightly behind it in double
+  if (t > max_distance) return out;
+  out.hit = true;
+  out.face = f;
+  out.t = t;
+  out.point = o + t * d;
+  return out;
+}
+
+namespace {
+struct PointQueryData {
+  const Points* V;
+  const Faces* F;
+  const Points* N;
+  Eigen::RowVector3d p;
+  Eigen::RowVector3d normal;
+  double min_cos;
+  double pad;
+  double best_d2;
+  int best_face;
+  Eigen::RowVector3d best_point;
+};
+
+// Embree point-query callback: exact point-triangle distance in double. Never throws.
+bool point_query_callback(RTCPointQueryFunctionArguments* args) noexcept {
+  auto* q = static_cast<PointQueryData*>(args->userPtr);
+  const unsigned f = args->primID;
+  if (f >= static_cast<unsigned>(q->F->rows())) return false;
+  const Eigen::RowVector3d n = q->N->row(f);
+  if (n.squaredNorm() == 0.0) return false;  // degenerate face
+  if (q->min_cos > -1.0 && n.dot(q->normal) < q->min_cos) return false;
+  const Eigen::RowVector3d a = q->V->row((*q->F)(f, 0)), b = q->V->row((*q->F)(f, 1)),
+                           c = q->V->row((*q->F)(f, 2));
+  const Eigen::RowVector3d cp = closest_point_on_triangle(q->p, a, b, c);
+  const double d2 = (cp - q->p).squaredNorm();
+  if (d2 < q->best_d2) {
+    q->best_d2 = d2;
+    q->best_face = static_cast<int>(f);
+    q->best_point = cp;
+    const float r = static_cast<float>(std::sqrt(d2) + q->pad);
+    if (r < args->query->radius) {
+      args->query->radius = r;
+      return true;
+    }
+  }
+  return false;
+}
+}  // namespace
+
+ClosestPoint RayScene::closest_point(const Eigen::RowVector3d& p, double max_distance,
+                                     const Eigen::RowVector3d& normal, double min_cos) const {
+  const Impl& s = *impl_;
+  PointQueryData q{&s.V, &s.F, &s.N, p, normal, min_cos, s.pad, kInf, -1, Eigen::RowVector3d::Zero()};
+  RTCPointQuery query;
+  query.x = static_cast<float>(p[0]);
+  query.y = static_cast<float>(p[1]);
+  query.z = static_cast<float>(p[2]);
+  query.time = 0.0f;
+  query.radius = std::isfinite(max_distance) ? static_cast<float>(max_distance + s.pad)
+                                             : std::numeric_limits<float>::infinity();
+  RTCPointQueryContext ctx;
+  rtcInitPointQueryContext(&ctx);
+  rtcPointQuery(s.scene, &query, &ctx, point_query_callback, &q);
+  ClosestPoint out;
+  if (q.best_face >= 0) {
+    const double d = std::sqrt(q.best_d2);
+    if (d <= max_distance) {
+      out.found = true;
+      out.face = q.best_face;
+      out.distance = d;
+      out.point = q.best_point;
+    }
+  }
+  return out;
+}
+
+LineHits RayScene::intersect_lines(const PointsRef& O, const PointsRef& D, double max_distance,
+                                   int threads) const {
+  if (O.rows() != D.rows()) {
+    std::ostringstream os;
+    os << "origins has " << O.rows() << " rows but directions has " << D.rows()
+       << "; give one direction per origin.";
+    throw InvalidInput(os.str());
+  }
+  if (std::isnan(max_distance) || max_distance < 0.0)
+    throw InvalidInput("max_distance must be a non-negative number (use infinity for no bound).");
+  const Eigen::Index k = O.rows();
+  for (Eigen::Index i = 0; i < k; ++i) {
+    if (!O.row(i).allFinite()) {
+      std::ostringstream os;
+      os << "Origin " << i << " has a non-finite coordinate.";
+      throw InvalidInput(os.str());
+    }
+    const double n = D.row(i).norm();
+    if (!std::isfinite(n) || n <= 0.0) {
+      std::ostringstream os;
+      os << "Direction " << i << " is zero or non-finite; every line needs a direction.";
+      throw InvalidInput(os.str());
+    }
+  }
+  LineHits out;
+  out.hit.assign(k, 0);
+  out.t = Eigen::VectorXd::Constant(k, kNaN);
+  out.points = Points::Constant(k, 3, kNaN);
+  out.face = Eigen::VectorXi::Constant(k, -1);
+  out.normals = Points::Constant(k, 3, kNaN);
+  const Points& N = impl_->N;
+#pragma omp parallel for num_threads(thread_count(threads)) schedule(dynamic, 256)
+  for (Eigen::Index i = 0; i < k; ++i) {
+    Eigen::RowVector3d d;
+    unit_direction(D.row(i), d);
+    const Eigen::RowVector3d o = O.row(i);
+    const LineHit fwd = cast(o, d, max_distance);
+    const LineHit bwd = cast(o, -d, max_distance);
+    int f = -1;
+    double t = kNaN;
+    if (fwd.hit && (!bwd.hit || fwd.t <= bwd.t)) {
+      f = fwd.face;
+      t = fwd.t;
+    } else if (bwd.hit) {
+      f = bwd.face;
+      t = -bwd.t;
+    }
+    if (f >= 0) {
+      out.hit[i] = 1;
+      out.face[i] = f;
+      out.t[i] = t;
+      out.points.row(i) = o + t * d;
+      out.normals.row(i) = N.row(f);
+    }
+  }
+  impl_->check("casting rays");
+  return out;
+}
+
+ClosestHits RayScene::closest_points(const PointsRef& P, double max_distance, int threads) const {
+  if (std::isnan(max_distance) || max_distance < 0.0)
+    throw InvalidInput("max_distance must be a non-negative number (use infinity for no bound).");
+  const Eigen::Index k = P.rows();
+  for (Eigen::Index i = 0; i < k; ++i) {
+    if (!P.row(i).allFinite()) {
+      std::ostringstream os;
+      os << "Query point " << i << " has a non-finite coordinate.";
+      throw InvalidInput(os.str());
+    }
+  }
+  ClosestHits out;
+  out.found.assign(k, 0);
+  out.points = Points::Constant(k, 3, kNaN);
+  out.face = Eigen::VectorXi::Constant(k, -1);
+  out.distance = Eigen::VectorXd::Constant(k, kNaN);
+  out.normals = Points::Constant(k, 3, kNaN);
+  const Points& N = impl_->N;
+  const Eigen::RowVector3d none = Eigen::RowVector3d::Zero();
+#pragma omp parallel for num_threads(thread_count(threads)) schedule(dynamic, 256)
+  for (Eigen::Index i = 0; i < k; ++i) {
+    const ClosestPoint c = closest_point(P.row(i), max_distance, none, -2.0);
+    if (c.found) {
+      out.found[i] = 1;
+      out.points.row(i) = c.point;
+      out.face[i] = c.face;
+      out.distance[i] = c.distance;
+      out.normals.row(i) = N.row(c.face);
+    }
+  }
+  impl_->check("querying closest points");
+  return out;
+}
+
+}  // namespace bodymodel
