@@ -1,0 +1,307 @@
+// RayScene on closed-form meshes: a box (exact distances) and an icosphere (exact distance to the
+// polyhedron, and the sphere within the tessellation error); closest points against brute force.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <random>
+
+#include "bodymodel/errors.hpp"
+#include "bodymodel/raycast.hpp"
+#include "mesh_fixtures.hpp"
+
+using namespace bodymodel;
+using bodymodel::testing::box_mesh;
+using bodymodel::testing::icosphere;
+
+namespace {
+
+double signed_volume(const Points& V, const Faces& F) {
+  double s = 0.0;
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    s += V.row(F(f, 0)).dot(V.row(F(f, 1)).cross(V.row(F(f, 2)))) / 6.0;
+  return s;
+}
+
+// Distance from inside point o along unit d to the box [-h,h]^3 boundary, and the outward normal hit.
+double box_exit(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d, double h, Eigen::RowVector3d* n) {
+  double best = std::numeric_limits<double>::infinity();
+  for (int k = 0; k < 3; ++k) {
+    if (d[k] == 0.0) continue;
+    const double t = ((d[k] > 0 ? h : -h) - o[k]) / d[k];
+    if (t < best) {
+      best = t;
+      n->setZero();
+      (*n)[k] = d[k] > 0 ? 1.0 : -1.0;
+    }
+  }
+  return best;
+}
+
+// Brute-force closest point over all faces.
+double brute_closest(const Points& V, const Faces& F, const Eigen::RowVector3d& p, Eigen::RowVector3d* q) {
+  double best = std::numeric_limits<double>::infinity();
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    const Eigen::RowVector3d c = closest_point_on_triangle(p, V.row(F(f, 0)), V.row(F(f, 1)), V.row(F(f, 2)));
+    const double d = (c - p).norm();
+    if (d < best) {
+      best = d;
+      *q = c;
+    }
+  }
+  return best;
+}
+
+}  // namespace
+
+TEST(RayScene, FixturesAreOutwardOriented) {
+  const auto b = box_mesh(1.0);
+  EXPECT_NEAR(signed_volume(b.V, b.F), 8.0, 1e-12);
+  const auto s = icosphere(1.0, 2);
+  EXPECT_GT(signed_volume(s.V, s.F), 4.0);
+}
+
+class BoxRays : public ::testing::TestWithParam<double> {};
+
+TEST_P(BoxRays, ExactDistancesBothDirections) {
+  const double h = GetParam();
+  const auto box = box_mesh(h);
+  RayScene scene(box.V, box.F);
+  EXPECT_EQ(scene.n_vertices(), 8);
+  EXPECT_EQ(scene.n_faces(), 12);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-0.6, 0.6);
+  const int k = 200;
+  Points O(k, 3), D(k, 3);
+  for (int i = 0; i < k; ++i) {
+    O.row(i) << u(rng) * h, u(rng) * h, u(rng) * h;
+    D.row(i) << u(rng), u(rng), u(rng);
+    D.row(i) *= 3.0;  // directions need not be unit
+  }
+  const LineHits hits = scene.intersect_lines(O, D);
+  for (int i = 0; i < k; ++i) {
+    const Eigen::RowVector3d d = D.row(i).normalized(), o = O.row(i);
+    Eigen::RowVector3d nf, nb;
+    const double tf = box_exit(o, d, h, &nf), tb = box_exit(o, -d, h, &nb);
+    const double t = tf <= tb ? tf : -tb;
+    const Eigen::RowVector3d n = tf <= tb ? nf : nb;
+    ASSERT_TRUE(hits.hit[i]) << "ray " << i;
+    EXPECT_NEAR(hits.t[i], t, 1e-12 * h) << "ray " << i;
+    EXPECT_LT((hits.points.row(i) - (o + t * d)).norm(), 1e-12 * h);
+    EXPECT_LT((hits.normals.row(i) - n).norm(), 1e-12);
+    const Eigen::RowVector3d fn = scene.face_normals().row(hits.face[i]);
+    EXPECT_LT((fn - n).norm(), 1e-12);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Scales, BoxRays, ::testing::Values(1.0, 1e-3, 1e3));
+
+TEST(RayScene, BackwardHitIsNegativeAndMaxDistanceBounds) {
+  const auto box = box_mesh(1.0);
+  RayScene scene(box.V, box.F);
+  Points O(4, 3), D(4, 3);
+  O << 0.1, 0.2, 0.4,   // face x=+1 at 0.9 ahead, x=-1 at 1.1 behind
+      3.0, 0.3, 0.1,    // outside, pointing away: the box is behind at t = -2
+      3.0, 0.3, 0.1,    // same line, bounded by 1.5: miss
+      3.0, 3.0, 0.1;    // line that never meets the box
+  D << 1, 0, 0, 1, 0, 0, 1, 0, 0, 0, 0, 1;
+  const LineHits a = scene.intersect_lines(O.topRows(2), D.topRows(2));
+  EXPECT_NEAR(a.t[0], 0.9, 1e-12);
+  EXPECT_NEAR(a.t[1], -2.0, 1e-12);
+  EXPECT_NEAR(a.points(1, 0), 1.0, 1e-12);
+  EXPECT_NEAR(a.normals(1, 0), 1.0, 1e-12);
+  const LineHits b = scene.intersect_lines(O.bottomRows(2), D.bottomRows(2), 1.5);
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_FALSE(b.hit[i]);
+    EXPECT_EQ(b.face[i], -1);
+    EXPECT_TRUE(std::isnan(b.t[i]));
+    EXPECT_TRUE(std::isnan(b.points(i, 0)));
+  }
+  // Bound just above / below the distance.
+  EXPECT_TRUE(scene.intersect_lines(O.row(0), D.row(0), 0.9000001).hit[0]);
+  const LineHits c = scene.intersect_lines(O.row(0), D.row(0), 0.95);
+  EXPECT_NEAR(c.t[0], 0.9, 1e-12);
+  EXPECT_FALSE(scene.intersect_lines(O.row(1), D.row(1), 1.99).hit[0]);
+}
+
+TEST(RayScene, IcosphereFaceInteriorsExactAndWithinTessellation) {
+  const double r = 2.5;
+  const auto s = icosphere(r, 3);
+  RayScene scene(s.V, s.F);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(0.15, 0.7);
+  const Eigen::Index m = s.F.rows();
+  Points O(m, 3), D(m, 3);
+  const Eigen::RowVector3d c0(0.05, -0.1, 0.08);  // off-centre origin inside
+  for (Eigen::Index f = 0; f < m; ++f) {
+    double a = u(rng), b = u(rng) * (1 - a);
+    const Eigen::RowVector3d p = (1 - a - b) * s.V.row(s.F(f, 0)) + a * s.V.row(s.F(f, 1)) + b * s.V.row(s.F(f, 2));
+    O.row(f) = c0;
+    D.row(f) = (f % 2 ? 1.0 : -1.0) * (p - c0);  // half of them aim backwards
+  }
+  const LineHits h = scene.intersect_lines(O, D);
+  // Tessellation error bound: inradius of the polyhedron >= r cos(max edge angle).
+  double min_plane = r;
+  for (Eigen::Index f = 0; f < m; ++f) min_plane = std::min(min_plane, scene.face_normals().row(f).dot(s.V.row(s.F(f, 0))));
+  for (Eigen::Index f = 0; f < m; ++f) {
+    ASSERT_TRUE(h.hit[f]) << "line " << f;
+    const Eigen::RowVector3d d = D.row(f).normalized();
+    const Eigen::RowVector3d n = scene.face_normals().row(f);
+    const double t_face = n.dot(s.V.row(s.F(f, 0)) - c0) / n.dot(d);
+    // The nearest of the two directions may be the opposite side; when it is the aimed face,
+    // t must be the exact distance to that face's plane.
+    if (h.face[f] == f) EXPECT_NEAR(h.t[f], t_face, 1e-12 * r);
+    EXPECT_NEAR(std::abs(h.t[f]), (h.points.row(f) - c0).norm(), 1e-12 * r);
+    const double rad = h.points.row(f).norm();
+    EXPECT_LE(rad, r * (1 + 1e-12));
+    EXPECT_GE(rad, min_plane * (1 - 1e-12));
+    EXPECT_NEAR(h.normals.row(f).norm(), 1.0, 1e-12);
+    EXPECT_GT(h.normals.row(f).dot(h.points.row(f)), 0.0);  // outward winding
+  }
+  // From the exact centre, both directions are near-symmetric; aim at each face and require that face.
+  Points O2 = Points::Zero(m, 3);
+  Points D2(m, 3);
+  for (Eigen::Index f = 0; f < m; ++f)
+    D2.row(f) = (0.2 * s.V.row(s.F(f, 0)) + 0.3 * s.V.row(s.F(f, 1)) + 0.5 * s.V.row(s.F(f, 2)));
+  // Move the origin slightly towards the target so forward is strictly nearer.
+  for (Eigen::Index f = 0; f < m; ++f) O2.row(f) = 0.2 * D2.row(f);
+  const LineHits h2 = scene.intersect_lines(O2, D2);
+  for (Eigen::Index f = 0; f < m; ++f) {
+    ASSERT_TRUE(h2.hit[f]);
+    ASSERT_EQ(h2.face[f], f);
+    const Eigen::RowVector3d d = D2.row(f).normalized();
+    const Eigen::RowVector3d n = scene.face_normals().row(f);
+    EXPECT_NEAR(h2.t[f], n.dot(s.V.row(s.F(f, 0)) - O2.row(f)) / n.dot(d), 1e-12 * r);
+    EXPECT_LT((h2.points.row(f) - D2.row(f)).norm(), 1e-12 * r);
+  }
+}
+
+TEST(RayScene, ClosestPointsMatchBruteForce) {
+  for (const double scale : {1.0, 1e-3, 1e3}) {
+    const auto s = icosphere(scale, 2);
+    const auto b = box_mesh(0.7 * scale);
+    for (const auto* mesh : {&s, &b}) {
+      RayScene scene(mesh->V, mesh->F);
+      std::mt19937 rng(11);
+      std::uniform_real_distribution<double> u(-1.6, 1.6);
+      const int k = 300;
+      Points P(k, 3);
+      for (int i = 0; i < k; ++i) P.row(i) << u(rng) * scale, u(rng) * scale, u(rng) * scale;
+      const ClosestHits c = scene.closest_points(P, std::numeric_limits<double>::infinity(), 2);
+      for (int i = 0; i < k; ++i) {
+        Eigen::RowVector3d q;
+        const double d = brute_closest(mesh->V, mesh->F, P.row(i), &q);
+        ASSERT_TRUE(c.found[i]);
+        EXPECT_NEAR(c.distance[i], d, 1e-12 * scale) << "point " << i;
+        EXPECT_NEAR((c.points.row(i) - P.row(i)).norm(), d, 1e-12 * scale);
+        const Eigen::RowVector3d a = mesh->V.row(mesh->F(c.face[i], 0));
+        EXPECT_NEAR(scene.face_normals().row(c.face[i]).dot(c.points.row(i) - a), 0.0, 1e-12 * scale);
+        EXPECT_NEAR(c.normals.row(i).norm(), 1.0, 1e-12);
+      }
+      // Bounded: only points within the bound are found.
+      const ClosestHits cb = scene.closest_points(P, 0.2 * scale);
+      for (int i = 0; i < k; ++i) {
+        Eigen::RowVector3d q;
+        const double d = brute_closest(mesh->V, mesh->F, P.row(i), &q);
+        if (d < 0.199 * scale) EXPECT_TRUE(cb.found[i]);
+        if (d > 0.201 * scale) {
+          EXPECT_FALSE(cb.found[i]);
+          EXPECT_EQ(cb.face[i], -1);
+          EXPECT_TRUE(std::isnan(cb.distance[i]));
+        }
+      }
+    }
+  }
+}
+
+TEST(RayScene, ClosestPointFilteredByNormal) {
+  const auto box = box_mesh(1.0);
+  RayScene scene(box.V, box.F);
+  // Near the +x face; restricted to faces facing -x it must go to the x=-1 face.
+  const Eigen::RowVector3d p(0.9, 0.1, 0.2);
+  const ClosestPoint any = scene.closest_point(p, 10.0, Eigen::RowVector3d::Zero(), -2.0);
+  ASSERT_TRUE(any.found);
+  EXPECT_NEAR(any.distance, 0.1, 1e-12);
+  const ClosestPoint minus_x = scene.closest_point(p, 10.0, Eigen::RowVector3d(-1, 0, 0), 0.9);
+  ASSERT_TRUE(minus_x.found);
+  EXPECT_NEAR(minus_x.distance, 1.9, 1e-12);
+  EXPECT_NEAR(minus_x.point[0], -1.0, 1e-12);
+  EXPECT_FALSE(scene.closest_point(p, 1.0, Eigen::RowVector3d(-1, 0, 0), 0.9).found);
+}
+
+TEST(RayScene, ThreadCountDoesNotChangeResults) {
+  const auto s = icosphere(1.0, 3);
+  RayScene scene(s.V, s.F);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> g(0, 1);
+  Points O(500, 3), D(500, 3);
+  for (int i = 0; i < 500; ++i) {
+    O.row(i) << 0.3 * g(rng), 0.3 * g(rng), 0.3 * g(rng);
+    D.row(i) << g(rng), g(rng), g(rng);
+  }
+  const LineHits a = scene.intersect_lines(O, D, 10.0, 1), b = scene.intersect_lines(O, D, 10.0, 2);
+  EXPECT_EQ(a.face, b.face);
+  EXPECT_EQ(a.hit, b.hit);
+  for (int i = 0; i < 500; ++i) {
+    if (a.hit[i]) EXPECT_EQ(a.t[i], b.t[i]);
+    else EXPECT_TRUE(std::isnan(a.t[i]) && std::isnan(b.t[i]));
+  }
+}
+
+TEST(RayScene, MoveKeepsTheScene) {
+  const auto box = box_mesh(1.0);
+  RayScene a(box.V, box.F);
+  RayScene b(std::move(a));
+  Points O(1, 3), D(1, 3);
+  O << 0, 0, 0;
+  D << 0.3, 0.2, 1;
+  EXPECT_TRUE(b.intersect_lines(O, D).hit[0]);
+}
+
+TEST(RayScene, InvalidInputNamesTheProblem) {
+  const auto box = box_mesh(1.0);
+  Faces F = box.F;
+  F(5, 1) = 8;
+  try {
+    RayScene s(box.V, F);
+    FAIL() << "expected InvalidInput";
+  } catch (const InvalidInput& e) {
+    EXPECT_NE(std::string(e.what()).find("Face 5"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("vertex 8"), std::string::npos) << e.what();
+  }
+  F(5, 1) = -1;
+  EXPECT_THROW(RayScene(box.V, F), InvalidInput);
+  Points V = box.V;
+  V(3, 2) = std::numeric_limits<double>::quiet_NaN();
+  try {
+    RayScene s(V, box.F);
+    FAIL() << "expected InvalidInput";
+  } catch (const InvalidInput& e) {
+    EXPECT_NE(std::string(e.what()).find("Vertex 3"), std::string::npos) << e.what();
+  }
+  V(3, 2) = 1e300;  // outside float range
+  EXPECT_THROW(RayScene(V, box.F), InvalidInput);
+  EXPECT_THROW(RayScene(Points(0, 3), box.F), InvalidInput);
+  EXPECT_THROW(RayScene(box.V, Faces(0, 3)), InvalidInput);
+
+  RayScene scene(box.V, box.F);
+  Points O = Points::Zero(2, 3), D = Points::Zero(2, 3);
+  D(0, 0) = 1;
+  EXPECT_THROW(scene.intersect_lines(O, D), InvalidInput);                 // direction 1 is zero
+  EXPECT_THROW(scene.intersect_lines(O, D.topRows(1)), InvalidInput);      // row mismatch
+  EXPECT_THROW(scene.intersect_lines(O.topRows(1), D.topRows(1), -1.0), InvalidInput);
+  O(0, 0) = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(scene.closest_points(O), InvalidInput);
+}
+
+TEST(RayScene, DegenerateFacesAreAllowedAndNeverHit) {
+  auto box = box_mesh(1.0);
+  Faces F(13, 3);
+  F.topRows(12) = box.F;
+  F.row(12) << 0, 0, 1;  // zero area
+  RayScene scene(box.V, F);
+  EXPECT_EQ(scene.face_normals().row(12).norm(), 0.0);
+  const ClosestHits c = scene.closest_points(box.V.row(0) * 1.1);
+  ASSERT_TRUE(c.found[0]);
+  EXPECT_NE(c.face[0], 12);
+}
