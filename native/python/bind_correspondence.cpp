@@ -18,7 +18,7 @@ void bind_correspondence(py::module_& m) {
       "correspond",
       [](const RayScene& scene, const PointsRef& W, const FacesRef& F, const std::string& mode,
          double max_distance, double max_normal_angle_deg, bool fallback_closest, bool fill,
-         const std::string& normal_weighting, int threads) {
+         const std::string& normal_weighting, int threads, double fallback_cone_deg) {
         CorrespondenceOptions o;
         o.mode = parse_correspondence_mode(mode);
         o.normal_weighting = parse_template_normal_weighting(normal_weighting);
@@ -27,6 +27,7 @@ void bind_correspondence(py::module_& m) {
         o.fallback_closest = fallback_closest;
         o.fill = fill;
         o.threads = threads;
+        o.fallback_cone_deg = fallback_cone_deg;
         Correspondence c;
         {
           py::gil_scoped_release release;
@@ -47,7 +48,7 @@ void bind_correspondence(py::module_& m) {
       py::arg("scene"), py::arg("warped_vertices").noconvert(), py::arg("template_faces").noconvert(),
       py::arg("mode") = "robust", py::arg("max_distance") = 0.0, py::arg("max_normal_angle_deg") = 60.0,
       py::arg("fallback_closest") = true, py::arg("fill") = true, py::arg("normal_weighting") = "mean",
-      py::arg("threads") = 0,
+      py::arg("threads") = 0, py::arg("fallback_cone_deg") = 30.0,
       "Correspondence of a warped template onto the scan held by scene (see correspondence.hpp).");
 }
 

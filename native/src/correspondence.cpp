@@ -112,13 +112,14 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
     throw InvalidInput("max_normal_angle_deg must be between 0 and 180 degrees.");
 
   const double diag = (W.colwise().maxCoeff() - W.colwise().minCoeff()).norm();
-  const double auto_distance = 0.03 * diag;
+  const double auto_distance = kAutoDistanceFraction * diag;
   const double D = opt.max_distance > 0.0 ? opt.max_distance : auto_distance;
   if (!(D > 0.0))
     throw InvalidInput("All warped vertices coincide, so the automatic max_distance is 0; pass max_distance > 0.");
   const double D_conf = D;  // distance scale of the confidence
   const double c0 = std::cos(opt.max_normal_angle_deg * kPi / 180.0);
   const double conf_den = std::max(1e-12, 1.0 - c0);
+  const double cone_cos = std::cos(std::min(90.0, opt.fallback_cone_deg) * kPi / 180.0);
 
   Correspondence out;
   out.max_distance = D;
@@ -186,6 +187,10 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
     if (!opt.fallback_closest) continue;
     const ClosestPoint cp = scene.closest_point(o, D, n, c0);
     if (!cp.found) continue;
+    if (opt.fallback_cone_deg >= 0.0) {
+      const Eigen::RowVector3d off = cp.point - o;
+      if (std::abs(off.dot(n)) < cone_cos * off.norm()) continue;
+    }
     const double c = FN.row(cp.face).dot(n);
     out.positions.row(i) = cp.point;
     out.status[i] = kFallback;

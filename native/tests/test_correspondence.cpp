@@ -140,6 +140,13 @@ TEST(Correspondence, FallbackToClosestCompatiblePointPastTheEdge) {
   CorrespondenceOptions o;
   o.max_distance = 0.3;
   o.fill = false;
+  // The cone test (default 30 deg) rejects these mostly-tangential offsets: without it they fall back.
+  const Correspondence cone = correspond(scene, tmpl.V, tmpl.F, o);
+  for (Eigen::Index i = 0; i < tmpl.V.rows(); ++i) {
+    const double x = tmpl.V(i, 0);
+    if (x < -0.0287) EXPECT_EQ(cone.status[i], KEPT) << "x " << x;  // atan(|x| / 0.05) > 30 deg
+  }
+  o.fallback_cone_deg = -1.0;
   const Correspondence c = correspond(scene, tmpl.V, tmpl.F, o);
   expect_valid(c);
   double hit_conf = 1.0;
@@ -236,10 +243,11 @@ TEST(Correspondence, AutoMaxDistanceAndThreads) {
   const auto tmpl = icosphere(1.0, 2);
   const auto scan = icosphere(1.02, 3);
   RayScene scene(scan.V, scan.F);
-  CorrespondenceOptions o;  // auto: 0.03 x diag = 0.03 x 2 sqrt(3) ~= 0.104 (the icosphere's box is ~[-1,1]^3)
+  CorrespondenceOptions o;  // auto: 0.01 x diag ~= 0.033 (the icosphere's box is ~[-0.95,0.95]^3)
   const Correspondence c1 = correspond(scene, tmpl.V, tmpl.F, o);
   const double diag = (tmpl.V.colwise().maxCoeff() - tmpl.V.colwise().minCoeff()).norm();
-  EXPECT_NEAR(c1.max_distance, 0.03 * diag, 1e-15);
+  EXPECT_NEAR(c1.max_distance, kAutoDistanceFraction * diag, 1e-15);
+  EXPECT_EQ(kAutoDistanceFraction, 0.01);
   EXPECT_EQ(count(c1, HIT), tmpl.V.rows());
   o.threads = 1;
   const Correspondence c2 = correspond(scene, tmpl.V, tmpl.F, o);

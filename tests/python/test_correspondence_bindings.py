@@ -115,8 +115,8 @@ def test_correspond_robust_vs_paper_and_fractions():
     assert robust.fractions() == {"hit": 1.0, "fallback": 0.0, "filled": 0.0, "kept": 0.0}
     assert np.all((robust.confidence >= 0) & (robust.confidence <= 1))
     np.testing.assert_allclose(robust.normals, np.tile([0, 0, 1.0], (len(Vt), 1)), atol=1e-12)
-    auto = corr.correspond(scene, Vt, Ft)  # auto bound: 0.03 x diag ~ 0.042 -> nothing compatible
-    assert auto.max_distance == pytest.approx(0.03 * math.sqrt(2))
+    auto = corr.correspond(scene, Vt, Ft)  # auto bound: 0.01 x diag ~ 0.014 -> nothing compatible
+    assert auto.max_distance == pytest.approx(0.01 * math.sqrt(2))
     assert auto.fractions()["kept"] == 1.0
 
 

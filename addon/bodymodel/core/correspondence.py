@@ -23,6 +23,7 @@ STATUS_KEPT = 3
 STATUS_NAMES = {STATUS_HIT: "hit", STATUS_FALLBACK: "fallback", STATUS_FILLED: "filled", STATUS_KEPT: "kept"}
 
 MODES = ("robust", "paper")
+AUTO_DISTANCE_FRACTION = 0.01  # native kAutoDistanceFraction (correspondence.hpp)
 NORMAL_WEIGHTINGS = ("mean", "angle")
 
 
@@ -131,8 +132,14 @@ class CorrespondenceResult:
 def correspond(scene: RayScene, warped_vertices, template_faces, mode: str = "robust",
                max_distance: float = 0.0, max_normal_angle_deg: float = 60.0,
                fallback_closest: bool = True, fill: bool = True, normal_weighting: str = "mean",
-               threads: int = 0) -> CorrespondenceResult:
-    """Correspond the warped template (warped_vertices (k,3), template_faces (f,3)) onto scene's scan."""
+               threads: int = 0, fallback_cone_deg: float = 30.0) -> CorrespondenceResult:
+    """Correspond the warped template (warped_vertices (k,3), template_faces (f,3)) onto scene's scan.
+
+    max_distance 0 = automatic: AUTO_DISTANCE_FRACTION (0.01) x the bbox diagonal of warped_vertices.
+    fallback_cone_deg (robust mode; beyond the contract): a closest-point fallback is accepted only
+    when its offset lies within this angle of the normal line (negative: no test); mostly tangential
+    offsets come from scan holes and are left to the fill.
+    """
     if not isinstance(scene, RayScene):
         if type(scene).__name__ == "RayScene" and hasattr(scene, "intersect_lines"):
             native_scene = scene  # the native class itself
@@ -150,10 +157,13 @@ def correspond(scene: RayScene, warped_vertices, template_faces, mode: str = "ro
     a = float(max_normal_angle_deg)
     if not (0.0 <= a <= 180.0):
         raise ValueError(f"max_normal_angle_deg must be between 0 and 180, not {max_normal_angle_deg!r}.")
+    cone = float(fallback_cone_deg)
+    if math.isnan(cone) or cone > 90.0:
+        raise ValueError(f"fallback_cone_deg must be <= 90 (negative disables the test), not {fallback_cone_deg!r}.")
     if int(threads) < 0:
         raise ValueError("threads must be >= 0 (0 = all cores).")
     r = _lib().correspond(native_scene, w, f, mode, d, a, bool(fallback_closest), bool(fill),
-                          normal_weighting, int(threads))
+                          normal_weighting, int(threads), cone)
     return CorrespondenceResult(positions=r["positions"], status=r["status"], confidence=r["confidence"],
                                 distance=r["distance"], normals=r["normals"],
                                 max_distance=float(r["max_distance"]))

@@ -14,7 +14,8 @@
 //              back-facing hit is rejected) -> Hit. Otherwise (fallback_closest) the exact closest
 //              surface point within max_distance among the faces whose normal is compatible
 //              (an Embree point query that skips incompatible faces, so it is the exact constrained
-//              optimum, not a k-nearest heuristic) -> Fallback. Otherwise unmatched; with fill the
+//              optimum, not a k-nearest heuristic), accepted only if the offset lies within
+//              fallback_cone_deg of the normal line (a tangential offset means a hole) -> Fallback. Otherwise unmatched; with fill the
 //              unmatched displacements (position - W) are solved harmonically (uniform graph
 //              Laplacian of the template, matched vertices as Dirichlet data, SimplicialLDLT)
 //              -> Filled; parts of the template without any matched vertex keep W -> Kept.
@@ -36,6 +37,12 @@ namespace bodymodel {
 
 enum class CorrespondenceMode { Paper, Robust };
 
+// Automatic max_distance = kAutoDistanceFraction x the bbox diagonal of the warped template.
+// 0.01 (about 20 mm on a 1.7 m body) was the best of 0.03 / 0.015 / 0.01 / 0.0075 on the shared
+// simulated population (TPS from 25 landmarks, errors against the dense truth): the TPS residual
+// is ~6 mm median, ~20 mm at p95, so hits farther than ~2 cm are mostly another body part.
+constexpr double kAutoDistanceFraction = 0.01;
+
 enum class CorrespondenceStatus : std::uint8_t { Hit = 0, Fallback = 1, Filled = 2, Kept = 3 };
 
 // Weighting of the template vertex normals (kept separate from normals.hpp so the two
@@ -44,9 +51,14 @@ enum class TemplateNormalWeighting { Mean, Angle };
 
 struct CorrespondenceOptions {
   CorrespondenceMode mode = CorrespondenceMode::Robust;
-  double max_distance = 0.0;          // 0 = auto: 0.03 x bbox diagonal of the warped vertices
+  double max_distance = 0.0;          // 0 = auto: kAutoDistanceFraction x bbox diagonal of the warped vertices
   double max_normal_angle_deg = 60.0;  // Robust: reject hits whose normal differs by more
   bool fallback_closest = true;        // Robust: closest compatible surface point when no ray hit
+  // Robust: a fallback point q is accepted only if the offset q - W_i lies within this cone
+  // (degrees) around the normal line: |(q - W_i) . n_i| >= cos(cone) |q - W_i|. Offsets that are
+  // mostly tangential (the rim of a scan hole seen from the vertex over the hole) are left to the
+  // fill instead of sliding the vertex along the surface. Negative: no cone test.
+  double fallback_cone_deg = 30.0;
   bool fill = true;                    // Robust: harmonic fill of what is still unmatched
   TemplateNormalWeighting normal_weighting = TemplateNormalWeighting::Mean;
   int threads = 0;                     // 0 = all OpenMP threads
