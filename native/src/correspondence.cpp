@@ -244,8 +244,8 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
       }
     }
   }
-  // Kept vertices contribute zero displacement only if they were matched; unmatched neighbours of a
-  // matched component are all unknowns, so rhs only carries matched displacements.
+  // A known neighbour of an unknown is always matched (an unmatched vertex in a component with a
+  // match is itself an unknown), so rhs only carries matched displacements.
   Eigen::SparseMatrix<double> A(nu, nu);
   A.setFromTriplets(trip.begin(), trip.end());
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;

@@ -150,6 +150,8 @@ def test_correspond_errors():
         corr.correspond(scene, V, F, max_distance=math.inf)
     with pytest.raises(ValueError, match="template_faces"):
         corr.correspond(scene, V[:5], F)
+    with pytest.raises(ValueError, match="fallback_cone_deg"):
+        corr.correspond(scene, V, F, fallback_cone_deg=120)
     with pytest.raises(ValueError, match="scene must be"):
         corr.correspond(object(), V, F)
     r = corr.correspond(scene, V, F, normal_weighting="angle", max_distance=2.0, threads=1)
