@@ -305,3 +305,27 @@ TEST(RayScene, DegenerateFacesAreAllowedAndNeverHit) {
   ASSERT_TRUE(c.found[0]);
   EXPECT_NE(c.face[0], 12);
 }
+
+TEST(RayScene, RaysThroughVerticesAndEdgesDoNotSlipThrough) {
+  // The scene is built with RTC_SCENE_FLAG_ROBUST (watertight triangle test): rays aimed exactly at
+  // shared vertices and edge midpoints of a closed mesh, from an off-origin centre, must all hit.
+  const auto ico = icosphere(123.4, 1);
+  Points V = ico.V;
+  const Eigen::RowVector3d c(200, -150, 900);
+  V.rowwise() += c;
+  RayScene scene(V, ico.F);
+  std::vector<Eigen::RowVector3d> targets;
+  for (Eigen::Index i = 0; i < V.rows(); ++i) targets.push_back(V.row(i));
+  for (Eigen::Index f = 0; f < ico.F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) targets.push_back(0.5 * (V.row(ico.F(f, k)) + V.row(ico.F(f, (k + 1) % 3))));
+  Points O(static_cast<Eigen::Index>(targets.size()), 3), D(O.rows(), 3);
+  for (Eigen::Index i = 0; i < O.rows(); ++i) {
+    O.row(i) = c;
+    D.row(i) = targets[static_cast<size_t>(i)] - c;
+  }
+  const LineHits h = scene.intersect_lines(O, D);
+  for (Eigen::Index i = 0; i < O.rows(); ++i) {
+    ASSERT_TRUE(h.hit[i]) << "ray " << i;
+    EXPECT_LE(h.points.row(i).norm() > 0 ? (h.points.row(i) - c).norm() : 0.0, 123.4 * (1 + 1e-9));
+  }
+}
