@@ -326,6 +326,6 @@ TEST(RayScene, RaysThroughVerticesAndEdgesDoNotSlipThrough) {
   const LineHits h = scene.intersect_lines(O, D);
   for (Eigen::Index i = 0; i < O.rows(); ++i) {
     ASSERT_TRUE(h.hit[i]) << "ray " << i;
-    EXPECT_LE(h.points.row(i).norm() > 0 ? (h.points.row(i) - c).norm() : 0.0, 123.4 * (1 + 1e-9));
+    EXPECT_LE((h.points.row(i) - c).norm(), 123.4 * (1 + 1e-9));
   }
 }
