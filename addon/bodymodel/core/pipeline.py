@@ -42,7 +42,7 @@ class RegistrationOptions:
     kernel: str = "r2logr2"          # the paper's TPS kernel; "r" is the 3D biharmonic one
     mode: str = "robust"             # "paper": plain normal rays; "robust": bounded, checked, filled
     smoothing: float = 0.0           # TPS lambda (K + lambda I); > 0 tolerates landmark noise
-    max_distance: float = 0.0        # robust mode hit bound, scan units; 0 = 3% of the body's size
+    max_distance: float = 0.0        # robust mode hit bound, scan units; 0 = 1% of the bbox diagonal
     max_normal_angle_deg: float = 60.0
     normal_weighting: str = "mean"   # the paper's vertex normal: mean of adjacent face normals
     threads: int = 0                 # native threads per scan; 0 = all cores
