@@ -11,8 +11,6 @@ same folder, then renamed).
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Sequence
 
@@ -166,17 +164,12 @@ def rasterize(vertices, faces, *, view="front", bounds=None, size=(400, 200), va
 
 
 def _atomic_savefig(fig, path):
+    from .mesh_io import atomic_write
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp.png", dir=str(path.parent))
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png", dpi=fig.dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=fig.dpi)
     return path
 
 
@@ -239,7 +232,7 @@ def render_mesh_grid(path, rows: Sequence, faces, *, view="front", panel_px=(360
     top_px = GRID_TITLE_PX if title else GRID_MARGIN_PX
     W = GRID_LABEL_PX + ncols * pw                      # exact pixel layout (see grid_size)
     H = top_px + nrows * (ph + GRID_PANEL_TITLE_PX)
-    fig = Figure(figsize=(W / dpi, H / dpi), dpi=dpi)
+    fig = Figure(figsize=((W + 0.01) / dpi, (H + 0.01) / dpi), dpi=dpi)
     FigureCanvasAgg(fig)
     col = np.asarray(color, float)
     k = 0
@@ -295,7 +288,7 @@ def render_vertex_scalar(path, vertices, faces, values, title="", vmin=None, vma
     bar_px = 100
     W = 2 * pw + bar_px
     H = top_px + GRID_PANEL_TITLE_PX + ph
-    fig = Figure(figsize=(W / dpi, H / dpi), dpi=dpi)
+    fig = Figure(figsize=((W + 0.01) / dpi, (H + 0.01) / dpi), dpi=dpi)
     FigureCanvasAgg(fig)
     u_all = np.concatenate([_view(V, "front")[0], _view(V, "back")[0]])
     lo = np.array([u_all.min(), V[:, 2].min()])
