@@ -82,17 +82,20 @@ def sample_subjects(n: int, seed: int) -> list[dict]:
     u = (np.arange(n) + rng.uniform(0.15, 0.85, n)) / n
     statures = 1500.0 + 450.0 * u
     rng.shuffle(statures)
+    # half of them "female-ish", more often the shorter ones (rank plus noise, lowest half)
+    score = np.argsort(np.argsort(statures)) / n + rng.normal(0.0, 0.3, n)
+    female = np.zeros(n, bool)
+    female[np.argsort(score)[: n // 2]] = True
     subjects = []
     for i, stature in enumerate(statures):
         r = np.random.default_rng([seed, i])
-        p_male = float(np.clip((stature - 1540.0) / 320.0, 0.1, 0.9))
-        male = bool(r.uniform() < p_male)
+        male = not female[i]
         sex = 1.0 if male else 0.0
         subjects.append(dict(
             id=f"mq{i:03d}",
             sex="male" if male else "female",
             target_stature_mm=round(float(stature), 1),
-            girth=round(float(r.uniform(0.85, 1.3)), 3),           # weight / overall girth
+            girth=round(float(r.uniform(0.82, 1.32)), 3),           # weight / overall girth
             belly=round(float(r.uniform(0.0, 1.0)), 3),            # extra abdomen with girth
             shoulder_width=round(float(r.normal(1.0 + 0.05 * sex, 0.04)), 3),
             hip_width=round(float(r.normal(1.05 - 0.06 * sex, 0.04)), 3),
@@ -221,13 +224,13 @@ class Body:
             thick = _unit(np.cross(d2, width_ax))               # palm normal
             hand_len = 0.108 * al
             palm_c = wrist + d2 * 0.034 * al
-            self.ellipsoid(palm_c, np.array([0.036 * al, 0.024, 0.011 * g ** 0.3]), ax=d2, ay=width_ax)
+            self.ellipsoid(palm_c, np.array([0.036 * al, 0.024, 0.013 * g ** 0.3]), ax=d2, ay=width_ax)
             fing_c = wrist + d2 * 0.075 * al
-            self.ellipsoid(fing_c, np.array([0.034 * al, 0.020, 0.0085]), ax=d2, ay=width_ax)
+            self.ellipsoid(fing_c, np.array([0.034 * al, 0.020, 0.010]), ax=d2, ay=width_ax)
             fwd = -1.0 if np.dot(width_ax, [0, -1, 0]) > 0 else 1.0   # width_ax sign pointing forward
             thumb_base = wrist + d2 * 0.022 + width_ax * fwd * 0.018
             thumb_tip = thumb_base + _unit(d2 * 0.8 + width_ax * fwd * 0.6) * 0.045 * al
-            self.capsule(thumb_base, thumb_tip, 0.0075)
+            self.capsule(thumb_base, thumb_tip, 0.0085)
             self.arm[side] = dict(sh=sh, elbow=elbow, wrist=wrist, d1=d1, d2=d2, palm=palm_c,
                                   fwd_ax=width_ax * fwd, hand_len=hand_len)
             # probes

@@ -213,7 +213,8 @@ def render_mesh_grid(path, rows: Sequence, faces, *, view="front", panel_px=(360
             if Fp is None:
                 raise ValueError(f"panel {label!r}/{t!r} has no faces: pass faces or (title, vertices, faces)")
             shapes.append(_check_mesh(V, Fp, what=f"panel {label!r}/{t!r}"))
-    uv = [np.stack(_view(V, view)[:2], axis=1) for V, _ in shapes]
+    # bounds of the vertices the faces use (a panel may draw only part of a mesh)
+    uv = [np.stack(_view(V[np.unique(F)], view)[:2], axis=1) for V, F in shapes]
     lo = np.min([x.min(axis=0) for x in uv], axis=0)
     hi = np.max([x.max(axis=0) for x in uv], axis=0)
     ph, pw = panel_px
