@@ -1,0 +1,17 @@
+// Per-vertex normals of a triangle mesh.
+//   Mean  : the paper's (Fig. 5): normalised mean of the unit normals of the adjacent faces.
+//   Angle : angle-weighted (each adjacent face's unit normal weighted by its corner angle).
+// Degenerate (zero-area) faces are ignored; a vertex with no valid face (or whose face normals
+// cancel) gets (0,0,0). Face normals follow the winding order (right-hand rule).
+#pragma once
+#include "bodymodel/types.hpp"
+
+namespace bodymodel {
+
+enum class NormalWeighting { Mean, Angle };
+
+// V: #V by 3, F: #F by 3 indices into V -> #V by 3 unit normals (or zero rows).
+// Throws InvalidInput for an out-of-range face index (naming the face) or a non-finite vertex.
+Points vertex_normals(PointsRef V, FacesRef F, NormalWeighting weighting = NormalWeighting::Mean);
+
+}  // namespace bodymodel

@@ -1,0 +1,43 @@
+// Generalized Procrustes alignment of N shapes with the same k corresponding points.
+//   aligned_i = s_i * shapes_i R_i^T + t_i     (rows are points; s_i = 1 in Rigid mode)
+// Each step aligns every shape to the reference (Kabsch / Umeyama with a reflection guard,
+// det R = +1), then the reference becomes the mean of the aligned shapes, centred at the origin.
+// Units: in Similarity mode the reference is rescaled after each step to the MEAN CENTROID SIZE
+// of the input shapes (centroid size = sqrt(sum |x - centroid|^2)), so aligned shapes stay in the
+// data's units (mm). The first reference is shapes[0], centred. Stops when the reference moves by
+// less than tolerance (relative, Frobenius) or after max_iterations.
+#pragma once
+#include <Eigen/Core>
+#include <vector>
+
+#include "bodymodel/types.hpp"
+
+namespace bodymodel {
+
+enum class ProcrustesMode { Rigid, Similarity };
+
+struct ProcrustesOptions {
+  ProcrustesMode mode = ProcrustesMode::Rigid;
+  int max_iterations = 50;
+  double tolerance = 1e-10;
+};
+
+struct ProcrustesResult {
+  std::vector<Points> aligned;              // N shapes, #k by 3
+  std::vector<Eigen::Matrix3d> rotations;   // N, det +1
+  Points translations;                      // N by 3
+  Eigen::VectorXd scales;                   // N (all 1 in Rigid mode)
+  Points reference;                         // #k by 3, centred
+  int iterations = 0;
+  bool converged = false;
+};
+
+// One similarity / rigid transform taking `source` onto `target` (least squares):
+// target ~ s * source R^T + t.
+void procrustes_align(PointsRef source, PointsRef target, bool with_scale, Eigen::Matrix3d& R,
+                      Eigen::RowVector3d& t, double& s);
+
+// shapes: N >= 1 shapes, each #k by 3 with k >= 3, finite, not all points on one line.
+ProcrustesResult generalized_procrustes(const std::vector<Points>& shapes, const ProcrustesOptions& options = {});
+
+}  // namespace bodymodel

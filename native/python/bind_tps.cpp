@@ -1,0 +1,70 @@
+// Thin bindings: TPS class (fit once, apply many), vertex_normals.
+#include <pybind11/eigen.h>
+#include <pybind11/pybind11.h>
+
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "bindings.hpp"
+#include "bodymodel/errors.hpp"
+#include "bodymodel/tps.hpp"
+
+namespace py = pybind11;
+
+namespace bodymodel::python {
+namespace {
+
+TpsKernel parse_kernel(const std::string& k) {
+  if (k == "r2logr2") return TpsKernel::R2LogR2;
+  if (k == "r") return TpsKernel::R;
+  throw InvalidInput("unknown TPS kernel '" + k + "'; use 'r2logr2' (the paper's) or 'r' (3D biharmonic).");
+}
+
+struct PyTps {
+  std::string kernel;
+  TpsOptions options;
+  std::optional<ThinPlateSpline> tps;
+  const ThinPlateSpline& fitted() const {
+    if (!tps) throw InvalidInput("this TPS has not been fitted yet; call fit(src, dst) first.");
+    return *tps;
+  }
+};
+
+}  // namespace
+
+void bind_tps(py::module_& m) {
+  py::class_<PyTps>(m, "TPS", "3D thin-plate spline: fit(src, dst) once, apply(points) many times.")
+      .def(py::init([](const std::string& kernel, double smoothing) {
+             PyTps t;
+             t.kernel = kernel;
+             t.options.kernel = parse_kernel(kernel);
+             t.options.smoothing = smoothing;
+             return t;
+           }),
+           py::arg("kernel") = "r2logr2", py::arg("smoothing") = 0.0)
+      .def(
+          "fit",
+          [](PyTps& self, PointsRef src, PointsRef dst) -> PyTps& {
+            {
+              py::gil_scoped_release release;
+              self.tps = ThinPlateSpline::fit(src, dst, self.options);
+            }
+            return self;
+          },
+          py::arg("src").noconvert(), py::arg("dst").noconvert(), py::return_value_policy::reference_internal,
+          "src (n,3), dst (n,3) float64 C-contiguous -> self")
+      .def(
+          "apply", [](const PyTps& self, PointsRef points) { return self.fitted().apply(points); },
+          py::arg("points").noconvert(), py::call_guard<py::gil_scoped_release>(),
+          "points (m,3) float64 C-contiguous -> (m,3)")
+      .def_property_readonly("control_points", [](const PyTps& s) { return Points(s.fitted().control_points()); })
+      .def_property_readonly("weights", [](const PyTps& s) { return Points(s.fitted().weights()); })
+      .def_property_readonly("affine",
+                             [](const PyTps& s) { return Eigen::Matrix<double, 4, 3>(s.fitted().affine()); })
+      .def_property_readonly("kernel", [](const PyTps& s) { return s.kernel; })
+      .def_property_readonly("smoothing", [](const PyTps& s) { return s.options.smoothing; })
+      .def_property_readonly("fitted", [](const PyTps& s) { return s.tps.has_value(); });
+}
+
+}  // namespace bodymodel::python

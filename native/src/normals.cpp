@@ -1,0 +1,67 @@
+#include "bodymodel/normals.hpp"
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <sstream>
+
+#include "bodymodel/errors.hpp"
+
+namespace bodymodel {
+
+Points vertex_normals(PointsRef V, FacesRef F, NormalWeighting weighting) {
+  const Eigen::Index nv = V.rows();
+  for (Eigen::Index i = 0; i < nv; ++i) {
+    if (!V.row(i).allFinite()) {
+      std::ostringstream msg;
+      msg << "vertex " << i << " has a non-finite coordinate (NaN or infinity); fix the mesh before "
+          << "computing normals.";
+      throw InvalidInput(msg.str());
+    }
+  }
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    for (int c = 0; c < 3; ++c) {
+      const int idx = F(f, c);
+      if (idx < 0 || idx >= nv) {
+        std::ostringstream msg;
+        msg << "face " << f << " refers to vertex " << idx << ", but the mesh has " << nv
+            << " vertices (valid indices are 0.." << nv - 1 << ").";
+        throw InvalidInput(msg.str());
+      }
+    }
+  }
+
+  Points N = Points::Zero(nv, 3);
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    const int ia = F(f, 0), ib = F(f, 1), ic = F(f, 2);
+    if (ia == ib || ib == ic || ia == ic) continue;  // degenerate by topology
+    const Eigen::Vector3d a = V.row(ia).transpose(), b = V.row(ib).transpose(), c = V.row(ic).transpose();
+    const Eigen::Vector3d e1 = b - a, e2 = c - a;
+    const Eigen::Vector3d cr = e1.cross(e2);
+    const double len = cr.norm();
+    // Zero area, also relative to the edge lengths (a sliver whose sine is at round-off level).
+    const double ref = e1.squaredNorm() + e2.squaredNorm();
+    if (!(len > 0.0) || len <= 1e-14 * ref) continue;
+    const Eigen::RowVector3d un = (cr / len).transpose();
+    if (weighting == NormalWeighting::Mean) {
+      N.row(ia) += un;
+      N.row(ib) += un;
+      N.row(ic) += un;
+    } else {
+      const int idx[3] = {ia, ib, ic};
+      const Eigen::Vector3d p[3] = {a, b, c};
+      for (int k = 0; k < 3; ++k) {
+        const Eigen::Vector3d u = p[(k + 1) % 3] - p[k], v = p[(k + 2) % 3] - p[k];
+        const double angle = std::atan2(u.cross(v).norm(), u.dot(v));
+        N.row(idx[k]) += angle * un;
+      }
+    }
+  }
+  for (Eigen::Index i = 0; i < nv; ++i) {
+    const double len = N.row(i).norm();
+    if (len > 1e-12) N.row(i) /= len;
+    else N.row(i).setZero();
+  }
+  return N;
+}
+
+}  // namespace bodymodel

@@ -1,0 +1,126 @@
+#include "bodymodel/pca.hpp"
+
+#include <Eigen/Dense>
+#include <Eigen/SVD>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include "bodymodel/errors.hpp"
+
+namespace bodymodel {
+namespace {
+
+void check_finite_rows(const Eigen::Ref<const RowMatrix>& X, const char* what) {
+  if (X.allFinite()) return;
+  for (Eigen::Index i = 0; i < X.rows(); ++i)
+    if (!X.row(i).allFinite()) {
+      std::ostringstream msg;
+      msg << what << " " << i << " has a non-finite value (NaN or infinity); remove or fix it.";
+      throw InvalidInput(msg.str());
+    }
+}
+
+// Gram = Xc Xc^T, lower triangle, with column blocks of Xc spread over threads.
+Eigen::MatrixXd gram(const RowMatrix& Xc) {
+  const Eigen::Index N = Xc.rows(), D = Xc.cols();
+  Eigen::MatrixXd G = Eigen::MatrixXd::Zero(N, N);
+  const Eigen::Index block = 4096;
+  const Eigen::Index nblocks = (D + block - 1) / block;
+#pragma omp parallel
+  {
+    Eigen::MatrixXd Gl = Eigen::MatrixXd::Zero(N, N);
+#pragma omp for schedule(dynamic)
+    for (Eigen::Index b = 0; b < nblocks; ++b) {
+      const Eigen::Index c0 = b * block, nc = std::min(block, D - c0);
+      const Eigen::MatrixXd Xb = Xc.middleCols(c0, nc);  // column-major copy for the SYRK
+      Gl.selfadjointView<Eigen::Lower>().rankUpdate(Xb);
+    }
+#pragma omp critical
+    G.triangularView<Eigen::Lower>() += Gl;
+  }
+  return G;
+}
+
+}  // namespace
+
+PcaModel pca_fit(const Eigen::Ref<const RowMatrix>& X, int n_components, PcaMethod method) {
+  const Eigen::Index N = X.rows(), D = X.cols();
+  if (N < 2) throw InvalidInput("PCA needs at least 2 samples, got " + std::to_string(N) + ".");
+  if (D < 1) throw InvalidInput("PCA needs samples with at least one value each.");
+  if (n_components < 1)
+    throw InvalidInput("PCA needs n_components >= 1, got " + std::to_string(n_components) + ".");
+  check_finite_rows(X, "sample");
+
+  PcaModel model;
+  model.mean = X.colwise().mean();
+  const RowMatrix Xc = X.rowwise() - model.mean;
+  model.total_variance = Xc.squaredNorm() / static_cast<double>(N);
+  const Eigen::Index tmax = std::min<Eigen::Index>(n_components, N - 1);
+
+  Eigen::VectorXd var;     // decreasing
+  RowMatrix comps;         // tmax by D
+  if (method == PcaMethod::Gram) {
+    const Eigen::MatrixXd G = gram(Xc);
+    Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(G);  // reads the lower triangle
+    if (es.info() != Eigen::Success) throw NumericalError("the PCA eigen-decomposition of the Gram matrix failed.");
+    const Eigen::VectorXd mu = es.eigenvalues().reverse();
+    const Eigen::MatrixXd U = es.eigenvectors().rowwise().reverse().leftCols(tmax);
+    var = mu.head(tmax).cwiseMax(0.0);
+    Eigen::VectorXd inv(tmax);
+    for (Eigen::Index k = 0; k < tmax; ++k) inv(k) = var(k) > 0.0 ? 1.0 / std::sqrt(var(k)) : 0.0;
+    comps.noalias() = inv.asDiagonal() * (U.transpose() * Xc);
+    var /= static_cast<double>(N);
+  } else {
+    Eigen::BDCSVD<Eigen::MatrixXd> svd(Xc, Eigen::ComputeThinV);
+    if (svd.info() != Eigen::Success) throw NumericalError("the PCA singular value decomposition failed.");
+    const Eigen::Index r = std::min<Eigen::Index>(tmax, svd.singularValues().size());
+    var = svd.singularValues().head(r).array().square() / static_cast<double>(N);
+    comps = svd.matrixV().leftCols(r).transpose();
+  }
+
+  // Numerical rank: drop components with ~0 variance.
+  const double vmax = var.size() ? var(0) : 0.0;
+  const double tol = static_cast<double>(std::max(N, D)) * std::numeric_limits<double>::epsilon() * vmax;
+  Eigen::Index t = 0;
+  while (t < var.size() && var(t) > tol && var(t) > 0.0) ++t;
+  model.variances = var.head(t);
+  model.components = comps.topRows(t);
+  for (Eigen::Index k = 0; k < t; ++k) {
+    Eigen::Index imax;
+    model.components.row(k).cwiseAbs().maxCoeff(&imax);
+    if (model.components(k, imax) < 0.0) model.components.row(k) *= -1.0;
+  }
+  return model;
+}
+
+RowMatrix pca_project(const Eigen::Ref<const Eigen::RowVectorXd>& mean, const Eigen::Ref<const RowMatrix>& components,
+                      const Eigen::Ref<const RowMatrix>& X) {
+  const Eigen::Index D = mean.size();
+  if (components.cols() != D || X.cols() != D) {
+    std::ostringstream msg;
+    msg << "PCA projection needs mean, components and samples of the same dimension, got mean " << D
+        << ", components " << components.cols() << ", samples " << X.cols() << ".";
+    throw InvalidInput(msg.str());
+  }
+  check_finite_rows(X, "sample");
+  return (X.rowwise() - mean) * components.transpose();
+}
+
+RowMatrix pca_reconstruct(const Eigen::Ref<const Eigen::RowVectorXd>& mean,
+                          const Eigen::Ref<const RowMatrix>& components, const Eigen::Ref<const RowMatrix>& B) {
+  if (components.cols() != mean.size() || B.cols() != components.rows()) {
+    std::ostringstream msg;
+    msg << "PCA reconstruction needs coefficients with one value per component: mean has " << mean.size()
+        << " values, components are " << components.rows() << " by " << components.cols()
+        << ", coefficients have " << B.cols() << " columns.";
+    throw InvalidInput(msg.str());
+  }
+  check_finite_rows(B, "coefficient row");
+  RowMatrix out = B * components;
+  out.rowwise() += mean;
+  return out;
+}
+
+}  // namespace bodymodel
