@@ -100,7 +100,10 @@ ThinPlateSpline ThinPlateSpline::fit(PointsRef src, PointsRef dst, const TpsOpti
 
   // Kernel matrix in normalised units; lambda converted so that the fit equals the raw one.
   const double s = tps.src_scale_;
-  const double lambda_n = options.kernel == TpsKernel::R ? options.smoothing / s
+  // U = r is conditionally NEGATIVE definite (the 3D biharmonic Green's function is -r), so its
+  // regulariser enters as K - lambda I; r^2 log r^2 is conditionally positive definite: K + lambda I.
+  // Either way lambda -> infinity tends to the least-squares affine fit.
+  const double lambda_n = options.kernel == TpsKernel::R ? -options.smoothing / s
                                                          : options.smoothing / (s * s);
   Eigen::MatrixXd K(n, n);
   for (Eigen::Index i = 0; i < n; ++i) {

@@ -1,7 +1,7 @@
 // 3D thin-plate spline (paper eq. 1-9), geometry-central style: fit once, apply many times.
 //
 //   f(p) = [1 p] A + sum_i w_i U(|p - c_i|)          p: 1 by 3, A: 4 by 3, w_i: 1 by 3
-//   [[K + lambda I, P], [P^T, 0]] [W; A] = [D; 0],   K_ij = U(|c_i - c_j|), P rows (1, c_i)
+//   [[K + sigma lambda I, P], [P^T, 0]] [W; A] = [D; 0],   sigma = +1 (R2LogR2), -1 (R)   K_ij = U(|c_i - c_j|), P rows (1, c_i)
 //
 // Kernels: R2LogR2  U(r) = r^2 log(r^2), U(0) = 0 (the paper's; the 2D TPS kernel, default)
 //          R        U(r) = r              (the 3D biharmonic kernel, Bookstein / VTK)
@@ -11,6 +11,9 @@
 // `smoothing` (lambda >= 0) is in the data's units: the fit equals the one of K + lambda I built
 // from the raw coordinates (K in mm^2 log mm^2 for R2LogR2, in mm for R), whatever the internal
 // normalisation. lambda = 0 interpolates the control points exactly; any affine map is reproduced.
+// Sign: U = r is conditionally negative definite, so for the R kernel the regulariser is applied as
+// K - lambda I (equivalently +lambda I on the kernel -r); for R2LogR2 it is K + lambda I. For both,
+// lambda > 0 smooths and lambda -> infinity gives the least-squares affine fit.
 #pragma once
 #include <Eigen/Core>
 
