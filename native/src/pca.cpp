@@ -82,7 +82,12 @@ PcaModel pca_fit(const Eigen::Ref<const RowMatrix>& X, int n_components, PcaMeth
 
   // Numerical rank: drop components with ~0 variance.
   const double vmax = var.size() ? var(0) : 0.0;
-  const double tol = static_cast<double>(std::max(N, D)) * std::numeric_limits<double>::epsilon() * vmax;
+  // Relative to the largest variance (numerical rank), and absolute: the variance that rounding
+  // of the data alone (|x| eps per value, D values) can produce.
+  const double eps = std::numeric_limits<double>::epsilon();
+  const double xmax = X.cwiseAbs().maxCoeff();
+  const double tol = std::max(static_cast<double>(std::max(N, D)) * eps * vmax,
+                              static_cast<double>(D) * (10.0 * eps * xmax) * (10.0 * eps * xmax));
   Eigen::Index t = 0;
   while (t < var.size() && var(t) > tol && var(t) > 0.0) ++t;
   model.variances = var.head(t);
