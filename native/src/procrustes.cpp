@@ -57,7 +57,7 @@ ProcrustesResult generalized_procrustes(const std::vector<Points>& shapes, const
     // Collinear (or a single point): the rotation about the line is undetermined.
     const Points Xc = shapes[i].rowwise() - shapes[i].colwise().mean();
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(Xc.transpose() * Xc, Eigen::EigenvaluesOnly);
-    if (!(cs > 0.0) || es.eigenvalues()(1) <= 1e-20 * es.eigenvalues()(2)) {
+    if (!(cs > 0.0) || es.eigenvalues()(1) <= 1e-12 * es.eigenvalues()(2)) {
       throw InvalidInput("shape " + std::to_string(i) +
                          " is degenerate (all its points coincide or lie on one line); its rotation "
                          "cannot be determined.");

@@ -85,7 +85,7 @@ ThinPlateSpline ThinPlateSpline::fit(PointsRef src, PointsRef dst, const TpsOpti
     const Eigen::Matrix3d cov = (C.transpose() * C) / static_cast<double>(n);
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(cov, Eigen::EigenvaluesOnly);
     const Eigen::Vector3d ev = es.eigenvalues().cwiseMax(0.0);  // ascending
-    const double tol = 1e-16 * ev(2);  // relative (std ratio 1e-8)
+    const double tol = 1e-12 * ev(2);  // relative: thickness below 1e-6 of the extent (std ratio)
     if (ev(1) <= tol) {
       throw InvalidInput("the " + std::to_string(n) +
                          " control points are collinear (they all lie on one line); a 3D thin-plate "
