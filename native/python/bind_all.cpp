@@ -2,13 +2,17 @@
 
 namespace bodymodel::python {
 
-// Declared here, defined in bind_<capability>.cpp. Uncomment as each lands.
-// void bind_tps(pybind11::module_& m);
+// Each is defined in its bind_<capability>.cpp.
+void bind_tps(pybind11::module_& m);
+void bind_normals(pybind11::module_& m);
+void bind_pca(pybind11::module_& m);  // pca + generalized Procrustes
 void bind_raycast(pybind11::module_& m);
 void bind_correspondence(pybind11::module_& m);
 
 void bind_all(pybind11::module_& m) {
-  (void)m;
+  bind_tps(m);
+  bind_normals(m);
+  bind_pca(m);
   bind_raycast(m);
   bind_correspondence(m);
 }
