@@ -287,7 +287,11 @@ def main(argv=None):
         return 0
 
     skip = set(filter(None, args.skip.split(",")))
-    shared = Path(os.environ.get("BODYMODEL_SHARED_BODIES", REPO.parent / "shared" / "bodies"))
+    if os.environ.get("BODYMODEL_SHARED_BODIES"):
+        shared = Path(os.environ["BODYMODEL_SHARED_BODIES"])
+    else:  # ../shared beside the clone, or one level up (developer worktrees)
+        cands = [REPO.parent / "shared" / "bodies", REPO.parent.parent / "shared" / "bodies"]
+        shared = next((c for c in cands if c.is_dir()), cands[0])
     pop = Path(args.population) if args.population else shared / "population"
     if not (pop / "scans").is_dir() or not (pop / "truth").is_dir():
         print(f"bodymodel bench: the population is not at {pop} (pass --population DIR)", file=sys.stderr)

@@ -1,0 +1,94 @@
+"""Integration: a few scans of the shared population registered onto the first subject's scan,
+scored against the ground-truth dense correspondence (bodymodel.core.evaluate).
+
+Skips with a reason where ../shared/bodies is absent (fixture `shared_bodies`).
+Thresholds: measured values (see the comments) with ~1.3x margin.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from bodymodel.core import evaluate as ev
+
+SUBJECTS = ("mh001", "mh002", "mh003")
+# Measured 2026-12-13 on these 3 scans, kernel r2logr2, 51290 template vertices (mm):
+#   robust: mean 7.85, median 6.71, p95 17.27, max 27.9
+#   paper:  mean 9.32, median 6.80, p95 17.92, max 1640 (a ray that hit a far surface)
+# The error is dominated by tangential sliding (legs, torso) that neither mode corrects; robust
+# wins clearly at the extremes (bounded hits) and a little at p95. Thresholds ~1.3x measured.
+ROBUST_MEAN_MAX_MM = 10.0
+ROBUST_P95_MAX_MM = 22.0
+ROBUST_MAX_MM = 40.0
+PAPER_MEAN_MAX_MM = 12.0
+
+
+@pytest.fixture(scope="module")
+def population(shared_bodies):
+    from bodymodel.core.pipeline import load_template
+    pop = shared_bodies / "population"
+    scans = pop / "scans"
+    template = load_template(scans / "mh000.ply", scans / "mh000.landmarks.json")
+    T0 = np.load(pop / "truth" / "mh000.npy").astype(np.float64)
+    faces = np.load(pop / "truth" / "faces.npy")
+    face, bary, dist = ev.carry_template_to_truth(template.mesh.vertices, T0, faces)
+    lv = json.loads((pop / "truth" / "landmark_vertices.json").read_text())
+    labels = ev.region_labels(template.mesh.vertices, {k: T0[v] for k, v in lv.items()})
+    return {"pop": pop, "template": template, "faces": faces, "face": face, "bary": bary,
+            "carry_distance": dist, "labels": labels}
+
+
+def _errors(population, mode):
+    from bodymodel.core.landmarks import read_landmarks
+    from bodymodel.core.mesh_io import read_mesh
+    from bodymodel.core.pipeline import RegistrationOptions, register_scan
+    pop = population["pop"]
+    out = []
+    for s in SUBJECTS:
+        scan = read_mesh(pop / "scans" / f"{s}.ply")
+        lms = read_landmarks(pop / "scans" / f"{s}.landmarks.json")
+        res = register_scan(population["template"], scan, lms, RegistrationOptions(mode=mode), scan_label=s)
+        assert res.vertices.shape == population["template"].mesh.vertices.shape
+        T = np.load(pop / "truth" / f"{s}.npy").astype(np.float64)
+        out.append(ev.correspondence_errors(res.vertices, T, population["faces"], population["face"],
+                                            population["bary"]))
+    return np.stack(out)
+
+
+@pytest.fixture(scope="module")
+def errors(population):
+    return {mode: _errors(population, mode) for mode in ("paper", "robust")}
+
+
+def test_template_lies_on_its_truth(population):
+    # the template scan is the template subject's truth plus scan noise / remeshing (mm)
+    d = ev.summary(population["carry_distance"])
+    assert d["median"] < 1.5 and d["p95"] < 4.0, d
+
+
+def test_robust_registration_error_below_threshold(errors):
+    s = ev.summary(errors["robust"])
+    assert s["mean"] < ROBUST_MEAN_MAX_MM, s
+    assert s["p95"] < ROBUST_P95_MAX_MM, s
+    assert s["max"] < ROBUST_MAX_MM, s
+
+
+def test_paper_registration_error_below_threshold(errors):
+    s = ev.summary(errors["paper"])
+    assert s["mean"] < PAPER_MEAN_MAX_MM, s
+
+
+def test_robust_beats_paper(errors):
+    p, r = ev.summary(errors["paper"]), ev.summary(errors["robust"])
+    assert r["p95"] < p["p95"], (r, p)
+    assert r["mean"] < p["mean"], (r, p)
+    assert r["max"] < 0.5 * p["max"], (r, p)
+
+
+def test_regions_cover_the_template(population):
+    lab = population["labels"]
+    assert lab.min() >= 0
+    counts = np.bincount(lab, minlength=len(ev.REGION_NAMES))
+    assert np.all(counts > 0), dict(zip(ev.REGION_NAMES, counts.tolist()))
