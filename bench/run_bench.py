@@ -36,7 +36,8 @@ for _p in (REPO / "addon", Path(os.environ.get("BODYMODEL_BUILD_DIR", REPO / "bu
 
 import meshgen  # noqa: E402
 
-CONFIGS = (("paper", "r2logr2"), ("paper", "r"), ("robust", "r2logr2"))
+# the three of issue 2, then robust with the biharmonic kernel for comparison
+CONFIGS = (("paper", "r2logr2"), ("paper", "r"), ("robust", "r2logr2"), ("robust", "r"))
 REGION_FOCUS = ("hands", "feet", "armpits", "crotch", "head")
 
 
@@ -81,6 +82,17 @@ def subset_dir(scans: Path, stems, dest: Path) -> Path:
 def loglog_exponent(n, t):
     n, t = np.asarray(n, float), np.asarray(t, float)
     return float(np.polyfit(np.log(n), np.log(t), 1)[0])
+
+
+def growth_fit(n, t):
+    """Exponent over all sizes, exponent between the two largest, and the affine fit t = a + b n
+    (a = fixed cost, b = cost per element) with its worst relative residual."""
+    n, t = np.asarray(n, float), np.asarray(t, float)
+    b, a = np.polyfit(n, t, 1)
+    resid = float(np.max(np.abs(a + b * n - t) / t))
+    top = float(np.log(t[-1] / t[-2]) / np.log(n[-1] / n[-2]))
+    return {"exponent": loglog_exponent(n, t), "exponent_top": top, "fixed_s": float(a),
+            "per_element_s": float(b), "affine_max_rel_residual": resid}
 
 
 # ------------------------------------------------------------------------------------------ floor
@@ -155,15 +167,21 @@ def accuracy_of(out_dir: Path, stems, truth: Truth):
 
 
 def reports_of(out_dir: Path, stems):
+    """Mean hit/fallback/filled/kept fractions and mean seconds per stage from the per-scan reports."""
     fr = {"hit": [], "fallback": [], "filled": [], "kept": []}
+    sec: dict[str, list] = {}
     for s in stems:
         p = out_dir / "registered" / f"{s}.json"
         if p.is_file():
-            f = json.loads(p.read_text()).get("fractions", {})
+            rep = json.loads(p.read_text())
+            f = rep.get("fractions", {})
             for k in fr:
                 if k in f:
                     fr[k].append(f[k])
-    return {k: float(np.mean(v)) for k, v in fr.items() if v}
+            for k, v in rep.get("seconds", {}).items():
+                sec.setdefault(k, []).append(v)
+    return ({k: float(np.mean(v)) for k, v in fr.items() if v},
+            {k: float(np.mean(v)) for k, v in sec.items()})
 
 
 # ---------------------------------------------------------------------------------------- scaling
@@ -175,7 +193,7 @@ def scaling(template_mesh, template_lms, scans: Path, stems, quick):
 
     opts = RegistrationOptions()
     scan_data = [(read_mesh(scans / f"{s}.ply"), read_landmarks(scans / f"{s}.landmarks.json")) for s in stems]
-    reps = 1 if quick else 2
+    reps = 1 if quick else 3
     res = {"template_vertices": [], "scan_triangles": []}
 
     def timed(template, mesh, lms, scene=None):
@@ -199,9 +217,8 @@ def scaling(template_mesh, template_lms, scans: Path, stems, quick):
         log(f"  template {V.shape[0]:>6} vertices: register {row['register_s'] * 1e3:7.1f} ms/scan "
             f"(scene prebuilt: {row['tps_and_correspond_s'] * 1e3:7.1f} ms)")
     rows = res["template_vertices"]
-    res["template_exponent_register"] = loglog_exponent([r["vertices"] for r in rows], [r["register_s"] for r in rows])
-    res["template_exponent_no_scene"] = loglog_exponent([r["vertices"] for r in rows],
-                                                        [r["tps_and_correspond_s"] for r in rows])
+    res["template_fit_register"] = growth_fit([r["vertices"] for r in rows], [r["register_s"] for r in rows])
+    res["template_fit_no_scene"] = growth_fit([r["vertices"] for r in rows], [r["tps_and_correspond_s"] for r in rows])
 
     # scan triangles: one scan at ~1/4, 1x and 4x its triangles; default template
     tpl = Template(mesh=template_mesh, landmarks=template_lms)
@@ -218,8 +235,8 @@ def scaling(template_mesh, template_lms, scans: Path, stems, quick):
         res["scan_triangles"].append({"size": name, "triangles": int(F.shape[0]), "register_s": t, "scene_s": ts})
         log(f"  scan {F.shape[0]:>7} triangles: register {t * 1e3:7.1f} ms (scene build {ts * 1e3:6.1f} ms)")
     rows = res["scan_triangles"]
-    res["scan_exponent_register"] = loglog_exponent([r["triangles"] for r in rows], [r["register_s"] for r in rows])
-    res["scan_exponent_scene"] = loglog_exponent([r["triangles"] for r in rows], [r["scene_s"] for r in rows])
+    res["scan_fit_register"] = growth_fit([r["triangles"] for r in rows], [r["register_s"] for r in rows])
+    res["scan_fit_scene"] = growth_fit([r["triangles"] for r in rows], [r["scene_s"] for r in rows])
     return res
 
 
@@ -312,7 +329,8 @@ def main(argv=None):
     tpl_mesh_path, tpl_lm_path = scans / f"{template_id}.ply", scans / f"{template_id}.landmarks.json"
 
     result = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                          "platform": platform.platform()},
+                          "platform": platform.platform(),
+                          "loadavg_start": list(os.getloadavg())},
               "quick": bool(args.quick), "population": str(pop), "template": template_id,
               "scans": len(stems), "jobs": args.jobs}
 
@@ -334,8 +352,9 @@ def main(argv=None):
             wall, _ = run_timed(cli("register", "--template", tpl_mesh_path, "--template-landmarks", tpl_lm_path,
                                     "--scans", scan_dir, "--out", d, "--mode", mode, "--kernel", kernel,
                                     "--jobs", args.jobs), label=f"register {name}")
-            runs[name] = {"dir": d, "wall_s": wall}
+            runs[name] = {"dir": d, "wall_s": wall, "stage_mean_s": reports_of(d, stems)[1]}
         result["register_wall_s"] = {k: v["wall_s"] for k, v in runs.items()}
+        result["register_stage_mean_s"] = {k: v["stage_mean_s"] for k, v in runs.items()}
 
     # --- accuracy
     if "accuracy" not in skip:
@@ -350,7 +369,7 @@ def main(argv=None):
         errs = {}
         for name, r in runs.items():
             a, E = accuracy_of(r["dir"], stems, truth)
-            a["fractions"] = reports_of(r["dir"], stems)
+            a["fractions"], _ = reports_of(r["dir"], stems)
             acc["configs"][name] = a
             errs[name] = E
         result["accuracy"] = acc
@@ -412,6 +431,7 @@ def main(argv=None):
         result["build_model"] = build_model_bench(pop, template_id, work, n_shapes)
 
     result["bench_wall_s"] = time.perf_counter() - t_start
+    result["machine"]["loadavg_end"] = list(os.getloadavg())
     if not args.keep:
         shutil.rmtree(work, ignore_errors=True)
     (out / "bench.json").write_text(json.dumps(result, indent=1, default=float) + "\n")
@@ -423,7 +443,9 @@ def main(argv=None):
 def print_tables(r):
     log("\n" + "=" * 96)
     log(f"bodymodel bench — {r['scans']} scans, template {r['template']}, --jobs {r['jobs']}, "
-        f"{r['machine']['cpus']} CPUs{' (quick)' if r['quick'] else ''}")
+        f"{r['machine']['cpus']} CPUs{' (quick)' if r['quick'] else ''}; load average at start "
+        f"{r['machine']['loadavg_start'][0]:.2f}, at end {r['machine']['loadavg_end'][0]:.2f} (other work on the "
+        "machine slows every figure)")
     if "accuracy" in r:
         a = r["accuracy"]
         d = a["template_to_truth_distance"]
@@ -452,7 +474,9 @@ def print_tables(r):
         j = r["jobs"]
         log(f"\nB. speed on {r['scans']} scans (wall, s)")
         for name, w in r.get("register_wall_s", {}).items():
-            log(f"  ours register {name:<16} --jobs {j}: {w:8.2f}")
+            st = r.get("register_stage_mean_s", {}).get(name, {})
+            log(f"  ours register {name:<16} --jobs {j}: {w:8.2f}   (per scan, s: " +
+                ", ".join(f"{k.removesuffix('_s')} {v:.3f}" for k, v in st.items()) + ")")
         log(f"  floor (read + Embree BVH), {j} processes:   {fl[f'jobs{j}_wall_s']:8.2f}   "
             f"(1 process {fl['serial_wall_s']:.2f}; {fl['per_scan_mean_s'] * 1e3:.0f} ms/scan)")
         log(f"  reference (Blender, pure Python):        {s['reference_all_scans_s']:8.2f}   "
@@ -476,12 +500,18 @@ def print_tables(r):
         for row in sc["template_vertices"]:
             log(f"  template {row['vertices']:>7} vertices: {row['register_s'] * 1e3:8.1f}  "
                 f"(scene prebuilt {row['tps_and_correspond_s'] * 1e3:8.1f})")
-        log(f"  exponent vs template vertices: {sc['template_exponent_register']:.2f} end to end, "
-            f"{sc['template_exponent_no_scene']:.2f} with the scene prebuilt")
+        for key, what in (("template_fit_register", "end to end"), ("template_fit_no_scene", "scene prebuilt")):
+            g = sc[key]
+            log(f"  vs template vertices, {what}: exponent {g['exponent']:.2f} (between the two largest "
+                f"{g['exponent_top']:.2f}); affine fit {g['fixed_s'] * 1e3:.1f} ms + {g['per_element_s'] * 1e9:.0f} ns/vertex "
+                f"(worst residual {g['affine_max_rel_residual']:.0%})")
         for row in sc["scan_triangles"]:
             log(f"  scan {row['triangles']:>9} triangles: {row['register_s'] * 1e3:8.1f}  (BVH build {row['scene_s'] * 1e3:6.1f})")
-        log(f"  exponent vs scan triangles: {sc['scan_exponent_register']:.2f} end to end, "
-            f"{sc['scan_exponent_scene']:.2f} BVH build")
+        for key, what in (("scan_fit_register", "end to end"), ("scan_fit_scene", "BVH build")):
+            g = sc[key]
+            log(f"  vs scan triangles, {what}: exponent {g['exponent']:.2f} (between the two largest "
+                f"{g['exponent_top']:.2f}); affine fit {g['fixed_s'] * 1e3:.1f} ms + {g['per_element_s'] * 1e9:.0f} ns/triangle "
+                f"(worst residual {g['affine_max_rel_residual']:.0%})")
     if "build_model" in r:
         b = r["build_model"]
         log(f"\nD. build-model on {b['shapes']} synthetic shapes x {b['vertices']} vertices: CLI end to end "
