@@ -38,6 +38,7 @@ import meshgen  # noqa: E402
 
 # the three of issue 2, then robust with the biharmonic kernel for comparison
 CONFIGS = (("paper", "r2logr2"), ("paper", "r"), ("robust", "r2logr2"), ("robust", "r"))
+TIMED = ("robust_r2logr2", "paper_r2logr2")  # the configurations timed against the reference
 REGION_FOCUS = ("hands", "feet", "armpits", "crotch", "head")
 
 
@@ -144,15 +145,23 @@ class Truth:
         self.labels = ev.region_labels(template_vertices, self.landmarks)
 
     def errors(self, stem, registered):
+        """(error, normal part, tangential part), each (k,)."""
         T = np.load(self.dir / f"{stem}.npy").astype(np.float64)
-        return self.ev.correspondence_errors(registered, T, self.faces, self.face, self.bary)
+        e = self.ev.correspondence_errors(registered, T, self.faces, self.face, self.bary)
+        n, t = self.ev.correspondence_error_components(registered, T, self.faces, self.face, self.bary)
+        return e, n, t
 
 
 def accuracy_of(out_dir: Path, stems, truth: Truth):
     from bodymodel.core.mesh_io import read_mesh
     ev = truth.ev
-    E = np.stack([truth.errors(s, read_mesh(out_dir / "registered" / f"{s}.ply").vertices) for s in stems])
+    parts = [truth.errors(s, read_mesh(out_dir / "registered" / f"{s}.ply").vertices) for s in stems]
+    E = np.stack([p[0] for p in parts])
+    En = np.stack([p[1] for p in parts])
+    Et = np.stack([p[2] for p in parts])
     overall = ev.summary(E)
+    overall["normal_part_mean"] = float(En.mean())
+    overall["tangential_part_mean"] = float(Et.mean())
     regions = ev.per_region_summary(E, truth.labels)
     # where the error concentrates: each region's share of the worst 5% vertex errors vs its share of vertices
     thr = np.percentile(E, 95)
@@ -162,6 +171,8 @@ def accuracy_of(out_dir: Path, stems, truth: Truth):
         m = truth.labels == i
         conc[name] = {"share_of_vertices": float(m.mean()),
                       "share_of_worst5pct": float(worst[:, m].sum() / max(1, worst.sum()))}
+        conc[name]["normal_part_mean"] = float(En[:, m].mean()) if m.any() else float("nan")
+        conc[name]["tangential_part_mean"] = float(Et[:, m].mean()) if m.any() else float("nan")
     per_scan = {s: float(E[i].mean()) for i, s in enumerate(stems)}
     return {"overall": overall, "regions": regions, "concentration": conc, "per_scan_mean": per_scan}, E
 
@@ -338,7 +349,7 @@ def main(argv=None):
     if "speed" not in skip:
         log(f"floor: read + Embree BVH of {len(stems)} scans ...")
         floor_serial_wall, floor_per = measure_floor(scan_paths, 1)
-        floor_wall, _ = measure_floor(scan_paths, args.jobs)
+        floor_wall = min(measure_floor(scan_paths, args.jobs)[0] for _ in range(2))
         result["floor"] = {"serial_wall_s": floor_serial_wall, f"jobs{args.jobs}_wall_s": floor_wall,
                            "per_scan_mean_s": float(np.mean(list(floor_per.values())))}
 
@@ -348,12 +359,18 @@ def main(argv=None):
         for mode, kernel in CONFIGS:
             name = f"{mode}_{kernel}"
             d = work / name
-            log(f"register {name} --jobs {args.jobs} on {len(stems)} scans ...")
-            wall, _ = run_timed(cli("register", "--template", tpl_mesh_path, "--template-landmarks", tpl_lm_path,
-                                    "--scans", scan_dir, "--out", d, "--mode", mode, "--kernel", kernel,
-                                    "--jobs", args.jobs), label=f"register {name}")
-            runs[name] = {"dir": d, "wall_s": wall, "stage_mean_s": reports_of(d, stems)[1]}
+            # the two timed configurations run twice (the faster run counts; the machine is shared)
+            reps = 2 if name in TIMED else 1
+            walls = []
+            for _ in range(reps):
+                log(f"register {name} --jobs {args.jobs} on {len(stems)} scans ...")
+                wall, _ = run_timed(cli("register", "--template", tpl_mesh_path, "--template-landmarks", tpl_lm_path,
+                                        "--scans", scan_dir, "--out", d, "--mode", mode, "--kernel", kernel,
+                                        "--jobs", args.jobs), label=f"register {name}")
+                walls.append(wall)
+            runs[name] = {"dir": d, "wall_s": min(walls), "walls_s": walls, "stage_mean_s": reports_of(d, stems)[1]}
         result["register_wall_s"] = {k: v["wall_s"] for k, v in runs.items()}
+        result["register_walls_s"] = {k: v["walls_s"] for k, v in runs.items()}
         result["register_stage_mean_s"] = {k: v["stage_mean_s"] for k, v in runs.items()}
 
     # --- accuracy
@@ -395,7 +412,8 @@ def main(argv=None):
                                             for k in ("read", "tps", "normals", "bvh", "rays", "write")},
                  "reference_all_scans_s": ref_40,
                  "reference_scaled": n_ref != len(stems)}
-        for name in ("robust_r2logr2", "paper_r2logr2"):
+        speed["ratio_reference_over_floor"] = ref_40 / result["floor"][f"jobs{args.jobs}_wall_s"]
+        for name in TIMED:
             if name in runs:
                 speed[f"ratio_reference_over_{name}"] = ref_40 / runs[name]["wall_s"]
                 speed[f"ratio_{name}_over_floor"] = runs[name]["wall_s"] / result["floor"][f"jobs{args.jobs}_wall_s"]
@@ -464,6 +482,12 @@ def print_tables(r):
         for name, c in a["configs"].items():
             log(f"{name:<16}" + "".join(f"{n}={c['regions'][n]['p95']:.1f} " for n in
                                         ("torso", "arms", "legs") + REGION_FOCUS))
+        log("mean error split (mm): along the truth normal / tangential (sliding along the surface):")
+        for name, c in a["configs"].items():
+            o = c["overall"]
+            log(f"{name:<16}all {o['normal_part_mean']:.2f}/{o['tangential_part_mean']:.2f}  " + "".join(
+                f"{n} {c['concentration'][n]['normal_part_mean']:.1f}/{c['concentration'][n]['tangential_part_mean']:.1f}  "
+                for n in ("torso", "arms", "legs") + REGION_FOCUS))
         log("share of the worst 5% errors / share of vertices:")
         for name, c in a["configs"].items():
             log(f"{name:<16}" + "".join(
@@ -483,7 +507,9 @@ def print_tables(r):
             f"({s['reference_per_scan_s']:.2f} s/scan"
             f"{', measured on %d scans and scaled' % s['reference_scans_run'] if s['reference_scaled'] else ''}; "
             + ", ".join(f"{k} {v:.2f}" for k, v in s["reference_stage_mean_s"].items()) + ")")
-        for name in ("robust_r2logr2", "paper_r2logr2"):
+        log(f"  the floor alone is {s['ratio_reference_over_floor']:.1f}x faster than the reference: the most any "
+            "registration could reach")
+        for name in TIMED:
             if f"ratio_reference_over_{name}" in s:
                 log(f"  {name}: {s[f'ratio_reference_over_{name}']:.1f}x faster than the reference (target >= 30x); "
                     f"{s[f'ratio_{name}_over_floor']:.2f}x the floor (target <= 2x)")

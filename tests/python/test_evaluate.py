@@ -71,6 +71,16 @@ def test_translated_subject_gives_exactly_the_translation():
     assert ev.correspondence_errors(P + shift, V + shift, F, face, bary).max() < 1e-9
 
 
+def test_error_components_split_normal_and_tangential():
+    # a flat square: normal is z; a shift (3, 4, 12) is 12 along the normal and 5 tangential
+    V = np.array([[0, 0, 0], [100, 0, 0], [100, 100, 0], [0, 100, 0]], float)
+    F = np.array([[0, 1, 2], [0, 2, 3]], np.int32)
+    P = np.array([[20.0, 30.0, 0.0], [70.0, 10.0, 0.0]])
+    face, bary, _ = ev.carry_template_to_truth(P, V, F, backend="numpy")
+    n, t = ev.correspondence_error_components(P + [3.0, 4.0, 12.0], V, F, face, bary)
+    assert np.allclose(n, 12.0) and np.allclose(t, 5.0)
+
+
 def test_affine_subject_carries_affinely():
     V, F = _grid_mesh()
     P = _samples(V, F, seed=3)

@@ -25,7 +25,7 @@ import numpy as np
 
 __all__ = [
     "CarriedPoints", "closest_points_on_mesh", "carry_template_to_truth", "carried_positions",
-    "correspondence_errors", "summary", "REGION_NAMES", "region_labels", "per_region_summary",
+    "correspondence_errors", "correspondence_error_components", "summary", "REGION_NAMES", "region_labels", "per_region_summary",
     "body_frame",
 ]
 
@@ -232,6 +232,21 @@ def correspondence_errors(registered, subject_truth, faces, face_idx, bary):
                          "carried points were given: use the template the registration used")
     C = carried_positions(subject_truth, faces, face_idx, bary)
     return np.linalg.norm(R - C, axis=1)
+
+
+def correspondence_error_components(registered, subject_truth, faces, face_idx, bary):
+    """The error split into its part along the truth surface normal at the carried point and its
+    tangential part (sliding along the surface, which normal rays cannot correct): (normal (k,), tangential (k,)),
+    normal = |(registered - carried) . n|, tangential = |component orthogonal to n|."""
+    R = _as_points(registered, "registered")
+    T = _as_points(subject_truth, "subject_truth")
+    tri = np.asarray(faces)[np.asarray(face_idx, np.int64)]
+    n = np.cross(T[tri[:, 1]] - T[tri[:, 0]], T[tri[:, 2]] - T[tri[:, 0]])
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+    d = R - carried_positions(T, faces, face_idx, bary)
+    dn = np.einsum("ij,ij->i", d, n)
+    return np.abs(dn), np.linalg.norm(d - dn[:, None] * n, axis=1)
 
 
 def summary(errors) -> dict:
