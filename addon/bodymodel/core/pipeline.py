@@ -391,10 +391,5 @@ def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
 
 def coefficients_of(pca, shapes: np.ndarray) -> np.ndarray:
     """Shape coefficients b (N,t) of the training shapes, in the PCA's own (aligned) frame."""
-    if getattr(pca, "aligned", None) is not None:
-        aligned = pca.aligned
-    elif pca.alignment is not None and "aligned" in pca.alignment:
-        aligned = pca.alignment["aligned"]
-    else:
-        aligned = shapes
+    aligned = pca.alignment["aligned"] if pca.alignment is not None else shapes
     return np.stack([pca.project(s) for s in aligned])
