@@ -21,7 +21,7 @@ void bind_correspondence(py::module_& m) {
          const std::string& normal_weighting, int threads, double fallback_cone_deg) {
         CorrespondenceOptions o;
         o.mode = parse_correspondence_mode(mode);
-        o.normal_weighting = parse_template_normal_weighting(normal_weighting);
+        o.normal_weighting = parse_normal_weighting(normal_weighting);
         o.max_distance = max_distance;
         o.max_normal_angle_deg = max_normal_angle_deg;
         o.fallback_closest = fallback_closest;

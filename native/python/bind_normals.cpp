@@ -16,10 +16,7 @@ void bind_normals(py::module_& m) {
   m.def(
       "vertex_normals",
       [](PointsRef V, FacesRef F, const std::string& weighting) {
-        NormalWeighting w;
-        if (weighting == "mean") w = NormalWeighting::Mean;
-        else if (weighting == "angle") w = NormalWeighting::Angle;
-        else throw InvalidInput("unknown normal weighting '" + weighting + "'; use 'mean' (the paper's) or 'angle'.");
+        const NormalWeighting w = parse_normal_weighting(weighting);
         return vertex_normals(V, F, w);
       },
       py::arg("V").noconvert(), py::arg("F").noconvert(), py::arg("weighting") = "mean",

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "bodymodel/errors.hpp"
+#include "bodymodel/normals.hpp"
 
 namespace bodymodel {
 namespace {
@@ -26,42 +27,6 @@ constexpr std::uint8_t kFilled = static_cast<std::uint8_t>(CorrespondenceStatus:
 constexpr std::uint8_t kKept = static_cast<std::uint8_t>(CorrespondenceStatus::Kept);
 
 double clamp01(double x) { return std::min(1.0, std::max(0.0, x)); }
-
-// Internal copy of the paper's vertex normal (normalised mean of adjacent unit face normals;
-// degenerate faces ignored; no valid face -> 0). Kept here so that this capability does not depend
-// on normals.hpp; the integrator may replace it by bodymodel::vertex_normals.
-Points template_vertex_normals(const PointsRef& V, const FacesRef& F, TemplateNormalWeighting w) {
-  Points N = Points::Zero(V.rows(), 3);
-  for (Eigen::Index f = 0; f < F.rows(); ++f) {
-    const int i0 = F(f, 0), i1 = F(f, 1), i2 = F(f, 2);
-    const Eigen::RowVector3d a = V.row(i0), b = V.row(i1), c = V.row(i2);
-    Eigen::RowVector3d n = (b - a).cross(c - a);
-    const double len = n.norm();
-    if (!(len > 0.0) || !std::isfinite(len)) continue;
-    n /= len;
-    if (w == TemplateNormalWeighting::Mean) {
-      N.row(i0) += n;
-      N.row(i1) += n;
-      N.row(i2) += n;
-    } else {
-      const int idx[3] = {i0, i1, i2};
-      for (int k = 0; k < 3; ++k) {
-        const Eigen::RowVector3d p = V.row(idx[k]);
-        Eigen::RowVector3d e1 = V.row(idx[(k + 1) % 3]) - p, e2 = V.row(idx[(k + 2) % 3]) - p;
-        const double l1 = e1.norm(), l2 = e2.norm();
-        if (!(l1 > 0.0) || !(l2 > 0.0)) continue;
-        const double ang = std::acos(std::min(1.0, std::max(-1.0, e1.dot(e2) / (l1 * l2))));
-        N.row(idx[k]) += ang * n;
-      }
-    }
-  }
-  for (Eigen::Index i = 0; i < N.rows(); ++i) {
-    const double len = N.row(i).norm();
-    if (len > 1e-12 && std::isfinite(len)) N.row(i) /= len;
-    else N.row(i).setZero();
-  }
-  return N;
-}
 
 int find_root(std::vector<int>& parent, int x) {
   while (parent[x] != x) {
@@ -77,12 +42,6 @@ CorrespondenceMode parse_correspondence_mode(const std::string& s) {
   if (s == "robust") return CorrespondenceMode::Robust;
   if (s == "paper") return CorrespondenceMode::Paper;
   throw InvalidInput("mode must be \"robust\" or \"paper\", not \"" + s + "\".");
-}
-
-TemplateNormalWeighting parse_template_normal_weighting(const std::string& s) {
-  if (s == "mean") return TemplateNormalWeighting::Mean;
-  if (s == "angle") return TemplateNormalWeighting::Angle;
-  throw InvalidInput("normal_weighting must be \"mean\" or \"angle\", not \"" + s + "\".");
 }
 
 Correspondence correspond(const RayScene& scene, const PointsRef& W, const FacesRef& F,
@@ -123,7 +82,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
 
   Correspondence out;
   out.max_distance = D;
-  out.normals = template_vertex_normals(W, F, opt.normal_weighting);
+  out.normals = vertex_normals(W, F, opt.normal_weighting);
   out.positions = W;
   out.status = Eigen::Matrix<std::uint8_t, Eigen::Dynamic, 1>::Constant(k, kKept);
   out.confidence = Eigen::VectorXd::Zero(k);

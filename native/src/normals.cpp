@@ -64,4 +64,10 @@ Points vertex_normals(PointsRef V, FacesRef F, NormalWeighting weighting) {
   return N;
 }
 
+NormalWeighting parse_normal_weighting(const std::string& name) {
+  if (name == "mean") return NormalWeighting::Mean;
+  if (name == "angle") return NormalWeighting::Angle;
+  throw InvalidInput("unknown normal weighting '" + name + "'; use 'mean' (the paper's) or 'angle'.");
+}
+
 }  // namespace bodymodel

@@ -264,7 +264,7 @@ TEST(Correspondence, AngleWeightingAndInvalidInput) {
   const auto scan = icosphere(1.1, 3);
   RayScene scene(scan.V, scan.F);
   CorrespondenceOptions o;
-  o.normal_weighting = TemplateNormalWeighting::Angle;
+  o.normal_weighting = NormalWeighting::Angle;
   o.max_distance = 0.3;
   EXPECT_EQ(count(correspond(scene, tmpl.V, tmpl.F, o), HIT), tmpl.V.rows());
 
@@ -281,6 +281,6 @@ TEST(Correspondence, AngleWeightingAndInvalidInput) {
   o.max_normal_angle_deg = 200;
   EXPECT_THROW(correspond(scene, tmpl.V, tmpl.F, o), InvalidInput);
   EXPECT_THROW(parse_correspondence_mode("closest"), InvalidInput);
-  EXPECT_THROW(parse_template_normal_weighting("area"), InvalidInput);
+  EXPECT_THROW(parse_normal_weighting("area"), InvalidInput);
   EXPECT_EQ(parse_correspondence_mode("paper"), CorrespondenceMode::Paper);
 }

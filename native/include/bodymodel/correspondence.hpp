@@ -30,6 +30,7 @@
 #include <cstdint>
 #include <string>
 
+#include "bodymodel/normals.hpp"
 #include "bodymodel/raycast.hpp"
 #include "bodymodel/types.hpp"
 
@@ -45,9 +46,6 @@ constexpr double kAutoDistanceFraction = 0.01;
 
 enum class CorrespondenceStatus : std::uint8_t { Hit = 0, Fallback = 1, Filled = 2, Kept = 3 };
 
-// Weighting of the template vertex normals (kept separate from normals.hpp so the two
-// capabilities build independently; Mean is the paper's rule).
-enum class TemplateNormalWeighting { Mean, Angle };
 
 struct CorrespondenceOptions {
   CorrespondenceMode mode = CorrespondenceMode::Robust;
@@ -60,7 +58,7 @@ struct CorrespondenceOptions {
   // fill instead of sliding the vertex along the surface. Negative: no cone test.
   double fallback_cone_deg = 30.0;
   bool fill = true;                    // Robust: harmonic fill of what is still unmatched
-  TemplateNormalWeighting normal_weighting = TemplateNormalWeighting::Mean;
+  NormalWeighting normal_weighting = NormalWeighting::Mean;  // Mean is the paper's rule
   int threads = 0;                     // 0 = all OpenMP threads
 };
 
@@ -76,8 +74,7 @@ struct Correspondence {
 Correspondence correspond(const RayScene& scene, const PointsRef& warped_vertices,
                           const FacesRef& template_faces, const CorrespondenceOptions& options = {});
 
-// Parse helpers for the bindings ("robust"/"paper", "mean"/"angle"); throw InvalidInput otherwise.
+// Parse helper for the bindings ("robust"/"paper"); throws InvalidInput otherwise.
 CorrespondenceMode parse_correspondence_mode(const std::string& s);
-TemplateNormalWeighting parse_template_normal_weighting(const std::string& s);
 
 }  // namespace bodymodel

@@ -4,6 +4,8 @@
 // Degenerate (zero-area) faces are ignored; a vertex with no valid face (or whose face normals
 // cancel) gets (0,0,0). Face normals follow the winding order (right-hand rule).
 #pragma once
+#include <string>
+
 #include "bodymodel/types.hpp"
 
 namespace bodymodel {
@@ -13,5 +15,8 @@ enum class NormalWeighting { Mean, Angle };
 // V: #V by 3, F: #F by 3 indices into V -> #V by 3 unit normals (or zero rows).
 // Throws InvalidInput for an out-of-range face index (naming the face) or a non-finite vertex.
 Points vertex_normals(PointsRef V, FacesRef F, NormalWeighting weighting = NormalWeighting::Mean);
+
+// "mean" (the paper's) or "angle"; anything else throws InvalidInput.
+NormalWeighting parse_normal_weighting(const std::string& name);
 
 }  // namespace bodymodel
