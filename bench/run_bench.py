@@ -389,6 +389,20 @@ def main(argv=None):
             a["fractions"], _ = reports_of(r["dir"], stems)
             acc["configs"][name] = a
             errs[name] = E
+        # does the error grow with the stature difference to the template subject?
+        csv_path = pop / "subjects.csv"
+        if csv_path.is_file():
+            import csv
+            with open(csv_path, newline="") as fh:
+                rows = {r["id"]: r for r in csv.DictReader(fh)}
+            if template_id in rows and all(s in rows for s in stems):
+                h0 = float(rows[template_id]["height_mm"])
+                dh = np.array([abs(float(rows[s]["height_mm"]) - h0) for s in stems])
+                for name, c in acc["configs"].items():
+                    e = np.array([c["per_scan_mean"][s] for s in stems])
+                    slope = float(np.polyfit(dh, e, 1)[0]) if len(stems) > 2 else float("nan")
+                    c["stature_difference"] = {"corr": float(np.corrcoef(dh, e)[0, 1]) if len(stems) > 2 else float("nan"),
+                                               "mm_per_100mm": 100 * slope}
         result["accuracy"] = acc
 
     # --- speed against the Blender reference
@@ -488,6 +502,11 @@ def print_tables(r):
             log(f"{name:<16}all {o['normal_part_mean']:.2f}/{o['tangential_part_mean']:.2f}  " + "".join(
                 f"{n} {c['concentration'][n]['normal_part_mean']:.1f}/{c['concentration'][n]['tangential_part_mean']:.1f}  "
                 for n in ("torso", "arms", "legs") + REGION_FOCUS))
+        for name, c in a["configs"].items():
+            if "stature_difference" in c:
+                sd = c["stature_difference"]
+                log(f"{name:<16}per-scan mean error vs |stature - template's|: r = {sd['corr']:+.2f}, "
+                    f"{sd['mm_per_100mm']:.1f} mm more per 100 mm")
         log("share of the worst 5% errors / share of vertices:")
         for name, c in a["configs"].items():
             log(f"{name:<16}" + "".join(
