@@ -56,10 +56,17 @@ def env_with_paths():
     return env
 
 
+LAST_CPU = {"s": 0.0}  # CPU seconds (user + sys) of the last run_timed child
+
+
 def run_timed(cmd, env=None, label=""):
+    import resource
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run(cmd, env=env or env_with_paths(), capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    LAST_CPU["s"] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     if p.returncode != 0:
         raise RuntimeError(f"{label or cmd[0]} failed (exit {p.returncode}):\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}")
     return wall, p.stdout
@@ -361,16 +368,19 @@ def main(argv=None):
             d = work / name
             # the two timed configurations run twice (the faster run counts; the machine is shared)
             reps = 2 if name in TIMED else 1
-            walls = []
+            walls, cpus = [], []
             for _ in range(reps):
                 log(f"register {name} --jobs {args.jobs} on {len(stems)} scans ...")
                 wall, _ = run_timed(cli("register", "--template", tpl_mesh_path, "--template-landmarks", tpl_lm_path,
                                         "--scans", scan_dir, "--out", d, "--mode", mode, "--kernel", kernel,
                                         "--jobs", args.jobs), label=f"register {name}")
                 walls.append(wall)
-            runs[name] = {"dir": d, "wall_s": min(walls), "walls_s": walls, "stage_mean_s": reports_of(d, stems)[1]}
+                cpus.append(LAST_CPU["s"])
+            runs[name] = {"dir": d, "wall_s": min(walls), "walls_s": walls, "cpu_s": min(cpus),
+                          "stage_mean_s": reports_of(d, stems)[1]}
         result["register_wall_s"] = {k: v["wall_s"] for k, v in runs.items()}
         result["register_walls_s"] = {k: v["walls_s"] for k, v in runs.items()}
+        result["register_cpu_s"] = {k: v["cpu_s"] for k, v in runs.items()}
         result["register_stage_mean_s"] = {k: v["stage_mean_s"] for k, v in runs.items()}
 
     # --- accuracy
@@ -416,6 +426,7 @@ def main(argv=None):
                    "--template-landmarks", str(tpl_lm_path), "--scans", str(scans), "--out", str(ref_out),
                    "--names", ",".join(ref_stems)]
         ref_wall, _ = run_timed(ref_cmd, label="Blender reference")
+        ref_cpu = LAST_CPU["s"]
         ref_t = json.loads((ref_out / "reference_timings.json").read_text())
         per_scan_ref = float(np.mean([v["total"] for v in ref_t["scans"].values()]))
         ref_startup = ref_wall - sum(v["total"] for v in ref_t["scans"].values())
@@ -425,11 +436,14 @@ def main(argv=None):
                  "reference_stage_mean_s": {k: float(np.mean([v[k] for v in ref_t["scans"].values()]))
                                             for k in ("read", "tps", "normals", "bvh", "rays", "write")},
                  "reference_all_scans_s": ref_40,
+                 "reference_cpu_s": ref_cpu,
+                 "reference_all_scans_cpu_s": ref_cpu * len(stems) / n_ref,
                  "reference_scaled": n_ref != len(stems)}
         speed["ratio_reference_over_floor"] = ref_40 / result["floor"][f"jobs{args.jobs}_wall_s"]
         for name in TIMED:
             if name in runs:
                 speed[f"ratio_reference_over_{name}"] = ref_40 / runs[name]["wall_s"]
+                speed[f"cpu_ratio_reference_over_{name}"] = speed["reference_all_scans_cpu_s"] / runs[name]["cpu_s"]
                 speed[f"ratio_{name}_over_floor"] = runs[name]["wall_s"] / result["floor"][f"jobs{args.jobs}_wall_s"]
         # agreement of the reference with our paper mode (same kernel)
         if "paper_r2logr2" in runs:
@@ -518,7 +532,7 @@ def print_tables(r):
         log(f"\nB. speed on {r['scans']} scans (wall, s)")
         for name, w in r.get("register_wall_s", {}).items():
             st = r.get("register_stage_mean_s", {}).get(name, {})
-            log(f"  ours register {name:<16} --jobs {j}: {w:8.2f}   (per scan, s: " +
+            log(f"  ours register {name:<16} --jobs {j}: {w:8.2f}   (CPU {r.get('register_cpu_s', {}).get(name, 0):.1f} s; per scan, s: " +
                 ", ".join(f"{k.removesuffix('_s')} {v:.3f}" for k, v in st.items()) + ")")
         log(f"  floor (read + Embree BVH), {j} processes:   {fl[f'jobs{j}_wall_s']:8.2f}   "
             f"(1 process {fl['serial_wall_s']:.2f}; {fl['per_scan_mean_s'] * 1e3:.0f} ms/scan)")
@@ -531,7 +545,9 @@ def print_tables(r):
         for name in TIMED:
             if f"ratio_reference_over_{name}" in s:
                 log(f"  {name}: {s[f'ratio_reference_over_{name}']:.1f}x faster than the reference (target >= 30x); "
-                    f"{s[f'ratio_{name}_over_floor']:.2f}x the floor (target <= 2x)")
+                    f"{s[f'ratio_{name}_over_floor']:.2f}x the floor (target <= 2x); CPU seconds: reference "
+                    f"{s['reference_all_scans_cpu_s']:.1f} / ours {r['register_cpu_s'][name]:.1f} = "
+                    f"{s[f'cpu_ratio_reference_over_{name}']:.1f}x")
         if "reference_vs_paper_mm" in s:
             d = s["reference_vs_paper_mm"]
             log(f"  reference vs our paper mode: mean {d['mean']:.4f} mm, median {d['median']:.4f}, p99 {d['p99']:.3f}, "
