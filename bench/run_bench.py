@@ -209,17 +209,19 @@ def scaling(template_mesh, template_lms, scans: Path, stems, quick):
     from bodymodel.core.pipeline import RegistrationOptions, Template, register_scan
     from bodymodel.core.correspondence import RayScene
 
-    opts = RegistrationOptions()
+    # one native thread and CPU time (process_time): the work itself, unaffected by other load
+    opts = RegistrationOptions(threads=1)
     scan_data = [(read_mesh(scans / f"{s}.ply"), read_landmarks(scans / f"{s}.landmarks.json")) for s in stems]
     reps = 1 if quick else 3
     res = {"template_vertices": [], "scan_triangles": []}
 
     def timed(template, mesh, lms, scene=None):
+        """CPU seconds (best of reps) of one register_scan."""
         best = np.inf
         for _ in range(reps):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             register_scan(template, mesh, lms, opts, scene=scene)
-            best = min(best, time.perf_counter() - t0)
+            best = min(best, time.process_time() - t0)
         return best
 
     scenes = [RayScene(m.vertices, m.faces) for m, _ in scan_data]
@@ -247,9 +249,11 @@ def scaling(template_mesh, template_lms, scans: Path, stems, quick):
     for name, (V, F) in sizes:
         mesh = Mesh(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int32))
         t = timed(tpl, mesh, l0)
-        t0 = time.perf_counter()
-        RayScene(mesh.vertices, mesh.faces)
-        ts = time.perf_counter() - t0
+        ts = np.inf
+        for _ in range(reps):
+            t0 = time.process_time()
+            RayScene(mesh.vertices, mesh.faces)
+            ts = min(ts, time.process_time() - t0)
         res["scan_triangles"].append({"size": name, "triangles": int(F.shape[0]), "register_s": t, "scene_s": ts})
         log(f"  scan {F.shape[0]:>7} triangles: register {t * 1e3:7.1f} ms (scene build {ts * 1e3:6.1f} ms)")
     rows = res["scan_triangles"]
@@ -285,9 +289,10 @@ def build_model_bench(pop: Path, template_id: str, work: Path, n_shapes: int):
     X = synthetic_shapes(n_shapes, base, rng)
     res = {"shapes": n_shapes, "vertices": int(base.shape[0])}
     for align in ("none", "rigid"):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fit_pca(X, 20, align=align)
         res[f"fit_pca_{align}_s"] = time.perf_counter() - t0
+        res[f"fit_pca_{align}_cpu_s"] = time.process_time() - c0
     folder = work / "synthetic"
     (folder / "registered").mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -298,6 +303,7 @@ def build_model_bench(pop: Path, template_id: str, work: Path, n_shapes: int):
     wall, _ = run_timed(cli("build-model", "--registered", folder, "--out", work / "synthetic_model.npz",
                             "--components", 20, "--align", "rigid"), label="build-model")
     res["cli_build_model_s"] = wall
+    res["cli_build_model_cpu_s"] = LAST_CPU["s"]
     shutil.rmtree(folder, ignore_errors=True)
     return res
 
@@ -466,7 +472,7 @@ def main(argv=None):
     if "scaling" not in skip:
         from bodymodel.core.landmarks import read_landmarks
         from bodymodel.core.mesh_io import read_mesh
-        log("scaling: time vs template vertices and scan triangles (in-process register_scan) ...")
+        log("scaling: CPU time vs template vertices and scan triangles (in-process register_scan) ...")
         sc_stems = stems[1:3] if args.quick else stems[1:5]
         result["scaling"] = scaling(read_mesh(tpl_mesh_path), read_landmarks(tpl_lm_path), scans, sc_stems, args.quick)
 
@@ -557,7 +563,7 @@ def print_tables(r):
             log(f"  reference accuracy: mean {o['mean']:.2f} mm, median {o['median']:.2f}, p95 {o['p95']:.2f}")
     if "scaling" in r:
         sc = r["scaling"]
-        log("\nC. scaling (in-process register_scan, robust, ms per scan)")
+        log("\nC. scaling (in-process register_scan, robust, 1 native thread, CPU ms per scan)")
         for row in sc["template_vertices"]:
             log(f"  template {row['vertices']:>7} vertices: {row['register_s'] * 1e3:8.1f}  "
                 f"(scene prebuilt {row['tps_and_correspond_s'] * 1e3:8.1f})")
@@ -576,8 +582,9 @@ def print_tables(r):
     if "build_model" in r:
         b = r["build_model"]
         log(f"\nD. build-model on {b['shapes']} synthetic shapes x {b['vertices']} vertices: CLI end to end "
-            f"{b['cli_build_model_s']:.2f} s (target < 10 s); fit_pca alone {b['fit_pca_none_s']:.2f} s "
-            f"(align none), {b['fit_pca_rigid_s']:.2f} s (rigid)")
+            f"{b['cli_build_model_s']:.2f} s wall, {b['cli_build_model_cpu_s']:.2f} s CPU (target < 10 s); "
+            f"fit_pca alone {b['fit_pca_none_s']:.2f} s wall / {b['fit_pca_none_cpu_s']:.2f} s CPU (align none), "
+            f"{b['fit_pca_rigid_s']:.2f} / {b['fit_pca_rigid_cpu_s']:.2f} s (rigid)")
 
 
 if __name__ == "__main__":
