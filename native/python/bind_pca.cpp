@@ -4,6 +4,7 @@
 #include <pybind11/pybind11.h>
 
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "bindings.hpp"
@@ -63,22 +64,20 @@ void bind_pca(py::module_& m) {
         opt.max_iterations = max_iterations;
         opt.tolerance = tolerance;
         const py::ssize_t N = shapes.shape(0), k = shapes.shape(1);
-        std::vector<Points> in(static_cast<size_t>(N));
-        const double* data = shapes.data();
-        for (py::ssize_t i = 0; i < N; ++i) in[i] = Eigen::Map<const Points>(data + i * k * 3, k, 3);
+        // The (N,k,3) C-contiguous buffer is an (N*k,3) row-major matrix: no copy.
+        const Eigen::Map<const Points> stacked(shapes.data(), N * k, 3);
         ProcrustesResult r;
         {
           py::gil_scoped_release release;
-          r = generalized_procrustes(in, opt);
+          r = generalized_procrustes(stacked, N, opt);
         }
-        Array3 aligned({N, k, py::ssize_t(3)});
+        auto* owner = new Points(std::move(r.aligned));
+        py::capsule free_owner(owner, [](void* p) { delete static_cast<Points*>(p); });
+        py::array_t<double> aligned({N, k, py::ssize_t(3)}, owner->data(), free_owner);
         Array3 rotations({N, py::ssize_t(3), py::ssize_t(3)});
-        double* a = aligned.mutable_data();
         double* rot = rotations.mutable_data();
-        for (py::ssize_t i = 0; i < N; ++i) {
-          Eigen::Map<Points>(a + i * k * 3, k, 3) = r.aligned[i];
+        for (py::ssize_t i = 0; i < N; ++i)
           Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(rot + i * 9) = r.rotations[i];
-        }
         py::dict d;
         d["aligned"] = aligned;
         d["rotations"] = rotations;

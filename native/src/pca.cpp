@@ -22,25 +22,51 @@ void check_finite_rows(const Eigen::Ref<const RowMatrix>& X, const char* what) {
     }
 }
 
-// Gram = Xc Xc^T, lower triangle, with column blocks of Xc spread over threads.
-Eigen::MatrixXd gram(const RowMatrix& Xc) {
-  const Eigen::Index N = Xc.rows(), D = Xc.cols();
+constexpr Eigen::Index kBlock = 2048;  // columns per block: N x 2048 doubles stay in cache-friendly tiles
+
+// Gram = Xc Xc^T (lower triangle) of the centred data Xc = X - 1 mean, built from column blocks
+// that are centred on the fly (no N by D copy), spread over threads; also returns |Xc|_F^2.
+Eigen::MatrixXd centred_gram(const Eigen::Ref<const RowMatrix>& X, const Eigen::RowVectorXd& mean, double& sumsq) {
+  const Eigen::Index N = X.rows(), D = X.cols();
   Eigen::MatrixXd G = Eigen::MatrixXd::Zero(N, N);
-  const Eigen::Index block = 4096;
-  const Eigen::Index nblocks = (D + block - 1) / block;
-#pragma omp parallel
+  const Eigen::Index nblocks = (D + kBlock - 1) / kBlock;
+  double total = 0.0;
+#pragma omp parallel reduction(+ : total)
   {
     Eigen::MatrixXd Gl = Eigen::MatrixXd::Zero(N, N);
+    Eigen::MatrixXd Xb;
+    bool used = false;
 #pragma omp for schedule(dynamic)
     for (Eigen::Index b = 0; b < nblocks; ++b) {
-      const Eigen::Index c0 = b * block, nc = std::min(block, D - c0);
-      const Eigen::MatrixXd Xb = Xc.middleCols(c0, nc);  // column-major copy for the SYRK
+      const Eigen::Index c0 = b * kBlock, nc = std::min(kBlock, D - c0);
+      Xb = X.middleCols(c0, nc).rowwise() - mean.segment(c0, nc);  // column-major for the SYRK
+      total += Xb.squaredNorm();
       Gl.selfadjointView<Eigen::Lower>().rankUpdate(Xb);
+      used = true;
     }
+    if (used) {
 #pragma omp critical
-    G.triangularView<Eigen::Lower>() += Gl;
+      G.triangularView<Eigen::Lower>() += Gl;
+    }
   }
+  sumsq = total;
   return G;
+}
+
+// C = diag(scale) U^T Xc, blockwise with on-the-fly centring.
+RowMatrix centred_left_product(const Eigen::MatrixXd& U, const Eigen::VectorXd& scale,
+                               const Eigen::Ref<const RowMatrix>& X, const Eigen::RowVectorXd& mean) {
+  const Eigen::Index D = X.cols();
+  RowMatrix C(U.cols(), D);
+  const Eigen::MatrixXd Us = U * scale.asDiagonal();
+  const Eigen::Index nblocks = (D + kBlock - 1) / kBlock;
+#pragma omp parallel for schedule(dynamic)
+  for (Eigen::Index b = 0; b < nblocks; ++b) {
+    const Eigen::Index c0 = b * kBlock, nc = std::min(kBlock, D - c0);
+    const Eigen::MatrixXd Xb = X.middleCols(c0, nc).rowwise() - mean.segment(c0, nc);
+    C.middleCols(c0, nc).noalias() = Us.transpose() * Xb;
+  }
+  return C;
 }
 
 }  // namespace
@@ -55,14 +81,14 @@ PcaModel pca_fit(const Eigen::Ref<const RowMatrix>& X, int n_components, PcaMeth
 
   PcaModel model;
   model.mean = X.colwise().mean();
-  const RowMatrix Xc = X.rowwise() - model.mean;
-  model.total_variance = Xc.squaredNorm() / static_cast<double>(N);
   const Eigen::Index tmax = std::min<Eigen::Index>(n_components, N - 1);
 
   Eigen::VectorXd var;     // decreasing
   RowMatrix comps;         // tmax by D
   if (method == PcaMethod::Gram) {
-    const Eigen::MatrixXd G = gram(Xc);
+    double sumsq = 0.0;
+    const Eigen::MatrixXd G = centred_gram(X, model.mean, sumsq);
+    model.total_variance = sumsq / static_cast<double>(N);
     Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(G);  // reads the lower triangle
     if (es.info() != Eigen::Success) throw NumericalError("the PCA eigen-decomposition of the Gram matrix failed.");
     const Eigen::VectorXd mu = es.eigenvalues().reverse();
@@ -70,9 +96,11 @@ PcaModel pca_fit(const Eigen::Ref<const RowMatrix>& X, int n_components, PcaMeth
     var = mu.head(tmax).cwiseMax(0.0);
     Eigen::VectorXd inv(tmax);
     for (Eigen::Index k = 0; k < tmax; ++k) inv(k) = var(k) > 0.0 ? 1.0 / std::sqrt(var(k)) : 0.0;
-    comps.noalias() = inv.asDiagonal() * (U.transpose() * Xc);
+    comps = centred_left_product(U, inv, X, model.mean);
     var /= static_cast<double>(N);
   } else {
+    const Eigen::MatrixXd Xc = X.rowwise() - model.mean;
+    model.total_variance = Xc.squaredNorm() / static_cast<double>(N);
     Eigen::BDCSVD<Eigen::MatrixXd> svd(Xc, Eigen::ComputeThinV);
     if (svd.info() != Eigen::Success) throw NumericalError("the PCA singular value decomposition failed.");
     const Eigen::Index r = std::min<Eigen::Index>(tmax, svd.singularValues().size());

@@ -72,10 +72,10 @@ TEST(Procrustes, GeneralizedRecoversTransformsAndKeepsUnits) {
     opt.mode = mode;
     const ProcrustesResult r = generalized_procrustes(shapes, opt);
     EXPECT_TRUE(r.converged);
-    ASSERT_EQ(r.aligned.size(), 5u);
+    ASSERT_EQ(r.aligned.rows(), 5 * 40);
     for (int i = 0; i < 5; ++i) {
-      EXPECT_LT((r.aligned[i] - r.reference).cwiseAbs().maxCoeff(), 1e-8) << "identical shapes coincide";
-      EXPECT_LT((transform(shapes[i], r.rotations[i], r.scales(i), r.translations.row(i)) - r.aligned[i])
+      EXPECT_LT((r.shape(i) - r.reference).cwiseAbs().maxCoeff(), 1e-8) << "identical shapes coincide";
+      EXPECT_LT((transform(shapes[i], r.rotations[i], r.scales(i), r.translations.row(i)) - r.shape(i))
                     .cwiseAbs().maxCoeff(), 1e-9);
       EXPECT_NEAR(r.rotations[i].determinant(), 1.0, 1e-12);
       // Relative rotations and scales are the planted ones.
@@ -111,7 +111,7 @@ TEST(Procrustes, NoisyShapesConverge) {
   opt.tolerance = 1e-9;
   const ProcrustesResult r = generalized_procrustes(shapes, opt);
   EXPECT_TRUE(r.converged) << r.iterations;
-  for (int i = 0; i < 20; ++i) EXPECT_LT((r.aligned[i] - r.reference).norm() / r.reference.norm(), 0.05);
+  for (int i = 0; i < 20; ++i) EXPECT_LT((r.shape(i) - r.reference).norm() / r.reference.norm(), 0.05);
 }
 
 TEST(Procrustes, RejectsBadInput) {

@@ -23,13 +23,18 @@ struct ProcrustesOptions {
 };
 
 struct ProcrustesResult {
-  std::vector<Points> aligned;              // N shapes, #k by 3
+  Points aligned;                           // N*k by 3: shape i is rows [i*k, (i+1)*k)
   std::vector<Eigen::Matrix3d> rotations;   // N, det +1
   Points translations;                      // N by 3
   Eigen::VectorXd scales;                   // N (all 1 in Rigid mode)
   Points reference;                         // #k by 3, centred
   int iterations = 0;
   bool converged = false;
+  Eigen::Index points_per_shape() const { return reference.rows(); }
+  // Shape i, aligned: #k by 3.
+  PointsRef shape(Eigen::Index i) const {
+    return aligned.middleRows(i * reference.rows(), reference.rows());
+  }
 };
 
 // One similarity / rigid transform taking `source` onto `target` (least squares):
@@ -37,7 +42,12 @@ struct ProcrustesResult {
 void procrustes_align(PointsRef source, PointsRef target, bool with_scale, Eigen::Matrix3d& R,
                       Eigen::RowVector3d& t, double& s);
 
-// shapes: N >= 1 shapes, each #k by 3 with k >= 3, finite, not all points on one line.
+// stacked: N shapes of k points each, stacked as N*k by 3 (shape i = rows [i*k, (i+1)*k)), which
+// is numpy's (N,k,3) C-contiguous buffer, taken without a copy. k >= 3; every shape finite and
+// not all its points on one line. Two passes over the data per iteration, no per-shape copies.
+ProcrustesResult generalized_procrustes(PointsRef stacked, Eigen::Index n_shapes,
+                                        const ProcrustesOptions& options = {});
+// Convenience: the shapes as separate arrays (copied into one stacked array).
 ProcrustesResult generalized_procrustes(const std::vector<Points>& shapes, const ProcrustesOptions& options = {});
 
 }  // namespace bodymodel
