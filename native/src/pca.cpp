@@ -69,6 +69,54 @@ RowMatrix centred_left_product(const Eigen::MatrixXd& U, const Eigen::VectorXd& 
   return C;
 }
 
+// Xc C^T (N by t), blockwise with on-the-fly centring, reduced over threads.
+Eigen::MatrixXd centred_right_product(const Eigen::Ref<const RowMatrix>& X, const Eigen::RowVectorXd& mean,
+                                      const RowMatrix& C) {
+  const Eigen::Index N = X.rows(), D = X.cols(), t = C.rows();
+  Eigen::MatrixXd P = Eigen::MatrixXd::Zero(N, t);
+  const Eigen::Index nblocks = (D + kBlock - 1) / kBlock;
+#pragma omp parallel
+  {
+    Eigen::MatrixXd Pl = Eigen::MatrixXd::Zero(N, t);
+    bool used = false;
+#pragma omp for schedule(dynamic)
+    for (Eigen::Index b = 0; b < nblocks; ++b) {
+      const Eigen::Index c0 = b * kBlock, nc = std::min(kBlock, D - c0);
+      const Eigen::MatrixXd Xb = X.middleCols(c0, nc).rowwise() - mean.segment(c0, nc);
+      Pl.noalias() += Xb * C.middleCols(c0, nc).transpose();
+      used = true;
+    }
+    if (used) {
+#pragma omp critical
+      P += Pl;
+    }
+  }
+  return P;
+}
+
+// The Gram route squares the condition number: components of small variance come out slightly
+// non-orthogonal (~eps * var_max / var_k). One Rayleigh-Ritz step fixes that: orthonormalise the
+// rows (Cholesky QR), then rotate within their span by the SVD of Xc C^T, which also gives
+// variances as exact Rayleigh quotients. Costs ~ (N + t) t D flops; skipped when the rows are
+// already orthonormal to 1e-12 (the usual case for moderately decaying spectra).
+void rayleigh_ritz(const Eigen::Ref<const RowMatrix>& X, const Eigen::RowVectorXd& mean, RowMatrix& C,
+                   Eigen::VectorXd& var) {
+  const Eigen::Index t = C.rows(), N = X.rows();
+  if (t == 0) return;
+  const Eigen::MatrixXd M = C * C.transpose();
+  const double defect = (M - Eigen::MatrixXd::Identity(t, t)).cwiseAbs().maxCoeff();
+  if (defect <= 1e-12) return;  // already orthonormal to round-off: the variances are as accurate
+  Eigen::LLT<Eigen::MatrixXd> llt(M);
+  if (llt.info() != Eigen::Success) return;  // keep the unrefined (still usable) result
+  const Eigen::MatrixXd Linv = llt.matrixL().solve(Eigen::MatrixXd::Identity(t, t));
+  RowMatrix Q = Linv * C;
+  const Eigen::MatrixXd P = centred_right_product(X, mean, Q);
+  Eigen::BDCSVD<Eigen::MatrixXd> svd(P, Eigen::ComputeThinV);
+  if (svd.info() != Eigen::Success) return;
+  C.noalias() = svd.matrixV().transpose() * Q;
+  var = svd.singularValues().array().square() / static_cast<double>(N);
+}
+
 }  // namespace
 
 PcaModel pca_fit(const Eigen::Ref<const RowMatrix>& X, int n_components, PcaMethod method) {
@@ -120,6 +168,7 @@ PcaModel pca_fit(const Eigen::Ref<const RowMatrix>& X, int n_components, PcaMeth
   while (t < var.size() && var(t) > tol && var(t) > 0.0) ++t;
   model.variances = var.head(t);
   model.components = comps.topRows(t);
+  if (method == PcaMethod::Gram) rayleigh_ritz(X, model.mean, model.components, model.variances);
   for (Eigen::Index k = 0; k < t; ++k) {
     Eigen::Index imax;
     model.components.row(k).cwiseAbs().maxCoeff(&imax);

@@ -116,3 +116,20 @@ TEST(Pca, RejectsBadInput) {
   EXPECT_THROW(pca_project(m.mean, m.components, gaussian(2, 19, rng)), InvalidInput);
   EXPECT_THROW(pca_reconstruct(m.mean, m.components, gaussian(2, 4, rng)), InvalidInput);
 }
+
+TEST(Pca, GramStaysOrthonormalOnAWideSpectrum) {
+  // Variances spanning 12 decades, data far from the origin: the Gram route squares the condition
+  // number; its Rayleigh-Ritz step must still give orthonormal components and accurate variances.
+  std::mt19937 rng(6);
+  Eigen::VectorXd sigma(30);
+  for (int k = 0; k < 30; ++k) sigma(k) = std::pow(10.0, 3.0 - 6.0 * k / 29.0);
+  Planted p = planted(50, 2000, sigma, rng);
+  p.X.array() += 1000.0;
+  for (auto method : {PcaMethod::Gram, PcaMethod::Svd}) {
+    const PcaModel m = pca_fit(p.X, 40, method);
+    ASSERT_EQ(m.components.rows(), 30);
+    const Eigen::MatrixXd G = m.components * m.components.transpose();
+    EXPECT_LT((G - Eigen::MatrixXd::Identity(30, 30)).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_LT((m.variances.array() / p.var.array() - 1.0).abs().maxCoeff(), 1e-8);
+  }
+}
