@@ -14,7 +14,7 @@ A new shape must be brought into the same frame before project(): use `res.align
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
@@ -82,11 +82,11 @@ class PcaResult:
     alignment: Optional[dict] = None   # generalized_procrustes(...) result, or None for align="none"
     align_mode: str = "none"
     method: str = "gram"
-    _flat: np.ndarray = field(default=None, repr=False, compare=False)
 
-    def __post_init__(self):
-        if self._flat is None:
-            self._flat = np.ascontiguousarray(self.components.reshape(self.components.shape[0], -1))
+    @property
+    def _flat(self) -> np.ndarray:
+        """(t, 3k) view of the components (a copy only if they are not C-contiguous float64)."""
+        return np.ascontiguousarray(self.components.reshape(self.components.shape[0], -1), dtype=np.float64)
 
     @property
     def n_components(self) -> int:
@@ -110,7 +110,7 @@ class PcaResult:
         model's frame (see align())."""
         arr = self._check_shape(shape)
         X = np.ascontiguousarray(arr.reshape(-1, self._flat.shape[1]))
-        B = lib.pca_project(self.mean.reshape(-1), self._flat, X)
+        B = lib.pca_project(np.ascontiguousarray(self.mean.reshape(-1), dtype=np.float64), self._flat, X)
         return B[0] if arr.ndim == 2 else B
 
     def reconstruct(self, b) -> np.ndarray:
@@ -124,7 +124,7 @@ class PcaResult:
             raise ValueError("b contains NaN or infinity.")
         B = np.zeros((1 if arr.ndim == 1 else arr.shape[0], self.n_components))
         B[:, :arr.shape[-1]] = arr.reshape(B.shape[0], -1)
-        X = lib.pca_reconstruct(self.mean.reshape(-1), self._flat, B)
+        X = lib.pca_reconstruct(np.ascontiguousarray(self.mean.reshape(-1), dtype=np.float64), self._flat, B)
         out = X.reshape(B.shape[0], self.n_points, 3)
         return out[0] if arr.ndim == 1 else out
 

@@ -6,7 +6,9 @@
 
 Kernels: "r2logr2" U(r) = r^2 log r^2 (the paper's, default), "r" U(r) = r (3D biharmonic).
 `smoothing` (lambda >= 0) is in the data's kernel units (K + lambda I of the raw coordinates;
-for "r2logr2" with mm data K is in mm^2 log mm^2, so useful values are large, e.g. 1e3..1e6).
+for "r2logr2" with mm data K is in mm^2 log mm^2, so useful values are large, e.g. 1e3..1e6;
+for "r" K is in mm). U = r is conditionally negative definite, so for "r" the regulariser enters
+as K - lambda I; for both kernels lambda > 0 smooths and lambda -> inf gives the affine fit.
 """
 from __future__ import annotations
 
