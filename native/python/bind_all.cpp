@@ -2,17 +2,19 @@
 
 namespace bodymodel::python {
 
-// Declared here, defined in bind_<capability>.cpp. Uncomment as each lands.
-// void bind_tps(pybind11::module_& m);
-void bind_tps(pybind11::module_& m);     // native-tps-pca
-void bind_normals(pybind11::module_& m);  // native-tps-pca
-void bind_pca(pybind11::module_& m);      // native-tps-pca (pca + procrustes)
+// Each is defined in its bind_<capability>.cpp.
+void bind_tps(pybind11::module_& m);
+void bind_normals(pybind11::module_& m);
+void bind_pca(pybind11::module_& m);  // pca + generalized Procrustes
+void bind_raycast(pybind11::module_& m);
+void bind_correspondence(pybind11::module_& m);
 
 void bind_all(pybind11::module_& m) {
-  (void)m;
-  bind_tps(m);      // native-tps-pca
-  bind_normals(m);  // native-tps-pca
-  bind_pca(m);      // native-tps-pca
+  bind_tps(m);
+  bind_normals(m);
+  bind_pca(m);
+  bind_raycast(m);
+  bind_correspondence(m);
 }
 
 }  // namespace bodymodel::python
