@@ -33,7 +33,8 @@ void bind_correspondence(py::module_& m) {
           py::gil_scoped_release release;
           c = correspond(scene, W, F, o);
         }
-        py::array_t<std::uint8_t> status(static_cast<py::ssize_t>(c.status.size()));
+        py::array_t<std::uint8_t> status({static_cast<py::ssize_t>(c.status.size())},
+                                         {static_cast<py::ssize_t>(sizeof(std::uint8_t))});
         auto r = status.mutable_unchecked<1>();
         for (Eigen::Index i = 0; i < c.status.size(); ++i) r(i) = c.status[i];
         py::dict d;

@@ -73,8 +73,10 @@ void bind_pca(py::module_& m) {
         }
         auto* owner = new Points(std::move(r.aligned));
         py::capsule free_owner(owner, [](void* p) { delete static_cast<Points*>(p); });
-        py::array_t<double> aligned({N, k, py::ssize_t(3)}, owner->data(), free_owner);
-        Array3 rotations({N, py::ssize_t(3), py::ssize_t(3)});
+        // Strides are always explicit: pybind11 2.10 cannot read numpy 2's item size.
+        const py::ssize_t sz = sizeof(double);
+        py::array_t<double> aligned({N, k, py::ssize_t(3)}, {k * 3 * sz, 3 * sz, sz}, owner->data(), free_owner);
+        Array3 rotations({N, py::ssize_t(3), py::ssize_t(3)}, {9 * sz, 3 * sz, sz});
         double* rot = rotations.mutable_data();
         for (py::ssize_t i = 0; i < N; ++i)
           Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(rot + i * 9) = r.rotations[i];

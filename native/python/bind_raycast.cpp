@@ -15,7 +15,8 @@ namespace bodymodel::python {
 
 namespace {
 py::array_t<bool> to_bool_array(const std::vector<std::uint8_t>& v) {
-  py::array_t<bool> a(static_cast<py::ssize_t>(v.size()));
+  // Explicit strides: pybind11 2.10 reads the dtype's item size from a struct numpy 2 changed.
+  py::array_t<bool> a({static_cast<py::ssize_t>(v.size())}, {static_cast<py::ssize_t>(sizeof(bool))});
   auto r = a.mutable_unchecked<1>();
   for (size_t i = 0; i < v.size(); ++i) r(static_cast<py::ssize_t>(i)) = v[i] != 0;
   return a;

@@ -75,11 +75,11 @@ def test_scene_errors_are_sentences():
     V, F = box()
     with pytest.raises(ValueError, match=r"shape \(n, 3\)"):
         corr.RayScene(V[:, :2], F)
-    with pytest.raises(ValueError, match="refers to a vertex outside"):
+    with pytest.raises(ValueError, match="refers to vertex"):
         corr.RayScene(V, F + 1)
     bad = V.copy()
     bad[4, 1] = np.nan
-    with pytest.raises(ValueError, match="row 4 has a non-finite"):
+    with pytest.raises(ValueError, match=r"non-finite coordinates .* at row\(s\) 4"):
         corr.RayScene(bad, F)
     with pytest.raises(ValueError, match="integer vertex indices"):
         corr.RayScene(V, F + 0.5)

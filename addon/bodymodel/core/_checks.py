@@ -5,14 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 
-def as_points(name: str, value, *, min_rows: int = 0) -> np.ndarray:
-    """(n,3) float64 C-contiguous, finite. No copy when `value` already is one."""
+def as_points(name: str, value, *, min_rows: int = 0, rows: int | None = None) -> np.ndarray:
+    """(n,3) float64 C-contiguous, finite (exactly `rows` rows if given). No copy when `value` already is one."""
     try:
         arr = np.ascontiguousarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be an (n, 3) array of numbers; it could not be converted ({exc}).") from None
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise ValueError(f"{name} must have shape (n, 3), one row per point; got shape {arr.shape}.")
+    if rows is not None and arr.shape[0] != rows:
+        raise ValueError(f"{name} has {arr.shape[0]} rows but {rows} were expected (one per query).")
     if arr.shape[0] < min_rows:
         raise ValueError(f"{name} needs at least {min_rows} points; got {arr.shape[0]}.")
     bad = ~np.isfinite(arr).all(axis=1)
@@ -23,11 +25,13 @@ def as_points(name: str, value, *, min_rows: int = 0) -> np.ndarray:
     return arr
 
 
-def as_faces(name: str, value, n_vertices: int) -> np.ndarray:
+def as_faces(name: str, value, n_vertices: int, *, min_rows: int = 0) -> np.ndarray:
     """(m,3) int32 C-contiguous with indices in [0, n_vertices)."""
     arr = np.asarray(value)
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise ValueError(f"{name} must have shape (m, 3), one triangle per row; got shape {arr.shape}.")
+    if arr.shape[0] < min_rows:
+        raise ValueError(f"{name} is empty; give at least {min_rows} triangle(s).")
     if arr.size and not np.issubdtype(arr.dtype, np.integer):
         if not np.issubdtype(arr.dtype, np.floating) or not np.all(np.mod(arr, 1) == 0):
             raise ValueError(f"{name} must hold integer vertex indices; got dtype {arr.dtype}.")

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._checks import as_faces, as_points
+
 STATUS_HIT = 0
 STATUS_FALLBACK = 1
 STATUS_FILLED = 2
@@ -33,39 +35,11 @@ def _lib():
 
 
 def _points(name: str, a, *, rows: int | None = None, allow_empty: bool = False) -> np.ndarray:
-    try:
-        arr = np.asarray(a, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a numeric array of shape (n, 3); it could not be read as numbers ({exc}).") from None
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (n, 3), but it has shape {arr.shape}.")
-    if rows is not None and arr.shape[0] != rows:
-        raise ValueError(f"{name} has {arr.shape[0]} rows but {rows} were expected (one per query).")
-    if arr.shape[0] == 0 and not allow_empty:
-        raise ValueError(f"{name} is empty; give at least one point.")
-    if not np.all(np.isfinite(arr)):
-        bad = int(np.argwhere(~np.isfinite(arr))[0][0])
-        raise ValueError(f"{name} row {bad} has a non-finite coordinate (NaN or inf); fix or remove it.")
-    return np.ascontiguousarray(arr)
+    return as_points(name, a, rows=rows, min_rows=0 if allow_empty else 1)
 
 
 def _faces(name: str, f, n_vertices: int) -> np.ndarray:
-    arr = np.asarray(f)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (m, 3) (triangles), but it has shape {arr.shape}.")
-    if arr.shape[0] == 0:
-        raise ValueError(f"{name} is empty; give at least one triangle.")
-    if not np.issubdtype(arr.dtype, np.integer):
-        if np.issubdtype(arr.dtype, np.floating) and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
-            arr = arr.astype(np.int64)
-        else:
-            raise ValueError(f"{name} must hold integer vertex indices, not {arr.dtype}.")
-    lo, hi = int(arr.min()), int(arr.max())
-    if lo < 0 or hi >= n_vertices:
-        bad = int(np.argwhere((arr < 0) | (arr >= n_vertices))[0][0])
-        raise ValueError(f"{name} row {bad} refers to a vertex outside 0..{n_vertices - 1} "
-                         f"(indices are 0-based; the mesh has {n_vertices} vertices).")
-    return np.ascontiguousarray(arr, dtype=np.int32)
+    return as_faces(name, f, n_vertices, min_rows=1)
 
 
 def _max_distance(value, *, allow_inf: bool) -> float:

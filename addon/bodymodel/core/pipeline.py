@@ -392,4 +392,4 @@ def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
 def coefficients_of(pca, shapes: np.ndarray) -> np.ndarray:
     """Shape coefficients b (N,t) of the training shapes, in the PCA's own (aligned) frame."""
     aligned = pca.alignment["aligned"] if pca.alignment is not None else shapes
-    return np.stack([pca.project(s) for s in aligned])
+    return pca.project(np.asarray(aligned).reshape(shapes.shape))
