@@ -121,8 +121,10 @@ def floor_worker(paths):
 def measure_floor(scan_paths, jobs):
     """Wall time of the floor in `jobs` processes (interpreter start included, as for the CLI),
     and the per-scan seconds."""
+    import resource
     chunks = [scan_paths[i::jobs] for i in range(jobs)]
     env = env_with_paths()
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     procs = [subprocess.Popen([sys.executable, str(HERE / "run_bench.py"), "--floor-worker", *map(str, c)],
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -133,7 +135,10 @@ def measure_floor(scan_paths, jobs):
         if p.returncode != 0:
             raise RuntimeError(f"floor worker failed: {err[-2000:]}")
         per.update(json.loads(out.strip().splitlines()[-1]))
-    return time.perf_counter() - t0, per
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    LAST_CPU["s"] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return wall, per
 
 
 # --------------------------------------------------------------------------------------- accuracy
@@ -362,8 +367,10 @@ def main(argv=None):
     if "speed" not in skip:
         log(f"floor: read + Embree BVH of {len(stems)} scans ...")
         floor_serial_wall, floor_per = measure_floor(scan_paths, 1)
+        floor_cpu = LAST_CPU["s"]
         floor_wall = min(measure_floor(scan_paths, args.jobs)[0] for _ in range(2))
         result["floor"] = {"serial_wall_s": floor_serial_wall, f"jobs{args.jobs}_wall_s": floor_wall,
+                           "cpu_s": floor_cpu,
                            "per_scan_mean_s": float(np.mean(list(floor_per.values())))}
 
     # --- our register, each configuration (wall time of the CLI subprocess)
@@ -446,10 +453,12 @@ def main(argv=None):
                  "reference_all_scans_cpu_s": ref_cpu * len(stems) / n_ref,
                  "reference_scaled": n_ref != len(stems)}
         speed["ratio_reference_over_floor"] = ref_40 / result["floor"][f"jobs{args.jobs}_wall_s"]
+        speed["cpu_ratio_reference_over_floor"] = speed["reference_all_scans_cpu_s"] / result["floor"]["cpu_s"]
         for name in TIMED:
             if name in runs:
                 speed[f"ratio_reference_over_{name}"] = ref_40 / runs[name]["wall_s"]
                 speed[f"cpu_ratio_reference_over_{name}"] = speed["reference_all_scans_cpu_s"] / runs[name]["cpu_s"]
+                speed[f"cpu_ratio_{name}_over_floor"] = runs[name]["cpu_s"] / result["floor"]["cpu_s"]
                 speed[f"ratio_{name}_over_floor"] = runs[name]["wall_s"] / result["floor"][f"jobs{args.jobs}_wall_s"]
         # agreement of the reference with our paper mode (same kernel)
         if "paper_r2logr2" in runs:
@@ -546,14 +555,14 @@ def print_tables(r):
             f"({s['reference_per_scan_s']:.2f} s/scan"
             f"{', measured on %d scans and scaled' % s['reference_scans_run'] if s['reference_scaled'] else ''}; "
             + ", ".join(f"{k} {v:.2f}" for k, v in s["reference_stage_mean_s"].items()) + ")")
-        log(f"  the floor alone is {s['ratio_reference_over_floor']:.1f}x faster than the reference: the most any "
-            "registration could reach")
+        log(f"  the floor alone is {s['ratio_reference_over_floor']:.1f}x faster than the reference in wall time, "
+            f"{s['cpu_ratio_reference_over_floor']:.1f}x in CPU seconds ({fl['cpu_s']:.1f} s): the most any registration could reach")
         for name in TIMED:
             if f"ratio_reference_over_{name}" in s:
                 log(f"  {name}: {s[f'ratio_reference_over_{name}']:.1f}x faster than the reference (target >= 30x); "
                     f"{s[f'ratio_{name}_over_floor']:.2f}x the floor (target <= 2x); CPU seconds: reference "
                     f"{s['reference_all_scans_cpu_s']:.1f} / ours {r['register_cpu_s'][name]:.1f} = "
-                    f"{s[f'cpu_ratio_reference_over_{name}']:.1f}x")
+                    f"{s[f'cpu_ratio_reference_over_{name}']:.1f}x, {s[f'cpu_ratio_{name}_over_floor']:.2f}x the floor's")
         if "reference_vs_paper_mm" in s:
             d = s["reference_vs_paper_mm"]
             log(f"  reference vs our paper mode: mean {d['mean']:.4f} mm, median {d['median']:.4f}, p99 {d['p99']:.3f}, "
