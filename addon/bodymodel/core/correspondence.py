@@ -30,7 +30,7 @@ NORMAL_WEIGHTINGS = ("mean", "angle")
 
 
 def _lib():
-    from bodymodel.core.native import lib
+    from .native import lib
     return lib
 
 

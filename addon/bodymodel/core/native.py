@@ -16,7 +16,7 @@ class NativeModuleMissing(ImportError):
 def _load():
     errors = []
     try:
-        from bodymodel import _bodymodel_native as mod  # installed add-on layout
+        from .. import _bodymodel_native as mod  # installed add-on (also as a 4.2+ extension)
         return mod
     except ImportError as exc:
         errors.append(str(exc))

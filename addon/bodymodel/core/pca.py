@@ -19,8 +19,8 @@ from typing import Optional
 
 import numpy as np
 
-from bodymodel.core._checks import choice
-from bodymodel.core.native import NativeError, lib
+from ._checks import choice
+from .native import NativeError, lib
 
 __all__ = ["PcaResult", "fit_pca", "generalized_procrustes", "NativeError"]
 

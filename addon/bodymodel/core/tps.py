@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from bodymodel.core._checks import as_faces, as_points, choice
-from bodymodel.core.native import NativeError, lib
+from ._checks import as_faces, as_points, choice
+from .native import NativeError, lib
 
 __all__ = ["ThinPlateSpline", "vertex_normals", "KERNELS", "NativeError"]
 
