@@ -28,10 +28,12 @@ def _registration_options(args):
                                max_normal_angle_deg=args.max_normal_angle).validate()
 
 
-def _run_registration(template_path, template_landmarks, scans, out, options, jobs, quiet=False):
+def _run_registration(template_path, template_landmarks, scans, out, options, jobs, quiet=False,
+                      subdiv_level=0, cage_mu=1e-2):
     from .pipeline import load_template, register_directory
 
-    template = load_template(template_path, template_landmarks)
+    template = load_template(template_path, template_landmarks, subdiv_level=subdiv_level,
+                             cage_mu=cage_mu)
     t0 = time.perf_counter()
 
     def progress(done, total, outcome):
@@ -60,7 +62,8 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
 
 def cmd_register(args) -> int:
     summary = _run_registration(args.template, args.template_landmarks, args.scans, args.out,
-                                _registration_options(args), args.jobs)
+                                _registration_options(args), args.jobs,
+                                subdiv_level=args.template_subdiv, cage_mu=args.cage_mu)
     return 1 if summary.failed else 0
 
 
@@ -153,6 +156,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-normal-angle", type=float, default=60.0,
                    help="robust mode: largest angle between template and scan normals, degrees")
     r.add_argument("--jobs", type=int, default=1, help="scans registered at once")
+    r.add_argument("--template-subdiv", type=int, choices=[0, 1, 2, 3], default=0, metavar="L",
+                   help="the template is a polygon cage shown through Catmull-Clark subdivision at "
+                        "level L (1-3, Blender's Subsurf rules): rays from the refined surface, "
+                        "registered outputs are cages (0 = off)")
+    r.add_argument("--cage-mu", type=float, default=1e-2,
+                   help="with --template-subdiv: weight of the cage smoothness term pulling the fitted "
+                        "cage towards the TPS-warped one (>= 0)")
     r.set_defaults(func=cmd_register)
 
     b = sub.add_parser("build-model", help="PCA of registered shapes into a model file (.npz)")

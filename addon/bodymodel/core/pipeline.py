@@ -25,6 +25,7 @@ from .landmarks import LandmarkError, find_landmark_file, match_landmarks, read_
 from .mesh_io import Mesh, MeshFormatError, atomic_write, read_mesh, write_mesh
 from .model_file import FORMAT_VERSION, BodyModelData, save_model
 from .pca import fit_pca
+from .subdivision import SubdivisionTemplate, read_cage, register_cage, write_cage
 from .tps import ThinPlateSpline
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
@@ -64,6 +65,9 @@ class Template:
     mesh: Mesh
     landmarks: dict[str, np.ndarray]
     source: str = "template"
+    # A Catmull-Clark cage template (--template-subdiv L): mesh holds the cage (polygons
+    # fan-triangulated), registered shapes are cages, the correspondence runs on the refined surface.
+    subdivision: SubdivisionTemplate | None = None
 
     @property
     def vertex_count(self) -> int:
@@ -79,10 +83,21 @@ class RegistrationResult:
     timings: dict
 
 
-def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLike | None = None) -> Template:
-    """Reads a template mesh and its landmarks (beside it unless given)."""
+def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLike | None = None, *,
+                  subdiv_level: int = 0, cage_mu: float = 1e-2) -> Template:
+    """Reads a template mesh and its landmarks (beside it unless given).
+
+    subdiv_level 1-3: the mesh is a polygon cage (quads kept), refined by Catmull-Clark to that
+    level for the correspondence; its operators and the cage fit (smoothness cage_mu) are built
+    here, once."""
     mesh_path = Path(mesh_path)
-    mesh = read_mesh(mesh_path)
+    subdivision = None
+    if subdiv_level:
+        cage = read_cage(mesh_path)
+        subdivision = SubdivisionTemplate(cage, subdiv_level, mu=cage_mu)
+        mesh = Mesh(cage.vertices, cage.triangles())
+    else:
+        mesh = read_mesh(mesh_path)
     if landmarks_path is None:
         landmarks_path = find_landmark_file(mesh_path)
         if landmarks_path is None:
@@ -93,7 +108,7 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
     if len(landmarks) < 5:
         raise LandmarkError(f"template landmarks {landmarks_path}: {len(landmarks)} landmarks; "
                             "the TPS needs at least 5 (the standard set has 25)")
-    return Template(mesh=mesh, landmarks=landmarks, source=str(mesh_path))
+    return Template(mesh=mesh, landmarks=landmarks, source=str(mesh_path), subdivision=subdivision)
 
 
 def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.ndarray],
@@ -112,6 +127,16 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
         scene = RayScene(scan.vertices, scan.faces)
     t2 = time.perf_counter()
     timings["scene_s"] = t2 - t1
+    if template.subdivision is not None:
+        cage, corr, sub_stats, sub_t = register_cage(
+            template.subdivision, warped, scene, mode=options.mode, max_distance=options.max_distance,
+            max_normal_angle_deg=options.max_normal_angle_deg,
+            normal_weighting=options.normal_weighting, threads=options.threads)
+        timings.update(sub_t)
+        stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
+        stats["subdivision"] = sub_stats
+        return RegistrationResult(vertices=cage, correspondence=corr, landmark_names=names,
+                                  stats=stats, timings=timings)
     corr = correspond(scene, warped, template.mesh.faces, mode=options.mode,
                       max_distance=options.max_distance,
                       max_normal_angle_deg=options.max_normal_angle_deg,
@@ -191,7 +216,11 @@ def _write_json(path: Path, payload: dict) -> None:
 def write_template(template: Template, out_dir: Path) -> None:
     """OUT/template.ply (+ its landmarks): the template exactly as used by every registration."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_mesh(out_dir / "template.ply", template.mesh.vertices, template.mesh.faces)
+    if template.subdivision is not None:  # the cage, quads kept, and how it is subdivided
+        write_cage(out_dir / "template.ply", template.subdivision.cage)
+        _write_json(out_dir / "template.subdivision.json", template.subdivision.metadata())
+    else:
+        write_mesh(out_dir / "template.ply", template.mesh.vertices, template.mesh.faces)
     write_landmarks(out_dir / "template.landmarks.json", template.landmarks)
 
 
@@ -213,8 +242,13 @@ def register_one_file(template: Template, scan_path: Path, out_dir: Path,
         timings.update(result.timings)
         t1 = time.perf_counter()
         reg_dir = out_dir / "registered"
-        write_mesh(reg_dir / f"{scan_path.stem}.ply", result.vertices, template.mesh.faces,
-                   vertex_colors=confidence_colors(result.correspondence.confidence))
+        colors = confidence_colors(result.correspondence.confidence)
+        if template.subdivision is not None:  # the cage; refined vertex i < #C is cage vertex i's child
+            write_cage(reg_dir / f"{scan_path.stem}.ply", template.subdivision.cage, result.vertices,
+                       vertex_colors=colors[: template.vertex_count])
+        else:
+            write_mesh(reg_dir / f"{scan_path.stem}.ply", result.vertices, template.mesh.faces,
+                       vertex_colors=colors)
         timings["write_s"] = time.perf_counter() - t1
         timings["total_s"] = time.perf_counter() - t0
         report = {
@@ -323,6 +357,10 @@ def load_registered(registered: str | os.PathLike) -> tuple[list[str], np.ndarra
         info["options"] = json.loads(first_report.read_text()).get("options", {})
     if template_path.is_file():
         info["template_vertices"] = read_mesh(template_path).vertices
+    subdiv_path = folder.parent / "template.subdivision.json"
+    if subdiv_path.is_file() and template_path.is_file():
+        info["subdivision"] = json.loads(subdiv_path.read_text())
+        info["cage"] = read_cage(template_path)
     return stems, np.stack(shapes), np.ascontiguousarray(reference_faces, dtype=np.int32), info
 
 
@@ -378,6 +416,11 @@ def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
         "scans": stems, "n_scans": len(stems),
         "created_by": "bodymodel build-model",
     }
+    if "subdivision" in info:  # a cage model: shape keys live on the cage, shown through Subsurf at level L
+        metadata["subdivision"] = info["subdivision"]
+        extras["subdivision_level"] = np.array(int(info["subdivision"]["level"]), dtype=np.int64)
+        extras["cage_face_vertices"] = info["cage"].face_vertices
+        extras["cage_face_counts"] = info["cage"].face_counts
     model = BodyModelData(
         mean=np.ascontiguousarray(mean), components=np.ascontiguousarray(comps),
         variances=np.asarray(pca.variances, dtype=np.float64),

@@ -1,0 +1,468 @@
+"""Catmull-Clark subdivision templates: a light polygon cage shown through subdivision (bpy-free).
+
+    cage = read_cage("template_cage.obj")                  # polygons kept (quads, mixed)
+    sd = SubdivisionSurface(cage, level=2)                 # OpenSubdiv Far, once per template
+    refined = sd.refine(cage.vertices)                     # (R,3) = sd.S @ cage (scipy csr)
+    limit, normals = sd.limit_positions(C), sd.limit_normals(C)
+    fit = CageFit(sd, mu=1e-3)                             # S^T S + mu Lap^T Lap factorised once
+    C = fit.solve(targets, prior=None)                     # argmin |S C - X|^2 + mu |Lap (C - prior)|^2
+
+Rules match Blender's Subdivision Surface modifier defaults (Catmull-Clark, Boundary Smooth
+"All" = boundary "edge_only"; "Keep Corners" = "edge_and_corner"). With the modifier's "Use Limit
+Surface" off Blender shows `refine()`, with it on `limit_positions()` (native subdivision.hpp).
+Refined vertex i < #C is the child of cage vertex i.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bodymodel.core._checks import as_points, choice
+
+__all__ = ["Cage", "SubdivisionSurface", "CageFit", "SubdivisionTemplate", "cage_laplacian", "read_cage",
+           "write_cage", "fit_cage_to_mesh",
+           "BOUNDARY_RULES"]
+
+BOUNDARY_RULES = ("edge_only", "edge_and_corner")
+
+
+def _lib():
+    from bodymodel.core.native import lib
+    return lib
+
+
+@dataclass
+class Cage:
+    """A polygon mesh: vertices (n,3) float64, face f = face_vertices[offsets[f]:offsets[f+1]]."""
+
+    vertices: np.ndarray
+    face_vertices: np.ndarray   # (sum of counts,) int32
+    face_counts: np.ndarray     # (F,) int32, each >= 3
+
+    def __post_init__(self) -> None:
+        self.vertices = as_points("cage vertices", self.vertices, min_rows=3)
+        fv = np.asarray(self.face_vertices)
+        fc = np.asarray(self.face_counts)
+        for name, arr in (("face_vertices", fv), ("face_counts", fc)):
+            if arr.ndim != 1:
+                raise ValueError(f"cage {name} must be a flat (1-D) integer array; got shape {arr.shape}.")
+            if arr.size and not np.issubdtype(arr.dtype, np.integer):
+                raise ValueError(f"cage {name} must hold integers; got dtype {arr.dtype}.")
+        if fc.size == 0:
+            raise ValueError("the cage has no faces; give at least one polygon.")
+        if fc.min() < 3:
+            f = int(np.argmin(fc))
+            raise ValueError(f"cage face {f} has {int(fc[f])} corners; every face needs at least 3.")
+        if int(fc.sum()) != fv.size:
+            raise ValueError(f"the cage's face corner counts add up to {int(fc.sum())} but {fv.size} face "
+                             "vertex indices were given; they must match.")
+        n = self.vertices.shape[0]
+        if fv.min() < 0 or fv.max() >= n:
+            k = int(np.flatnonzero((fv < 0) | (fv >= n))[0])
+            f = int(np.searchsorted(np.cumsum(fc), k, side="right"))
+            raise ValueError(f"cage face {f} refers to vertex {int(fv[k])}, but the cage has {n} vertices "
+                             f"(valid indices are 0..{n - 1}).")
+        self.face_vertices = np.ascontiguousarray(fv, dtype=np.int32)
+        self.face_counts = np.ascontiguousarray(fc, dtype=np.int32)
+
+    @classmethod
+    def from_polygons(cls, vertices, polygons) -> "Cage":
+        """From a list of polygons (each a sequence of vertex indices) or an (F,k) array."""
+        polys = [list(map(int, p)) for p in polygons]
+        flat = np.array([i for p in polys for i in p], dtype=np.int64)
+        return cls(vertices, flat, np.array([len(p) for p in polys], dtype=np.int32))
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.face_counts.shape[0])
+
+    @property
+    def offsets(self) -> np.ndarray:
+        return np.concatenate([[0], np.cumsum(self.face_counts)]).astype(np.int64)
+
+    def polygons(self) -> list[list[int]]:
+        o = self.offsets
+        return [self.face_vertices[o[f]:o[f + 1]].tolist() for f in range(self.n_faces)]
+
+    def triangles(self) -> np.ndarray:
+        """(T,3) int32 fan triangulation (a b c d) -> (a b c) (a c d), as mesh_io reads polygons."""
+        o = self.offsets
+        tris = []
+        for f in range(self.n_faces):
+            p = self.face_vertices[o[f]:o[f + 1]]
+            tris.extend((p[0], p[j], p[j + 1]) for j in range(1, len(p) - 1))
+        return np.ascontiguousarray(np.array(tris, dtype=np.int32).reshape(-1, 3))
+
+    def with_vertices(self, vertices) -> "Cage":
+        return Cage(vertices, self.face_vertices, self.face_counts)
+
+
+def cage_laplacian(cage: Cage):
+    """(C,C) scipy.sparse.csr_matrix: (L c)_i = c_i - mean of the edge neighbours of i."""
+    return _lib().cage_laplacian(cage.face_vertices, cage.face_counts, cage.n_vertices)
+
+
+class SubdivisionSurface:
+    """Uniform Catmull-Clark refinement of `cage` to `level` (1-3) as sparse operators."""
+
+    def __init__(self, cage: Cage, level: int = 2, boundary: str = "edge_only", limit: bool = True):
+        if not isinstance(cage, Cage):
+            raise ValueError(f"cage must be a bodymodel.core.subdivision.Cage; got {type(cage).__name__}.")
+        if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or not 1 <= int(level) <= 3:
+            raise ValueError(f"the subdivision level must be 1, 2 or 3; got {level!r}.")
+        boundary = choice("boundary", boundary, BOUNDARY_RULES)
+        self.cage = cage
+        self._native = _lib().SubdivisionSurface(cage.face_vertices, cage.face_counts, cage.n_vertices,
+                                                 int(level), boundary, bool(limit))
+
+    def _cage_points(self, cage_vertices) -> np.ndarray:
+        V = as_points("cage vertices", cage_vertices)
+        if V.shape[0] != self.n_cage_vertices:
+            raise ValueError(f"cage vertices have {V.shape[0]} rows but the cage has {self.n_cage_vertices} "
+                             "vertices; give one row per cage vertex.")
+        return V
+
+    def refine(self, cage_vertices) -> np.ndarray:
+        """(R,3) refined vertices = S @ cage_vertices (Blender's Subsurf with limit surface off)."""
+        return self._native.refine(self._cage_points(cage_vertices))
+
+    def limit_positions(self, cage_vertices) -> np.ndarray:
+        self._need_limit()
+        return self._native.limit_positions(self._cage_points(cage_vertices))
+
+    def limit_normals(self, cage_vertices) -> np.ndarray:
+        """(R,3) unit limit-surface normals at the refined vertices, oriented like the faces."""
+        self._need_limit()
+        return self._native.limit_normals(self._cage_points(cage_vertices))
+
+    def _need_limit(self) -> None:
+        if not self._native.has_limit:
+            raise ValueError("this SubdivisionSurface was built with limit=False; build it with limit=True "
+                             "for limit positions and normals.")
+
+    @property
+    def S(self):
+        """(R,C) scipy.sparse.csr_matrix: refined = S @ cage."""
+        return self._native.refine_operator
+
+    refine_operator = S
+
+    @property
+    def limit_operator(self):
+        return self._native.limit_operator
+
+    @property
+    def limit_du_operator(self):
+        return self._native.limit_du_operator
+
+    @property
+    def limit_dv_operator(self):
+        return self._native.limit_dv_operator
+
+    @property
+    def refined_quads(self) -> np.ndarray:
+        return self._native.refined_quads
+
+    @property
+    def refined_triangles(self) -> np.ndarray:
+        return self._native.refined_triangles
+
+    @property
+    def level(self) -> int:
+        return int(self._native.level)
+
+    @property
+    def boundary(self) -> str:
+        return self._native.boundary
+
+    @property
+    def n_cage_vertices(self) -> int:
+        return int(self._native.n_cage_vertices)
+
+    @property
+    def n_refined_vertices(self) -> int:
+        return int(self._native.n_refined_vertices)
+
+    def __repr__(self) -> str:
+        return (f"SubdivisionSurface(level={self.level}, cage_vertices={self.n_cage_vertices}, "
+                f"refined_vertices={self.n_refined_vertices}, boundary={self.boundary!r})")
+
+
+class CageFit:
+    """argmin_C |S C - X|^2 + mu |Lap (C - prior)|^2 with S^T S + mu Lap^T Lap factorised once."""
+
+    def __init__(self, surface: SubdivisionSurface, mu: float = 1e-3):
+        if not isinstance(surface, SubdivisionSurface):
+            raise ValueError(f"CageFit needs a SubdivisionSurface; got {type(surface).__name__}.")
+        try:
+            mu = float(mu)
+        except (TypeError, ValueError):
+            raise ValueError(f"mu must be a number >= 0; got {mu!r}.") from None
+        if not math.isfinite(mu) or mu < 0.0:
+            raise ValueError(f"mu (the cage smoothness weight) must be a finite number >= 0; got {mu}.")
+        self.surface = surface
+        self._native = _lib().CageFit(surface.S, cage_laplacian(surface.cage), mu)
+
+    @property
+    def mu(self) -> float:
+        return float(self._native.mu)
+
+    def solve(self, targets, prior=None) -> np.ndarray:
+        """targets (R,3): one point per refined vertex -> cage (C,3). `prior` (C,3): the cage the
+        smoothness term pulls towards (e.g. the TPS-warped template cage); None = no pull."""
+        X = as_points("fit targets", targets)
+        if X.shape[0] != self.surface.n_refined_vertices:
+            raise ValueError(f"fit targets have {X.shape[0]} rows but the surface has "
+                             f"{self.surface.n_refined_vertices} refined vertices; give one per refined vertex.")
+        if prior is None:
+            return self._native.solve(X)
+        return self._native.solve(X, self.surface._cage_points(prior))
+
+
+# --------------------------------------------------------------------------- cage files
+
+def read_cage(path) -> Cage:
+    """Reads a polygon mesh keeping its polygons: .obj (v / f, any f a/b/c form) or .ply
+    (ascii or binary; vertex x y z, face list vertex_indices or vertex_index)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if not path.is_file():
+        raise ValueError(f"cage file {path} does not exist.")
+    if suffix == ".obj":
+        verts, polys = [], []
+        for ln, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+            tok = line.split()
+            if not tok:
+                continue
+            if tok[0] == "v":
+                verts.append([float(t) for t in tok[1:4]])
+            elif tok[0] == "f":
+                idx = []
+                for t in tok[1:]:
+                    i = int(t.split("/")[0])
+                    idx.append(i - 1 if i > 0 else len(verts) + i)
+                polys.append(idx)
+        if not verts:
+            raise ValueError(f"cage file {path} holds no vertices ('v' lines).")
+        try:
+            return Cage.from_polygons(np.array(verts, dtype=np.float64), polys)
+        except ValueError as exc:
+            raise ValueError(f"cage file {path}: {exc}") from None
+    if suffix == ".ply":
+        try:
+            return _read_ply_polygons(path)
+        except ValueError as exc:
+            raise ValueError(f"cage file {path}: {exc}") from None
+    raise ValueError(f"cage file {path}: unsupported format {path.suffix!r}; use .obj or .ply.")
+
+
+_PLY = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+        "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+        "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
+
+
+def _read_ply_polygons(path: Path) -> Cage:
+    data = path.read_bytes()
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        raise ValueError("not a PLY file (no 'ply' magic or no end_header)")
+    header = data[:end].decode("ascii", errors="replace").splitlines()
+    body = end + len(b"end_header")
+    body += 2 if data[body:body + 2] == b"\r\n" else 1
+    fmt, elements = None, []
+    for line in header:
+        tok = line.split()
+        if not tok:
+            continue
+        if tok[0] == "format":
+            fmt = tok[1]
+        elif tok[0] == "element":
+            elements.append((tok[1], int(tok[2]), []))
+        elif tok[0] == "property" and elements:
+            if tok[1] == "list":
+                elements[-1][2].append((tok[4], _PLY[tok[3]], _PLY[tok[2]]))  # (name, item, count)
+            else:
+                elements[-1][2].append((tok[2], _PLY[tok[1]], None))
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise ValueError(f"unsupported PLY format {fmt!r}")
+    verts = polys = None
+    if fmt == "ascii":
+        tokens = data[body:].split()
+        pos = 0
+        for name, count, props in elements:
+            rows = []
+            for _ in range(count):
+                row = []
+                for pname, dt, cdt in props:
+                    if cdt is None:
+                        row.append(float(tokens[pos])); pos += 1
+                    else:
+                        n = int(tokens[pos]); pos += 1
+                        row.append([int(t) for t in tokens[pos:pos + n]]); pos += n
+                rows.append(row)
+            if name == "vertex":
+                names = [p[0] for p in props]
+                verts = np.array([[r[names.index(c)] for c in "xyz"] for r in rows], dtype=np.float64)
+            elif name == "face":
+                li = next(i for i, p in enumerate(props) if p[2] is not None)
+                polys = [r[li] for r in rows]
+    else:
+        e = "<" if fmt == "binary_little_endian" else ">"
+        pos = body
+        for name, count, props in elements:
+            if all(p[2] is None for p in props):
+                dt = np.dtype([(p[0], e + p[1]) for p in props])
+                arr = np.frombuffer(data, dtype=dt, count=count, offset=pos)
+                pos += dt.itemsize * count
+                if name == "vertex":
+                    verts = np.stack([arr[c].astype(np.float64) for c in "xyz"], axis=1)
+                continue
+            out = []
+            for _ in range(count):
+                row = None
+                for pname, dt, cdt in props:
+                    if cdt is None:
+                        pos += np.dtype(dt).itemsize
+                        continue
+                    n = int(np.frombuffer(data, dtype=e + cdt, count=1, offset=pos)[0])
+                    pos += np.dtype(cdt).itemsize
+                    row = np.frombuffer(data, dtype=e + dt, count=n, offset=pos).tolist()
+                    pos += np.dtype(dt).itemsize * n
+                out.append(row)
+            if name == "face":
+                polys = out
+    if verts is None:
+        raise ValueError("the PLY file has no vertex element")
+    if not polys:
+        raise ValueError("the PLY file has no faces")
+    return Cage.from_polygons(verts, polys)
+
+
+def write_cage(path, cage: Cage, vertices=None, *, vertex_colors=None) -> None:
+    """Writes the cage's polygons (quads stay quads) atomically: .ply (binary, float64) or .obj."""
+    from bodymodel.core.mesh_io import atomic_write
+
+    path = Path(path)
+    V = cage.vertices if vertices is None else cage.with_vertices(vertices).vertices
+    o = cage.offsets
+    if path.suffix.lower() == ".obj":
+        with atomic_write(path, "w") as fh:
+            fh.write("# bodymodel cage\n")
+            np.savetxt(fh, V, fmt="v %.17g %.17g %.17g")
+            for f in range(cage.n_faces):
+                fh.write("f " + " ".join(str(i + 1) for i in cage.face_vertices[o[f]:o[f + 1]]) + "\n")
+        return
+    if path.suffix.lower() != ".ply":
+        raise ValueError(f"cannot write cage {path}: use .ply or .obj.")
+    C = None if vertex_colors is None else np.ascontiguousarray(vertex_colors, dtype=np.uint8)
+    lines = ["ply", "format binary_little_endian 1.0", "comment bodymodel cage (polygons kept)",
+             f"element vertex {V.shape[0]}", "property double x", "property double y", "property double z"]
+    if C is not None:
+        lines += [f"property uchar {c}" for c in ("red", "green", "blue")]
+    lines += [f"element face {cage.n_faces}", "property list uchar int vertex_indices", "end_header"]
+    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")] + ([(c, "u1") for c in ("red", "green", "blue")]
+                                                         if C is not None else [])
+    varr = np.empty(V.shape[0], dtype=np.dtype(fields))
+    varr["x"], varr["y"], varr["z"] = V[:, 0], V[:, 1], V[:, 2]
+    if C is not None:
+        for i, c in enumerate(("red", "green", "blue")):
+            varr[c] = C[:, i]
+    parts = []
+    for f in range(cage.n_faces):
+        parts.append(np.array([cage.face_counts[f]], dtype="u1").tobytes())
+        parts.append(cage.face_vertices[o[f]:o[f + 1]].astype("<i4").tobytes())
+    with atomic_write(path, "wb") as fh:
+        fh.write(("\n".join(lines) + "\n").encode("ascii"))
+        fh.write(varr.tobytes())
+        fh.write(b"".join(parts))
+
+
+# --------------------------------------------------------------------------- templates
+
+class SubdivisionTemplate:
+    """What a cage template prepares once: the operators, the refined triangles, the factorised fit.
+
+    Registration (register_cage): TPS warps the cage, the refined warped surface S C_w is matched
+    to the scan (normal rays, robust mode), and the scan's cage is the least-squares fit of the
+    matched points, pulled towards C_w by the smoothness term where data is thin.
+    """
+
+    def __init__(self, cage: Cage, level: int = 2, *, mu: float = 1e-3, boundary: str = "edge_only"):
+        self.cage = cage
+        self.surface = SubdivisionSurface(cage, level, boundary=boundary, limit=True)
+        self.fit = CageFit(self.surface, mu)
+        self.refined_faces = np.ascontiguousarray(self.surface.refined_triangles, dtype=np.int32)
+
+    @property
+    def level(self) -> int:
+        return self.surface.level
+
+    def metadata(self) -> dict:
+        return {"level": self.level, "scheme": "catmull-clark", "boundary": self.surface.boundary,
+                "mu": self.fit.mu, "cage_vertices": self.cage.n_vertices, "cage_faces": self.cage.n_faces,
+                "refined_vertices": self.surface.n_refined_vertices,
+                "blender": {"modifier": "SUBSURF", "levels": self.level, "use_limit_surface": False,
+                            "boundary_smooth": "ALL" if self.surface.boundary == "edge_only" else "PRESERVE_CORNERS"}}
+
+
+def fit_cage_to_mesh(template: SubdivisionTemplate, vertices, faces, *, iterations: int = 5,
+                     initial=None) -> tuple[np.ndarray, dict]:
+    """Moves the cage so that its refined surface lies on a mesh: alternate closest points of the
+    refined vertices on the mesh and the cage fit (pulled towards the previous cage). Used to make a
+    cage template from a dense mesh (e.g. a quad remesh of it). Returns (cage vertices, stats)."""
+    from bodymodel.core.correspondence import RayScene
+
+    scene = RayScene(vertices, faces)
+    C = template.cage.vertices if initial is None else as_points("initial cage", initial)
+    rms = []
+    for _ in range(max(1, int(iterations))):
+        X = template.surface.refine(C)
+        cp = scene.closest_points(X)
+        target = np.where(cp["found"][:, None], cp["points"], X)
+        rms.append(float(np.sqrt(np.mean(np.sum((target - X) ** 2, axis=1)))))
+        C = template.fit.solve(np.ascontiguousarray(target), C)
+    X = template.surface.refine(C)
+    d = scene.closest_points(X)["distance"]
+    return C, {"rms_before": rms, "final_mean_distance": float(np.nanmean(d)),
+               "final_max_distance": float(np.nanmax(d))}
+
+
+def register_cage(template: SubdivisionTemplate, warped_cage, scene, *, mode: str = "robust",
+                  max_distance: float = 0.0, max_normal_angle_deg: float = 60.0,
+                  normal_weighting: str = "mean", threads: int = 0):
+    """One scan with a cage template: the refined warped surface S C_w is matched to the scan
+    (bodymodel.core.correspondence.correspond on the refined triangles), then the cage is fitted to
+    the matched points, pulled towards C_w by the smoothness term. Returns (cage (C,3), the
+    correspondence of the refined vertices, stats dict, timings dict)."""
+    import time
+
+    from bodymodel.core.correspondence import correspond
+
+    t0 = time.perf_counter()
+    Cw = template.surface._cage_points(warped_cage)
+    Xw = template.surface.refine(Cw)
+    t1 = time.perf_counter()
+    corr = correspond(scene, Xw, template.refined_faces, mode=mode, max_distance=max_distance,
+                      max_normal_angle_deg=max_normal_angle_deg, normal_weighting=normal_weighting,
+                      threads=threads)
+    t2 = time.perf_counter()
+    C = template.fit.solve(corr.positions, Cw)
+    t3 = time.perf_counter()
+    residual = np.linalg.norm(template.surface.refine(C) - corr.positions, axis=1)
+    # How far the rays' normals (refined-mesh vertex normals) are from the limit normals.
+    limit_n = template.surface.limit_normals(Cw)
+    ang = np.degrees(np.arccos(np.clip(np.sum(limit_n * corr.normals, axis=1), -1.0, 1.0)))
+    stats = {"level": template.level, "refined_vertices": int(Xw.shape[0]), "mu": template.fit.mu,
+             "fit_residual_rms": float(np.sqrt(np.mean(residual ** 2))),
+             "fit_residual_p95": float(np.percentile(residual, 95)),
+             "ray_vs_limit_normal_deg_median": float(np.median(ang)),
+             "ray_vs_limit_normal_deg_p95": float(np.percentile(ang, 95))}
+    timings = {"refine_s": t1 - t0, "correspond_s": t2 - t1, "cage_fit_s": t3 - t2}
+    return C, corr, stats, timings
