@@ -5,8 +5,8 @@ Catmull-Clark refinement lies on the mesh.
         --mesh blend-samples/mannequins/scans/mq000.ply --faces 500 --level 2 \
         --out blend-samples/cages/mq000_cage.obj [--voxel-mm 0]
 
-Steps: read the mesh (bodymodel.core.mesh_io), optionally voxel-remesh it (closes scan holes so
-QuadriFlow gets a manifold), QuadriFlow to about --faces quads, then alternate closest points of
+Steps: read the mesh (bodymodel.core.mesh_io), optionally fill its holes (--fill-holes: scans;
+QuadriFlow wants a closed manifold) and voxel-remesh it, QuadriFlow to about --faces quads, then alternate closest points of
 the level-L refined vertices on the ORIGINAL mesh and the sparse cage fit
 (bodymodel.core.subdivision.fit_cage_to_mesh). Writes the cage (.obj, quads kept) and copies the
 mesh's landmarks beside it (<out stem>.landmarks.json) when the mesh has some.
@@ -37,9 +37,13 @@ def main(argv):
     ap.add_argument("--faces", type=int, default=500, help="QuadriFlow target face count")
     ap.add_argument("--level", type=int, default=2)
     ap.add_argument("--voxel-mm", type=float, default=0.0, help="voxel remesh first (0 = no)")
+    ap.add_argument("--fill-holes", action="store_true",
+                    help="fill the mesh's holes first (scans: QuadriFlow wants a closed surface)")
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--mu", type=float, default=1e-2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-distance", type=float, default=float("inf"),
+                    help="fit: refined vertices farther from the mesh keep their place (scan holes)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     mesh = read_mesh(args.mesh)
@@ -58,6 +62,13 @@ def main(argv):
     bpy.context.scene.collection.objects.link(ob)
     bpy.context.view_layer.objects.active = ob
     ob.select_set(True)
+    if args.fill_holes:
+        bpy.ops.object.mode_set(mode="EDIT")
+        bpy.ops.mesh.select_all(action="SELECT")
+        bpy.ops.mesh.fill_holes(sides=0)
+        bpy.ops.mesh.select_all(action="SELECT")
+        bpy.ops.mesh.quads_convert_to_tris()
+        bpy.ops.object.mode_set(mode="OBJECT")
     if args.voxel_mm > 0:
         me.remesh_voxel_size = args.voxel_mm
         bpy.ops.object.voxel_remesh()
@@ -74,7 +85,8 @@ def main(argv):
     print(f"QuadriFlow: {cage.n_vertices} vertices, {cage.n_faces} faces "
           f"({dict((k, int(c)) for k, c in enumerate(counts) if c)} by corner count)")
     tmpl = SubdivisionTemplate(cage, args.level, mu=args.mu)
-    C, stats = fit_cage_to_mesh(tmpl, mesh.vertices, mesh.faces, iterations=args.iterations)
+    C, stats = fit_cage_to_mesh(tmpl, mesh.vertices, mesh.faces, iterations=args.iterations,
+                                max_distance=args.max_distance)
     print(f"fit to the mesh: rms per iteration {['%.3f' % r for r in stats['rms_before']]}, final mean "
           f"distance {stats['final_mean_distance']:.3f}, max {stats['final_max_distance']:.3f}")
     out = Path(args.out)

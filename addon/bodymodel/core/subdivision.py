@@ -413,10 +413,11 @@ class SubdivisionTemplate:
 
 
 def fit_cage_to_mesh(template: SubdivisionTemplate, vertices, faces, *, iterations: int = 5,
-                     initial=None) -> tuple[np.ndarray, dict]:
+                     initial=None, max_distance: float = math.inf) -> tuple[np.ndarray, dict]:
     """Moves the cage so that its refined surface lies on a mesh: alternate closest points of the
-    refined vertices on the mesh and the cage fit (pulled towards the previous cage). Used to make a
-    cage template from a dense mesh (e.g. a quad remesh of it). Returns (cage vertices, stats)."""
+    refined vertices on the mesh and the cage fit (pulled towards the previous cage). Refined
+    vertices with no mesh point within max_distance (over a scan hole) keep their place. Used to
+    make a cage template from a dense mesh (e.g. a quad remesh of it). Returns (cage, stats).""" 
     from bodymodel.core.correspondence import RayScene
 
     scene = RayScene(vertices, faces)
@@ -424,7 +425,7 @@ def fit_cage_to_mesh(template: SubdivisionTemplate, vertices, faces, *, iteratio
     rms = []
     for _ in range(max(1, int(iterations))):
         X = template.surface.refine(C)
-        cp = scene.closest_points(X)
+        cp = scene.closest_points(X, max_distance=max_distance)
         target = np.where(cp["found"][:, None], cp["points"], X)
         rms.append(float(np.sqrt(np.mean(np.sum((target - X) ** 2, axis=1)))))
         C = template.fit.solve(np.ascontiguousarray(target), C)
