@@ -145,3 +145,8 @@ def test_register_template_subdiv_end_to_end(tmp_path):
     np.testing.assert_array_equal(model.extras["cage_face_vertices"], cage.face_vertices)
     np.testing.assert_array_equal(model.extras["cage_face_counts"], cage.face_counts)
     assert model.metadata["subdivision"]["level"] == 2
+    from bodymodel.core.subdivision import model_cage
+    mc, level, settings = model_cage(model)
+    assert level == 2 and settings["levels"] == 2 and settings["use_limit_surface"] is False
+    np.testing.assert_array_equal(mc.face_vertices, cage.face_vertices)
+    np.testing.assert_allclose(mc.vertices, model.mean)

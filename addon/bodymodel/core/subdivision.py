@@ -23,7 +23,7 @@ import numpy as np
 from bodymodel.core._checks import as_points, choice
 
 __all__ = ["Cage", "SubdivisionSurface", "CageFit", "SubdivisionTemplate", "cage_laplacian", "read_cage",
-           "write_cage", "fit_cage_to_mesh",
+           "write_cage", "fit_cage_to_mesh", "register_cage", "model_cage",
            "BOUNDARY_RULES"]
 
 BOUNDARY_RULES = ("edge_only", "edge_and_corner")
@@ -467,3 +467,23 @@ def register_cage(template: SubdivisionTemplate, warped_cage, scene, *, mode: st
              "ray_vs_limit_normal_deg_p95": float(np.percentile(ang, 95))}
     timings = {"refine_s": t1 - t0, "correspond_s": t2 - t1, "cage_fit_s": t3 - t2}
     return C, corr, stats, timings
+
+
+def model_cage(model):
+    """For a model file of a cage template (build-model after register --template-subdiv L):
+    (Cage with the model's mean, level L, the Blender Subsurf settings that show what was fitted),
+    or None for a dense model. The Blender layer builds the mesh from these polygons (not from
+    model.faces, their fan triangulation), adds the PC shape keys and the armature, and puts a
+    Subdivision Surface modifier with these settings last (shape keys -> armature -> subsurf)."""
+    extras = getattr(model, "extras", {}) or {}
+    if "cage_face_vertices" not in extras or "subdivision_level" not in extras:
+        return None
+    cage = Cage(model.mean, extras["cage_face_vertices"], extras["cage_face_counts"])
+    level = int(extras["subdivision_level"])
+    settings = {"type": "SUBSURF", "subdivision_type": "CATMULL_CLARK", "levels": level,
+                "render_levels": level, "use_limit_surface": False, "boundary_smooth": "ALL",
+                "use_creases": True}
+    meta = (getattr(model, "metadata", {}) or {}).get("subdivision", {})
+    if meta.get("boundary") == "edge_and_corner":
+        settings["boundary_smooth"] = "PRESERVE_CORNERS"
+    return cage, level, settings
