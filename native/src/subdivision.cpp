@@ -159,6 +159,45 @@ SparseMatrix stencils_to_sparse(const Far::StencilTableReal<double>& table, int 
   return M;
 }
 
+// (M * S) for M given as triplets (limit masks on the last level's vertices), row by row with a
+// dense scatter accumulator: each output row combines the few S rows its mask names. Much faster
+// than a general sparse-sparse product here (small masks, S rows of ~16-50 entries).
+SparseMatrix compose_rows(std::vector<Eigen::Triplet<double>>& t, const SparseMatrix& S) {
+  std::stable_sort(t.begin(), t.end(), [](const Eigen::Triplet<double>& a, const Eigen::Triplet<double>& b) {
+    return a.row() < b.row();
+  });
+  const Eigen::Index n_rows = S.rows(), n_cols = S.cols();
+  std::vector<double> acc(static_cast<size_t>(n_cols), 0.0);
+  std::vector<char> seen(static_cast<size_t>(n_cols), 0);
+  std::vector<int> touched;
+  std::vector<Eigen::Triplet<double>> out;
+  out.reserve(t.size() * 4);
+  size_t k = 0;
+  for (Eigen::Index r = 0; r < n_rows; ++r) {
+    touched.clear();
+    for (; k < t.size() && t[k].row() == r; ++k) {
+      const double w = t[k].value();
+      for (SparseMatrix::InnerIterator it(S, t[k].col()); it; ++it) {
+        const int c = static_cast<int>(it.col());
+        if (!seen[c]) {
+          seen[c] = 1;
+          touched.push_back(c);
+        }
+        acc[c] += w * it.value();
+      }
+    }
+    for (int c : touched) {
+      if (acc[c] != 0.0) out.emplace_back(static_cast<int>(r), c, acc[c]);
+      acc[c] = 0.0;
+      seen[c] = 0;
+    }
+  }
+  SparseMatrix M(n_rows, n_cols);
+  M.setFromTriplets(out.begin(), out.end());
+  M.makeCompressed();
+  return M;
+}
+
 void check_rows(const PointsRef& cage, int n, const char* what) {
   if (cage.rows() != n) {
     throw InvalidInput(std::string(what) + " has " + std::to_string(cage.rows()) + " rows but the cage has " +
@@ -220,13 +259,7 @@ SubdivisionSurface SubdivisionSurface::build(const Cage& cage, const Subdivision
     TripletSink sp{&tp}, su{&tu}, sv{&tv};
     Far::PrimvarRefinerReal<double> primvar(*refiner);
     primvar.Limit(UnitSource{}, sp, su, sv);
-    auto to_sparse = [&](std::vector<Eigen::Triplet<double>>& t) {
-      SparseMatrix M(n_refined, n_refined);
-      M.setFromTriplets(t.begin(), t.end());
-      SparseMatrix out = (M * sd.S_).pruned();
-      out.makeCompressed();
-      return out;
-    };
+    auto to_sparse = [&](std::vector<Eigen::Triplet<double>>& t) { return compose_rows(t, sd.S_); };
     sd.Lp_ = to_sparse(tp);
     sd.Du_ = to_sparse(tu);
     sd.Dv_ = to_sparse(tv);
