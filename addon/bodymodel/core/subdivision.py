@@ -435,12 +435,21 @@ def fit_cage_to_mesh(template: SubdivisionTemplate, vertices, faces, *, iteratio
                "final_max_distance": float(np.nanmax(d))}
 
 
+def _correspond_takes_normals() -> bool:
+    import inspect
+
+    from bodymodel.core.correspondence import correspond
+    return "normals" in inspect.signature(correspond).parameters
+
+
 def register_cage(template: SubdivisionTemplate, warped_cage, scene, *, mode: str = "robust",
                   max_distance: float = 0.0, max_normal_angle_deg: float = 60.0,
-                  normal_weighting: str = "mean", threads: int = 0):
+                  normal_weighting: str = "mean", threads: int = 0, use_limit_normals: bool = True):
     """One scan with a cage template: the refined warped surface S C_w is matched to the scan
     (bodymodel.core.correspondence.correspond on the refined triangles), then the cage is fitted to
-    the matched points, pulled towards C_w by the smoothness term. Returns (cage (C,3), the
+    the matched points, pulled towards C_w by the smoothness term. The rays follow the limit
+    normals of the warped cage when correspond() accepts `normals=` (else the refined mesh's vertex
+    normals, within a few degrees of them; the stats say how far). Returns (cage (C,3), the
     correspondence of the refined vertices, stats dict, timings dict)."""
     import time
 
@@ -449,18 +458,23 @@ def register_cage(template: SubdivisionTemplate, warped_cage, scene, *, mode: st
     t0 = time.perf_counter()
     Cw = template.surface._cage_points(warped_cage)
     Xw = template.surface.refine(Cw)
+    limit_n = template.surface.limit_normals(Cw)
     t1 = time.perf_counter()
+    extra = {}
+    if use_limit_normals and _correspond_takes_normals():
+        extra["normals"] = limit_n  # the limit surface's normals drive the rays
     corr = correspond(scene, Xw, template.refined_faces, mode=mode, max_distance=max_distance,
                       max_normal_angle_deg=max_normal_angle_deg, normal_weighting=normal_weighting,
-                      threads=threads)
+                      threads=threads, **extra)
     t2 = time.perf_counter()
     C = template.fit.solve(corr.positions, Cw)
     t3 = time.perf_counter()
     residual = np.linalg.norm(template.surface.refine(C) - corr.positions, axis=1)
-    # How far the rays' normals (refined-mesh vertex normals) are from the limit normals.
-    limit_n = template.surface.limit_normals(Cw)
+    # How far the rays' normals are from the limit normals (0 when the limit normals drove them;
+    # otherwise correspond() used the refined mesh's vertex normals).
     ang = np.degrees(np.arccos(np.clip(np.sum(limit_n * corr.normals, axis=1), -1.0, 1.0)))
     stats = {"level": template.level, "refined_vertices": int(Xw.shape[0]), "mu": template.fit.mu,
+             "rays_along": "limit normals" if "normals" in extra else "refined mesh vertex normals",
              "fit_residual_rms": float(np.sqrt(np.mean(residual ** 2))),
              "fit_residual_p95": float(np.percentile(residual, 95)),
              "ray_vs_limit_normal_deg_median": float(np.median(ang)),
