@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--population", default=str(default_population()))
     ap.add_argument("--out", default=str(REPO / "bench-output" / "subdiv"))
-    ap.add_argument("--cage-faces", type=int, nargs="+", default=[5200, 6500],
+    ap.add_argument("--cage-faces", type=int, nargs="+", default=[4000, 5200, 6500],
                     help="QuadriFlow target faces per cage (its output count varies)")
     ap.add_argument("--level", type=int, default=2)
     ap.add_argument("--mu", type=float, default=1e-2)
