@@ -1,10 +1,12 @@
 // Thin bindings: SubdivisionSurface (Catmull-Clark operators), cage_laplacian, CageFit.
-// Sparse operators cross as scipy.sparse.csr_matrix (pybind11/eigen.h); checks live in
-// bodymodel/core/subdivision.py.
+// Sparse operators cross as CSR parts (data, indices, indptr, shape) with explicit strides (pybind11
+// 2.10's own sparse caster sizes arrays wrongly under numpy 2, and it would need scipy here);
+// bodymodel/core/subdivision.py makes scipy.sparse.csr_matrix of them and holds the checks.
 #include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <algorithm>
 #include <memory>
 #include <string>
 
@@ -37,6 +39,24 @@ BoundaryRule parse_boundary(const std::string& s) {
                      "'; use 'edge_only' (Blender's 'All', its default) or 'edge_and_corner' (Blender's 'Keep Corners').");
 }
 
+template <typename T>
+py::array_t<T> copy_1d(const T* p, py::ssize_t n) {
+  py::array_t<T> a({n}, {static_cast<py::ssize_t>(sizeof(T))});
+  if (n > 0) std::copy(p, p + n, a.mutable_data());
+  return a;
+}
+
+// CSR parts of a compressed row-major matrix: (data (nnz,) float64, indices (nnz,) int32,
+// indptr (rows+1,) int32, (rows, cols)).
+py::tuple csr_parts(const SparseMatrix& M) {
+  SparseMatrix C = M;
+  C.makeCompressed();
+  const py::ssize_t nnz = C.nonZeros();
+  return py::make_tuple(copy_1d<double>(C.valuePtr(), nnz), copy_1d<int>(C.innerIndexPtr(), nnz),
+                        copy_1d<int>(C.outerIndexPtr(), static_cast<py::ssize_t>(C.rows()) + 1),
+                        py::make_tuple(C.rows(), C.cols()));
+}
+
 std::string boundary_name(BoundaryRule b) { return b == BoundaryRule::EdgeOnly ? "edge_only" : "edge_and_corner"; }
 
 }  // namespace
@@ -62,10 +82,10 @@ void bind_subdivision(py::module_& m) {
            py::call_guard<py::gil_scoped_release>())
       .def("limit_normals", &SubdivisionSurface::limit_normals, py::arg("cage").noconvert(),
            py::call_guard<py::gil_scoped_release>())
-      .def_property_readonly("refine_operator", &SubdivisionSurface::refine_operator)
-      .def_property_readonly("limit_operator", &SubdivisionSurface::limit_operator)
-      .def_property_readonly("limit_du_operator", &SubdivisionSurface::limit_du_operator)
-      .def_property_readonly("limit_dv_operator", &SubdivisionSurface::limit_dv_operator)
+      .def("refine_operator_csr", [](const SubdivisionSurface& s) { return csr_parts(s.refine_operator()); })
+      .def("limit_operator_csr", [](const SubdivisionSurface& s) { return csr_parts(s.limit_operator()); })
+      .def("limit_du_operator_csr", [](const SubdivisionSurface& s) { return csr_parts(s.limit_du_operator()); })
+      .def("limit_dv_operator_csr", [](const SubdivisionSurface& s) { return csr_parts(s.limit_dv_operator()); })
       .def_property_readonly("refined_quads", &SubdivisionSurface::refined_quads)
       .def_property_readonly("refined_triangles", &SubdivisionSurface::refined_triangles)
       .def_property_readonly("level", &SubdivisionSurface::level)
@@ -77,18 +97,21 @@ void bind_subdivision(py::module_& m) {
   m.def(
       "cage_laplacian",
       [](const IntArray& face_vertices, const IntArray& face_counts, int n_vertices) {
-        return cage_laplacian(make_cage(face_vertices, face_counts, n_vertices));
+        return csr_parts(cage_laplacian(make_cage(face_vertices, face_counts, n_vertices)));
       },
       py::arg("face_vertices"), py::arg("face_counts"), py::arg("n_vertices"),
-      "uniform graph Laplacian (C,C) of the cage edges as scipy.sparse.csr_matrix");
+      "uniform graph Laplacian (C,C) of the cage edges as CSR parts (data, indices, indptr, shape)");
 
   py::class_<CageFit>(m, "CageFit",
                       "argmin_C |S C - X|^2 + mu |Lap (C - prior)|^2, factorised once, solved many times.")
-      .def(py::init([](const SparseMatrix& S, const SparseMatrix& laplacian, double mu) {
+      .def(py::init([](const SubdivisionSurface& surface, const IntArray& face_vertices, const IntArray& face_counts,
+                       int n_vertices, double mu) {
+             Cage c = make_cage(face_vertices, face_counts, n_vertices);
              py::gil_scoped_release release;
-             return std::make_unique<CageFit>(S, laplacian, mu);
+             return std::make_unique<CageFit>(surface.refine_operator(), cage_laplacian(c), mu);
            }),
-           py::arg("S"), py::arg("laplacian"), py::arg("mu"))
+           py::arg("surface"), py::arg("face_vertices"), py::arg("face_counts"), py::arg("n_vertices"), py::arg("mu"),
+           "the fit of surface's refinement operator with the cage's uniform Laplacian")
       .def(
           "solve", [](const CageFit& self, PointsRef targets) { return self.solve(targets); },
           py::arg("targets").noconvert(), py::call_guard<py::gil_scoped_release>(),

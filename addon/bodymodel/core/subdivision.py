@@ -104,9 +104,15 @@ class Cage:
         return Cage(vertices, self.face_vertices, self.face_counts)
 
 
+def _csr(parts):
+    from scipy.sparse import csr_matrix  # only where a caller wants the operators themselves
+    data, indices, indptr, shape = parts
+    return csr_matrix((data, indices, indptr), shape=tuple(shape))
+
+
 def cage_laplacian(cage: Cage):
     """(C,C) scipy.sparse.csr_matrix: (L c)_i = c_i - mean of the edge neighbours of i."""
-    return _lib().cage_laplacian(cage.face_vertices, cage.face_counts, cage.n_vertices)
+    return _csr(_lib().cage_laplacian(cage.face_vertices, cage.face_counts, cage.n_vertices))
 
 
 class SubdivisionSurface:
@@ -119,6 +125,7 @@ class SubdivisionSurface:
             raise ValueError(f"the subdivision level must be 1, 2 or 3; got {level!r}.")
         boundary = choice("boundary", boundary, BOUNDARY_RULES)
         self.cage = cage
+        self._operators: dict = {}
         self._native = _lib().SubdivisionSurface(cage.face_vertices, cage.face_counts, cage.n_vertices,
                                                  int(level), boundary, bool(limit))
 
@@ -147,24 +154,35 @@ class SubdivisionSurface:
             raise ValueError("this SubdivisionSurface was built with limit=False; build it with limit=True "
                              "for limit positions and normals.")
 
+    def _operator(self, name: str):
+        if name not in self._operators:
+            self._operators[name] = _csr(getattr(self._native, name + "_csr")())
+        return self._operators[name]
+
     @property
     def S(self):
         """(R,C) scipy.sparse.csr_matrix: refined = S @ cage."""
-        return self._native.refine_operator
+        return self._operator("refine_operator")
 
     refine_operator = S
 
     @property
     def limit_operator(self):
-        return self._native.limit_operator
+        """(R,C) csr: limit positions of the refined vertices = limit_operator @ cage."""
+        self._need_limit()
+        return self._operator("limit_operator")
 
     @property
     def limit_du_operator(self):
-        return self._native.limit_du_operator
+        """(R,C) csr: first limit tangent at the refined vertices (rows sum to 0)."""
+        self._need_limit()
+        return self._operator("limit_du_operator")
 
     @property
     def limit_dv_operator(self):
-        return self._native.limit_dv_operator
+        """(R,C) csr: second limit tangent at the refined vertices (rows sum to 0)."""
+        self._need_limit()
+        return self._operator("limit_dv_operator")
 
     @property
     def refined_quads(self) -> np.ndarray:
@@ -208,7 +226,8 @@ class CageFit:
         if not math.isfinite(mu) or mu < 0.0:
             raise ValueError(f"mu (the cage smoothness weight) must be a finite number >= 0; got {mu}.")
         self.surface = surface
-        self._native = _lib().CageFit(surface.S, cage_laplacian(surface.cage), mu)
+        c = surface.cage
+        self._native = _lib().CageFit(surface._native, c.face_vertices, c.face_counts, c.n_vertices, mu)
 
     @property
     def mu(self) -> float:
