@@ -91,10 +91,34 @@ def check(d: np.ndarray, native: np.ndarray, what: str) -> None:
     assert d.max() <= FLOAT32_ULPS * ulp
 
 
+def nearest_within(native: np.ndarray, blender: np.ndarray, eps: float = 1e-3, cell: float = 0.05):
+    """For each native vertex: (distance, index) of a Blender vertex within eps, or (inf, -1).
+    numpy only (bpy 4.5's environment has no scipy): Blender vertices hashed into cells smaller
+    than any vertex spacing, each native vertex looks in the cells of its eps-box corners."""
+    def keys(P):
+        q = np.floor(P / cell).astype(np.int64) + (1 << 20)
+        return (q[:, 0] << 42) | (q[:, 1] << 21) | q[:, 2]
+    kb = keys(blender)
+    order = np.argsort(kb)
+    kb_sorted = kb[order]
+    assert np.unique(kb_sorted).size == kb_sorted.size, "two Blender vertices share a hash cell"
+    best_d = np.full(native.shape[0], np.inf)
+    best_j = np.full(native.shape[0], -1)
+    for corner in np.array(np.meshgrid([-eps, eps], [-eps, eps], [-eps, eps])).T.reshape(-1, 3):
+        k = keys(native + corner)
+        pos = np.clip(np.searchsorted(kb_sorted, k), 0, kb_sorted.size - 1)
+        hit = kb_sorted[pos] == k
+        j = order[pos]
+        d = np.where(hit, np.linalg.norm(blender[j] - native, axis=1), np.inf)
+        better = d < best_d
+        best_d[better], best_j[better] = d[better], j[better]
+    return best_d, best_j
+
+
 def match(native: np.ndarray, blender: np.ndarray) -> np.ndarray:
-    """Distance from each native vertex to its Blender counterpart (nearest, checked one-to-one)."""
-    from scipy.spatial import cKDTree
-    d, j = cKDTree(blender).query(native)
+    """Distance from each native vertex to its Blender counterpart (checked one-to-one)."""
+    d, j = nearest_within(native, blender)
+    assert np.isfinite(d).all(), f"{np.count_nonzero(~np.isfinite(d))} native vertices have no Blender vertex within 1e-3 mm"
     assert np.unique(j).size == native.shape[0], "the nearest Blender vertices are not one-to-one"
     return d
 
@@ -129,6 +153,5 @@ def test_a_different_rule_would_be_caught():
     cage = fitted_cage()
     sd = SubdivisionSurface(cage, 2)
     blender = blender_subsurf(cage, 2, use_limit_surface=True)
-    from scipy.spatial import cKDTree
-    d, _ = cKDTree(blender).query(sd.refine(cage.vertices))  # limit off natively vs on in Blender
-    assert d.max() > 1.0
+    d, _ = nearest_within(sd.refine(cage.vertices), blender)  # limit off natively vs on in Blender
+    assert np.mean(~np.isfinite(d)) > 0.5  # most vertices have no counterpart within 1e-3 mm
