@@ -18,7 +18,7 @@ void bind_correspondence(py::module_& m) {
       "correspond",
       [](const RayScene& scene, const PointsRef& W, const FacesRef& F, const std::string& mode,
          double max_distance, double max_normal_angle_deg, bool fallback_closest, bool fill,
-         const std::string& normal_weighting, int threads, double fallback_cone_deg) {
+         const std::string& normal_weighting, int threads, double fallback_cone_deg, py::object normals) {
         CorrespondenceOptions o;
         o.mode = parse_correspondence_mode(mode);
         o.normal_weighting = parse_normal_weighting(normal_weighting);
@@ -28,6 +28,11 @@ void bind_correspondence(py::module_& m) {
         o.fill = fill;
         o.threads = threads;
         o.fallback_cone_deg = fallback_cone_deg;
+        Points N;
+        if (!normals.is_none()) {
+          N = normals.cast<Points>();
+          o.normals = &N;
+        }
         Correspondence c;
         {
           py::gil_scoped_release release;
@@ -49,7 +54,7 @@ void bind_correspondence(py::module_& m) {
       py::arg("scene"), py::arg("warped_vertices").noconvert(), py::arg("template_faces").noconvert(),
       py::arg("mode") = "robust", py::arg("max_distance") = 0.0, py::arg("max_normal_angle_deg") = 60.0,
       py::arg("fallback_closest") = true, py::arg("fill") = true, py::arg("normal_weighting") = "mean",
-      py::arg("threads") = 0, py::arg("fallback_cone_deg") = 30.0,
+      py::arg("threads") = 0, py::arg("fallback_cone_deg") = 30.0, py::arg("normals") = py::none(),
       "Correspondence of a warped template onto the scan held by scene (see correspondence.hpp).");
 }
 

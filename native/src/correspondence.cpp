@@ -82,7 +82,9 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
 
   Correspondence out;
   out.max_distance = D;
-  out.normals = vertex_normals(W, F, opt.normal_weighting);
+  if (opt.normals != nullptr && opt.normals->rows() != k)
+    throw InvalidInput("normals must have one row per warped vertex.");
+  out.normals = opt.normals != nullptr ? *opt.normals : vertex_normals(W, F, opt.normal_weighting);
   out.positions = W;
   out.status = Eigen::Matrix<std::uint8_t, Eigen::Dynamic, 1>::Constant(k, kKept);
   out.confidence = Eigen::VectorXd::Zero(k);

@@ -106,7 +106,7 @@ class CorrespondenceResult:
 def correspond(scene: RayScene, warped_vertices, template_faces, mode: str = "robust",
                max_distance: float = 0.0, max_normal_angle_deg: float = 60.0,
                fallback_closest: bool = True, fill: bool = True, normal_weighting: str = "mean",
-               threads: int = 0, fallback_cone_deg: float = 30.0) -> CorrespondenceResult:
+               threads: int = 0, fallback_cone_deg: float = 30.0, normals=None) -> CorrespondenceResult:
     """Correspond the warped template (warped_vertices (k,3), template_faces (f,3)) onto scene's scan.
 
     max_distance 0 = automatic: AUTO_DISTANCE_FRACTION (0.01) x the bbox diagonal of warped_vertices.
@@ -136,8 +136,9 @@ def correspond(scene: RayScene, warped_vertices, template_faces, mode: str = "ro
         raise ValueError(f"fallback_cone_deg must be <= 90 (negative disables the test), not {fallback_cone_deg!r}.")
     if int(threads) < 0:
         raise ValueError("threads must be >= 0 (0 = all cores).")
+    n = None if normals is None else _points("normals", normals, rows=w.shape[0])
     r = _lib().correspond(native_scene, w, f, mode, d, a, bool(fallback_closest), bool(fill),
-                          normal_weighting, int(threads), cone)
+                          normal_weighting, int(threads), cone, n)
     return CorrespondenceResult(positions=r["positions"], status=r["status"], confidence=r["confidence"],
                                 distance=r["distance"], normals=r["normals"],
                                 max_distance=float(r["max_distance"]))

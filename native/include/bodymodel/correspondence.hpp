@@ -60,6 +60,9 @@ struct CorrespondenceOptions {
   bool fill = true;                    // Robust: harmonic fill of what is still unmatched
   NormalWeighting normal_weighting = NormalWeighting::Mean;  // Mean is the paper's rule
   int threads = 0;                     // 0 = all OpenMP threads
+  // Template normals to cast along (#k by 3, unit), e.g. a subdivision surface's limit normals;
+  // nullptr = vertex_normals(W, F, normal_weighting). Not owned; must outlive the call.
+  const Points* normals = nullptr;
 };
 
 struct Correspondence {
