@@ -95,7 +95,7 @@ def _closest_numpy(points, V, F, chunk=20000):
 
     Exactness: d0 = distance to the nearest mesh vertex bounds the true distance; any triangle
     with a point within d0 has its centroid within d0 + R (R = largest centroid-to-corner distance),
-    so testing every triangle whose centroid lies in that ball is exact.
+    so testing every triangle whose centroid lies in that ball is exact (R is taken per size group).
     """
     k = points.shape[0]
     face = np.empty(k, np.int64)
@@ -103,8 +103,6 @@ def _closest_numpy(points, V, F, chunk=20000):
     dist2 = np.empty(k)
     A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     cen = (A + B + C) / 3.0
-    R = float(np.sqrt(max(np.sum((A - cen) ** 2, 1).max(), np.sum((B - cen) ** 2, 1).max(),
-                          np.sum((C - cen) ** 2, 1).max())))
     try:
         from scipy.spatial import cKDTree  # optional, imported lazily
     except ImportError:  # pragma: no cover - brute force for scipy-less installs
@@ -123,22 +121,38 @@ def _closest_numpy(points, V, F, chunk=20000):
             dist2[s:s + n] = d2[np.arange(n), best]
         return face, bary, np.sqrt(dist2)
     vtree = cKDTree(V[np.unique(F)])  # only vertices that belong to a triangle
-    ctree = cKDTree(cen)
+    # triangles in size groups, each with its own bound R_g: a few big triangles then do not
+    # widen the search for all the others (still exact: every triangle is tested with its group's R)
+    r = np.sqrt(np.maximum.reduce([np.sum((X - cen) ** 2, 1) for X in (A, B, C)]))
+    cuts = np.unique(np.quantile(r, [0.5, 0.9, 0.99, 1.0]))
+    groups = []
+    lo = -1.0
+    for c in cuts:
+        ids = np.nonzero((r > lo) & (r <= c))[0]
+        lo = c
+        if ids.size:
+            groups.append((ids, cKDTree(cen[ids]), float(r[ids].max())))
     for s in range(0, k, chunk):
         p = points[s:s + chunk]
+        n = p.shape[0]
         d0, _ = vtree.query(p)
-        cand = ctree.query_ball_point(p, d0 + R + 1e-9)
-        lens = np.fromiter((len(c) for c in cand), np.int64, count=len(cand))
-        idx = np.concatenate([np.asarray(c, np.int64) for c in cand]) if lens.sum() else np.zeros(0, np.int64)
-        owner = np.repeat(np.arange(p.shape[0]), lens)
+        owners, idxs = [], []
+        for ids, tree, Rg in groups:
+            cand = tree.query_ball_point(p, d0 + Rg + 1e-9)
+            lens = np.fromiter((len(c) for c in cand), np.int64, count=n)
+            if lens.sum():
+                owners.append(np.repeat(np.arange(n), lens))
+                idxs.append(ids[np.concatenate([np.asarray(c, np.int64) for c in cand])])
+        owner = np.concatenate(owners)
+        idx = np.concatenate(idxs)
         b, d2 = _closest_on_triangles(p[owner], A[idx], B[idx], C[idx])
-        # per owner: argmin of d2 (sort by owner then d2)
+        # per owner: the smallest d2 (sort by owner, then d2; take each owner's first)
         order = np.lexsort((d2, owner))
-        first = np.r_[0, np.cumsum(lens)[:-1]]
-        pick = order[first]
-        face[s:s + p.shape[0]] = idx[pick]
-        bary[s:s + p.shape[0]] = b[pick]
-        dist2[s:s + p.shape[0]] = d2[pick]
+        counts = np.bincount(owner, minlength=n)
+        pick = order[np.r_[0, np.cumsum(counts)[:-1]]]
+        face[s:s + n] = idx[pick]
+        bary[s:s + n] = b[pick]
+        dist2[s:s + n] = d2[pick]
     return face, bary, np.sqrt(dist2)
 
 
