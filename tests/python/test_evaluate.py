@@ -147,3 +147,14 @@ def test_region_labels_from_landmark_geometry():
     t = np.array([50.0, -30.0, 200.0])
     lab2 = ev.region_labels(P @ Rz.T + t, {k: v @ Rz.T + t for k, v in L.items()})
     assert np.array_equal(lab, lab2)
+
+
+def test_without_scipy_the_brute_force_search_agrees(monkeypatch):
+    import sys
+    V, F = _grid_mesh(n=8)
+    P = _samples(V, F, k=120, seed=5, offset=6.0)
+    face, bary, dist = ev.carry_template_to_truth(P, V, F, backend="numpy")
+    monkeypatch.setitem(sys.modules, "scipy.spatial", None)  # import fails -> brute force
+    face2, bary2, dist2 = ev.carry_template_to_truth(P, V, F, backend="numpy")
+    assert np.allclose(dist, dist2, atol=1e-9)
+    assert np.allclose(ev.carried_positions(V, F, face, bary), ev.carried_positions(V, F, face2, bary2), atol=1e-9)
