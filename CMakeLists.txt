@@ -20,13 +20,17 @@ find_package(pybind11 CONFIG REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(embree 3 REQUIRED)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
+# Eigen hands its large products (the PCA's Gram matrix) to the system BLAS (Debian: OpenBLAS,
+# which picks AVX2/AVX-512 kernels at run time), so the module stays built for plain x86-64.
+find_package(BLAS REQUIRED)
 find_package(OpenSubdiv 3.4 REQUIRED)  # cmake/FindOpenSubdiv.cmake (Debian's config is broken)
 
 # --- native core: pure arrays in, arrays out --------------------------------
 file(GLOB BODYMODEL_CORE_SOURCES CONFIGURE_DEPENDS native/src/*.cpp)
 add_library(bodymodel_core STATIC ${BODYMODEL_CORE_SOURCES})
 target_include_directories(bodymodel_core PUBLIC native/include)
-target_link_libraries(bodymodel_core PUBLIC Eigen3::Eigen embree OpenMP::OpenMP_CXX)
+target_link_libraries(bodymodel_core PUBLIC Eigen3::Eigen embree OpenMP::OpenMP_CXX BLAS::BLAS)
+target_compile_definitions(bodymodel_core PUBLIC EIGEN_USE_BLAS)
 target_link_libraries(bodymodel_core PRIVATE OpenSubdiv::osdCPU)
 target_compile_options(bodymodel_core PRIVATE -Wall -Wextra)
 
