@@ -53,3 +53,19 @@ add_test(NAME python.core
 set_tests_properties(python.core PROPERTIES
   ENVIRONMENT "PYTHONPATH=${BODYMODEL_PYTHONPATH};BODYMODEL_BUILD_DIR=${CMAKE_BINARY_DIR}"
   TIMEOUT 1200)
+
+# ==== Blender add-on tests (owner: addon; the only block of this file the addon branch edits) ====
+# Both run tests/blender from the add-on zip built from this build's compiled module:
+#   blender.3.4  Debian's Blender 3.4.1 (blender -b, embeds /usr/bin/python3 3.11)
+#   blender.4.5  PyPI's bpy 4.5 LTS in <repo>/.venv-bpy (created once by tests/blender/bpy_venv.sh)
+# Exit code 77 = skipped (no blender binary / bpy not installable here).
+add_test(NAME blender.3.4
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/blender/run_tests.sh blender)
+add_test(NAME blender.4.5
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/blender/run_tests.sh bpy)
+set_tests_properties(blender.3.4 blender.4.5 PROPERTIES
+  ENVIRONMENT "BODYMODEL_BUILD_DIR=${CMAKE_BINARY_DIR}"
+  SKIP_RETURN_CODE 77
+  RESOURCE_LOCK bodymodel_addon_zip
+  TIMEOUT 1800)
+# ==== end of the Blender add-on block ====

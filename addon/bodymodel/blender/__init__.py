@@ -1,0 +1,32 @@
+"""The Blender layer of bodymodel: a thin adapter between Blender data and bodymodel.core.
+
+Modules that import bpy: compat (the one place branching on the Blender version), props, meshdata,
+landmark_data, scans, model_object, common, ops_*, ui. bpy-free (numpy only, testable without
+Blender): placing, rig_layout, skinning. bpy is imported only by register()/unregister().
+"""
+from __future__ import annotations
+
+_registered: list = []
+
+
+def _classes():
+    from . import ops_landmarks, ops_model, ops_register, ops_scans, props, ui
+    return (props.CLASSES + ops_scans.CLASSES + ops_landmarks.CLASSES + ops_register.CLASSES
+            + ops_model.CLASSES + ui.CLASSES)
+
+
+def register():
+    import bpy
+    from . import props
+    for cls in _classes():
+        bpy.utils.register_class(cls)
+        _registered.append(cls)
+    props.register_properties()
+
+
+def unregister():
+    import bpy
+    from . import props
+    props.unregister_properties()
+    while _registered:
+        bpy.utils.unregister_class(_registered.pop())

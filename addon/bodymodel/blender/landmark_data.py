@@ -1,0 +1,129 @@
+"""Landmarks stored per object (PropertyGroup collection, object-local coordinates) and shown
+in the viewport as named empties parented to the object (display only; the collection is the truth)."""
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+MARKER_PREFIX = "LM"
+
+
+def ensure_landmark_defs(scene) -> None:
+    """Fills the scene's landmark set with the 25 default landmarks when it is empty."""
+    defs = scene.bodymodel.landmark_defs
+    if len(defs):
+        return
+    from ..core.landmarks import DEFAULT_LANDMARKS
+    for d in DEFAULT_LANDMARKS:
+        item = defs.add()
+        item.name = d.name
+        item.description = d.description or ""
+        item.mirror = d.mirror or ""
+
+
+def reset_landmark_defs(scene) -> None:
+    scene.bodymodel.landmark_defs.clear()
+    ensure_landmark_defs(scene)
+
+
+def landmark_order(scene) -> list[str]:
+    ensure_landmark_defs(scene)
+    return [d.name for d in scene.bodymodel.landmark_defs]
+
+
+def partner_map(scene) -> dict[str, str | None]:
+    ensure_landmark_defs(scene)
+    return {d.name: (d.mirror or None) for d in scene.bodymodel.landmark_defs}
+
+
+def get_landmarks(obj) -> dict[str, np.ndarray]:
+    return {lm.name: np.array(lm.co, dtype=np.float64) for lm in obj.bodymodel.landmarks}
+
+
+def missing_landmarks(scene, obj) -> list[str]:
+    have = {lm.name for lm in obj.bodymodel.landmarks}
+    return [n for n in landmark_order(scene) if n not in have]
+
+
+def set_landmark(obj, name: str, co, *, sync: bool = True) -> None:
+    lms = obj.bodymodel.landmarks
+    item = lms.get(name)
+    if item is None:
+        item = lms.add()
+        item.name = name
+    item.co = tuple(float(c) for c in np.asarray(co, dtype=np.float64).reshape(3))
+    if sync:
+        sync_markers(obj)
+
+
+def set_landmarks(obj, landmarks, *, replace: bool = True) -> None:
+    if replace:
+        obj.bodymodel.landmarks.clear()
+    for name, co in landmarks.items():
+        set_landmark(obj, name, co, sync=False)
+    sync_markers(obj)
+
+
+def remove_landmark(obj, name: str) -> bool:
+    lms = obj.bodymodel.landmarks
+    i = lms.find(name)
+    if i < 0:
+        return False
+    lms.remove(i)
+    sync_markers(obj)
+    return True
+
+
+def rename_landmark_everywhere(old: str, new: str) -> None:
+    """Renames a landmark on every object that has it (keeps positions)."""
+    for obj in bpy.data.objects:
+        pg = getattr(obj, "bodymodel", None)
+        if pg is None:
+            continue
+        item = pg.landmarks.get(old)
+        if item is not None and pg.landmarks.get(new) is None:
+            item.name = new
+            sync_markers(obj)
+
+
+def markers(obj) -> dict[str, "bpy.types.Object"]:
+    return {c.bodymodel.landmark_name: c for c in obj.children
+            if c.type == "EMPTY" and c.bodymodel.role == "LANDMARK"}
+
+
+def _marker_size(obj) -> float:
+    dims = [d / max(abs(s), 1e-12) for d, s in zip(obj.dimensions, obj.scale)]
+    return max(max(dims) * 0.006, 1e-6)
+
+
+def sync_markers(obj) -> None:
+    """Creates, moves and removes the named empties that show obj's landmarks."""
+    existing = markers(obj)
+    wanted = {lm.name: lm.co for lm in obj.bodymodel.landmarks}
+    for name, marker in existing.items():
+        if name not in wanted:
+            bpy.data.objects.remove(marker, do_unlink=True)
+    size = None
+    for name, co in wanted.items():
+        marker = existing.get(name)
+        if marker is None:
+            marker = bpy.data.objects.new(f"{MARKER_PREFIX}.{obj.name}.{name}", None)
+            marker.empty_display_type = "SPHERE"
+            size = size or _marker_size(obj)
+            marker.empty_display_size = size
+            marker.show_name = True
+            marker.show_in_front = True
+            marker.hide_select = True
+            marker.bodymodel.role = "LANDMARK"
+            marker.bodymodel.landmark_name = name
+            colls = obj.users_collection or (bpy.context.scene.collection,)
+            for coll in colls:
+                coll.objects.link(marker)
+            marker.parent = obj
+            marker.matrix_parent_inverse.identity()
+        marker.location = co
+
+
+def remove_markers(obj) -> None:
+    for marker in markers(obj).values():
+        bpy.data.objects.remove(marker, do_unlink=True)

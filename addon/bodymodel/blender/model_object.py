@@ -1,0 +1,370 @@
+"""BodyModel: the model as a mesh with PC shape keys on a rigged humanoid.
+
+create_body_model(model, ...) takes a bodymodel.core.model_file.BodyModelData (or anything with
+mean (k,3), components (t,k,3), variances (t,), explained_ratio (t,), faces (m,3),
+landmark_names, template_landmarks (n,3), metadata) and builds:
+- object "BodyModel": the mean mesh, key "Basis" = mean, keys PC01..PCnn where key j holds
+  mean + sigma_j * p_j (sigma_j = sqrt(variance_j)), computed in float64 and stored as float32;
+  slider -3..+3 so a value reads in standard deviations;
+- an armature "BodyModel.Rig" (the rigged template's, carried over, or a humanoid placed from the
+  landmarks and skinned with bodymodel.blender.skinning), an Armature modifier, vertex groups.
+"""
+from __future__ import annotations
+
+import math
+
+import bpy
+import numpy as np
+
+from . import compat, meshdata, placing, rig_layout, skinning
+
+MODEL_NAME = "BodyModel"
+RIG_SUFFIX = ".Rig"
+SLIDER_RANGE = 3.0
+
+
+def key_name(j: int, t: int) -> str:
+    return f"PC{j + 1:0{max(2, len(str(t)))}d}"
+
+
+def key_positions(mean, components, variances, j: int) -> np.ndarray:
+    """(k,3) float32: mean + sigma_j * p_j, exactly what key j stores."""
+    sigma = math.sqrt(max(float(variances[j]), 0.0))
+    return (np.asarray(mean, np.float64) + sigma * np.asarray(components[j], np.float64)).astype(np.float32)
+
+
+def _check_model(model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    mean = np.asarray(model.mean, np.float64)
+    comps = np.asarray(model.components, np.float64)
+    var = np.asarray(model.variances, np.float64).reshape(-1)
+    faces = np.asarray(model.faces, np.int32)
+    if mean.ndim != 2 or mean.shape[1] != 3:
+        raise ValueError(f"the model's mean must be (k,3), got {mean.shape}")
+    if comps.ndim != 3 or comps.shape[1:] != mean.shape:
+        raise ValueError(f"the model's components must be (t,{mean.shape[0]},3), got {comps.shape}")
+    if var.shape[0] != comps.shape[0]:
+        raise ValueError(f"the model has {comps.shape[0]} components but {var.shape[0]} variances")
+    return mean, comps, var, faces
+
+
+def _find_armature(obj):
+    for mod in obj.modifiers:
+        if mod.type == "ARMATURE" and mod.object is not None:
+            return mod.object
+    if obj.parent is not None and obj.parent.type == "ARMATURE":
+        return obj.parent
+    return None
+
+
+def is_rigged(obj) -> bool:
+    return obj is not None and obj.type == "MESH" and _find_armature(obj) is not None \
+        and len(obj.vertex_groups) > 0
+
+
+def _same_topology(me, faces: np.ndarray, n_vertices: int) -> bool:
+    if len(me.vertices) != n_vertices:
+        return False
+    try:
+        F = meshdata.get_triangles(me)
+    except Exception:
+        return False
+    return F.shape == faces.shape and np.array_equal(F, faces)
+
+
+def _remove_existing(name: str) -> None:
+    old = bpy.data.objects.get(name)
+    if old is None:
+        return
+    arm = _find_armature(old) if old.type == "MESH" else None
+    for child in list(old.children):
+        bpy.data.objects.remove(child, do_unlink=True)
+    bpy.data.objects.remove(old, do_unlink=True)
+    if arm is not None and arm.name == name + RIG_SUFFIX:
+        bpy.data.objects.remove(arm, do_unlink=True)
+
+
+def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, collection=None,
+                      matrix_world=None, rig: bool = True, weights: str = "core"):
+    """Builds (replacing an older one) the BodyModel object; returns it.
+
+    template_obj: a mesh of the same topology; when rigged, its rig and weights carry over and
+    its transform is used. weights: "core" (bodymodel.blender.skinning) or "auto" (Blender's
+    automatic weights, falling back to "core" when bone heat fails).
+    """
+    mean, comps, var, faces = _check_model(model)
+    k, t = mean.shape[0], comps.shape[0]
+    _remove_existing(name)
+    collection = collection or bpy.context.scene.collection
+    carry = template_obj is not None and is_rigged(template_obj) and \
+        _same_topology(template_obj.data, faces, k)
+
+    me = meshdata.new_mesh(name, mean, faces)
+    meshdata.set_smooth(me)
+    obj = meshdata.new_object(name, me, collection)
+    if carry:
+        copy_vertex_groups(template_obj, obj)
+        copy_uvs_and_materials(template_obj.data, me)
+    if matrix_world is not None:
+        obj.matrix_world = matrix_world
+    elif template_obj is not None:
+        obj.matrix_world = template_obj.matrix_world.copy()
+
+    obj.bodymodel.role = "MODEL"
+    basis = obj.shape_key_add(name="Basis", from_mix=False)
+    basis.data.foreach_set("co", mean.astype(np.float32).ravel())
+    comps_pg = obj.bodymodel.components
+    comps_pg.clear()
+    expl = np.asarray(getattr(model, "explained_ratio", np.zeros(t)), np.float64).reshape(-1)
+    for j in range(t):
+        kn = key_name(j, t)
+        kb = obj.shape_key_add(name=kn, from_mix=False)
+        kb.data.foreach_set("co", key_positions(mean, comps, var, j).ravel())
+        kb.slider_min = -SLIDER_RANGE
+        kb.slider_max = SLIDER_RANGE
+        kb.value = 0.0
+        c = comps_pg.add()
+        c.name = kn
+        c.variance = float(var[j])
+        c.sigma = math.sqrt(max(float(var[j]), 0.0))
+        c.explained = float(expl[j]) if j < len(expl) else 0.0
+    obj.bodymodel.total_variance = float(getattr(model, "total_variance", 0.0) or
+                                         (model.metadata.get("total_variance", 0.0)
+                                          if isinstance(getattr(model, "metadata", None), dict) else 0.0))
+    names = list(getattr(model, "landmark_names", []) or [])
+    obj["bodymodel_landmark_names"] = names
+    tl = np.asarray(getattr(model, "template_landmarks", np.zeros((0, 3))), np.float64).reshape(-1, 3)
+    if len(tl) == len(names):
+        from .landmark_data import set_landmark
+        for n, p in zip(names, tl):
+            set_landmark(obj, n, p, sync=False)  # kept for saving the model back to .npz
+    me.update()
+
+    if rig:
+        if carry:
+            _carry_rig(obj, template_obj)
+        else:
+            landmarks = model_landmarks_on_mean(model, mean, faces)
+            build_rig(obj, landmarks, weights=weights)
+    return obj
+
+
+def model_landmarks_on_mean(model, mean, faces) -> dict[str, np.ndarray]:
+    """The template landmarks carried onto the mean shape (same surface coordinates)."""
+    names = list(getattr(model, "landmark_names", []) or [])
+    P = np.asarray(getattr(model, "template_landmarks", np.zeros((0, 3))), np.float64).reshape(-1, 3)
+    if not names or len(names) != len(P):
+        raise ValueError("the model has no template landmarks, so the rig cannot be placed; "
+                         "give a rigged template or a model with landmarks")
+    meta = getattr(model, "metadata", {}) or {}
+    extras = getattr(model, "extras", {}) or {}
+    if "landmark_faces" in extras and "landmark_barycentric" in extras:
+        f, bary = np.asarray(extras["landmark_faces"], np.int64), np.asarray(extras["landmark_barycentric"])
+    else:
+        # The template landmarks sit on the template surface; the mean lies near it. Embed them in
+        # the nearest template-topology face of the mean and read them back from the mean.
+        f, bary = placing.embed_points(P, mean, faces)
+    Q = placing.evaluate_embedded(mean, faces, f, bary)
+    return {n: Q[i] for i, n in enumerate(names)}
+
+
+def copy_vertex_groups(src, dst) -> None:
+    """Vertex groups and weights of src onto dst (same vertex order)."""
+    names = [vg.name for vg in src.vertex_groups]
+    per_group: dict[int, dict[float, list[int]]] = {}
+    for v in src.data.vertices:
+        for g in v.groups:
+            if g.weight > 0:
+                per_group.setdefault(g.group, {}).setdefault(round(g.weight, 6), []).append(v.index)
+    for gi, name in enumerate(names):
+        vg = dst.vertex_groups.get(name) or dst.vertex_groups.new(name=name)
+        for w, idx in per_group.get(gi, {}).items():
+            vg.add(idx, w, "REPLACE")
+
+
+def copy_uvs_and_materials(src_me, dst_me) -> None:
+    """Materials always; UV maps when src is all triangles in the same order (loops match)."""
+    for mat in src_me.materials:
+        dst_me.materials.append(mat)
+    if len(src_me.loops) != len(dst_me.loops):
+        return
+    for uv in src_me.uv_layers:
+        data = np.empty(len(src_me.loops) * 2, np.float32)
+        uv.data.foreach_get("uv", data)
+        new = dst_me.uv_layers.new(name=uv.name)
+        new.data.foreach_set("uv", data)
+
+
+def _carry_rig(obj, template_obj) -> None:
+    src_arm = _find_armature(template_obj)
+    arm = src_arm.copy()
+    arm.data = src_arm.data.copy()
+    arm.name = obj.name + RIG_SUFFIX
+    arm.animation_data_clear()
+    for coll in obj.users_collection:
+        coll.objects.link(arm)
+    arm.bodymodel.role = "RIG"
+    src_mod = next(m for m in template_obj.modifiers if m.type == "ARMATURE") \
+        if any(m.type == "ARMATURE" for m in template_obj.modifiers) else None
+    _attach(obj, arm, preserve_volume=bool(src_mod and src_mod.use_deform_preserve_volume))
+
+
+def _attach(obj, arm, preserve_volume: bool = True) -> None:
+    mw = obj.matrix_world.copy()
+    mod = obj.modifiers.new(name="Armature", type="ARMATURE")
+    mod.object = arm
+    mod.use_vertex_groups = True
+    mod.use_deform_preserve_volume = preserve_volume
+    obj.parent = arm
+    obj.matrix_parent_inverse = arm.matrix_world.inverted()
+    obj.matrix_world = mw
+
+
+def build_rig(obj, landmarks, *, weights: str = "core"):
+    """A humanoid armature placed from landmarks (object-local), skinned onto obj."""
+    bones = rig_layout.joints_from_landmarks(landmarks)
+    arm_data = bpy.data.armatures.new(obj.name + RIG_SUFFIX)
+    arm = bpy.data.objects.new(obj.name + RIG_SUFFIX, arm_data)
+    for coll in obj.users_collection:
+        coll.objects.link(arm)
+    arm.matrix_world = obj.matrix_world.copy()
+    arm.bodymodel.role = "RIG"
+    arm.show_in_front = True
+    _edit_bones(arm, bones)
+    compat.assign_bones_to_collection(arm_data, "Deform", [b.name for b in bones])
+    done = False
+    if weights == "auto":
+        done = _automatic_weights(obj, arm)
+    if not done:
+        V = meshdata.get_vertices(obj.data)
+        F = meshdata.get_triangles(obj.data)
+        heads = np.array([b.head for b in bones])
+        tails = np.array([b.tail for b in bones])
+        W = skinning.bone_weights(V, F, heads, tails)
+        set_vertex_group_weights(obj, [b.name for b in bones], W)
+        _attach(obj, arm)
+    return arm
+
+
+def _edit_bones(arm, bones) -> None:
+    view_layer = bpy.context.view_layer
+    prev_active = view_layer.objects.active
+    prev_mode = bpy.context.object.mode if bpy.context.object else "OBJECT"
+    if prev_mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        eb = arm.data.edit_bones
+        for b in bones:
+            e = eb.new(b.name)
+            e.head = tuple(b.head)
+            e.tail = tuple(b.tail)
+            e.use_deform = True
+        for b in bones:
+            if b.parent:
+                e = eb[b.name]
+                e.parent = eb[b.parent]
+                e.use_connect = bool(b.connected) and \
+                    np.allclose(np.array(eb[b.parent].tail), np.array(e.head))
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        view_layer.objects.active = prev_active
+
+
+def set_vertex_group_weights(obj, names, W, quantum: float = 1.0 / 1000.0) -> None:
+    """Writes W (n,B) into vertex groups `names` (few vg.add calls: weights quantised)."""
+    W = np.asarray(W, np.float64)
+    for b, name in enumerate(names):
+        vg = obj.vertex_groups.get(name) or obj.vertex_groups.new(name=name)
+        col = W[:, b]
+        nz = np.flatnonzero(col > 0)
+        if len(nz) == 0:
+            continue
+        q = np.maximum(np.round(col[nz] / quantum).astype(np.int64), 1)
+        order = np.argsort(q, kind="stable")
+        qs, idx = q[order], nz[order]
+        cuts = np.flatnonzero(np.diff(qs)) + 1
+        for grp_q, grp in zip(np.split(qs, cuts), np.split(idx, cuts)):
+            vg.add(grp.tolist(), float(min(grp_q[0] * quantum, 1.0)), "REPLACE")
+
+
+def _automatic_weights(obj, arm) -> bool:
+    """Blender's bone-heat weights (parent_set ARMATURE_AUTO); False when it fails."""
+    view_layer = bpy.context.view_layer
+    for o in view_layer.objects:
+        o.select_set(False)
+    obj.select_set(True)
+    arm.select_set(True)
+    view_layer.objects.active = arm
+    mw = obj.matrix_world.copy()
+    try:
+        bpy.ops.object.parent_set(type="ARMATURE_AUTO")
+    except RuntimeError:
+        return False
+    obj.matrix_world = mw
+    groups = {vg.index for vg in obj.vertex_groups}
+    if not groups:
+        return False
+    # bone heat can leave vertices unweighted: count them
+    unweighted = sum(1 for v in obj.data.vertices if not any(g.weight > 0 for g in v.groups))
+    if unweighted > 0.01 * len(obj.data.vertices):
+        for mod in [m for m in obj.modifiers if m.type == "ARMATURE"]:
+            obj.modifiers.remove(mod)
+        obj.vertex_groups.clear()
+        obj.parent = None
+        obj.matrix_world = mw
+        return False
+    return True
+
+
+# ---------------------------------------------------------------------------- model use
+
+def model_keys(obj) -> list:
+    keys = obj.data.shape_keys
+    if keys is None:
+        return []
+    return [kb for kb in keys.key_blocks if kb.name.startswith("PC")]
+
+
+def set_coefficients(obj, values) -> None:
+    for kb, v in zip(model_keys(obj), values):
+        kb.value = float(np.clip(v, kb.slider_min, kb.slider_max))
+
+
+def random_body(obj, spread: float = 1.0, seed: int | None = None) -> np.ndarray:
+    keys = model_keys(obj)
+    rng = np.random.default_rng(seed)
+    b = np.clip(rng.standard_normal(len(keys)) * spread, -SLIDER_RANGE, SLIDER_RANGE)
+    set_coefficients(obj, b)
+    return b
+
+
+def reset_body(obj) -> None:
+    set_coefficients(obj, np.zeros(len(model_keys(obj))))
+
+
+def model_from_object(obj):
+    """BodyModelData read back from a BodyModel object (float32 precision of the keys)."""
+    from ..core.model_file import BodyModelData
+    keys = obj.data.shape_keys
+    if keys is None or "Basis" not in keys.key_blocks:
+        raise ValueError(f"'{obj.name}' has no Basis shape key, so it is not a body model")
+    mean = meshdata.get_shape_key(keys.key_blocks["Basis"]).astype(np.float64)
+    comps, var, expl = [], [], []
+    for c in obj.bodymodel.components:
+        kb = keys.key_blocks.get(c.name)
+        if kb is None or c.sigma <= 0:
+            continue
+        comps.append((meshdata.get_shape_key(kb).astype(np.float64) - mean) / c.sigma)
+        var.append(c.variance)
+        expl.append(c.explained)
+    if not comps:
+        raise ValueError(f"'{obj.name}' has no principal-component keys")
+    names = list(obj.get("bodymodel_landmark_names", []))
+    stored = {lm.name: tuple(lm.co) for lm in obj.bodymodel.landmarks}
+    names = [n for n in names if n in stored]
+    tl = np.array([stored[n] for n in names], np.float64).reshape(-1, 3)
+    return BodyModelData(mean=mean, components=np.stack(comps), variances=np.array(var),
+                         explained_ratio=np.array(expl), faces=meshdata.get_triangles(obj.data),
+                         landmark_names=names, template_landmarks=tl,
+                         metadata={"source": "blender", "object": obj.name})

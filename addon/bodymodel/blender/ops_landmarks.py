@@ -1,0 +1,410 @@
+"""Operators: the landmark set, placing (at a ray, or with the modal tool), mirror, import/export."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+from bpy.props import FloatVectorProperty, IntProperty, StringProperty
+
+from . import landmark_data, placing, scans
+from .common import BodyModelOperator, UserError, active_mesh
+
+_CACHE: dict = {}
+
+
+def mesh_arrays_cached(obj):
+    """(V, F) of obj in local space, cached per mesh datablock and vertex count."""
+    key = (obj.data.name, len(obj.data.vertices), len(obj.data.polygons))
+    hit = _CACHE.get(obj.name)
+    if hit is None or hit[0] != key:
+        hit = (key, scans.object_mesh_arrays(obj))
+        _CACHE[obj.name] = hit
+    return hit[1]
+
+
+def ray_to_local(obj, origin, direction):
+    inv = obj.matrix_world.inverted()
+    o = inv @ _vec(origin)
+    d = inv.to_3x3() @ _vec(direction)
+    return np.array(o), np.array(d)
+
+
+def _vec(v):
+    from mathutils import Vector
+    return Vector(tuple(float(c) for c in v))
+
+
+def place_at_ray(context, obj, origin, direction, name: str | None = None) -> str:
+    """Places `name` (default: the current landmark) where the world-space ray meets obj;
+    returns the landmark placed and advances the current landmark to the next missing one."""
+    sp = context.scene.bodymodel
+    order = landmark_data.landmark_order(context.scene)
+    if not name:
+        name = sp.current_landmark if sp.current_landmark in order else None
+    if not name:
+        missing = landmark_data.missing_landmarks(context.scene, obj)
+        name = missing[0] if missing else None
+    if not name:
+        raise UserError(f"All landmarks of '{obj.name}' are placed; choose one to move")
+    V, F = mesh_arrays_cached(obj)
+    o, d = ray_to_local(obj, origin, direction)
+    hit = placing.raycast(o, d, V, F)
+    if hit is None:
+        raise UserError(f"The ray misses '{obj.name}'; aim at its surface")
+    landmark_data.set_landmark(obj, name, hit.point)
+    placed = {lm.name for lm in obj.bodymodel.landmarks}
+    sp.current_landmark = placing.next_missing(order, placed, name) or name
+    return name
+
+
+class BODYMODEL_OT_landmark_place_ray(BodyModelOperator, bpy.types.Operator):
+    """Place a landmark where a ray (world space) meets the active mesh, then advance to the next missing one"""
+    bl_idname = "bodymodel.landmark_place_ray"
+    bl_label = "Place Landmark at Ray"
+    bl_options = {"REGISTER", "UNDO"}
+
+    origin: FloatVectorProperty(size=3)
+    direction: FloatVectorProperty(size=3, default=(0.0, 1.0, 0.0))
+    landmark: StringProperty(name="Landmark", description="Empty: the current landmark")
+
+    def run(self, context):
+        obj = active_mesh(context, "placing a landmark")
+        if self.landmark and self.landmark not in landmark_data.landmark_order(context.scene):
+            raise UserError(f"'{self.landmark}' is not in the landmark set; add it first")
+        name = place_at_ray(context, obj, self.origin, self.direction, self.landmark or None)
+        self.report({"INFO"}, f"Placed {name} on {obj.name}")
+        return {"FINISHED"}
+
+
+class BODYMODEL_OT_landmark_delete(BodyModelOperator, bpy.types.Operator):
+    """Delete a landmark of the active mesh (default: the current landmark)"""
+    bl_idname = "bodymodel.landmark_delete"
+    bl_label = "Delete Landmark"
+    bl_options = {"REGISTER", "UNDO"}
+
+    landmark: StringProperty(name="Landmark")
+
+    def run(self, context):
+        obj = active_mesh(context, "deleting a landmark")
+        name = self.landmark or context.scene.bodymodel.current_landmark
+        if not landmark_data.remove_landmark(obj, name):
+            raise UserError(f"'{obj.name}' has no landmark '{name}'")
+        context.scene.bodymodel.current_landmark = name
+        return {"FINISHED"}
+
+
+def mirror_landmark(context, obj, name: str) -> str:
+    partner_of = landmark_data.partner_map(context.scene)
+    V, F = mesh_arrays_cached(obj)
+    partner, pos = placing.mirror_partner_position(name, landmark_data.get_landmarks(obj), partner_of, V, F)
+    landmark_data.set_landmark(obj, partner, pos)
+    return partner
+
+
+class BODYMODEL_OT_landmark_mirror(BodyModelOperator, bpy.types.Operator):
+    """Mirror a landmark onto its left/right partner (across the body's mid plane, snapped to the surface)"""
+    bl_idname = "bodymodel.landmark_mirror"
+    bl_label = "Mirror Landmark"
+    bl_options = {"REGISTER", "UNDO"}
+
+    landmark: StringProperty(name="Landmark")
+
+    def run(self, context):
+        obj = active_mesh(context, "mirroring a landmark")
+        name = self.landmark or context.scene.bodymodel.current_landmark
+        partner = mirror_landmark(context, obj, name)
+        self.report({"INFO"}, f"Mirrored {name} to {partner}")
+        return {"FINISHED"}
+
+
+class BODYMODEL_OT_landmark_def_add(BodyModelOperator, bpy.types.Operator):
+    """Add a landmark to the set (an artist's extra landmark)"""
+    bl_idname = "bodymodel.landmark_def_add"
+    bl_label = "Add Landmark"
+    bl_options = {"REGISTER", "UNDO"}
+
+    name: StringProperty(name="Name", default="landmark")
+    mirror: StringProperty(name="Mirror", description="Its left/right partner (optional)")
+    description: StringProperty(name="Description")
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def run(self, context):
+        from ..core.landmarks import validate_landmark_names
+        sp = context.scene.bodymodel
+        names = landmark_data.landmark_order(context.scene)
+        new = self.name.strip()
+        validate_landmark_names(names + [new], source="the landmark set")
+        item = sp.landmark_defs.add()
+        item.name, item.mirror, item.description = new, self.mirror.strip(), self.description
+        if item.mirror and sp.landmark_defs.get(item.mirror) is not None:
+            sp.landmark_defs[item.mirror].mirror = new
+        sp.landmark_defs_index = len(sp.landmark_defs) - 1
+        sp.current_landmark = new
+        return {"FINISHED"}
+
+
+class BODYMODEL_OT_landmark_def_remove(BodyModelOperator, bpy.types.Operator):
+    """Remove a landmark from the set (and from every object)"""
+    bl_idname = "bodymodel.landmark_def_remove"
+    bl_label = "Remove Landmark"
+    bl_options = {"REGISTER", "UNDO"}
+
+    name: StringProperty(name="Name", description="Empty: the selected one in the list")
+
+    def run(self, context):
+        sp = context.scene.bodymodel
+        landmark_data.ensure_landmark_defs(context.scene)
+        name = self.name or (sp.landmark_defs[sp.landmark_defs_index].name
+                             if 0 <= sp.landmark_defs_index < len(sp.landmark_defs) else "")
+        i = sp.landmark_defs.find(name)
+        if i < 0:
+            raise UserError(f"'{name}' is not in the landmark set")
+        sp.landmark_defs.remove(i)
+        for d in sp.landmark_defs:
+            if d.mirror == name:
+                d.mirror = ""
+        for obj in bpy.data.objects:
+            if obj.type == "MESH" and obj.bodymodel.landmarks.get(name) is not None:
+                landmark_data.remove_landmark(obj, name)
+        sp.landmark_defs_index = min(sp.landmark_defs_index, len(sp.landmark_defs) - 1)
+        return {"FINISHED"}
+
+
+class BODYMODEL_OT_landmark_def_rename(BodyModelOperator, bpy.types.Operator):
+    """Rename a landmark in the set and on every object"""
+    bl_idname = "bodymodel.landmark_def_rename"
+    bl_label = "Rename Landmark"
+    bl_options = {"REGISTER", "UNDO"}
+
+    old: StringProperty(name="Old name")
+    new: StringProperty(name="New name")
+
+    def invoke(self, context, event):
+        sp = context.scene.bodymodel
+        if 0 <= sp.landmark_defs_index < len(sp.landmark_defs):
+            self.old = sp.landmark_defs[sp.landmark_defs_index].name
+            self.new = self.old
+        return context.window_manager.invoke_props_dialog(self)
+
+    def run(self, context):
+        from ..core.landmarks import validate_landmark_names
+        sp = context.scene.bodymodel
+        item = sp.landmark_defs.get(self.old)
+        if item is None:
+            raise UserError(f"'{self.old}' is not in the landmark set")
+        new = self.new.strip()
+        others = [d.name for d in sp.landmark_defs if d.name != self.old]
+        validate_landmark_names(others + [new], source="the landmark set")
+        for d in sp.landmark_defs:
+            if d.mirror == self.old:
+                d.mirror = new
+        item.name = new
+        landmark_data.rename_landmark_everywhere(self.old, new)
+        if sp.current_landmark == self.old:
+            sp.current_landmark = new
+        return {"FINISHED"}
+
+
+class BODYMODEL_OT_landmark_defs_reset(BodyModelOperator, bpy.types.Operator):
+    """Reset the landmark set to the 25 default landmarks (placed positions are kept)"""
+    bl_idname = "bodymodel.landmark_defs_reset"
+    bl_label = "Default Landmark Set"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def run(self, context):
+        landmark_data.reset_landmark_defs(context.scene)
+        return {"FINISHED"}
+
+
+class BODYMODEL_OT_landmarks_import(BodyModelOperator, bpy.types.Operator):
+    """Import landmarks (.landmarks.json or MeshLab .pp) onto the active mesh"""
+    bl_idname = "bodymodel.landmarks_import"
+    bl_label = "Import Landmarks"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH")
+    filter_glob: StringProperty(default="*.json;*.pp", options={"HIDDEN"})
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def run(self, context):
+        from ..core.landmarks import read_landmarks
+        obj = active_mesh(context, "importing landmarks")
+        lms = read_landmarks(bpy.path.abspath(self.filepath))
+        landmark_data.set_landmarks(obj, lms, replace=True)
+        unknown = [n for n in lms if n not in landmark_data.landmark_order(context.scene)]
+        msg = f"Imported {len(lms)} landmarks onto {obj.name}"
+        if unknown:
+            self.report({"WARNING"}, msg + "; not in the landmark set: " + ", ".join(unknown))
+        else:
+            self.report({"INFO"}, msg)
+        return {"FINISHED"}
+
+
+class BODYMODEL_OT_landmarks_export(BodyModelOperator, bpy.types.Operator):
+    """Export the active mesh's landmarks (.landmarks.json or MeshLab .pp, by the file's suffix)"""
+    bl_idname = "bodymodel.landmarks_export"
+    bl_label = "Export Landmarks"
+
+    filepath: StringProperty(subtype="FILE_PATH")
+    filter_glob: StringProperty(default="*.json;*.pp", options={"HIDDEN"})
+
+    def invoke(self, context, event):
+        obj = context.active_object
+        if not self.filepath and obj is not None:
+            self.filepath = f"{obj.name}.landmarks.json"
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def run(self, context):
+        from ..core.landmarks import write_landmarks
+        obj = active_mesh(context, "exporting landmarks")
+        lms = landmark_data.get_landmarks(obj)
+        if not lms:
+            raise UserError(f"'{obj.name}' has no landmarks to export")
+        order = landmark_data.landmark_order(context.scene)
+        lms = {n: lms[n] for n in order if n in lms} | {n: p for n, p in lms.items() if n not in order}
+        path = bpy.path.abspath(self.filepath)
+        write_landmarks(path, lms, mesh_name=Path(obj.bodymodel.source_path).name or obj.name)
+        self.report({"INFO"}, f"Wrote {len(lms)} landmarks to {path}")
+        return {"FINISHED"}
+
+
+class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
+    """Place landmarks on the active mesh: click places the current one (snapped) and advances,
+    drag moves a landmark, X deletes, M mirrors to the L/R partner, Tab/Shift+Tab next/previous,
+    Esc or right click ends"""
+    bl_idname = "bodymodel.landmark_tool"
+    bl_label = "Place Landmarks"
+    bl_options = {"REGISTER"}
+
+    PICK_PIXELS = 12.0
+
+    @classmethod
+    def poll(cls, context):
+        return context.area is not None and context.area.type == "VIEW_3D"
+
+    def invoke(self, context, event):
+        obj = context.active_object
+        if obj is None or obj.type != "MESH":
+            self.report({"ERROR"}, "Select a mesh object first (the placing tool works on the active object).")
+            return {"CANCELLED"}
+        self._obj_name = obj.name
+        self._drag = None
+        sp = context.scene.bodymodel
+        missing = landmark_data.missing_landmarks(context.scene, obj)
+        if not sp.current_landmark or sp.current_landmark not in landmark_data.landmark_order(context.scene):
+            sp.current_landmark = missing[0] if missing else landmark_data.landmark_order(context.scene)[0]
+        mesh_arrays_cached(obj)
+        context.window_manager.modal_handler_add(self)
+        self._header(context)
+        return {"RUNNING_MODAL"}
+
+    def _header(self, context, extra=""):
+        sp = context.scene.bodymodel
+        context.area.header_text_set(
+            f"Landmark: {sp.current_landmark}   click: place / drag: move   X: delete   "
+            f"M: mirror   Tab: next   Esc: done {extra}")
+
+    def _ray(self, context, event):
+        from bpy_extras import view3d_utils
+        region, rv3d = context.region, context.region_data
+        co = (event.mouse_region_x, event.mouse_region_y)
+        origin = view3d_utils.region_2d_to_origin_3d(region, rv3d, co)
+        direction = view3d_utils.region_2d_to_vector_3d(region, rv3d, co)
+        return origin, direction
+
+    def _pick(self, context, event, obj):
+        from bpy_extras import view3d_utils
+        best, best_d = None, self.PICK_PIXELS
+        mw = obj.matrix_world
+        for lm in obj.bodymodel.landmarks:
+            p = view3d_utils.location_3d_to_region_2d(context.region, context.region_data, mw @ _vec(lm.co))
+            if p is None:
+                continue
+            d = ((p.x - event.mouse_region_x) ** 2 + (p.y - event.mouse_region_y) ** 2) ** 0.5
+            if d < best_d:
+                best, best_d = lm.name, d
+        return best
+
+    def _finish(self, context):
+        context.area.header_text_set(None)
+        return {"FINISHED"}
+
+    def modal(self, context, event):
+        obj = bpy.data.objects.get(self._obj_name)
+        if obj is None:
+            return self._finish(context)
+        sp = context.scene.bodymodel
+        order = landmark_data.landmark_order(context.scene)
+        try:
+            if event.type in {"ESC", "RIGHTMOUSE"} and event.value == "PRESS":
+                return self._finish(context)
+            if event.type == "LEFTMOUSE" and event.value == "PRESS":
+                picked = self._pick(context, event, obj)
+                if picked:
+                    self._drag = picked
+                    sp.current_landmark = picked
+                else:
+                    o, d = self._ray(context, event)
+                    name = place_at_ray(context, obj, o, d)
+                    bpy.ops.ed.undo_push(message=f"Place landmark {name}")
+                self._header(context)
+                return {"RUNNING_MODAL"}
+            if event.type == "MOUSEMOVE" and self._drag:
+                o, d = self._ray(context, event)
+                V, F = mesh_arrays_cached(obj)
+                lo, ld = ray_to_local(obj, o, d)
+                hit = placing.raycast(lo, ld, V, F)
+                if hit is not None:
+                    landmark_data.set_landmark(obj, self._drag, hit.point)
+                return {"RUNNING_MODAL"}
+            if event.type == "LEFTMOUSE" and event.value == "RELEASE" and self._drag:
+                bpy.ops.ed.undo_push(message=f"Move landmark {self._drag}")
+                self._drag = None
+                return {"RUNNING_MODAL"}
+            if event.type in {"X", "DEL"} and event.value == "PRESS":
+                if landmark_data.remove_landmark(obj, sp.current_landmark):
+                    bpy.ops.ed.undo_push(message=f"Delete landmark {sp.current_landmark}")
+                self._header(context)
+                return {"RUNNING_MODAL"}
+            if event.type == "M" and event.value == "PRESS":
+                partner = mirror_landmark(context, obj, sp.current_landmark)
+                bpy.ops.ed.undo_push(message=f"Mirror landmark to {partner}")
+                self._header(context, f"(mirrored to {partner})")
+                return {"RUNNING_MODAL"}
+            if event.type == "TAB" and event.value == "PRESS" and order:
+                i = order.index(sp.current_landmark) if sp.current_landmark in order else -1
+                sp.current_landmark = order[(i + (-1 if event.shift else 1)) % len(order)]
+                self._header(context)
+                return {"RUNNING_MODAL"}
+        except (ValueError, RuntimeError) as exc:
+            from .common import sentence
+            self.report({"WARNING"}, sentence(exc))
+            return {"RUNNING_MODAL"}
+        return {"PASS_THROUGH"}
+
+
+class BODYMODEL_OT_landmark_set_current(bpy.types.Operator):
+    """Make this the landmark the placing tool places next"""
+    bl_idname = "bodymodel.landmark_set_current"
+    bl_label = "Set Current Landmark"
+    bl_options = {"INTERNAL"}
+
+    landmark: StringProperty()
+
+    def execute(self, context):
+        context.scene.bodymodel.current_landmark = self.landmark
+        return {"FINISHED"}
+
+
+CLASSES = (BODYMODEL_OT_landmark_place_ray, BODYMODEL_OT_landmark_delete, BODYMODEL_OT_landmark_mirror,
+           BODYMODEL_OT_landmark_def_add, BODYMODEL_OT_landmark_def_remove,
+           BODYMODEL_OT_landmark_def_rename, BODYMODEL_OT_landmark_defs_reset,
+           BODYMODEL_OT_landmarks_import, BODYMODEL_OT_landmarks_export,
+           BODYMODEL_OT_landmark_tool, BODYMODEL_OT_landmark_set_current)

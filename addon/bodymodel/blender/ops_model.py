@@ -1,0 +1,170 @@
+"""Operators: build the model from the registered meshes, load/save .npz, random body, reset."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, StringProperty
+
+from . import landmark_data, model_object, scans
+from .common import BodyModelOperator, UserError, find_model
+
+
+def build_model_data(context, *, skip_outliers: bool = True):
+    """PCA over the registered meshes -> BodyModelData (template topology)."""
+    sp = context.scene.bodymodel
+    template = sp.template
+    if template is None or template.type != "MESH":
+        raise UserError("Choose a template mesh first; the model is built in its topology")
+    regs = scans.registered_objects()
+    if skip_outliers:
+        regs = [o for o in regs if not o.bodymodel.outlier]
+    k = len(template.data.vertices)
+    regs = [o for o in regs if len(o.data.vertices) == k]
+    if len(regs) < 2:
+        raise UserError(f"Building a model needs at least 2 registered scans in the template's topology; "
+                        f"there are {len(regs)} (register the scans first)")
+    from ..core import pca
+    from ..core.model_file import BodyModelData
+    shapes = np.stack([scans.object_mesh_arrays(o)[0] for o in regs])
+    t = min(sp.n_components, len(regs) - 1)
+    res = pca.fit_pca(shapes, n_components=t, align=sp.align)
+    order = landmark_data.landmark_order(context.scene)
+    t_lms = landmark_data.get_landmarks(template)
+    names = [n for n in order if n in t_lms] + [n for n in t_lms if n not in order]
+    faces = scans.object_mesh_arrays(template)[1]
+    return BodyModelData(
+        mean=np.asarray(res.mean, np.float64), components=np.asarray(res.components, np.float64),
+        variances=np.asarray(res.variances, np.float64),
+        explained_ratio=np.asarray(res.explained_ratio, np.float64), faces=faces,
+        landmark_names=names, template_landmarks=np.array([t_lms[n] for n in names]).reshape(-1, 3),
+        metadata={"n_scans": len(regs), "align": sp.align, "scans": [o.name for o in regs],
+                  "template": template.name, "total_variance": float(res.total_variance),
+                  "source": "blender add-on"})
+
+
+class BODYMODEL_OT_build_model(BodyModelOperator, bpy.types.Operator):
+    """PCA over the registered meshes: BodyModel with shape keys PC01..PCnn (+1 sigma each) on a rig"""
+    bl_idname = "bodymodel.build_model"
+    bl_label = "Build Model"
+    bl_options = {"REGISTER", "UNDO"}
+    needs_native = True
+
+    skip_outliers: BoolProperty(name="Skip outliers", default=True)
+    weights: EnumProperty(name="Weights", default="core", items=[
+        ("core", "Body Model", "The add-on's own surface-aware bone weights"),
+        ("auto", "Automatic", "Blender's bone heat (falls back when it fails)")])
+
+    def run(self, context):
+        model = build_model_data(context, skip_outliers=self.skip_outliers)
+        template = context.scene.bodymodel.template
+        obj = model_object.create_body_model(model, template_obj=template, weights=self.weights)
+        _select(context, obj)
+        self.report({"INFO"}, f"BodyModel: {model.n_components} components from "
+                    f"{model.metadata['n_scans']} scans, {100 * float(np.sum(model.explained_ratio)):.1f} % "
+                    "of the variance")
+        return {"FINISHED"}
+
+
+def _select(context, obj):
+    for o in context.view_layer.objects:
+        o.select_set(False)
+    obj.select_set(True)
+    context.view_layer.objects.active = obj
+
+
+def load_model_file(context, path, *, template_obj=None, weights="core", scale=None):
+    from ..core.model_file import load_model
+    model = load_model(path)
+    mw = None
+    if template_obj is None:
+        units = str((model.metadata or {}).get("units", "mm")).lower()
+        s = scale if scale is not None else (0.001 if units == "mm" else 1.0)
+        from mathutils import Matrix
+        mw = Matrix.Diagonal((s, s, s, 1.0))
+    obj = model_object.create_body_model(model, template_obj=template_obj, matrix_world=mw,
+                                         weights=weights)
+    obj.bodymodel.source_path = str(path)
+    return obj
+
+
+class BODYMODEL_OT_load_model(BodyModelOperator, bpy.types.Operator):
+    """Load a model (.npz) as BodyModel (rig and weights from the template when it is rigged)"""
+    bl_idname = "bodymodel.load_model"
+    bl_label = "Load Model"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH")
+    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def run(self, context):
+        if not self.filepath:
+            raise UserError("Choose a model file (.npz)")
+        template = context.scene.bodymodel.template
+        obj = load_model_file(context, bpy.path.abspath(self.filepath),
+                              template_obj=template if model_object.is_rigged(template) else None)
+        _select(context, obj)
+        self.report({"INFO"}, f"Loaded {Path(self.filepath).name} as {obj.name}")
+        return {"FINISHED"}
+
+
+class BODYMODEL_OT_save_model(BodyModelOperator, bpy.types.Operator):
+    """Save BodyModel as the core's model file (.npz)"""
+    bl_idname = "bodymodel.save_model"
+    bl_label = "Save Model"
+
+    filepath: StringProperty(subtype="FILE_PATH")
+    filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})
+
+    def invoke(self, context, event):
+        if not self.filepath:
+            self.filepath = "body_model.npz"
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def run(self, context):
+        from ..core.model_file import save_model
+        if not self.filepath:
+            raise UserError("Choose where to save the model (.npz)")
+        obj = find_model(context)
+        path = bpy.path.abspath(self.filepath)
+        if not path.lower().endswith(".npz"):
+            path += ".npz"
+        save_model(path, model_object.model_from_object(obj))
+        self.report({"INFO"}, f"Saved {obj.name} to {path}")
+        return {"FINISHED"}
+
+
+class BODYMODEL_OT_random_body(BodyModelOperator, bpy.types.Operator):
+    """Set every PC key to a random value (normal, scaled by Spread, clipped to +-3 sigma)"""
+    bl_idname = "bodymodel.random_body"
+    bl_label = "Random Body"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def run(self, context):
+        obj = find_model(context)
+        sp = context.scene.bodymodel
+        model_object.random_body(obj, sp.random_sigma, None if sp.random_seed == 0 else sp.random_seed)
+        if sp.random_seed:
+            sp.random_seed += 1
+        return {"FINISHED"}
+
+
+class BODYMODEL_OT_reset_body(BodyModelOperator, bpy.types.Operator):
+    """Set every PC key to 0 (the mean body)"""
+    bl_idname = "bodymodel.reset_body"
+    bl_label = "Reset"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def run(self, context):
+        model_object.reset_body(find_model(context))
+        return {"FINISHED"}
+
+
+CLASSES = (BODYMODEL_OT_build_model, BODYMODEL_OT_load_model, BODYMODEL_OT_save_model,
+           BODYMODEL_OT_random_body, BODYMODEL_OT_reset_body)

@@ -1,0 +1,235 @@
+"""Register all scans onto the template: a modal job.
+
+The native work (TPS, rays) runs on a worker thread (the native calls release the GIL); Blender
+data is read before the job starts and written only on the main thread, from a 0.1 s timer.
+ESC cancels and keeps what is finished. With bpy.app.background the job runs synchronously.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty
+
+from . import landmark_data, scans
+from .common import BodyModelOperator, UserError, redraw_ui, sentence
+
+MIN_LANDMARKS = 8
+
+
+def _registration_stats(result) -> dict:
+    stats = dict(getattr(result, "stats", {}) or {})
+    corr = getattr(result, "correspondence", None)
+    if corr is not None:
+        try:
+            fr = corr.fractions()
+            stats.setdefault("hit", fr.get("hit"))
+        except Exception:
+            pass
+        d = np.asarray(getattr(corr, "distance", []), np.float64)
+        d = d[np.isfinite(d)]
+        if d.size:
+            stats.setdefault("median_distance", float(np.median(np.abs(d))))
+    return stats
+
+
+def prepare(context, only_selected: bool):
+    """Checks and arrays for the job (main thread): (template_obj, core_template, jobs, options)."""
+    sp = context.scene.bodymodel
+    template = sp.template
+    if template is None:
+        raise UserError("Choose a template first (a scan or a mesh with the same landmarks)")
+    if template.type != "MESH":
+        raise UserError(f"The template '{template.name}' is not a mesh")
+    t_lms = landmark_data.get_landmarks(template)
+    order = landmark_data.landmark_order(context.scene)
+    t_lms = {n: t_lms[n] for n in order if n in t_lms} | {n: p for n, p in t_lms.items() if n not in order}
+    if len(t_lms) < MIN_LANDMARKS:
+        raise UserError(f"The template '{template.name}' has {len(t_lms)} landmarks; at least "
+                        f"{MIN_LANDMARKS} are needed (place them or import a landmark file)")
+    objs = scans.scan_objects(context.scene)
+    if only_selected:
+        objs = [o for o in objs if o.select_get()]
+    if not objs:
+        raise UserError("There are no scans to register; import scans into the 'Scans' collection")
+    bad = []
+    for o in objs:
+        common = [n for n in t_lms if o.bodymodel.landmarks.get(n) is not None]
+        if len(common) < MIN_LANDMARKS:
+            bad.append(f"{o.name} ({len(common)})")
+    if bad:
+        raise UserError(f"These scans share fewer than {MIN_LANDMARKS} landmarks with the template: "
+                        + ", ".join(bad) + "; place their landmarks first")
+    from ..core import mesh_io, pipeline
+    V, F = scans.object_mesh_arrays(template)
+    core_template = pipeline.prepare_template(mesh_io.Mesh(vertices=V, faces=F), t_lms)
+    options = pipeline.RegistrationOptions(kernel=sp.kernel, mode=sp.mode, smoothing=sp.smoothing)
+    jobs = []
+    for o in objs:
+        sv, sf = scans.object_mesh_arrays(o)
+        jobs.append((o.name, mesh_io.Mesh(vertices=sv, faces=sf), landmark_data.get_landmarks(o)))
+    return template, core_template, F, jobs, options
+
+
+def register_one(core_template, mesh, landmarks, options):
+    from ..core import pipeline
+    return pipeline.register_scan(core_template, mesh, landmarks, options)
+
+
+def store_result(context, template, faces, scan_name, result):
+    scan_obj = bpy.data.objects.get(scan_name)
+    if scan_obj is None:  # deleted while the job ran
+        return None
+    corr = getattr(result, "correspondence", None)
+    conf = getattr(corr, "confidence", None) if corr is not None else None
+    return scans.create_registered(scan_obj, template, result.vertices, faces, conf,
+                                   _registration_stats(result),
+                                   context.scene.bodymodel.outlier_threshold)
+
+
+class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
+    """Register every scan onto the template (TPS on the landmarks + normal-ray correspondence); ESC cancels"""
+    bl_idname = "bodymodel.register_scans"
+    bl_label = "Register Scans"
+    bl_options = {"REGISTER"}
+    needs_native = True
+
+    only_selected: BoolProperty(name="Only selected", default=False)
+
+    _timer = None
+    _thread = None
+
+    def run(self, context):
+        template, core_t, faces, jobs, options = prepare(context, self.only_selected)
+        if bpy.app.background or not context.window_manager.windows:
+            return self._run_sync(context, template, core_t, faces, jobs, options)
+        return self._start_modal(context, template, core_t, faces, jobs, options)
+
+    def invoke(self, context, event):
+        return self.execute(context)
+
+    # --- synchronous (headless) ---------------------------------------------------------
+    def _run_sync(self, context, template, core_t, faces, jobs, options):
+        sp = context.scene.bodymodel
+        done, failed = 0, []
+        for i, (name, mesh, lms) in enumerate(jobs):
+            sp.job_status = f"registering {name} ({i + 1}/{len(jobs)})"
+            try:
+                store_result(context, template, faces, name, register_one(core_t, mesh, lms, options))
+                done += 1
+            except (ValueError, RuntimeError) as exc:
+                failed.append(f"{name}: {sentence(exc)}")
+                scan_obj = bpy.data.objects.get(name)
+                if scan_obj is not None:
+                    scan_obj.bodymodel.status = "failed"
+            sp.job_progress = (i + 1) / len(jobs)
+        return self._finish(context, done, len(jobs), failed, cancelled=False)
+
+    def _finish(self, context, done, total, failed, cancelled):
+        sp = context.scene.bodymodel
+        sp.job_running = False
+        word = "cancelled" if cancelled else "done"
+        sp.job_status = f"{word}: {done} of {total} registered" + (f", {len(failed)} failed" if failed else "")
+        if done == 0 and not cancelled:
+            self.report({"ERROR"}, "No scan was registered: " + "; ".join(failed))
+            return {"CANCELLED"}
+        if failed:
+            self.report({"WARNING"}, sp.job_status + ": " + "; ".join(failed))
+        else:
+            self.report({"INFO"}, sp.job_status)
+        return {"FINISHED"} if not cancelled else {"CANCELLED"}
+
+    # --- modal (UI) ---------------------------------------------------------------------
+    def _start_modal(self, context, template, core_t, faces, jobs, options):
+        sp = context.scene.bodymodel
+        if sp.job_running:
+            raise UserError("A registration job is already running")
+        self._template_name = template.name
+        self._faces = faces
+        self._total = len(jobs)
+        self._names = [j[0] for j in jobs]
+        self._results = queue.Queue()
+        self._cancel = threading.Event()
+        self._done = 0
+        self._failed = []
+        self._received = 0
+
+        def worker(results=self._results, cancel=self._cancel):
+            for name, mesh, lms in jobs:
+                if cancel.is_set():
+                    break
+                t0 = time.perf_counter()
+                try:
+                    results.put((name, register_one(core_t, mesh, lms, options), None,
+                                 time.perf_counter() - t0))
+                except Exception as exc:  # reported on the main thread
+                    results.put((name, None, exc, time.perf_counter() - t0))
+            results.put(None)
+
+        self._thread = threading.Thread(target=worker, name="bodymodel-register", daemon=True)
+        sp.job_running = True
+        sp.job_progress = 0.0
+        sp.job_status = f"registering {self._names[0]} (1/{self._total})"
+        wm = context.window_manager
+        wm.progress_begin(0, self._total)
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        self._thread.start()
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC" and event.value == "PRESS":
+            self._cancel.set()
+            return self._end(context, cancelled=True)
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        sp = context.scene.bodymodel
+        template = bpy.data.objects.get(self._template_name)
+        t_end = time.perf_counter() + 0.05  # keep each tick short: the UI stays responsive
+        while time.perf_counter() < t_end:
+            try:
+                item = self._results.get_nowait()
+            except queue.Empty:
+                break
+            if item is None:
+                return self._end(context, cancelled=False)
+            name, result, exc, _secs = item
+            self._received += 1
+            if exc is not None:
+                self._failed.append(f"{name}: {sentence(exc)}")
+            elif template is not None:
+                try:
+                    store_result(context, template, self._faces, name, result)
+                    self._done += 1
+                except Exception as e:
+                    self._failed.append(f"{name}: {sentence(e)}")
+            sp.job_progress = self._received / self._total
+            nxt = self._names[self._received] if self._received < self._total else ""
+            sp.job_status = (f"registering {nxt} ({self._received + 1}/{self._total})" if nxt
+                             else "finishing")
+            context.window_manager.progress_update(self._received)
+            redraw_ui(context)
+        return {"PASS_THROUGH"}
+
+    def _end(self, context, cancelled):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        out = self._finish(context, self._done, self._total, self._failed, cancelled)
+        redraw_ui(context)
+        return out
+
+    def cancel(self, context):
+        self._cancel.set()
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+        context.scene.bodymodel.job_running = False
+
+
+CLASSES = (BODYMODEL_OT_register_scans,)

@@ -1,0 +1,111 @@
+"""Scans in the .blend: import from files (bodymodel.core.mesh_io: fast, keeps vertex order),
+landmarks from the file beside each, the "Scans" and "Registered" collections."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from . import compat, landmark_data, meshdata
+
+SCANS_COLLECTION = "Scans"
+REGISTERED_COLLECTION = "Registered"
+MESH_SUFFIXES = (".ply", ".obj", ".stl")
+
+
+def scan_files_in(directory) -> list[Path]:
+    d = Path(directory)
+    if not d.is_dir():
+        raise ValueError(f"'{d}' is not a folder")
+    return sorted(p for p in d.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
+
+
+def import_scan(path, *, scale: float = 0.001, collection=None, with_landmarks: bool = True):
+    """One scan file -> a mesh object in "Scans" (object scale `scale`, data in file units)."""
+    from ..core import landmarks as core_lm
+    from ..core import mesh_io
+    path = Path(path)
+    mesh = mesh_io.read_mesh(path)
+    collection = collection or meshdata.ensure_collection(SCANS_COLLECTION)
+    name = path.name.split(".")[0]
+    me = meshdata.new_mesh(name, mesh.vertices, mesh.faces)
+    obj = meshdata.new_object(name, me, collection)
+    obj.scale = (scale, scale, scale)
+    pg = obj.bodymodel
+    pg.role = "SCAN"
+    pg.source_path = str(path)
+    pg.status = "imported"
+    if with_landmarks:
+        lm_path = core_lm.find_landmark_file(path)
+        if lm_path is not None:
+            landmark_data.set_landmarks(obj, core_lm.read_landmarks(lm_path))
+            pg.status = "landmarks"
+        else:
+            pg.status = "no landmarks"
+    return obj
+
+
+def scan_objects(scene=None) -> list:
+    coll = bpy.data.collections.get(SCANS_COLLECTION)
+    objs = coll.all_objects if coll is not None else (scene or bpy.context.scene).objects
+    return [o for o in objs if o.type == "MESH" and o.bodymodel.role == "SCAN"]
+
+
+def registered_objects() -> list:
+    coll = bpy.data.collections.get(REGISTERED_COLLECTION)
+    if coll is None:
+        return []
+    return [o for o in coll.all_objects if o.type == "MESH" and o.bodymodel.role == "REGISTERED"]
+
+
+def object_mesh_arrays(obj):
+    """(vertices (n,3) float64, faces (m,3) int32) of obj's mesh, object-local."""
+    return meshdata.get_vertices(obj.data), meshdata.get_triangles(obj.data)
+
+
+def confidence_colors(confidence) -> np.ndarray:
+    """(n,4) RGBA: red (0) -> yellow -> green (1)."""
+    c = np.clip(np.asarray(confidence, np.float64), 0.0, 1.0)
+    rgba = np.ones((len(c), 4), np.float32)
+    rgba[:, 0] = np.clip(2.0 * (1.0 - c), 0, 1)
+    rgba[:, 1] = np.clip(2.0 * c, 0, 1)
+    rgba[:, 2] = 0.0
+    return rgba
+
+
+def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, stats=None,
+                      outlier_threshold: float = 0.8):
+    """A registered mesh (template topology) in "Registered", with a "confidence" attribute."""
+    coll = meshdata.ensure_collection(REGISTERED_COLLECTION)
+    name = f"{scan_obj.name}.reg"
+    old = bpy.data.objects.get(name)
+    if old is not None:
+        bpy.data.objects.remove(old, do_unlink=True)
+    me = meshdata.new_mesh(name, vertices, faces)
+    meshdata.set_smooth(me)
+    obj = meshdata.new_object(name, me, coll)
+    obj.matrix_world = scan_obj.matrix_world.copy()
+    pg = obj.bodymodel
+    pg.role = "REGISTERED"
+    pg.scan = scan_obj
+    pg.source_path = scan_obj.bodymodel.source_path
+    if confidence is not None:
+        attr = compat.add_point_color_attribute(me, "confidence")
+        attr.data.foreach_set("color", confidence_colors(confidence).ravel())
+        pg.qa_confidence = float(np.mean(confidence))
+    stats = stats or {}
+    hit = stats.get("hit")
+    if hit is not None:
+        pg.qa_hit = float(hit)
+    dist = stats.get("median_distance")
+    if dist is not None:
+        pg.qa_distance = float(dist)
+    pg.outlier = hit is not None and float(hit) < outlier_threshold
+    pg.status = "outlier" if pg.outlier else "registered"
+    spg = scan_obj.bodymodel
+    spg.qa_hit, spg.qa_confidence, spg.qa_distance = pg.qa_hit, pg.qa_confidence, pg.qa_distance
+    spg.outlier = pg.outlier
+    spg.status = pg.status
+    return obj

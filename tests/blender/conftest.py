@@ -1,0 +1,112 @@
+"""Fixtures for the tests that run inside Blender (Debian's 3.4 binary, or PyPI's bpy 4.5).
+
+The add-on is installed and enabled from the built zip (BODYMODEL_ADDON_ZIP, default
+build/bodymodel-addon.zip) into BLENDER_USER_SCRIPTS (a temporary folder when unset), never
+imported from the source tree.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[1]
+if str(HERE) not in sys.path:
+    sys.path.append(str(HERE))
+_USER_SCRIPTS = os.environ.get("BLENDER_USER_SCRIPTS")
+if not _USER_SCRIPTS:
+    _USER_SCRIPTS = tempfile.mkdtemp(prefix="bodymodel-blender-user-")
+    os.environ["BLENDER_USER_SCRIPTS"] = _USER_SCRIPTS  # before bpy is imported (bpy module case)
+
+import bpy  # noqa: E402
+
+ZIP = Path(os.environ.get("BODYMODEL_ADDON_ZIP",
+                          Path(os.environ.get("BODYMODEL_BUILD_DIR", REPO / "build")) / "bodymodel-addon.zip"))
+
+
+def _install_and_enable():
+    import addon_utils
+    if not ZIP.is_file():
+        pytest.exit(f"the add-on zip {ZIP} is missing; build it with /usr/bin/python3 addon/build_zip.py", 2)
+    bpy.ops.preferences.addon_install(filepath=str(ZIP), overwrite=True)
+    addon_utils.modules_refresh()
+    mod = addon_utils.enable("bodymodel", default_set=True, handle_error=None)
+    if mod is None:
+        pytest.exit("enabling the bodymodel add-on from the zip failed (see the error above)", 2)
+    return mod
+
+
+ADDON = _install_and_enable()
+
+
+@pytest.fixture(scope="session")
+def addon():
+    return ADDON
+
+
+def clear_scene():
+    """Empties the current file (keeps the add-on enabled)."""
+    if bpy.context.object is not None and bpy.context.object.mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    for coll in (bpy.data.objects, bpy.data.meshes, bpy.data.armatures, bpy.data.collections,
+                 bpy.data.actions):
+        for block in list(coll):
+            coll.remove(block)
+    scene = bpy.context.scene
+    scene.bodymodel.template = None
+    scene.bodymodel.landmark_defs.clear()
+    scene.bodymodel.current_landmark = ""
+    scene.bodymodel.job_status = ""
+    scene.bodymodel.job_progress = 0.0
+
+
+@pytest.fixture
+def scene():
+    clear_scene()
+    yield bpy.context.scene
+    clear_scene()
+
+
+@pytest.fixture(scope="session")
+def scan_dir(tmp_path_factory):
+    """Four synthetic humanoid scans (PLY, unrelated triangulations) with landmark files,
+    plus one scan without landmarks in a separate folder."""
+    from bodymodel.core import landmarks as core_lm
+    from bodymodel.core import mesh_io
+    from humanoid import humanoid
+    d = tmp_path_factory.mktemp("scans")
+    params = [(1700, 1.0, 1.0, 16, 10), (1800, 1.1, 1.05, 18, 11), (1600, 0.9, 0.95, 14, 9),
+              (1750, 1.2, 1.0, 20, 12), (1650, 1.05, 0.9, 17, 10)]
+    for i, (h, g, a, seg, rings) in enumerate(params):
+        V, F, L = humanoid(height=h, girth=g, arm=a, segments=seg, rings=rings, offset=(10.0 * i, 0, 0))
+        mesh_io.write_mesh(d / f"s{i:02d}.ply", V, F)
+        core_lm.write_landmarks(d / f"s{i:02d}.landmarks.json", L)
+    bad = tmp_path_factory.mktemp("nolandmarks")
+    V, F, _ = humanoid(segments=15)
+    mesh_io.write_mesh(bad / "bare.ply", V, F)
+    return d
+
+
+@pytest.fixture(scope="session")
+def bare_scan(scan_dir):
+    return next(Path(p) for p in Path(scan_dir).parent.glob("nolandmarks*/bare.ply"))
+
+
+def has_pipeline() -> bool:
+    try:
+        from bodymodel.core import native, pca, pipeline  # noqa: F401
+        return hasattr(pipeline, "register_scan") and hasattr(pipeline, "prepare_template")
+    except ImportError:
+        return False
+
+
+@pytest.fixture
+def humanoid_model():
+    from humanoid import humanoid, synthetic_model
+    V, F, L = humanoid()
+    return synthetic_model(V, F, L, n_components=5)

@@ -1,0 +1,381 @@
+"""The add-on inside Blender: install, scans, landmarks, BodyModel, rig, save/reload, bad inputs."""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+from conftest import ZIP, clear_scene, has_pipeline
+
+
+def _ev(obj):
+    from bodymodel.blender import meshdata
+    return meshdata.evaluated_vertices(obj)
+
+
+def _select_only(obj):
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    if obj is not None:
+        obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+
+
+# ------------------------------------------------------------------------------ install
+
+def test_enabled_from_the_built_zip(addon):
+    import bodymodel
+    user_scripts = Path(os.environ["BLENDER_USER_SCRIPTS"]).resolve()
+    assert Path(bodymodel.__file__).resolve().is_relative_to(user_scripts), bodymodel.__file__
+    assert bodymodel.bl_info["name"] == "Body Model"
+    assert hasattr(bpy.types.Scene, "bodymodel") and hasattr(bpy.types.Object, "bodymodel")
+    assert hasattr(bpy.ops.bodymodel, "import_scans")
+    assert ZIP.is_file()
+
+
+def test_native_module_loads_from_inside_the_package(addon):
+    from bodymodel.core import native
+    assert Path(native.lib.__file__).parent.name == "bodymodel"
+
+
+def test_compat_is_the_only_version_branch(addon):
+    from bodymodel.blender import compat
+    assert compat.VERSION == tuple(bpy.app.version)
+    src = Path(compat.__file__).parent
+    offenders = [p.name for p in src.glob("*.py") if p.name != "compat.py"
+                 and "bpy.app.version" in p.read_text()]
+    assert offenders == []
+
+
+# ------------------------------------------------------------------------------ scans
+
+def test_import_folder_keeps_vertex_order_and_landmarks(scene, scan_dir):
+    from bodymodel.core import mesh_io
+    from bodymodel.blender import landmark_data, meshdata
+    res = bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    assert res == {"FINISHED"}
+    coll = bpy.data.collections["Scans"]
+    names = sorted(o.name for o in coll.objects if o.bodymodel.role == "SCAN")
+    assert names == [f"s{i:02d}" for i in range(5)]
+    obj = bpy.data.objects["s01"]
+    ref = mesh_io.read_mesh(scan_dir / "s01.ply")
+    assert np.array_equal(meshdata.get_vertices(obj.data), ref.vertices.astype(np.float32).astype(np.float64))
+    assert np.array_equal(meshdata.get_triangles(obj.data), ref.faces)
+    assert len(obj.bodymodel.landmarks) == 25
+    assert landmark_data.missing_landmarks(scene, obj) == []
+    assert len(landmark_data.markers(obj)) == 25
+    assert obj.bodymodel.status == "landmarks"
+    assert tuple(obj.scale) == pytest.approx((0.001,) * 3)
+
+
+def test_import_one_and_many_files(scene, scan_dir, bare_scan):
+    assert bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply")) == {"FINISHED"}
+    res = bpy.ops.bodymodel.import_scans(directory=str(scan_dir) + "/",
+                                         files=[{"name": "s02.ply"}, {"name": "s03.ply"}])
+    assert res == {"FINISHED"}
+    assert bpy.ops.bodymodel.import_scans(filepath=str(bare_scan)) == {"FINISHED"}
+    assert {"s00", "s02", "s03", "bare"} <= set(bpy.data.objects.keys())
+    assert bpy.data.objects["bare"].bodymodel.status == "no landmarks"
+
+
+def test_import_bad_file_is_a_report(scene, tmp_path):
+    bad = tmp_path / "broken.ply"
+    bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 3\n")
+    with pytest.raises(RuntimeError, match="broken.ply"):
+        bpy.ops.bodymodel.import_scans(filepath=str(bad))
+
+
+# ------------------------------------------------------------------------------ landmarks
+
+def test_place_landmark_at_ray_snaps_and_advances(scene, scan_dir):
+    from bodymodel.blender import landmark_data, placing, scans
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    landmark_data.remove_landmark(obj, "pronasale")
+    landmark_data.remove_landmark(obj, "cervicale")
+    scene.bodymodel.current_landmark = "pronasale"
+    V, F = scans.object_mesh_arrays(obj)
+    local_o = np.array([0.0, -2000.0, 0.91 * 1700 + 5.0])
+    mw = obj.matrix_world
+    from mathutils import Vector
+    origin = mw @ Vector(local_o)
+    direction = mw.to_3x3() @ Vector((0.0, 1.0, 0.0))
+    res = bpy.ops.bodymodel.landmark_place_ray(origin=origin, direction=direction)
+    assert res == {"FINISHED"}
+    expect = placing.raycast(local_o, (0, 1, 0), V, F).point
+    got = np.array(obj.bodymodel.landmarks["pronasale"].co)
+    assert np.allclose(got, expect, atol=1e-3)
+    assert placing.closest_point(got, V, F).distance < 1e-3  # on the surface
+    assert scene.bodymodel.current_landmark == "cervicale"  # the next missing one
+    marker = landmark_data.markers(obj)["pronasale"]
+    assert marker.show_name and np.allclose(np.array(marker.location), got, atol=1e-4)
+
+
+def test_place_ray_miss_and_non_mesh_are_reports(scene, scan_dir):
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    with pytest.raises(RuntimeError, match="misses"):
+        bpy.ops.bodymodel.landmark_place_ray(origin=(50, 50, 50), direction=(0, 0, 1), landmark="vertex")
+    empty = bpy.data.objects.new("NotAMesh", None)
+    scene.collection.objects.link(empty)
+    _select_only(empty)
+    with pytest.raises(RuntimeError, match="not a mesh"):
+        bpy.ops.bodymodel.landmark_place_ray(origin=(0, -5, 1), direction=(0, 1, 0))
+    with pytest.raises(RuntimeError, match="not a mesh"):
+        bpy.ops.bodymodel.set_template()
+
+
+def test_mirror_landmark_onto_partner(scene, scan_dir):
+    from bodymodel.blender import placing, scans
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    orig = np.array(obj.bodymodel.landmarks["acromion_r"].co)
+    assert bpy.ops.bodymodel.landmark_mirror(landmark="acromion_l") == {"FINISHED"}
+    got = np.array(obj.bodymodel.landmarks["acromion_r"].co)
+    V, F = scans.object_mesh_arrays(obj)
+    assert placing.closest_point(got, V, F).distance < 1e-3
+    # the body is symmetric: the mirrored, snapped point is the partner's own snapped position
+    assert np.linalg.norm(got - placing.closest_point(orig, V, F).point) < 1e-3
+
+
+def test_landmark_set_add_rename_remove_and_io(scene, scan_dir, tmp_path):
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    sp = scene.bodymodel
+    assert bpy.ops.bodymodel.landmark_def_add(name="navel") == {"FINISHED"}
+    assert sp.landmark_defs.get("navel") is not None and len(sp.landmark_defs) == 26
+    with pytest.raises(RuntimeError):
+        bpy.ops.bodymodel.landmark_def_add(name="navel")  # duplicate
+    assert bpy.ops.bodymodel.landmark_place_ray(origin=(0, -5, 0.6 * 1.7), direction=(0, 1, 0),
+                                                landmark="navel") == {"FINISHED"}
+    assert bpy.ops.bodymodel.landmark_def_rename(old="navel", new="omphalion") == {"FINISHED"}
+    assert obj.bodymodel.landmarks.get("omphalion") is not None
+    for suffix in (".landmarks.json", ".pp"):
+        path = tmp_path / f"out{suffix}"
+        assert bpy.ops.bodymodel.landmarks_export(filepath=str(path)) == {"FINISHED"}
+        before = {lm.name: tuple(lm.co) for lm in obj.bodymodel.landmarks}
+        obj.bodymodel.landmarks.clear()
+        assert bpy.ops.bodymodel.landmarks_import(filepath=str(path)) == {"FINISHED"}
+        after = {lm.name: tuple(lm.co) for lm in obj.bodymodel.landmarks}
+        assert after.keys() == before.keys()
+        assert all(np.allclose(after[k], before[k], atol=1e-4) for k in before)
+    assert bpy.ops.bodymodel.landmark_def_remove(name="omphalion") == {"FINISHED"}
+    assert obj.bodymodel.landmarks.get("omphalion") is None and len(sp.landmark_defs) == 25
+
+
+# ------------------------------------------------------------------------------ BodyModel
+
+def test_body_model_keys_names_ranges_exact(scene, humanoid_model):
+    import time
+    from bodymodel.blender import meshdata, model_object
+    m = humanoid_model
+    t0 = time.perf_counter()
+    obj = model_object.create_body_model(m, rig=False)
+    assert time.perf_counter() - t0 < 5.0
+    keys = obj.data.shape_keys.key_blocks
+    assert [k.name for k in keys] == ["Basis"] + [f"PC{j:02d}" for j in range(1, 6)]
+    for kb in keys[1:]:
+        assert (kb.slider_min, kb.slider_max, kb.value) == (-3.0, 3.0, 0.0)
+    assert np.array_equal(meshdata.get_shape_key(keys["Basis"]), m.mean.astype(np.float32))
+    for j in range(5):
+        expect = (m.mean + math.sqrt(m.variances[j]) * m.components[j]).astype(np.float32)
+        assert np.array_equal(meshdata.get_shape_key(keys[j + 1]), expect)
+    keys["PC01"].value = 1.0
+    expect = (m.mean + math.sqrt(m.variances[0]) * m.components[0]).astype(np.float32)
+    assert np.allclose(_ev(obj), expect, rtol=0, atol=1e-3)
+    comps = obj.bodymodel.components
+    assert [c.name for c in comps] == [f"PC{j:02d}" for j in range(1, 6)]
+    assert comps[0].explained == pytest.approx(m.explained_ratio[0], rel=1e-6)
+    assert comps[0].sigma == pytest.approx(math.sqrt(m.variances[0]), rel=1e-6)
+
+
+def test_fifty_keys_on_fifty_thousand_vertices_is_fast(scene):
+    import time
+    from types import SimpleNamespace
+    from bodymodel.blender import model_object
+    rng = np.random.default_rng(1)
+    k, t = 50000, 50
+    mean = rng.standard_normal((k, 3))
+    m = SimpleNamespace(mean=mean, components=rng.standard_normal((t, k, 3)) * 1e-3,
+                        variances=np.linspace(2, 1, t), explained_ratio=np.full(t, 1 / t),
+                        faces=np.arange(3 * (k // 3), dtype=np.int32).reshape(-1, 3),
+                        landmark_names=[], template_landmarks=np.zeros((0, 3)), metadata={})
+    t0 = time.perf_counter()
+    obj = model_object.create_body_model(m, rig=False)
+    dt = time.perf_counter() - t0
+    assert len(obj.data.shape_keys.key_blocks) == t + 1
+    print(f"\n50 keys x 50k vertices: {dt:.3f} s on Blender {bpy.app.version_string}")
+    assert dt < 1.5
+
+
+def test_random_and_reset(scene, humanoid_model):
+    from bodymodel.blender import model_object
+    obj = model_object.create_body_model(humanoid_model, rig=False)
+    _select_only(obj)
+    assert bpy.ops.bodymodel.random_body() == {"FINISHED"}
+    vals = [kb.value for kb in model_object.model_keys(obj)]
+    assert any(v != 0 for v in vals) and all(-3 <= v <= 3 for v in vals)
+    assert bpy.ops.bodymodel.reset_body() == {"FINISHED"}
+    assert all(kb.value == 0 for kb in model_object.model_keys(obj))
+
+
+def test_rig_deforms_the_body_plausibly(scene, humanoid_model):
+    from bodymodel.blender import model_object, rig_layout
+    obj = model_object.create_body_model(humanoid_model)
+    arm = obj.parent
+    assert arm is not None and arm.type == "ARMATURE"
+    assert set(rig_layout.BONE_NAMES) <= set(arm.data.bones.keys())
+    mods = [m for m in obj.modifiers if m.type == "ARMATURE"]
+    assert len(mods) == 1 and mods[0].object == arm
+    assert set(rig_layout.BONE_NAMES) <= set(obj.vertex_groups.keys())
+    rest = _ev(obj)
+    assert np.allclose(rest, humanoid_model.mean, atol=1e-2)  # rest pose = the mean
+    pb = arm.pose.bones["upper_arm_l"]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (math.radians(60.0), 0.0, 0.0)  # about the bone's local X
+    bpy.context.view_layer.update()
+    posed = _ev(obj)
+    moved = np.linalg.norm(posed - rest, axis=1)
+    lm = dict(zip(humanoid_model.landmark_names, humanoid_model.template_landmarks))
+    near = lambda p, r: np.linalg.norm(humanoid_model.mean - p, axis=1) < r  # noqa: E731
+    assert moved[near(lm["dactylion_l"], 60)].min() > 100.0      # left hand swings
+    assert moved[near(lm["dactylion_r"], 60)].max() < 1e-3       # right hand stays
+    assert moved[near(lm["calcaneus_posterior_l"], 80)].max() < 1e-3  # feet stay
+    pb.rotation_euler = (0, 0, 0)
+    # shape keys and pose work together
+    obj.data.shape_keys.key_blocks["PC01"].value = 2.0
+    bpy.context.view_layer.update()
+    assert not np.allclose(_ev(obj), rest)
+
+
+def test_template_missing_a_landmark_is_a_report(scene, humanoid_model, tmp_path):
+    from bodymodel.core.model_file import BodyModelData, save_model
+    m = humanoid_model
+    keep = [i for i, n in enumerate(m.landmark_names) if n != "olecranon_l"]
+    data = BodyModelData(mean=m.mean, components=m.components, variances=m.variances,
+                         explained_ratio=m.explained_ratio, faces=m.faces,
+                         landmark_names=[m.landmark_names[i] for i in keep],
+                         template_landmarks=m.template_landmarks[keep], metadata={"units": "mm"})
+    path = tmp_path / "missing.npz"
+    save_model(path, data)
+    with pytest.raises(RuntimeError, match="olecranon_l"):
+        bpy.ops.bodymodel.load_model(filepath=str(path))
+
+
+def test_model_npz_roundtrip_and_load(scene, humanoid_model, tmp_path):
+    from bodymodel.core.model_file import load_model
+    from bodymodel.blender import model_object
+    obj = model_object.create_body_model(humanoid_model)
+    _select_only(obj)
+    path = tmp_path / "m.npz"
+    assert bpy.ops.bodymodel.save_model(filepath=str(path)) == {"FINISHED"}
+    back = load_model(path)
+    assert back.n_components == 5 and back.n_vertices == len(humanoid_model.mean)
+    assert np.allclose(back.mean, humanoid_model.mean, atol=1e-3)
+    assert np.allclose(back.variances, humanoid_model.variances, rtol=1e-6)
+    assert back.landmark_names == humanoid_model.landmark_names
+    clear_scene()
+    assert bpy.ops.bodymodel.load_model(filepath=str(path)) == {"FINISHED"}
+    new = bpy.data.objects["BodyModel"]
+    assert len(new.data.shape_keys.key_blocks) == 6 and new.parent.type == "ARMATURE"
+
+
+def test_rigged_template_rig_and_weights_carry_over(scene, humanoid_model):
+    from bodymodel.blender import model_object
+    first = model_object.create_body_model(humanoid_model, name="Template")
+    first.vertex_groups["hand_l"].add([0], 0.25, "REPLACE")  # a recognisable weight
+    model = humanoid_model
+    obj = model_object.create_body_model(model, template_obj=first)
+    assert obj.name == "BodyModel" and obj.parent is not None and obj.parent != first.parent
+    assert set(obj.vertex_groups.keys()) == set(first.vertex_groups.keys())
+    g = obj.vertex_groups["hand_l"].index
+    assert any(e.group == g and abs(e.weight - 0.25) < 1e-6 for e in obj.data.vertices[0].groups)
+    assert set(obj.parent.data.bones.keys()) == set(first.parent.data.bones.keys())
+
+
+# ------------------------------------------------------------------------------ save / reload
+
+def test_save_reload_keeps_landmarks_keys_and_rig(scene, scan_dir, humanoid_model, tmp_path):
+    from bodymodel.blender import model_object
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    scan = bpy.data.objects["s00"]
+    lms = {lm.name: tuple(lm.co) for lm in scan.bodymodel.landmarks}
+    obj = model_object.create_body_model(humanoid_model)
+    obj.data.shape_keys.key_blocks["PC02"].value = 1.5
+    obj.data.shape_keys.key_blocks["PC02"].keyframe_insert("value", frame=1)
+    n_groups = len(obj.vertex_groups)
+    path = tmp_path / "saved.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert "BodyModel" not in bpy.data.objects
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    scan = bpy.data.objects["s00"]
+    assert {lm.name: tuple(lm.co) for lm in scan.bodymodel.landmarks} == lms
+    assert len([c for c in scan.children if c.bodymodel.role == "LANDMARK"]) == 25
+    obj = bpy.data.objects["BodyModel"]
+    keys = obj.data.shape_keys.key_blocks
+    assert [k.name for k in keys][1:] == [f"PC{j:02d}" for j in range(1, 6)]
+    assert keys["PC02"].value == pytest.approx(1.5) and keys["PC02"].slider_min == -3.0
+    assert obj.data.shape_keys.animation_data is not None
+    assert obj.parent.type == "ARMATURE" and len(obj.vertex_groups) == n_groups
+    assert obj.bodymodel.components[0].explained == pytest.approx(humanoid_model.explained_ratio[0], rel=1e-6)
+
+
+# ------------------------------------------------------------------------------ registration
+
+def test_register_without_template_or_landmarks_is_a_report(scene, scan_dir, bare_scan):
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    with pytest.raises(RuntimeError, match="template"):
+        bpy.ops.bodymodel.register_scans()
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    bpy.ops.bodymodel.import_scans(filepath=str(bare_scan))
+    if not has_pipeline():
+        pytest.skip("bodymodel.core.pipeline is not there yet (the integrator lands it)")
+    with pytest.raises(RuntimeError, match="bare"):
+        bpy.ops.bodymodel.register_scans()
+
+
+def test_template_without_landmarks_is_a_report(scene, bare_scan):
+    bpy.ops.bodymodel.import_scans(filepath=str(bare_scan))
+    obj = bpy.data.objects["bare"]
+    _select_only(obj)
+    bpy.ops.bodymodel.set_template()
+    with pytest.raises(RuntimeError, match="landmarks"):
+        bpy.ops.bodymodel.register_scans()
+
+
+def test_build_model_needs_registered_scans(scene, scan_dir):
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    with pytest.raises(RuntimeError, match="registered"):
+        bpy.ops.bodymodel.build_model()
+
+
+@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
+def test_register_and_build_model(scene, scan_dir):
+    bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    regs = [o for o in bpy.data.collections["Registered"].objects if o.bodymodel.role == "REGISTERED"]
+    assert len(regs) == 5
+    k = len(bpy.data.objects["s00"].data.vertices)
+    for o in regs:
+        assert len(o.data.vertices) == k
+        assert o.data.color_attributes.get("confidence") is not None
+        assert 0.0 <= o.bodymodel.qa_hit <= 1.0
+    scene.bodymodel.n_components = 10
+    for o in regs:
+        o.bodymodel.outlier = False
+    assert bpy.ops.bodymodel.build_model() == {"FINISHED"}
+    model = bpy.data.objects["BodyModel"]
+    names = [kb.name for kb in model.data.shape_keys.key_blocks]
+    assert names == ["Basis", "PC01", "PC02", "PC03", "PC04"]  # N-1 = 4 components
+    assert model.parent is not None and model.parent.type == "ARMATURE"
