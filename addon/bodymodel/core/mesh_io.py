@@ -146,13 +146,23 @@ def _err(path: Path, problem: str) -> MeshFormatError:
     return MeshFormatError(f"{path}: {problem}")
 
 
-def _fan_triangulate(flat: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Polygons given as concatenated corner indices `flat` and per-polygon `counts` -> (T,3).
+def _fan_triangulate(flat: np.ndarray, counts) -> np.ndarray:
+    """Polygons -> (T,3) triangles, in polygon order; polygons with < 3 corners give none.
 
-    Triangles stay in polygon order; polygons with < 3 corners give no triangle.
+    Either `flat` is (P,c) with every polygon of `c` = `counts` (an int) corners, or `flat` is
+    the concatenated corner indices and `counts` the (P,) corner counts.
     """
+    if isinstance(counts, (int, np.integer)):
+        c = int(counts)
+        P = np.asarray(flat).reshape(-1, c) if c > 0 else np.zeros((0, 0), np.int64)
+        if c == 3:
+            return P
+        if c < 3 or P.shape[0] == 0:
+            return np.zeros((0, 3), dtype=np.int64)
+        j = np.arange(1, c - 1)
+        return np.stack([np.repeat(P[:, :1], c - 2, axis=1), P[:, j], P[:, j + 1]], axis=2).reshape(-1, 3)
     counts = np.asarray(counts, dtype=np.int64)
-    flat = np.asarray(flat, dtype=np.int64)
+    flat = np.asarray(flat).reshape(-1)
     if counts.size == 0:
         return np.zeros((0, 3), dtype=np.int64)
     if np.all(counts == 3):
@@ -171,40 +181,38 @@ def _fan_triangulate(flat: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.stack([flat[s], flat[s + j], flat[s + j + 1]], axis=1)
 
 
-def _check_indices(path: Path, flat: np.ndarray, n_vertices: int) -> None:
-    if flat.size == 0:
+def _check_indices(path: Path, idx: np.ndarray, n_vertices: int) -> None:
+    if idx.size == 0:
         return
-    bad = (flat < 0) | (flat >= n_vertices)
-    if bad.any():
-        value = int(flat[np.argmax(bad)])
-        raise _err(path, f"face index {value} out of range for {n_vertices} vertices")
+    if idx.dtype.kind == "f":  # ascii PLY parses as float
+        if not np.isfinite(idx).all() or not np.all(idx == np.round(idx)):
+            raise _err(path, "a face index is not an integer")
+    if idx.min() < 0 or idx.max() >= n_vertices:
+        flat = idx.reshape(-1)
+        bad = (flat < 0) | (flat >= n_vertices)
+        raise _err(path, f"face index {int(flat[np.argmax(bad)])} out of range for {n_vertices} vertices")
 
 
 def _check_vertices(path: Path, vertices: np.ndarray) -> None:
     if vertices.shape[0] == 0:
         raise _err(path, "empty mesh: the file contains no vertices")
-    finite = np.isfinite(vertices).all(axis=1)
-    if not finite.all():
-        i = int(np.argmin(finite))
+    if not np.isfinite(vertices).all():
+        i = int(np.argmin(np.isfinite(vertices).all(axis=1)))
         x, y, z = (float(c) for c in vertices[i])
         raise _err(path, f"non-finite coordinate in vertex {i} ({x}, {y}, {z})")
 
 
-def _finish(path: Path, vertices: np.ndarray, flat: np.ndarray, counts: Optional[np.ndarray],
+def _finish(path: Path, vertices: np.ndarray, flat: np.ndarray, counts,
             colors: Optional[np.ndarray] = None) -> Mesh:
+    """Check and assemble; `flat`/`counts` as in _fan_triangulate (counts None = triangles)."""
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     _check_vertices(path, vertices)
-    flat = np.asarray(flat).reshape(-1)
-    if flat.dtype.kind == "f":  # ascii PLY parses as float
-        if not np.all(flat == np.round(flat)):
-            raise _err(path, "a face index is not an integer")
-    flat = flat.astype(np.int64, copy=False)
+    flat = np.asarray(flat)
+    if flat.dtype.kind in "iu" and flat.dtype.itemsize <= 4 and flat.dtype != np.uint32:
+        flat = np.ascontiguousarray(flat, dtype=np.int32)  # lossless; the check runs on contiguous data
     _check_indices(path, flat, vertices.shape[0])
-    if counts is None:
-        faces = flat.reshape(-1, 3)
-    else:
-        faces = _fan_triangulate(flat, counts)
-    return Mesh(vertices, faces.astype(np.int32), colors)
+    faces = _fan_triangulate(flat, 3 if counts is None else counts)
+    return Mesh(vertices, np.ascontiguousarray(faces, dtype=np.int32), colors)
 
 
 # --------------------------------------------------------------------------- PLY
@@ -345,7 +353,7 @@ def _read_binary_element(path: Path, data: bytes, buf: np.ndarray, offset: int,
                 for i, p in enumerate(props):
                     if p.is_list:
                         vals = arr[f"f{i}"]
-                        out[p.name] = (vals.reshape(-1), np.full(el.count, vals.shape[1], np.int64))
+                        out[p.name] = (vals, int(vals.shape[1]))  # (count, c): uniform rows
                     else:
                         out[p.name] = arr[f"f{i}"]
                 return out, offset + nbytes
@@ -353,34 +361,78 @@ def _read_binary_element(path: Path, data: bytes, buf: np.ndarray, offset: int,
     # General path: walk the rows once to find where each property starts (the only Python
     # loop), then gather all values with vectorised fancy indexing.
     nprops = len(props)
-    starts = np.empty((el.count, nprops), dtype=np.int64)
-    counts = np.zeros((el.count, nprops), dtype=np.int64)
-    steps = []
-    for p in props:
-        if p.is_list:
-            cs = struct.Struct(("<" if endian == "<" else ">") + np.dtype(p.count_dtype).char)
-            steps.append((True, cs, np.dtype(p.dtype).itemsize))
-        else:
-            steps.append((False, None, np.dtype(p.dtype).itemsize))
+    sizes = [np.dtype(p.dtype).itemsize for p in props]
+    list_idx = [j for j, p in enumerate(props) if p.is_list]
     n = len(data)
     pos = offset
-    try:
-        for r in range(el.count):
-            srow = starts[r]
-            for j, (is_list, cs, isz) in enumerate(steps):
-                if is_list:
-                    c = cs.unpack_from(data, pos)[0]
-                    pos += cs.size
-                    srow[j] = pos
+    if len(list_idx) == 1:
+        # one list per row (the usual face element): a tight loop over row starts only
+        L = list_idx[0]
+        cdt = np.dtype(props[L].count_dtype)
+        csz = cdt.itemsize
+        pre = sum(sizes[:L])
+        fixed = sum(sizes) - sizes[L] + csz
+        isz = sizes[L]
+        row_start = [0] * el.count
+        try:
+            if props[L].count_dtype == "u1":
+                for r in range(el.count):
+                    row_start[r] = pos
+                    pos += fixed + data[pos + pre] * isz
+            else:
+                unpack = struct.Struct(("<" if endian == "<" else ">") + cdt.char).unpack_from
+                for r in range(el.count):
+                    row_start[r] = pos
+                    c = unpack(data, pos + pre)[0]
                     if c < 0:
                         raise _err(path, f"negative list length in element '{el.name}' row {r}")
-                    counts[r, j] = c
-                    pos += c * isz
-                else:
-                    srow[j] = pos
-                    pos += isz
-    except struct.error:
-        raise _truncated(path, el) from None
+                    pos += fixed + c * isz
+        except (IndexError, struct.error):
+            raise _truncated(path, el) from None
+        rs = np.array(row_start, dtype=np.int64)
+        cidx = (rs + pre)[:, None] + np.arange(csz)
+        cnt = buf[cidx.reshape(-1)].view(endian + props[L].count_dtype).astype(np.int64)
+        counts = np.zeros((el.count, nprops), dtype=np.int64)
+        counts[:, L] = cnt
+        starts = np.empty((el.count, nprops), dtype=np.int64)
+        acc = 0
+        for j in range(nprops):
+            if j < L:
+                starts[:, j] = rs + acc
+                acc += sizes[j]
+            elif j == L:
+                acc += csz
+                starts[:, j] = rs + acc
+            else:
+                starts[:, j] = rs + acc + cnt * isz
+                acc += sizes[j]
+    else:
+        starts = np.empty((el.count, nprops), dtype=np.int64)
+        counts = np.zeros((el.count, nprops), dtype=np.int64)
+        steps = []
+        for p in props:
+            if p.is_list:
+                cs = struct.Struct(("<" if endian == "<" else ">") + np.dtype(p.count_dtype).char)
+                steps.append((True, cs, np.dtype(p.dtype).itemsize))
+            else:
+                steps.append((False, None, np.dtype(p.dtype).itemsize))
+        try:
+            for r in range(el.count):
+                srow = starts[r]
+                for j, (is_list, cs, isz) in enumerate(steps):
+                    if is_list:
+                        c = cs.unpack_from(data, pos)[0]
+                        pos += cs.size
+                        srow[j] = pos
+                        if c < 0:
+                            raise _err(path, f"negative list length in element '{el.name}' row {r}")
+                        counts[r, j] = c
+                        pos += c * isz
+                    else:
+                        srow[j] = pos
+                        pos += isz
+        except struct.error:
+            raise _truncated(path, el) from None
     if pos > n:
         raise _truncated(path, el)
     for j, p in enumerate(props):
@@ -448,7 +500,7 @@ def _read_ascii_elements(path: Path, data: bytes, offset: int, elements: list) -
                     if c is None:
                         out[p.name] = block[:, k]
                     else:
-                        out[p.name] = (block[:, k + 1:k + 1 + c].reshape(-1), np.full(el.count, c, np.int64))
+                        out[p.name] = (block[:, k + 1:k + 1 + c], int(c))
                 pos += rowlen * el.count
                 done = True
         if not done:
@@ -513,8 +565,8 @@ def _read_ply(path: Path) -> Mesh:
                 _, offset = _read_binary_element(path, data, buf, offset, el, endian)
                 continue
             res[el.name], offset = _read_binary_element(path, data, buf, offset, el, endian)
-            if el is face_el:
-                break  # nothing after the faces is needed
+            if "vertex" in res and (face_el is None or "face" in res):
+                break  # nothing after the vertices and faces is needed
     v = res["vertex"]
     vertices = np.empty((vertex_el.count, 3), dtype=np.float64)
     for i, c in enumerate("xyz"):
@@ -522,7 +574,8 @@ def _read_ply(path: Path) -> Mesh:
         if isinstance(col, tuple):
             raise _err(path, f"PLY vertex property '{c}' is a list, not a number")
         if fmt == "ascii":  # text holds the declared type's value (e.g. 9 digits of a float32)
-            col = np.asarray(col).astype(next(q.dtype for q in vertex_el.props if q.name == c))
+            with np.errstate(over="ignore", invalid="ignore"):  # overflow -> inf, reported below
+                col = np.asarray(col).astype(next(q.dtype for q in vertex_el.props if q.name == c))
         vertices[:, i] = col
     colors = None
     if all(c in names for c in ("red", "green", "blue")):
@@ -602,13 +655,21 @@ def _merge_corners(path: Path, corners: np.ndarray) -> Mesh:
     if corners.shape[0] == 0:
         raise _err(path, "empty mesh: the file contains no triangles")
     _check_finite_corners(path, corners)
-    corners = corners + 0.0  # -0.0 -> +0.0 so that equal coordinates compare equal bytewise
-    uniq, first, inv = np.unique(corners, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(first, kind="stable")
-    rank = np.empty(order.size, dtype=np.int64)
-    rank[order] = np.arange(order.size)
-    vertices = uniq[order]
-    faces = rank[np.asarray(inv).reshape(-1)].reshape(-1, 3)
+    # stable lexicographic sort: within a run of equal rows the first-seen corner comes first
+    o = np.lexsort((corners[:, 2], corners[:, 1], corners[:, 0]))
+    srt = corners[o]
+    new = np.empty(srt.shape[0], dtype=bool)
+    new[0] = True
+    np.any(srt[1:] != srt[:-1], axis=1, out=new[1:])  # -0.0 == 0.0 here, NaN excluded above
+    group = np.cumsum(new) - 1                 # group of each sorted corner
+    first = o[new]                             # first-seen corner of each group
+    perm = np.argsort(first, kind="stable")    # groups in first-seen order
+    rank = np.empty(perm.size, dtype=np.int64)
+    rank[perm] = np.arange(perm.size)
+    inv = np.empty(corners.shape[0], dtype=np.int64)
+    inv[o] = group
+    vertices = corners[first[perm]]
+    faces = rank[inv].reshape(-1, 3)
     return Mesh(vertices, faces.astype(np.int32))
 
 
@@ -635,18 +696,19 @@ def _read_stl(path: Path) -> Mesh:
 
 
 def _read_stl_ascii(path: Path, data: bytes) -> Mesh:
-    tokens = data.split()
-    low = [t.lower() for t in tokens]
-    idx = [i for i, t in enumerate(low) if t == b"vertex"]
+    tokens = data.lower().split()
+    idx = [i for i, t in enumerate(tokens) if t == b"vertex"]
     if not idx:
         raise _err(path, "empty mesh: the ascii STL contains no vertices")
-    if b"endsolid" not in low[-2:]:
+    if b"endsolid" not in tokens[-2:]:
         raise _err(path, "truncated file: the ascii STL does not end with 'endsolid'")
     if len(idx) % 3:
         raise _err(path, f"the ascii STL has {len(idx)} vertices, not a multiple of 3 "
                          f"(only triangles are allowed)")
     try:
-        corners = np.array([tokens[i + k] for i in idx for k in (1, 2, 3)], dtype=np.float64).reshape(-1, 3)
+        ii = np.asarray(idx)[:, None] + np.arange(1, 4)
+        corners = np.array(np.array(tokens, dtype=object)[ii.reshape(-1)].tolist(),
+                           dtype=np.float64).reshape(-1, 3)
         with np.errstate(over="ignore"):  # STL coordinates are float32 (inf on overflow, caught later)
             corners = corners.astype(np.float32).astype(np.float64)
     except (ValueError, IndexError):
