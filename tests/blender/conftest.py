@@ -110,3 +110,12 @@ def humanoid_model():
     from humanoid import humanoid, synthetic_model
     V, F, L = humanoid()
     return synthetic_model(V, F, L, n_components=5)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    # PyPI's bpy 4.5 can hang at interpreter exit while add-on classes are registered
+    import addon_utils
+    try:
+        addon_utils.disable("bodymodel", default_set=True)
+    except Exception:
+        pass

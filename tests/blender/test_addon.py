@@ -379,3 +379,34 @@ def test_register_and_build_model(scene, scan_dir):
     names = [kb.name for kb in model.data.shape_keys.key_blocks]
     assert names == ["Basis", "PC01", "PC02", "PC03", "PC04"]  # N-1 = 4 components
     assert model.parent is not None and model.parent.type == "ARMATURE"
+
+
+# ------------------------------------------------------------------------------ to-blend
+
+def _to_blend():
+    import importlib.util
+    from conftest import REPO
+    spec = importlib.util.spec_from_file_location("bodymodel_to_blend", REPO / "addon" / "to_blend.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_to_blend_builds_and_saves_the_rigged_model(scene, humanoid_model, tmp_path):
+    from bodymodel.core.model_file import BodyModelData, save_model
+    m = humanoid_model
+    path = tmp_path / "m.npz"
+    save_model(path, BodyModelData(mean=m.mean, components=m.components, variances=m.variances,
+                                   explained_ratio=m.explained_ratio, faces=m.faces,
+                                   landmark_names=m.landmark_names,
+                                   template_landmarks=m.template_landmarks, metadata={"units": "mm"}))
+    tb = _to_blend()
+    out = tmp_path / "out.blend"
+    assert tb.main(["x", "--", "--model", str(path), "--out", str(out)]) == 0
+    out2 = tmp_path / "out2.blend"
+    assert tb.main(["x", "--", "--model", str(path), "--out", str(out2), "--template-blend", str(out)]) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(out2))
+    obj = bpy.data.objects["BodyModel"]
+    assert len(obj.data.shape_keys.key_blocks) == 6 and obj.parent.name == "BodyModel.Rig"
+    assert sorted(o.name for o in bpy.data.objects) == ["BodyModel", "BodyModel.Rig"]
+    assert tb.main(["x", "--", "--model", str(tmp_path / "none.npz"), "--out", str(out)]) == 1

@@ -71,9 +71,16 @@ def _same_topology(me, faces: np.ndarray, n_vertices: int) -> bool:
     return F.shape == faces.shape and np.array_equal(F, faces)
 
 
-def _remove_existing(name: str) -> None:
+def _remove_existing(name: str, keep=None) -> None:
     old = bpy.data.objects.get(name)
     if old is None:
+        return
+    if keep is not None and old == keep:
+        # the template is an earlier BodyModel: keep it (renamed), it gives the rig and weights
+        keep.name = name + ".template"
+        arm = _find_armature(keep)
+        if arm is not None and arm.name == name + RIG_SUFFIX:
+            arm.name = keep.name + RIG_SUFFIX
         return
     arm = _find_armature(old) if old.type == "MESH" else None
     for child in list(old.children):
@@ -93,7 +100,7 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
     """
     mean, comps, var, faces = _check_model(model)
     k, t = mean.shape[0], comps.shape[0]
-    _remove_existing(name)
+    _remove_existing(name, keep=template_obj)
     collection = collection or bpy.context.scene.collection
     carry = template_obj is not None and is_rigged(template_obj) and \
         _same_topology(template_obj.data, faces, k)
@@ -157,6 +164,11 @@ def model_landmarks_on_mean(model, mean, faces) -> dict[str, np.ndarray]:
                          "give a rigged template or a model with landmarks")
     meta = getattr(model, "metadata", {}) or {}
     extras = getattr(model, "extras", {}) or {}
+    lv = extras.get("landmark_vertices")
+    if lv is not None and len(lv) == len(names):
+        idx = np.asarray(lv, np.int64)
+        if idx.min() >= 0 and idx.max() < len(mean):
+            return {n: mean[idx[i]].copy() for i, n in enumerate(names)}
     if "landmark_faces" in extras and "landmark_barycentric" in extras:
         f, bary = np.asarray(extras["landmark_faces"], np.int64), np.asarray(extras["landmark_barycentric"])
     else:

@@ -30,12 +30,19 @@ def build_model_data(context, *, skip_outliers: bool = True):
     shapes = np.stack([scans.object_mesh_arrays(o)[0] for o in regs])
     t = min(sp.n_components, len(regs) - 1)
     res = pca.fit_pca(shapes, n_components=t, align=sp.align)
+    mean, comps = np.asarray(res.mean, np.float64), np.asarray(res.components, np.float64)
+    if sp.align != "none":
+        # Procrustes moved the shapes: place the model rigidly where the template stands
+        from ..core.pipeline import rigid_fit
+        r, tr = rigid_fit(mean, scans.object_mesh_arrays(template)[0])
+        mean = mean @ r.T + tr
+        comps = comps @ r.T
     order = landmark_data.landmark_order(context.scene)
     t_lms = landmark_data.get_landmarks(template)
     names = [n for n in order if n in t_lms] + [n for n in t_lms if n not in order]
     faces = scans.object_mesh_arrays(template)[1]
     return BodyModelData(
-        mean=np.asarray(res.mean, np.float64), components=np.asarray(res.components, np.float64),
+        mean=np.ascontiguousarray(mean), components=np.ascontiguousarray(comps),
         variances=np.asarray(res.variances, np.float64),
         explained_ratio=np.asarray(res.explained_ratio, np.float64), faces=faces,
         landmark_names=names, template_landmarks=np.array([t_lms[n] for n in names]).reshape(-1, 3),

@@ -21,7 +21,10 @@ MIN_LANDMARKS = 8
 
 
 def _registration_stats(result) -> dict:
-    stats = dict(getattr(result, "stats", {}) or {})
+    raw = dict(getattr(result, "stats", {}) or {})
+    stats = {"hit": (raw.get("fractions") or {}).get("hit"),
+             "median_distance": raw.get("hit_distance_median")}
+    stats = {k: v for k, v in stats.items() if v is not None}
     corr = getattr(result, "correspondence", None)
     if corr is not None:
         try:
@@ -65,7 +68,8 @@ def prepare(context, only_selected: bool):
                         + ", ".join(bad) + "; place their landmarks first")
     from ..core import mesh_io, pipeline
     V, F = scans.object_mesh_arrays(template)
-    core_template = pipeline.prepare_template(mesh_io.Mesh(vertices=V, faces=F), t_lms)
+    core_template = pipeline.Template(mesh=mesh_io.Mesh(vertices=V, faces=F), landmarks=t_lms,
+                                      source=template.name)
     options = pipeline.RegistrationOptions(kernel=sp.kernel, mode=sp.mode, smoothing=sp.smoothing)
     jobs = []
     for o in objs:
@@ -74,9 +78,9 @@ def prepare(context, only_selected: bool):
     return template, core_template, F, jobs, options
 
 
-def register_one(core_template, mesh, landmarks, options):
+def register_one(core_template, mesh, landmarks, options, label="scan"):
     from ..core import pipeline
-    return pipeline.register_scan(core_template, mesh, landmarks, options)
+    return pipeline.register_scan(core_template, mesh, landmarks, options, scan_label=label)
 
 
 def store_result(context, template, faces, scan_name, result):
@@ -118,7 +122,7 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
         for i, (name, mesh, lms) in enumerate(jobs):
             sp.job_status = f"registering {name} ({i + 1}/{len(jobs)})"
             try:
-                store_result(context, template, faces, name, register_one(core_t, mesh, lms, options))
+                store_result(context, template, faces, name, register_one(core_t, mesh, lms, options, name))
                 done += 1
             except (ValueError, RuntimeError) as exc:
                 failed.append(f"{name}: {sentence(exc)}")
@@ -163,7 +167,7 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
                     break
                 t0 = time.perf_counter()
                 try:
-                    results.put((name, register_one(core_t, mesh, lms, options), None,
+                    results.put((name, register_one(core_t, mesh, lms, options, name), None,
                                  time.perf_counter() - t0))
                 except Exception as exc:  # reported on the main thread
                     results.put((name, None, exc, time.perf_counter() - t0))

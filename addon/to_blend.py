@@ -1,0 +1,161 @@
+"""Headless: model file (.npz) -> a .blend with the rigged, shape-keyed BodyModel.
+
+  blender -b --factory-startup --python-exit-code 1 --python addon/to_blend.py -- \
+      --model MODEL.npz --out FILE.blend [--template-blend RIGGED.blend [--template-object NAME]]
+      [--weights core|auto] [--pose]
+
+Runs in Debian's Blender 3.4 (`blender -b`) and under a Python with PyPI's bpy 4.5
+(`.venv-bpy/bin/python addon/to_blend.py --model ... --out ...`). The add-on is taken from the
+source tree beside this script (addon/) and the compiled module from $BODYMODEL_BUILD_DIR/python
+(appended to sys.path; not needed for this command). With --template-blend, the file's rigged mesh
+of the model's topology gives the rig and weights (and the file's other content is kept);
+without it a humanoid rig is placed from the model's landmarks. Errors: one sentence, exit 1.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def _args(argv):
+    argv = argv[argv.index("--") + 1:] if "--" in argv else argv[1:]
+    ap = argparse.ArgumentParser(prog="to-blend", description="model .npz -> .blend with BodyModel")
+    ap.add_argument("--model", required=True, type=Path)
+    ap.add_argument("--out", required=True, type=Path)
+    ap.add_argument("--template-blend", type=Path)
+    ap.add_argument("--template-object", help="the rigged mesh in --template-blend (default: found)")
+    ap.add_argument("--weights", choices=("core", "auto"), default="core")
+    ap.add_argument("--keep-template", action="store_true",
+                    help="keep the template mesh and its rig in the output (default: removed)")
+    ap.add_argument("--pose", action="store_true", help="also key a demo pose (frame 1 rest, frame 20 posed)")
+    return ap.parse_args(argv)
+
+
+def _setup_paths():
+    build = Path(os.environ.get("BODYMODEL_BUILD_DIR", HERE.parent / "build")) / "python"
+    for p in (HERE, build):
+        if str(p) not in sys.path:
+            sys.path.append(str(p))
+
+
+def _find_template(bpy, model, name):
+    from bodymodel.blender import model_object
+    if name:
+        obj = bpy.data.objects.get(name)
+        if obj is None or obj.type != "MESH":
+            raise ValueError(f"the template file has no mesh object named '{name}'")
+        return obj
+    k = int(model.mean.shape[0])
+    cands = [o for o in bpy.data.objects if o.type == "MESH" and len(o.data.vertices) == k
+             and model_object.is_rigged(o)]
+    if not cands:
+        raise ValueError(f"the template file has no rigged mesh with the model's {k} vertices "
+                         "(an Armature modifier and vertex groups are needed)")
+    return cands[0]
+
+
+def main(argv) -> int:
+    a = _args(argv)
+    _setup_paths()
+    import bpy
+    import bodymodel
+    from bodymodel.blender import model_object
+    from bodymodel.core.model_file import load_model
+    t0 = time.perf_counter()
+    registered_here = not hasattr(bpy.types.Scene, "bodymodel")
+    if registered_here:
+        bodymodel.register()
+    try:
+        return _run(a, bpy, t0)
+    finally:
+        if registered_here:
+            # bpy 4.5 as a module can hang at exit when add-on classes are still registered
+            bodymodel.unregister()
+
+
+def _run(a, bpy, t0) -> int:
+    from bodymodel.blender import model_object
+    from bodymodel.core.model_file import load_model
+    try:
+        model = load_model(a.model)
+        if a.template_blend:
+            if not a.template_blend.is_file():
+                raise ValueError(f"the template file {a.template_blend} does not exist")
+            bpy.ops.wm.open_mainfile(filepath=str(a.template_blend))
+            template = _find_template(bpy, model, a.template_object)
+            obj = model_object.create_body_model(model, template_obj=template, weights=a.weights)
+            if not a.keep_template:
+                _remove_template(bpy, template, obj)
+        else:
+            bpy.ops.wm.read_homefile(use_empty=True)
+            from mathutils import Matrix
+            units = str((model.metadata or {}).get("units", "mm")).lower()
+            s = 0.001 if units == "mm" else 1.0
+            obj = model_object.create_body_model(model, matrix_world=Matrix.Diagonal((s, s, s, 1.0)),
+                                                 weights=a.weights)
+        obj.bodymodel.source_path = str(a.model.resolve())
+        if a.pose:
+            _demo_pose(obj)
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        bpy.ops.wm.save_as_mainfile(filepath=str(a.out.resolve()))
+    except (ValueError, OSError, RuntimeError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"to-blend: {msg}", file=sys.stderr)
+        return 1
+    print(f"to-blend: wrote {a.out} (BodyModel: {len(model_object.model_keys(obj))} keys, "
+          f"{len(obj.data.vertices)} vertices, rig '{obj.parent.name if obj.parent else '-'}') "
+          f"in {time.perf_counter() - t0:.2f} s")
+    return 0
+
+
+def _remove_template(bpy, template, obj):
+    from bodymodel.blender import model_object
+    arm = model_object._find_armature(template)
+    for o in [template] + ([arm] if arm is not None and arm != obj.parent else []):
+        for child in list(o.children):
+            if child != obj and child.bodymodel.role == "LANDMARK":
+                bpy.data.objects.remove(child, do_unlink=True)
+        data = o.data
+        bpy.data.objects.remove(o, do_unlink=True)
+        if data is not None and data.users == 0:
+            if getattr(data, "shape_keys", None) is not None:
+                data.shape_keys.animation_data_clear()
+            (bpy.data.meshes if o_type(data) == "MESH" else bpy.data.armatures).remove(data)
+
+
+def o_type(data):
+    import bpy
+    return "MESH" if isinstance(data, bpy.types.Mesh) else "ARMATURE"
+
+
+def _demo_pose(obj):
+    import math
+    arm = obj.parent
+    if arm is None:
+        return
+    for frame, angle in ((1, 0.0), (20, 1.0)):
+        for name, rot in (("upper_arm_l", (0.0, 0.0, -0.6)), ("upper_arm_r", (0.0, 0.0, 0.6)),
+                          ("thigh_l", (-0.5, 0.0, 0.0)), ("shin_l", (0.8, 0.0, 0.0))):
+            pb = arm.pose.bones.get(name)
+            if pb is None:
+                continue
+            pb.rotation_mode = "XYZ"
+            pb.rotation_euler = tuple(angle * r for r in rot)
+            pb.keyframe_insert("rotation_euler", frame=frame)
+        for kb in model_object_keys(obj)[:1]:
+            kb.value = 3.0 * angle * math.copysign(1.0, 1.0)
+            kb.keyframe_insert("value", frame=frame)
+
+
+def model_object_keys(obj):
+    from bodymodel.blender import model_object
+    return model_object.model_keys(obj)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
