@@ -100,7 +100,7 @@ def bare_scan(scan_dir):
 def has_pipeline() -> bool:
     try:
         from bodymodel.core import native, pca, pipeline  # noqa: F401
-        return hasattr(pipeline, "register_scan") and hasattr(pipeline, "prepare_template")
+        return hasattr(pipeline, "register_scan") and hasattr(pipeline, "Template")
     except ImportError:
         return False
 
