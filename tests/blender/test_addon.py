@@ -410,3 +410,53 @@ def test_to_blend_builds_and_saves_the_rigged_model(scene, humanoid_model, tmp_p
     assert len(obj.data.shape_keys.key_blocks) == 6 and obj.parent.name == "BodyModel.Rig"
     assert sorted(o.name for o in bpy.data.objects) == ["BodyModel", "BodyModel.Rig"]
     assert tb.main(["x", "--", "--model", str(tmp_path / "none.npz"), "--out", str(out)]) == 1
+
+
+# ------------------------------------------------------------------------------ the job
+
+def test_registration_job_cancel_keeps_finished_work(addon):
+    import threading
+    import time
+    from bodymodel.blender.ops_register import RegistrationJob
+    gate = threading.Event()
+    calls = []
+
+    def fake(template, mesh, lms, options, name):
+        calls.append(name)
+        if name == "b":
+            gate.wait(5)
+        return name.upper()
+
+    job = RegistrationJob(None, [("a", None, {}), ("b", None, {}), ("c", None, {})], None, fake).start()
+    got = []
+    t_end = time.time() + 5
+    while not got and time.time() < t_end:
+        got += job.poll()
+        time.sleep(0.01)
+    assert [g[1] for g in got] == ["A"]
+    job.cancel()
+    gate.set()
+    job.join(5)
+    got += job.poll()
+    assert [g[1] for g in got] == ["A"] and job.finished and "c" not in calls
+
+
+@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
+def test_registration_job_runs_off_the_main_thread(scene, scan_dir):
+    import time
+    from bodymodel.blender import ops_register
+    bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    template, core_t, faces, jobs, options = ops_register.prepare(bpy.context, False)
+    job = ops_register.RegistrationJob(core_t, jobs * 3, options).start()
+    results, worst, last = [], 0.0, time.perf_counter()
+    while not job.finished:
+        results += job.poll(0.05)
+        now = time.perf_counter()
+        worst, last = max(worst, now - last), now
+        time.sleep(0.005)
+    assert len(results) == 15 and all(r[2] is None for r in results)
+    assert worst < 0.1, f"the main thread was blocked {worst:.3f} s"
+    for name, res, _e, _s in results[:5]:
+        ops_register.store_result(bpy.context, template, faces, name, res)
+    assert len(bpy.data.collections["Registered"].objects) == 5

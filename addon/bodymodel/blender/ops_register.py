@@ -94,6 +94,74 @@ def store_result(context, template, faces, scan_name, result):
                                    context.scene.bodymodel.outlier_threshold)
 
 
+class RegistrationJob:
+    """Registers (name, mesh, landmarks) jobs on a worker thread; the main thread polls.
+
+    The worker touches no Blender data: it gets arrays and returns arrays. cancel() stops after
+    the scan in flight (its result is dropped); everything already polled is kept.
+    """
+
+    def __init__(self, core_template, jobs, options, register=register_one):
+        self.total = len(jobs)
+        self.names = [j[0] for j in jobs]
+        self._jobs = jobs
+        self._core_template = core_template
+        self._options = options
+        self._register = register
+        self._results: queue.Queue = queue.Queue()
+        self._cancel = threading.Event()
+        self._thread = threading.Thread(target=self._work, name="bodymodel-register", daemon=True)
+        self.received = 0
+        self.finished = False
+
+    def _work(self):
+        for name, mesh, lms in self._jobs:
+            if self._cancel.is_set():
+                break
+            t0 = time.perf_counter()
+            try:
+                res = self._register(self._core_template, mesh, lms, self._options, name)
+                item = (name, res, None, time.perf_counter() - t0)
+            except Exception as exc:  # reported on the main thread
+                item = (name, None, exc, time.perf_counter() - t0)
+            if self._cancel.is_set():
+                break
+            self._results.put(item)
+        self._results.put(None)
+
+    def start(self):
+        self._thread.start()
+        return self
+
+    def cancel(self):
+        self._cancel.set()
+
+    @property
+    def cancelled(self) -> bool:
+        return self._cancel.is_set()
+
+    def poll(self, budget_s: float = 0.05):
+        """Finished items [(name, result, exception, seconds)] that arrived, within budget_s."""
+        out = []
+        t_end = time.perf_counter() + budget_s
+        while not self.finished:
+            try:
+                item = self._results.get_nowait()
+            except queue.Empty:
+                break
+            if item is None:
+                self.finished = True
+                break
+            self.received += 1
+            out.append(item)
+            if time.perf_counter() > t_end:
+                break
+        return out
+
+    def join(self, timeout=None):
+        self._thread.join(timeout)
+
+
 class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
     """Register every scan onto the template (TPS on the landmarks + normal-ray correspondence); ESC cancels"""
     bl_idname = "bodymodel.register_scans"
@@ -153,55 +221,29 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
             raise UserError("A registration job is already running")
         self._template_name = template.name
         self._faces = faces
-        self._total = len(jobs)
-        self._names = [j[0] for j in jobs]
-        self._results = queue.Queue()
-        self._cancel = threading.Event()
         self._done = 0
         self._failed = []
-        self._received = 0
-
-        def worker(results=self._results, cancel=self._cancel):
-            for name, mesh, lms in jobs:
-                if cancel.is_set():
-                    break
-                t0 = time.perf_counter()
-                try:
-                    results.put((name, register_one(core_t, mesh, lms, options, name), None,
-                                 time.perf_counter() - t0))
-                except Exception as exc:  # reported on the main thread
-                    results.put((name, None, exc, time.perf_counter() - t0))
-            results.put(None)
-
-        self._thread = threading.Thread(target=worker, name="bodymodel-register", daemon=True)
+        self._job = RegistrationJob(core_t, jobs, options)
         sp.job_running = True
         sp.job_progress = 0.0
-        sp.job_status = f"registering {self._names[0]} (1/{self._total})"
+        sp.job_status = f"registering {self._job.names[0]} (1/{self._job.total})"
         wm = context.window_manager
-        wm.progress_begin(0, self._total)
+        wm.progress_begin(0, self._job.total)
         self._timer = wm.event_timer_add(0.1, window=context.window)
         wm.modal_handler_add(self)
-        self._thread.start()
+        self._job.start()
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
         if event.type == "ESC" and event.value == "PRESS":
-            self._cancel.set()
+            self._job.cancel()
             return self._end(context, cancelled=True)
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         sp = context.scene.bodymodel
+        job = self._job
         template = bpy.data.objects.get(self._template_name)
-        t_end = time.perf_counter() + 0.05  # keep each tick short: the UI stays responsive
-        while time.perf_counter() < t_end:
-            try:
-                item = self._results.get_nowait()
-            except queue.Empty:
-                break
-            if item is None:
-                return self._end(context, cancelled=False)
-            name, result, exc, _secs = item
-            self._received += 1
+        for name, result, exc, _secs in job.poll(0.05):  # short ticks: the UI stays responsive
             if exc is not None:
                 self._failed.append(f"{name}: {sentence(exc)}")
             elif template is not None:
@@ -210,12 +252,13 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
                     self._done += 1
                 except Exception as e:
                     self._failed.append(f"{name}: {sentence(e)}")
-            sp.job_progress = self._received / self._total
-            nxt = self._names[self._received] if self._received < self._total else ""
-            sp.job_status = (f"registering {nxt} ({self._received + 1}/{self._total})" if nxt
-                             else "finishing")
-            context.window_manager.progress_update(self._received)
-            redraw_ui(context)
+            sp.job_progress = job.received / job.total
+            nxt = job.names[job.received] if job.received < job.total else ""
+            sp.job_status = (f"registering {nxt} ({job.received + 1}/{job.total})" if nxt else "finishing")
+            context.window_manager.progress_update(job.received)
+        redraw_ui(context)
+        if job.finished:
+            return self._end(context, cancelled=False)
         return {"PASS_THROUGH"}
 
     def _end(self, context, cancelled):
@@ -224,12 +267,13 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
             wm.event_timer_remove(self._timer)
             self._timer = None
         wm.progress_end()
-        out = self._finish(context, self._done, self._total, self._failed, cancelled)
+        out = self._finish(context, self._done, self._job.total, self._failed, cancelled)
         redraw_ui(context)
         return out
 
     def cancel(self, context):
-        self._cancel.set()
+        if getattr(self, "_job", None) is not None:
+            self._job.cancel()
         if self._timer is not None:
             context.window_manager.event_timer_remove(self._timer)
             self._timer = None
