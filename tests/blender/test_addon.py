@@ -460,3 +460,46 @@ def test_registration_job_runs_off_the_main_thread(scene, scan_dir):
     for name, res, _e, _s in results[:5]:
         ops_register.store_result(bpy.context, template, faces, name, res)
     assert len(bpy.data.collections["Registered"].objects) == 5
+
+
+# ------------------------------------------------------------------------------ no native module
+
+_NO_NATIVE_SCRIPT = r'''
+import os, sys
+import bpy, addon_utils
+bpy.ops.preferences.addon_install(filepath=os.environ["ZIP"], overwrite=True)
+addon_utils.modules_refresh()
+mod = addon_utils.enable("bodymodel", default_set=True, handle_error=None)
+print("ENABLED", mod is not None)
+try:
+    bpy.ops.bodymodel.register_scans()
+    print("MSG none")
+except RuntimeError as exc:
+    print("MSG", str(exc).strip())
+addon_utils.disable("bodymodel", default_set=True)
+'''
+
+
+def test_missing_native_module_is_one_sentence(addon, tmp_path):
+    import importlib.util
+    import subprocess
+    import sys
+    from conftest import REPO
+    spec = importlib.util.spec_from_file_location("build_zip", REPO / "addon" / "build_zip.py")
+    bz = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bz)
+    zip_path = bz.build_zip(tmp_path / "nobuild", tmp_path / "nonative.zip", allow_missing_native=True)
+    script = tmp_path / "s.py"
+    script.write_text(_NO_NATIVE_SCRIPT)
+    if bpy.app.binary_path and "python" not in Path(bpy.app.binary_path).name:
+        cmd = [bpy.app.binary_path, "-b", "--factory-startup", "--python-exit-code", "1",
+               "--python", str(script)]
+    else:
+        cmd = [sys.executable, str(script)]
+    env = dict(os.environ, ZIP=str(zip_path), BLENDER_USER_SCRIPTS=str(tmp_path / "user"))
+    env.pop("PYTHONPATH", None)
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "ENABLED True" in out.stdout
+    msg = next(line for line in out.stdout.splitlines() if line.startswith("MSG"))
+    assert "native module could not be loaded" in msg and "Traceback" not in out.stdout + out.stderr
