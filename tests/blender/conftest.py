@@ -119,3 +119,20 @@ def pytest_sessionfinish(session, exitstatus):
         addon_utils.disable("bodymodel", default_set=True)
     except Exception:
         pass
+
+
+@pytest.fixture(scope="session")
+def sample_scans() -> Path:
+    """The project's bundled sample population (blend-samples/mannequins/scans)."""
+    d = Path(os.environ.get("BODYMODEL_SAMPLES", REPO / "blend-samples" / "mannequins")) / "scans"
+    if not d.is_dir() or not any(d.glob("*.ply")):
+        pytest.skip(f"the bundled samples are not at {d} (blend-samples/ lands from another branch)")
+    return d
+
+
+@pytest.fixture(scope="session")
+def shared_scans() -> Path:
+    d = Path(os.environ.get("BODYMODEL_SHARED_BODIES", REPO.parent / "shared" / "bodies")) / "population" / "scans"
+    if not d.is_dir():
+        pytest.skip(f"the shared body population is not at {d} (only CI and developers have ../shared)")
+    return d

@@ -503,3 +503,54 @@ def test_missing_native_module_is_one_sentence(addon, tmp_path):
     assert "ENABLED True" in out.stdout
     msg = next(line for line in out.stdout.splitlines() if line.startswith("MSG"))
     assert "native module could not be loaded" in msg and "Traceback" not in out.stdout + out.stderr
+
+
+# ------------------------------------------------------------------------------ sample data
+
+def _end_to_end(scene, folder, names, n_components=10):
+    import time
+    from bodymodel.blender import rig_layout
+    for n in names:
+        assert bpy.ops.bodymodel.import_scans(filepath=str(folder / f"{n}.ply")) == {"FINISHED"}
+    scene.bodymodel.template = bpy.data.objects[names[0]]
+    t0 = time.perf_counter()
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    t_reg = time.perf_counter() - t0
+    regs = [o for o in bpy.data.collections["Registered"].objects]
+    assert len(regs) == len(names)
+    hits = [o.bodymodel.qa_hit for o in regs]
+    assert min(hits) > 0.5, hits
+    for o in regs:
+        o.bodymodel.outlier = False
+    scene.bodymodel.n_components = n_components
+    t0 = time.perf_counter()
+    assert bpy.ops.bodymodel.build_model() == {"FINISHED"}
+    t_build = time.perf_counter() - t0
+    model = bpy.data.objects["BodyModel"]
+    t = min(n_components, len(names) - 1)
+    assert len(model.data.shape_keys.key_blocks) == t + 1
+    arm = model.parent
+    assert set(rig_layout.BONE_NAMES) <= set(arm.data.bones.keys())
+    rest = _ev(model)
+    pb = arm.pose.bones["lower_arm_r"]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (math.radians(70), 0, 0)
+    bpy.context.view_layer.update()
+    moved = np.linalg.norm(_ev(model) - rest, axis=1)
+    lms = {lm.name: np.array(lm.co) for lm in model.bodymodel.landmarks}
+    Vm = np.array([v.co for v in model.data.vertices])
+    near = lambda p, r: np.linalg.norm(Vm - p, axis=1) < r  # noqa: E731
+    assert moved[near(lms["dactylion_r"], 40)].min() > 50.0  # mm: the right hand swings
+    assert moved[near(lms["dactylion_l"], 40)].max() < 1.0
+    assert moved[near(lms["vertex"], 60)].max() < 1.0
+    print(f"\n{len(names)} scans ({len(scene.bodymodel.template.data.vertices)} template vertices): "
+          f"register {t_reg:.2f} s, build {t_build:.2f} s on Blender {bpy.app.version_string}")
+
+
+def test_sample_population_end_to_end(scene, sample_scans):
+    names = sorted(p.name.split(".")[0] for p in sample_scans.glob("*.ply"))[:5]
+    _end_to_end(scene, sample_scans, names)
+
+
+def test_shared_population_end_to_end(scene, shared_scans):
+    _end_to_end(scene, shared_scans, ["mh000", "mh001", "mh002", "mh003"])
