@@ -150,12 +150,15 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
         if carry:
             _carry_rig(obj, template_obj)
         else:
-            landmarks = model_landmarks_on_mean(model, mean, faces)
+            tv = None
+            if template_obj is not None and len(template_obj.data.vertices) == k:
+                tv = meshdata.get_vertices(template_obj.data)
+            landmarks = model_landmarks_on_mean(model, mean, faces, tv)
             build_rig(obj, landmarks, weights=weights)
     return obj
 
 
-def model_landmarks_on_mean(model, mean, faces) -> dict[str, np.ndarray]:
+def model_landmarks_on_mean(model, mean, faces, template_vertices=None) -> dict[str, np.ndarray]:
     """The template landmarks carried onto the mean shape (same surface coordinates)."""
     names = list(getattr(model, "landmark_names", []) or [])
     P = np.asarray(getattr(model, "template_landmarks", np.zeros((0, 3))), np.float64).reshape(-1, 3)
@@ -174,7 +177,8 @@ def model_landmarks_on_mean(model, mean, faces) -> dict[str, np.ndarray]:
     else:
         # The template landmarks sit on the template surface; the mean lies near it. Embed them in
         # the nearest template-topology face of the mean and read them back from the mean.
-        f, bary = placing.embed_points(P, mean, faces)
+        on = mean if template_vertices is None else template_vertices
+        f, bary = placing.embed_points(P, on, faces)
     Q = placing.evaluate_embedded(mean, faces, f, bary)
     return {n: Q[i] for i, n in enumerate(names)}
 

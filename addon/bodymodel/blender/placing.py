@@ -155,8 +155,15 @@ def embed_points(points, V, F) -> tuple[np.ndarray, np.ndarray]:
     F = np.asarray(F, np.int64)
     faces = np.empty(len(P), np.int64)
     bary = np.empty((len(P), 3))
+    tri = V[F]
+    centroid = tri.mean(axis=1)
+    diam = np.linalg.norm(tri - centroid[:, None, :], axis=2).max(axis=1)
     for i, p in enumerate(P):
-        h = closest_point(p, V, F)
+        # only faces that can hold the closest point: |p - centroid| <= d(p, nearest vertex) + radius
+        d0 = np.sqrt(((V - p) ** 2).sum(axis=1).min())
+        cand = np.flatnonzero(np.linalg.norm(centroid - p, axis=1) <= d0 + diam + 1e-9)
+        h = closest_point(p, V, F[cand])
+        h.face = int(cand[h.face])
         a, b, c = V[F[h.face]]
         T = np.stack([b - a, c - a], axis=1)
         uv, *_ = np.linalg.lstsq(T, h.point - a, rcond=None)

@@ -37,6 +37,15 @@ def mesh_edges(faces, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     return e[:, 0], e[:, 1]
 
 
+def _scatter_min(target, idx, vals) -> None:
+    """target[idx] = min(target[idx], vals), repeated indices allowed (faster than np.minimum.at)."""
+    if len(idx) == 0:
+        return
+    order = np.lexsort((vals, idx))
+    uniq, first = np.unique(idx[order], return_index=True)
+    target[uniq] = np.minimum(target[uniq], vals[order][first])
+
+
 def connected_components(n: int, ea, eb) -> np.ndarray:
     """Component label (the smallest vertex index) of each vertex of the graph (ea, eb)."""
     c = np.arange(n)
@@ -44,8 +53,8 @@ def connected_components(n: int, ea, eb) -> np.ndarray:
         return c
     while True:
         m = np.minimum(c[ea], c[eb])
-        np.minimum.at(c, c[ea], m)
-        np.minimum.at(c, c[eb], m)
+        _scatter_min(c, c[ea], m)
+        _scatter_min(c, c[eb], m)
         while True:
             c2 = c[c]
             if np.array_equal(c2, c):
@@ -65,9 +74,9 @@ def _propagate_labels(labels, ea, eb, max_iter=10000):
         cand = np.full(len(labels), np.iinfo(np.int64).max)
         la, lb = labels[ea], labels[eb]
         sel = todo[ea] & (lb >= 0)
-        np.minimum.at(cand, ea[sel], lb[sel])
+        _scatter_min(cand, ea[sel], lb[sel])
         sel = todo[eb] & (la >= 0)
-        np.minimum.at(cand, eb[sel], la[sel])
+        _scatter_min(cand, eb[sel], la[sel])
         fill = todo & (cand < np.iinfo(np.int64).max)
         if not fill.any():
             break
@@ -110,7 +119,7 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
     labels[unfilled] = np.argmin(D[unfilled], axis=1)
 
     # 3. diffuse the one-hot labels over the edges
-    W = np.zeros((n, B), np.float64)
+    W = np.zeros((n, B), np.float32)
     W[np.arange(n), labels] = 1.0
     if len(ea):
         lens = np.linalg.norm(V[ea] - V[eb], axis=1)
@@ -121,14 +130,15 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
         dst = np.concatenate([eb, ea])
         order = np.argsort(src, kind="stable")
         src, dst = src[order], dst[order]
-        deg = np.bincount(src, minlength=n).astype(np.float64)
+        deg = np.bincount(src, minlength=n).astype(np.float32)
         starts = np.searchsorted(src, np.arange(n))
         has = deg > 0
+        inv_deg = (0.5 / np.maximum(deg[has], 1))[:, None]
+        st = starts[has]
         for _ in range(iters):
-            acc = np.zeros_like(W)
-            acc[has] = np.add.reduceat(W[dst], starts[has], axis=0)
-            nb = np.where(has[:, None], acc / np.maximum(deg, 1)[:, None], W)
-            W = 0.5 * W + 0.5 * nb
+            # only bones present around a vertex matter: diffuse the columns that are in use
+            acc = np.add.reduceat(W[dst], st, axis=0)
+            W[has] = 0.5 * W[has] + acc * inv_deg
     W[W < 1e-3] = 0.0
     W /= W.sum(axis=1, keepdims=True)
-    return W.astype(np.float32)
+    return W
