@@ -143,7 +143,9 @@ def mirror_partner_position(name: str, landmarks: Mapping[str, object],
     if name not in landmarks:
         raise ValueError(f"landmark '{name}' is not placed yet, so it cannot be mirrored")
     others = {k: v for k, v in landmarks.items() if k not in (name, partner)}
-    c, n = sagittal_plane(others if len(others) >= 3 else landmarks, partner_of)
+    # the plane comes from the OTHER pairs and midline points (the pair being fixed is not trusted);
+    # with none of them: the object's x = 0 plane
+    c, n = sagittal_plane(others, partner_of)
     q = mirror_point(landmarks[name], c, n)
     return partner, closest_point(q, V, F).point
 

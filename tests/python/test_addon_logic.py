@@ -1,0 +1,141 @@
+"""bpy-free parts of the Blender layer (bodymodel.blender.placing / rig_layout / skinning)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bodymodel.blender import placing, rig_layout, skinning
+
+
+def _box():
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
+                  [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
+    F = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
+                  [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]], np.int32)
+    return V, F
+
+
+def test_raycast_nearest_front_hit_and_miss():
+    V, F = _box()
+    h = placing.raycast([0.3, 0.4, 5.0], [0, 0, -1], V, F)
+    assert np.allclose(h.point, [0.3, 0.4, 1.0]) and h.distance == pytest.approx(4.0)
+    assert placing.raycast([0.3, 0.4, 5.0], [0, 0, 1], V, F) is None  # behind the origin
+    assert placing.raycast([3, 3, 5.0], [0, 0, -1], V, F) is None
+    with pytest.raises(ValueError):
+        placing.raycast([0, 0, 0], [0, 0, 0], V, F)
+
+
+@pytest.mark.parametrize("p,expect", [([0.5, 0.5, 2.0], [0.5, 0.5, 1.0]),   # face
+                                      ([2.0, 2.0, 2.0], [1.0, 1.0, 1.0]),   # vertex
+                                      ([0.5, -1.0, -1.0], [0.5, 0.0, 0.0])])  # edge
+def test_closest_point_regions(p, expect):
+    V, F = _box()
+    h = placing.closest_point(p, V, F)
+    assert np.allclose(h.point, expect, atol=1e-12)
+
+
+def test_next_missing_is_cyclic():
+    order = ["a", "b", "c", "d"]
+    assert placing.next_missing(order, {"a", "b"}, "a") == "c"
+    assert placing.next_missing(order, {"c", "d"}, "d") == "a"
+    assert placing.next_missing(order, set(order), "b") is None
+    assert placing.next_missing(order, set(), None) == "a"
+
+
+def test_mirror_across_the_landmark_plane():
+    V, F = _box()
+    V = V * [2.0, 1.0, 1.0] - [1.0, 0.0, 0.0]  # x in -1..1, symmetric about x = 0
+    lms = {"l": np.array([1.0, 0.3, 0.6]), "r": np.array([-1.0, 0.3, 0.6]), "mid": np.array([0.0, 0.0, 0.5])}
+    partners = {"l": "r", "r": "l", "mid": None}
+    lms["l"] = np.array([1.0, 0.2, 0.7])
+    name, pos = placing.mirror_partner_position("l", lms, partners, V, F)
+    assert name == "r" and np.allclose(pos, [-1.0, 0.2, 0.7], atol=1e-9)
+    with pytest.raises(ValueError, match="partner"):
+        placing.mirror_partner_position("mid", lms, partners, V, F)
+
+
+def test_embed_and_evaluate_follow_the_surface():
+    V, F = _box()
+    P = np.array([[0.25, 0.5, 1.2], [1.3, 0.5, 0.5]])
+    f, b = placing.embed_points(P, V, F)
+    assert np.allclose(placing.evaluate_embedded(V, F, f, b), [[0.25, 0.5, 1.0], [1.0, 0.5, 0.5]])
+    assert np.allclose(placing.evaluate_embedded(V * 2, F, f, b), [[0.5, 1.0, 2.0], [2.0, 1.0, 1.0]])
+
+
+def _landmarks(height=1700.0):
+    """A plausible 25-landmark set (mm, +Z up, facing -Y, left +X)."""
+    H = height / 1700.0
+    base = {"vertex": (0, 0, 1700), "pronasale": (0, -100, 1590), "sellion": (0, -90, 1620),
+            "cervicale": (0, 60, 1450), "suprasternale": (0, -60, 1400)}
+    side = {"acromion": (190, 0, 1400), "olecranon": (260, 40, 1100), "radial_styloid": (300, -20, 850),
+            "dactylion": (330, -20, 650), "asis": (110, -90, 950), "trochanterion": (170, 0, 870),
+            "femoral_lateral_epicondyle": (110, 0, 480), "lateral_malleolus": (100, 10, 70),
+            "digit_ii": (110, -200, 10), "calcaneus_posterior": (100, 60, 20)}
+    out = {k: np.array(v, float) * H for k, v in base.items()}
+    for k, (x, y, z) in side.items():
+        out[f"{k}_l"] = np.array([x, y, z], float) * H
+        out[f"{k}_r"] = np.array([-x, y, z], float) * H
+    return out
+
+
+def test_rig_layout_bones_and_symmetry():
+    bones = {b.name: b for b in rig_layout.joints_from_landmarks(_landmarks())}
+    assert set(bones) == set(rig_layout.BONE_NAMES)
+    for name, b in bones.items():
+        assert b.parent is None or b.parent in bones
+        if name.endswith("_l"):
+            r = bones[name[:-2] + "_r"]
+            assert np.allclose(b.head * [-1, 1, 1], r.head) and np.allclose(b.tail * [-1, 1, 1], r.tail)
+    assert bones["head"].tail[2] == pytest.approx(1700.0)
+    assert bones["thigh_l"].head[2] > bones["shin_l"].head[2] > bones["foot_l"].head[2]
+    assert bones["upper_arm_l"].head[0] > bones["clavicle_l"].head[0] > 0
+
+
+def test_rig_layout_scales_and_names_missing_landmarks():
+    a = rig_layout.joints_from_landmarks(_landmarks(1700))
+    b = rig_layout.joints_from_landmarks(_landmarks(850))
+    for x, y in zip(a, b):
+        assert np.allclose(x.head * 0.5, y.head) and np.allclose(x.tail * 0.5, y.tail)
+    lms = _landmarks()
+    del lms["olecranon_l"]
+    with pytest.raises(ValueError, match="olecranon_l"):
+        rig_layout.joints_from_landmarks(lms)
+
+
+def test_bone_weights_two_segment_bar():
+    # a bar along z, two bones: bottom half and top half; weights blend only near the joint
+    z = np.linspace(0, 10, 101)
+    ang = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    V = np.array([[np.cos(a) * 0.5, np.sin(a) * 0.5, zz] for zz in z for a in ang])
+    F = []
+    for i in range(len(z) - 1):
+        for j in range(8):
+            p0, p1 = i * 8 + j, i * 8 + (j + 1) % 8
+            F += [(p0, p1, p1 + 8), (p0, p1 + 8, p0 + 8)]
+    F = np.array(F, np.int32)
+    W = skinning.bone_weights(V, F, [[0, 0, 0], [0, 0, 5]], [[0, 0, 5], [0, 0, 10]], blend=0.1)
+    assert W.shape == (len(V), 2) and np.allclose(W.sum(1), 1, atol=1e-6)
+    assert np.all(W[V[:, 2] < 3, 0] > 0.99) and np.all(W[V[:, 2] > 7, 1] > 0.99)
+    mid = np.abs(V[:, 2] - 5) < 0.06
+    assert np.all((W[mid, 0] > 0.2) & (W[mid, 0] < 0.8))  # blended at the joint
+
+
+def test_bone_weights_do_not_bleed_across_a_gap():
+    # two separate bars side by side: the bone of bar A must not capture bar B's near side
+    def bar(x0):
+        z = np.linspace(0, 10, 41)
+        ang = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+        return np.array([[x0 + np.cos(a), np.sin(a), zz] for zz in z for a in ang])
+    Va, Vb = bar(0.0), bar(2.6)
+    def faces(off):
+        F = []
+        for i in range(40):
+            for j in range(8):
+                p0, p1 = off + i * 8 + j, off + i * 8 + (j + 1) % 8
+                F += [(p0, p1, p1 + 8), (p0, p1 + 8, p0 + 8)]
+        return F
+    V = np.vstack([Va, Vb])
+    F = np.array(faces(0) + faces(len(Va)), np.int32)
+    # bone A runs close to bar B's inner surface (x = 1.6), bone B on bar B's far side
+    W = skinning.bone_weights(V, F, [[1.05, 0, 0], [3.4, 0, 0]], [[1.05, 0, 10], [3.4, 0, 10]])
+    assert np.all(W[len(Va):, 1] > 0.99)
