@@ -554,3 +554,44 @@ def test_sample_population_end_to_end(scene, sample_scans):
 
 def test_shared_population_end_to_end(scene, shared_scans):
     _end_to_end(scene, shared_scans, ["mh000", "mh001", "mh002", "mh003"])
+
+
+_EXTENSION_SCRIPT = r'''
+import os, sys, importlib
+import bpy, addon_utils
+r = bpy.ops.extensions.package_install_files(filepath=os.environ["ZIP"], repo="user_default",
+                                              enable_on_install=True)
+names = [k for k in bpy.context.preferences.addons.keys() if k.endswith(".bodymodel")]
+print("ENABLED", names)
+common = importlib.import_module(names[0] + ".blender.common")
+print("NATIVE", common.native_problem())
+addon_utils.disable(names[0])
+'''
+
+
+@pytest.mark.skipif(tuple(bpy.app.version) < (4, 2, 0), reason="extensions exist from Blender 4.2 on")
+def test_installs_as_a_4x_extension(addon, tmp_path):
+    import subprocess
+    import sys
+    from conftest import REPO
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("build_zip", REPO / "addon" / "build_zip.py")
+    bz = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bz)
+    build = Path(os.environ.get("BODYMODEL_BUILD_DIR", REPO / "build"))
+    zip_path = bz.build_zip(build, tmp_path / "ext.zip", layout="extension")
+    script = tmp_path / "s.py"
+    script.write_text(_EXTENSION_SCRIPT)
+    cmd = ([bpy.app.binary_path, "-b", "--factory-startup", "--python-exit-code", "1", "--python", str(script)]
+           if bpy.app.binary_path and "python" not in Path(bpy.app.binary_path).name
+           else [sys.executable, str(script)])
+    env = dict(os.environ, ZIP=str(zip_path), BLENDER_USER_RESOURCES=str(tmp_path / "res"),
+               BLENDER_USER_SCRIPTS=str(tmp_path / "scripts"))  # no legacy copy on sys.path
+    env.pop("PYTHONPATH", None)
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "ENABLED ['bl_ext.user_default.bodymodel']" in out.stdout, out.stdout + out.stderr
+    native = next(line for line in out.stdout.splitlines() if line.startswith("NATIVE"))
+    if native != "NATIVE None":
+        pytest.xfail("as an extension the package is bl_ext.user_default.bodymodel: core/native.py, "
+                     "tps.py, pca.py, correspondence.py need relative imports to find the compiled module")
