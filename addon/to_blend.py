@@ -33,6 +33,9 @@ def _args(argv):
     ap.add_argument("--keep-template", action="store_true",
                     help="keep the template mesh and its rig in the output (default: removed)")
     ap.add_argument("--pose", action="store_true", help="also key a demo pose (frame 1 rest, frame 20 posed)")
+    ap.add_argument("--render", type=Path, help="also render a PNG (Cycles, CPU) of BodyModel at "
+                    "PC01 -3/0/+3 sigma, unposed and posed (the .blend is saved before, unchanged)")
+    ap.add_argument("--samples", type=int, default=16, help="Cycles samples for --render")
     return ap.parse_args(argv)
 
 
@@ -103,6 +106,9 @@ def _run(a, bpy, t0) -> int:
             _demo_pose(obj)
         a.out.parent.mkdir(parents=True, exist_ok=True)
         bpy.ops.wm.save_as_mainfile(filepath=str(a.out.resolve()))
+        if a.render:
+            render_variants(bpy, obj, a.render, a.samples)
+            print(f"to-blend: rendered {a.render}")
     except (ValueError, OSError, RuntimeError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"to-blend: {msg}", file=sys.stderr)
@@ -111,6 +117,84 @@ def _run(a, bpy, t0) -> int:
           f"{len(obj.data.vertices)} vertices, rig '{obj.parent.name if obj.parent else '-'}') "
           f"in {time.perf_counter() - t0:.2f} s")
     return 0
+
+
+DEMO_POSE = (("upper_arm_l", (0.0, 0.0, -0.6)), ("upper_arm_r", (0.0, 0.0, 0.6)),
+             ("lower_arm_l", (-0.9, 0.0, 0.0)), ("thigh_l", (-0.3, 0.0, -0.45)), ("shin_l", (0.9, 0.0, 0.0)))
+
+
+def render_variants(bpy, obj, png: Path, samples: int = 16):
+    """Six copies of BodyModel in a row: PC01 at -3, 0, +3 sigma, unposed then posed; Cycles CPU."""
+    import math
+    from mathutils import Vector
+    from bodymodel.blender import model_object
+    scene = bpy.context.scene
+    arm = obj.parent
+    dims = Vector(obj.dimensions)
+    width = max(dims.x, 1e-6) * 1.25
+    copies = []
+    for i, (value, posed) in enumerate([(-3, False), (0, False), (3, False), (-3, True), (0, True), (3, True)]):
+        o = obj.copy()
+        o.data = obj.data.copy()
+        scene.collection.objects.link(o)
+        a = None
+        if arm is not None:
+            a = arm.copy()  # shares the armature data; the pose is per object
+            scene.collection.objects.link(a)
+            o.parent = a
+            for mod in o.modifiers:
+                if mod.type == "ARMATURE":
+                    mod.object = a
+            a.location = arm.location + Vector(((i - 2.5) * width, 0.0, 0.0))
+            if posed:
+                for name, rot in DEMO_POSE:
+                    pb = a.pose.bones.get(name)
+                    if pb is not None:
+                        pb.rotation_mode = "XYZ"
+                        pb.rotation_euler = rot
+        else:
+            o.location = obj.location + Vector(((i - 2.5) * width, 0.0, 0.0))
+        keys = model_object.model_keys(o)
+        for kb in keys:
+            kb.value = 0.0
+        if keys:
+            keys[0].value = float(value)
+        copies.append((o, a))
+    obj.hide_render = True
+    bpy.context.view_layer.update()
+    cam_data = bpy.data.cameras.new("DemoCamera")
+    cam_data.type = "ORTHO"
+    cam_data.ortho_scale = 6.3 * width
+    cam = bpy.data.objects.new("DemoCamera", cam_data)
+    scene.collection.objects.link(cam)
+    bb = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
+    xc = sum(v.x for v in bb) / 8.0
+    yc = sum(v.y for v in bb) / 8.0
+    zc = sum(v.z for v in bb) / 8.0
+    cam.location = Vector((xc, yc - 10.0 * dims.z, zc))
+    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)  # looks along +Y: the body's front
+    scene.camera = cam
+    sun_data = bpy.data.lights.new("DemoSun", type="SUN")
+    sun_data.energy = 3.0
+    sun = bpy.data.objects.new("DemoSun", sun_data)
+    sun.rotation_euler = (math.radians(60), 0.0, math.radians(-30))
+    scene.collection.objects.link(sun)
+    world = scene.world or bpy.data.worlds.new("World")
+    scene.world = world
+    world.color = (0.8, 0.8, 0.8)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = samples
+    if hasattr(scene.cycles, "use_denoising"):
+        scene.cycles.use_denoising = False
+    scene.render.resolution_x = 1800
+    scene.render.resolution_y = int(1800 * 1.3 * dims.z / (6.3 * width)) or 600
+    scene.render.film_transparent = False
+    scene.render.image_settings.file_format = "PNG"
+    png = Path(png).resolve()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    scene.render.filepath = str(png)
+    bpy.ops.render.render(write_still=True)
 
 
 def _remove_template(bpy, template, obj):

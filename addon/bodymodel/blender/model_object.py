@@ -231,8 +231,10 @@ def _attach(obj, arm, preserve_volume: bool = True) -> None:
     mod.use_vertex_groups = True
     mod.use_deform_preserve_volume = preserve_volume
     obj.parent = arm
-    obj.matrix_parent_inverse = arm.matrix_world.inverted()
-    obj.matrix_world = mw
+    # identity parent inverse: the mesh's local transform is relative to the rig (identity when
+    # both stand in the same place), so copies re-parented to a copied rig stay put
+    obj.matrix_parent_inverse.identity()
+    obj.matrix_basis = arm.matrix_world.inverted() @ mw
 
 
 def build_rig(obj, landmarks, *, weights: str = "core"):
