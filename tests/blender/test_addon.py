@@ -595,3 +595,35 @@ def test_installs_as_a_4x_extension(addon, tmp_path):
     if native != "NATIVE None":
         pytest.xfail("as an extension the package is bl_ext.user_default.bodymodel: core/native.py, "
                      "tps.py, pca.py, correspondence.py need relative imports to find the compiled module")
+
+
+def test_automatic_weights_or_fallback_deform(scene, humanoid_model):
+    from bodymodel.blender import model_object
+    obj = model_object.create_body_model(humanoid_model, weights="auto")
+    arm = obj.parent
+    assert arm is not None and len(obj.vertex_groups) >= 21
+    assert all(any(g.weight > 0 for g in v.groups) for v in obj.data.vertices)
+    rest = _ev(obj)
+    assert np.allclose(rest, humanoid_model.mean, atol=1e-2)
+    pb = arm.pose.bones["thigh_r"]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (math.radians(45), 0, 0)
+    bpy.context.view_layer.update()
+    moved = np.linalg.norm(_ev(obj) - rest, axis=1)
+    lm = dict(zip(humanoid_model.landmark_names, humanoid_model.template_landmarks))
+    near = np.linalg.norm(humanoid_model.mean - lm["calcaneus_posterior_r"], axis=1) < 60
+    assert moved[near].min() > 100.0
+
+
+def test_to_blend_render_writes_a_picture(scene, humanoid_model, tmp_path):
+    from bodymodel.core.model_file import BodyModelData, save_model
+    m = humanoid_model
+    path = tmp_path / "m.npz"
+    save_model(path, BodyModelData(mean=m.mean, components=m.components, variances=m.variances,
+                                   explained_ratio=m.explained_ratio, faces=m.faces,
+                                   landmark_names=m.landmark_names,
+                                   template_landmarks=m.template_landmarks, metadata={"units": "mm"}))
+    png = tmp_path / "pic.png"
+    assert _to_blend().main(["x", "--", "--model", str(path), "--out", str(tmp_path / "o.blend"),
+                             "--render", str(png), "--samples", "1"]) == 0
+    assert png.is_file() and png.stat().st_size > 1000

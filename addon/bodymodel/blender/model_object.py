@@ -319,7 +319,8 @@ def _automatic_weights(obj, arm) -> bool:
         bpy.ops.object.parent_set(type="ARMATURE_AUTO")
     except RuntimeError:
         return False
-    obj.matrix_world = mw
+    obj.matrix_parent_inverse.identity()  # as _attach: local transform relative to the rig
+    obj.matrix_basis = arm.matrix_world.inverted() @ mw
     groups = {vg.index for vg in obj.vertex_groups}
     if not groups:
         return False

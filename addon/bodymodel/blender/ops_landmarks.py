@@ -345,6 +345,10 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
         try:
             if event.type in {"ESC", "RIGHTMOUSE"} and event.value == "PRESS":
                 return self._finish(context)
+            inside = (0 <= event.mouse_region_x < context.region.width
+                      and 0 <= event.mouse_region_y < context.region.height)
+            if event.type == "LEFTMOUSE" and event.value == "PRESS" and not inside:
+                return {"PASS_THROUGH"}  # a click on the sidebar or header: not a placement
             if event.type == "LEFTMOUSE" and event.value == "PRESS":
                 picked = self._pick(context, event, obj)
                 if picked:
