@@ -311,6 +311,10 @@ def test_save_reload_keeps_landmarks_keys_and_rig(scene, scan_dir, humanoid_mode
     obj = model_object.create_body_model(humanoid_model)
     obj.data.shape_keys.key_blocks["PC02"].value = 1.5
     obj.data.shape_keys.key_blocks["PC02"].keyframe_insert("value", frame=1)
+    pb = obj.parent.pose.bones["shin_l"]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (0.7, 0.0, 0.0)
+    pb.keyframe_insert("rotation_euler", frame=1)
     n_groups = len(obj.vertex_groups)
     path = tmp_path / "saved.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
@@ -326,6 +330,10 @@ def test_save_reload_keeps_landmarks_keys_and_rig(scene, scan_dir, humanoid_mode
     assert keys["PC02"].value == pytest.approx(1.5) and keys["PC02"].slider_min == -3.0
     assert obj.data.shape_keys.animation_data is not None
     assert obj.parent.type == "ARMATURE" and len(obj.vertex_groups) == n_groups
+    assert obj.parent.animation_data is not None and obj.parent.animation_data.action is not None
+    assert tuple(obj.parent.pose.bones["shin_l"].rotation_euler) == pytest.approx((0.7, 0.0, 0.0))
+    bpy.context.scene.frame_set(1)
+    assert not np.allclose(_ev(obj), humanoid_model.mean, atol=1.0)  # keyed shape + pose evaluate
     assert obj.bodymodel.components[0].explained == pytest.approx(humanoid_model.explained_ratio[0], rel=1e-6)
 
 
