@@ -58,12 +58,16 @@ set_tests_properties(python.core PROPERTIES
 # Both run tests/blender from the add-on zip built from this build's compiled module:
 #   blender.3.4  Debian's Blender 3.4.1 (blender -b, embeds /usr/bin/python3 3.11)
 #   blender.4.5  PyPI's bpy 4.5 LTS in <repo>/.venv-bpy (created once by tests/blender/bpy_venv.sh)
-# Exit code 77 = skipped (no blender binary / bpy not installable here).
+#   blender.3.4.ui  Blender 3.4 with a window under Xvfb: panels draw, the modal job runs and ESC
+#                   cancels (needs the Debian package xvfb; skipped without it)
+# Exit code 77 = skipped (no blender binary / bpy not installable here / no xvfb-run).
 add_test(NAME blender.3.4
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/blender/run_tests.sh blender)
 add_test(NAME blender.4.5
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/blender/run_tests.sh bpy)
-set_tests_properties(blender.3.4 blender.4.5 PROPERTIES
+add_test(NAME blender.3.4.ui
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/blender/run_tests.sh ui)
+set_tests_properties(blender.3.4 blender.4.5 blender.3.4.ui PROPERTIES
   ENVIRONMENT "BODYMODEL_BUILD_DIR=${CMAKE_BINARY_DIR}"
   SKIP_RETURN_CODE 77
   RESOURCE_LOCK bodymodel_addon_zip

@@ -5,7 +5,6 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-MARKER_PREFIX = "LM"
 
 
 def ensure_landmark_defs(scene) -> None:
@@ -107,7 +106,7 @@ def sync_markers(obj) -> None:
     for name, co in wanted.items():
         marker = existing.get(name)
         if marker is None:
-            marker = bpy.data.objects.new(f"{MARKER_PREFIX}.{obj.name}.{name}", None)
+            marker = bpy.data.objects.new(f"{name}.{obj.name}", None)  # shown: landmark first
             marker.empty_display_type = "SPHERE"
             size = size or _marker_size(obj)
             marker.empty_display_size = size

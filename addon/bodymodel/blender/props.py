@@ -62,7 +62,7 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
     scans_index: IntProperty(default=0)
     template: PointerProperty(name="Template", type=bpy.types.Object, poll=_poll_mesh,
                               description="The mesh whose topology all scans are registered to")
-    import_scale: FloatProperty(name="Scale", default=0.001, min=1e-6, soft_max=1.0,
+    import_scale: FloatProperty(name="Scale", default=0.001, min=1e-6, soft_max=1.0, precision=4,
                                 description="Object scale for imported scans (0.001: files in mm, scene in m)")
     kernel: EnumProperty(name="TPS kernel", default="r2logr2", items=[
         ("r2logr2", "r² log r² (paper)", "The paper's kernel"),

@@ -23,14 +23,14 @@ class BODYMODEL_UL_scans(bpy.types.UIList):
         n_defs = len(context.scene.bodymodel.landmark_defs) or 25
         have = len(pg.landmarks)
         missing = len(landmark_data.missing_landmarks(context.scene, item))
-        row = layout.row(align=True)
-        row.label(text=item.name, icon="ERROR" if pg.outlier else "MESH_DATA")
-        row.label(text=f"{have}/{n_defs}")
-        row.label(text=f"-{missing}" if missing else "ok")
+        split = layout.split(factor=0.4)
+        split.label(text=item.name, icon="ERROR" if pg.outlier else "MESH_DATA")
+        split = split.split(factor=0.45)
+        split.label(text=f"{have}/{n_defs}" + (f" -{missing}" if missing else ""))
         status = pg.status
         if pg.status in {"registered", "outlier"}:
-            status += f" {100 * pg.qa_hit:.0f}% hit"
-        row.label(text=status)
+            status = f"{100 * pg.qa_hit:.0f}% hit" + (" !" if pg.outlier else "")
+        split.label(text=status)
 
 
 class BODYMODEL_UL_landmark_defs(bpy.types.UIList):
@@ -153,17 +153,20 @@ class BODYMODEL_PT_model(_Panel, bpy.types.Panel):
         row.operator("bodymodel.random_body", icon="MOD_NOISE")
         row.operator("bodymodel.reset_body", icon="LOOP_BACK")
         row = layout.row(align=True)
-        row.prop(sp, "random_sigma")
-        row.prop(sp, "random_seed")
+        row.prop(sp, "random_sigma", text="Spread")
+        row.prop(sp, "random_seed", text="Seed")
+        if model.bodymodel.total_variance > 0:
+            layout.label(text=f"{len(model.bodymodel.components)} components, "
+                         f"{100 * sum(c.explained for c in model.bodymodel.components):.1f}% of the variance")
         keys = model.data.shape_keys.key_blocks
         col = layout.column(align=True)
         for comp in model.bodymodel.components:
             kb = keys.get(comp.name)
             if kb is None:
                 continue
-            r = col.row(align=True)
-            r.prop(kb, "value", text=comp.name, slider=True)
-            r.label(text=f"{100 * comp.explained:.1f} %")
+            split = col.split(factor=0.74, align=True)
+            split.prop(kb, "value", text=comp.name, slider=True)
+            split.label(text=f"{100 * comp.explained:.1f}%")
 
 
 CLASSES = (BODYMODEL_UL_scans, BODYMODEL_UL_landmark_defs, BODYMODEL_PT_main, BODYMODEL_PT_scans,

@@ -1,0 +1,111 @@
+"""UI smoke test for Blender with a window (run under Xvfb by `run_tests.sh ui`).
+
+Installs the zip, imports scans (BODYMODEL_UI_SCANS, default: made here), invokes
+Register Scans as the modal job from the 3D Viewport, sends ESC when CANCEL=1, builds the model,
+and draws every Body Model panel (moved to the sidebar's default "Item" tab, as Blender 3.4 has no
+API to switch tabs). Writes "OK" or the failure into $BODYMODEL_UI_RESULT and quits; a Python
+error in a panel's draw() shows as a traceback in the log, which run_tests.sh checks.
+Under Xvfb (software OpenGL) the event loop runs only about once a second, so this checks that
+things work, not how responsive they are (tests/blender/test_addon.py measures the worker thread).
+"""
+import importlib
+import os
+import sys
+import tempfile
+import time
+import traceback
+
+import addon_utils
+import bpy
+
+RESULT = os.environ.get("BODYMODEL_UI_RESULT", os.path.join(tempfile.gettempdir(), "bodymodel-ui-result.txt"))
+
+
+def _result(text):
+    with open(RESULT, "w") as f:
+        f.write(text + "\n")
+
+
+bpy.ops.preferences.addon_install(filepath=os.environ["BODYMODEL_ADDON_ZIP"], overwrite=True)
+addon_utils.modules_refresh()
+if addon_utils.enable("bodymodel", default_set=True, handle_error=None) is None:
+    _result("FAIL: the add-on did not enable")
+    bpy.ops.wm.quit_blender()
+ui = importlib.import_module("bodymodel.blender.ui")
+for cls in ui.CLASSES:
+    if hasattr(cls, "bl_category"):
+        bpy.utils.unregister_class(cls)
+for cls in ui.CLASSES:
+    if hasattr(cls, "bl_category"):
+        cls.bl_category = "Item"
+        bpy.utils.register_class(cls)
+
+SCANS = os.environ.get("BODYMODEL_UI_SCANS")
+if not SCANS:
+    sys.path.append(os.path.dirname(os.path.abspath(__file__)))
+    from humanoid import humanoid
+    from bodymodel.core import landmarks, mesh_io
+    SCANS = tempfile.mkdtemp(prefix="bodymodel-ui-scans-")
+    for i, (h, g) in enumerate([(1700, 1.0), (1800, 1.1), (1600, 0.9), (1750, 1.2)]):
+        V, F, L = humanoid(height=h, girth=g, segments=16 + i)
+        mesh_io.write_mesh(os.path.join(SCANS, f"u{i}.ply"), V, F)
+        landmarks.write_landmarks(os.path.join(SCANS, f"u{i}.landmarks.json"), L)
+CANCEL = os.environ.get("CANCEL") == "1"
+state = {"t0": time.time(), "step": 0}
+
+
+def _ctx():
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == "VIEW_3D")
+    region = next(r for r in area.regions if r.type == "WINDOW")
+    return win, area, region
+
+
+def step():
+    win, area, region = _ctx()
+    sp = bpy.context.scene.bodymodel
+    s = state["step"]
+    try:
+        with bpy.context.temp_override(window=win, area=area, region=region):
+            if s == 0:
+                area.spaces[0].show_region_ui = True
+                assert bpy.ops.bodymodel.import_scans(directory=SCANS, folder=True) == {"FINISHED"}
+                sp.template = sorted((o for o in bpy.data.objects if o.bodymodel.role == "SCAN"),
+                                     key=lambda o: o.name)[0]
+            elif s == 1:
+                r = bpy.ops.bodymodel.register_scans("INVOKE_DEFAULT")
+                assert r == {"RUNNING_MODAL"}, r
+                if CANCEL:
+                    win.event_simulate(type="ESC", value="PRESS")
+                    win.event_simulate(type="ESC", value="RELEASE")
+            elif s == 2:
+                if sp.job_running:
+                    return 0.1 if time.time() - state["t0"] < 120 else _fail("the job never ended")
+                n = len(bpy.data.collections["Registered"].objects) if "Registered" in bpy.data.collections else 0
+                print(f"UI: job '{sp.job_status}', {n} registered")
+                if CANCEL:
+                    assert "cancelled" in sp.job_status, sp.job_status
+                else:
+                    assert n == 4, n
+                    assert bpy.ops.bodymodel.build_model() == {"FINISHED"}
+                    assert bpy.ops.bodymodel.random_body() == {"FINISHED"}
+            elif s == 3:
+                area.tag_redraw()  # draw the panels once more with BodyModel present
+            else:
+                _result("OK")
+                bpy.ops.wm.quit_blender()
+                return None
+    except Exception as exc:
+        traceback.print_exc()
+        return _fail(f"step {s}: {exc}")
+    state["step"] += 1
+    return 0.2
+
+
+def _fail(msg):
+    _result("FAIL: " + msg)
+    bpy.ops.wm.quit_blender()
+    return None
+
+
+bpy.app.timers.register(step, first_interval=1.0)
