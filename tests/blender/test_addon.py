@@ -213,7 +213,7 @@ def test_fifty_keys_on_fifty_thousand_vertices_is_fast(scene):
     dt = time.perf_counter() - t0
     assert len(obj.data.shape_keys.key_blocks) == t + 1
     print(f"\n50 keys x 50k vertices: {dt:.3f} s on Blender {bpy.app.version_string}")
-    assert dt < 1.5
+    assert dt < 1.0
 
 
 def test_random_and_reset(scene, humanoid_model):

@@ -73,12 +73,43 @@ def step():
                 sp.template = sorted((o for o in bpy.data.objects if o.bodymodel.role == "SCAN"),
                                      key=lambda o: o.name)[0]
             elif s == 1:
+                # the placing tool: look at the chest from the front, click in the middle
+                obj = sp.template
+                for o in bpy.context.view_layer.objects:
+                    o.select_set(False)
+                obj.select_set(True)
+                bpy.context.view_layer.objects.active = obj
+                from mathutils import Quaternion, Vector
+                rv3d = area.spaces[0].region_3d
+                rv3d.view_perspective = "ORTHO"
+                rv3d.view_rotation = Quaternion((0.7071068, 0.7071068, 0.0, 0.0))  # front view
+                rv3d.view_location = obj.matrix_world @ Vector(tuple(obj.bodymodel.landmarks["suprasternale"].co)) \
+                    + Vector((0.0, 0.0, -0.15))
+                rv3d.view_distance = 2.0
+                state["lm_before"] = tuple(obj.bodymodel.landmarks["suprasternale"].co)
+                obj.bodymodel.landmarks.remove(obj.bodymodel.landmarks.find("suprasternale"))
+                sp.current_landmark = "suprasternale"
+                assert bpy.ops.bodymodel.landmark_tool("INVOKE_DEFAULT") == {"RUNNING_MODAL"}
+                x, y = region.x + region.width // 2, region.y + region.height // 2
+                win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+                win.event_simulate(type="LEFTMOUSE", value="PRESS", x=x, y=y)
+                win.event_simulate(type="LEFTMOUSE", value="RELEASE", x=x, y=y)
+                win.event_simulate(type="ESC", value="PRESS", x=x, y=y)
+                win.event_simulate(type="ESC", value="RELEASE", x=x, y=y)
+            elif s == 2:
+                obj = sp.template
+                lm = obj.bodymodel.landmarks.get("suprasternale")
+                assert lm is not None, "the placing tool did not place the landmark"
+                print(f"UI: placed suprasternale at {tuple(round(c, 1) for c in lm.co)}, "
+                      f"next: {sp.current_landmark}")
+                want = state["lm_before"][2] - 150.0  # the view centre: 0.15 m below the old position
+                assert abs(lm.co[2] - want) < 5.0 and lm.co[1] < state["lm_before"][1] + 30.0, tuple(lm.co)
                 r = bpy.ops.bodymodel.register_scans("INVOKE_DEFAULT")
                 assert r == {"RUNNING_MODAL"}, r
                 if CANCEL:
                     win.event_simulate(type="ESC", value="PRESS")
                     win.event_simulate(type="ESC", value="RELEASE")
-            elif s == 2:
+            elif s == 3:
                 if sp.job_running:
                     return 0.1 if time.time() - state["t0"] < 120 else _fail("the job never ended")
                 n = len(bpy.data.collections["Registered"].objects) if "Registered" in bpy.data.collections else 0
@@ -89,7 +120,7 @@ def step():
                     assert n == 4, n
                     assert bpy.ops.bodymodel.build_model() == {"FINISHED"}
                     assert bpy.ops.bodymodel.random_body() == {"FINISHED"}
-            elif s == 3:
+            elif s == 4:
                 area.tag_redraw()  # draw the panels once more with BodyModel present
             else:
                 _result("OK")
