@@ -83,9 +83,20 @@ def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, 
     old = bpy.data.objects.get(name)
     if old is not None:
         bpy.data.objects.remove(old, do_unlink=True)
-    me = meshdata.new_mesh(name, vertices, faces)
+    tme = template_obj.data if template_obj is not None and template_obj.type == "MESH" else None
+    if tme is not None and tme.shape_keys is None and len(tme.vertices) == len(vertices):
+        # same topology: copying the template's mesh is ~15x faster than building one (main thread)
+        me = tme.copy()
+        me.name = name
+        for attr in [a for a in me.color_attributes]:
+            me.color_attributes.remove(attr)
+        meshdata.set_vertices(me, vertices)
+    else:
+        me = meshdata.new_mesh(name, vertices, faces)
     meshdata.set_smooth(me)
     obj = meshdata.new_object(name, me, coll)
+    if len(obj.vertex_groups):
+        obj.vertex_groups.clear()
     obj.matrix_world = scan_obj.matrix_world.copy()
     pg = obj.bodymodel
     pg.role = "REGISTERED"
