@@ -600,9 +600,7 @@ def test_installs_as_a_4x_extension(addon, tmp_path):
     assert out.returncode == 0, out.stdout + out.stderr
     assert "ENABLED ['bl_ext.user_default.bodymodel']" in out.stdout, out.stdout + out.stderr
     native = next(line for line in out.stdout.splitlines() if line.startswith("NATIVE"))
-    if native != "NATIVE None":
-        pytest.xfail("as an extension the package is bl_ext.user_default.bodymodel: core/native.py, "
-                     "tps.py, pca.py, correspondence.py need relative imports to find the compiled module")
+    assert native == "NATIVE None", native  # the compiled module loads inside bl_ext.user_default.bodymodel
 
 
 def test_automatic_weights_or_fallback_deform(scene, humanoid_model):
