@@ -633,3 +633,17 @@ def test_to_blend_render_writes_a_picture(scene, humanoid_model, tmp_path):
     assert _to_blend().main(["x", "--", "--model", str(path), "--out", str(tmp_path / "o.blend"),
                              "--render", str(png), "--samples", "1"]) == 0
     assert png.is_file() and png.stat().st_size > 1000
+
+
+@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
+def test_a_failing_scan_is_reported_and_the_others_kept(scene, scan_dir):
+    from bodymodel.blender import landmark_data
+    for n in ("s00", "s01", "s02"):
+        bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / f"{n}.ply"))
+    bad = bpy.data.objects["s01"]
+    landmark_data.set_landmarks(bad, {lm.name: (1.0, 2.0, 3.0) for lm in bad.bodymodel.landmarks})
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    assert bad.bodymodel.status == "failed"
+    assert "2 of 3 registered, 1 failed" in scene.bodymodel.job_status
+    assert {o.name for o in bpy.data.collections["Registered"].objects} == {"s00.reg", "s02.reg"}

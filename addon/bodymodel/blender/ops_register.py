@@ -192,7 +192,7 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
             try:
                 store_result(context, template, faces, name, register_one(core_t, mesh, lms, options, name))
                 done += 1
-            except (ValueError, RuntimeError) as exc:
+            except Exception as exc:  # one bad scan (incl. the native module's NativeError) is reported, the rest go on
                 failed.append(f"{name}: {sentence(exc)}")
                 scan_obj = bpy.data.objects.get(name)
                 if scan_obj is not None:
