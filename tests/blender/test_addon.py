@@ -1,0 +1,649 @@
+"""The add-on inside Blender: install, scans, landmarks, BodyModel, rig, save/reload, bad inputs."""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+from conftest import ZIP, clear_scene, has_pipeline
+
+
+def _ev(obj):
+    from bodymodel.blender import meshdata
+    return meshdata.evaluated_vertices(obj)
+
+
+def _select_only(obj):
+    for o in bpy.context.view_layer.objects:
+        o.select_set(False)
+    if obj is not None:
+        obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+
+
+# ------------------------------------------------------------------------------ install
+
+def test_enabled_from_the_built_zip(addon):
+    import bodymodel
+    user_scripts = Path(os.environ["BLENDER_USER_SCRIPTS"]).resolve()
+    assert Path(bodymodel.__file__).resolve().is_relative_to(user_scripts), bodymodel.__file__
+    assert bodymodel.bl_info["name"] == "Body Model"
+    assert hasattr(bpy.types.Scene, "bodymodel") and hasattr(bpy.types.Object, "bodymodel")
+    assert hasattr(bpy.ops.bodymodel, "import_scans")
+    assert ZIP.is_file()
+
+
+def test_native_module_loads_from_inside_the_package(addon):
+    from bodymodel.core import native
+    assert Path(native.lib.__file__).parent.name == "bodymodel"
+
+
+def test_compat_is_the_only_version_branch(addon):
+    from bodymodel.blender import compat
+    assert compat.VERSION == tuple(bpy.app.version)
+    src = Path(compat.__file__).parent
+    offenders = [p.name for p in src.glob("*.py") if p.name != "compat.py"
+                 and "bpy.app.version" in p.read_text()]
+    assert offenders == []
+
+
+# ------------------------------------------------------------------------------ scans
+
+def test_import_folder_keeps_vertex_order_and_landmarks(scene, scan_dir):
+    from bodymodel.core import mesh_io
+    from bodymodel.blender import landmark_data, meshdata
+    res = bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    assert res == {"FINISHED"}
+    coll = bpy.data.collections["Scans"]
+    names = sorted(o.name for o in coll.objects if o.bodymodel.role == "SCAN")
+    assert names == [f"s{i:02d}" for i in range(5)]
+    obj = bpy.data.objects["s01"]
+    ref = mesh_io.read_mesh(scan_dir / "s01.ply")
+    assert np.array_equal(meshdata.get_vertices(obj.data), ref.vertices.astype(np.float32).astype(np.float64))
+    assert np.array_equal(meshdata.get_triangles(obj.data), ref.faces)
+    assert len(obj.bodymodel.landmarks) == 25
+    assert landmark_data.missing_landmarks(scene, obj) == []
+    assert len(landmark_data.markers(obj)) == 25
+    assert obj.bodymodel.status == "landmarks"
+    assert tuple(obj.scale) == pytest.approx((0.001,) * 3)
+
+
+def test_import_one_and_many_files(scene, scan_dir, bare_scan):
+    assert bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply")) == {"FINISHED"}
+    res = bpy.ops.bodymodel.import_scans(directory=str(scan_dir) + "/",
+                                         files=[{"name": "s02.ply"}, {"name": "s03.ply"}])
+    assert res == {"FINISHED"}
+    assert bpy.ops.bodymodel.import_scans(filepath=str(bare_scan)) == {"FINISHED"}
+    assert {"s00", "s02", "s03", "bare"} <= set(bpy.data.objects.keys())
+    assert bpy.data.objects["bare"].bodymodel.status == "no landmarks"
+
+
+def test_import_bad_file_is_a_report(scene, tmp_path):
+    bad = tmp_path / "broken.ply"
+    bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 3\n")
+    with pytest.raises(RuntimeError, match="broken.ply"):
+        bpy.ops.bodymodel.import_scans(filepath=str(bad))
+
+
+# ------------------------------------------------------------------------------ landmarks
+
+def test_place_landmark_at_ray_snaps_and_advances(scene, scan_dir):
+    from bodymodel.blender import landmark_data, placing, scans
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    landmark_data.remove_landmark(obj, "pronasale")
+    landmark_data.remove_landmark(obj, "cervicale")
+    scene.bodymodel.current_landmark = "pronasale"
+    V, F = scans.object_mesh_arrays(obj)
+    local_o = np.array([0.0, -2000.0, 0.91 * 1700 + 5.0])
+    mw = obj.matrix_world
+    from mathutils import Vector
+    origin = mw @ Vector(local_o)
+    direction = mw.to_3x3() @ Vector((0.0, 1.0, 0.0))
+    res = bpy.ops.bodymodel.landmark_place_ray(origin=origin, direction=direction)
+    assert res == {"FINISHED"}
+    expect = placing.raycast(local_o, (0, 1, 0), V, F).point
+    got = np.array(obj.bodymodel.landmarks["pronasale"].co)
+    assert np.allclose(got, expect, atol=1e-3)
+    assert placing.closest_point(got, V, F).distance < 1e-3  # on the surface
+    assert scene.bodymodel.current_landmark == "cervicale"  # the next missing one
+    marker = landmark_data.markers(obj)["pronasale"]
+    assert marker.show_name and np.allclose(np.array(marker.location), got, atol=1e-4)
+
+
+def test_place_ray_miss_and_non_mesh_are_reports(scene, scan_dir):
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    with pytest.raises(RuntimeError, match="misses"):
+        bpy.ops.bodymodel.landmark_place_ray(origin=(50, 50, 50), direction=(0, 0, 1), landmark="vertex")
+    empty = bpy.data.objects.new("NotAMesh", None)
+    scene.collection.objects.link(empty)
+    _select_only(empty)
+    with pytest.raises(RuntimeError, match="not a mesh"):
+        bpy.ops.bodymodel.landmark_place_ray(origin=(0, -5, 1), direction=(0, 1, 0))
+    with pytest.raises(RuntimeError, match="not a mesh"):
+        bpy.ops.bodymodel.set_template()
+
+
+def test_mirror_landmark_onto_partner(scene, scan_dir):
+    from bodymodel.blender import placing, scans
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    orig = np.array(obj.bodymodel.landmarks["acromion_r"].co)
+    assert bpy.ops.bodymodel.landmark_mirror(landmark="acromion_l") == {"FINISHED"}
+    got = np.array(obj.bodymodel.landmarks["acromion_r"].co)
+    V, F = scans.object_mesh_arrays(obj)
+    assert placing.closest_point(got, V, F).distance < 1e-3
+    # the body is symmetric: the mirrored, snapped point is the partner's own snapped position
+    assert np.linalg.norm(got - placing.closest_point(orig, V, F).point) < 1e-3
+
+
+def test_landmark_set_add_rename_remove_and_io(scene, scan_dir, tmp_path):
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    sp = scene.bodymodel
+    assert bpy.ops.bodymodel.landmark_def_add(name="navel") == {"FINISHED"}
+    assert sp.landmark_defs.get("navel") is not None and len(sp.landmark_defs) == 26
+    with pytest.raises(RuntimeError):
+        bpy.ops.bodymodel.landmark_def_add(name="navel")  # duplicate
+    assert bpy.ops.bodymodel.landmark_place_ray(origin=(0, -5, 0.6 * 1.7), direction=(0, 1, 0),
+                                                landmark="navel") == {"FINISHED"}
+    assert bpy.ops.bodymodel.landmark_def_rename(old="navel", new="omphalion") == {"FINISHED"}
+    assert obj.bodymodel.landmarks.get("omphalion") is not None
+    for suffix in (".landmarks.json", ".pp"):
+        path = tmp_path / f"out{suffix}"
+        assert bpy.ops.bodymodel.landmarks_export(filepath=str(path)) == {"FINISHED"}
+        before = {lm.name: tuple(lm.co) for lm in obj.bodymodel.landmarks}
+        obj.bodymodel.landmarks.clear()
+        assert bpy.ops.bodymodel.landmarks_import(filepath=str(path)) == {"FINISHED"}
+        after = {lm.name: tuple(lm.co) for lm in obj.bodymodel.landmarks}
+        assert after.keys() == before.keys()
+        assert all(np.allclose(after[k], before[k], atol=1e-4) for k in before)
+    assert bpy.ops.bodymodel.landmark_def_remove(name="omphalion") == {"FINISHED"}
+    assert obj.bodymodel.landmarks.get("omphalion") is None and len(sp.landmark_defs) == 25
+
+
+# ------------------------------------------------------------------------------ BodyModel
+
+def test_body_model_keys_names_ranges_exact(scene, humanoid_model):
+    import time
+    from bodymodel.blender import meshdata, model_object
+    m = humanoid_model
+    t0 = time.perf_counter()
+    obj = model_object.create_body_model(m, rig=False)
+    assert time.perf_counter() - t0 < 5.0
+    keys = obj.data.shape_keys.key_blocks
+    assert [k.name for k in keys] == ["Basis"] + [f"PC{j:02d}" for j in range(1, 6)]
+    for kb in keys[1:]:
+        assert (kb.slider_min, kb.slider_max, kb.value) == (-3.0, 3.0, 0.0)
+    assert np.array_equal(meshdata.get_shape_key(keys["Basis"]), m.mean.astype(np.float32))
+    for j in range(5):
+        expect = (m.mean + math.sqrt(m.variances[j]) * m.components[j]).astype(np.float32)
+        assert np.array_equal(meshdata.get_shape_key(keys[j + 1]), expect)
+    keys["PC01"].value = 1.0
+    expect = (m.mean + math.sqrt(m.variances[0]) * m.components[0]).astype(np.float32)
+    assert np.allclose(_ev(obj), expect, rtol=0, atol=1e-3)
+    comps = obj.bodymodel.components
+    assert [c.name for c in comps] == [f"PC{j:02d}" for j in range(1, 6)]
+    assert comps[0].explained == pytest.approx(m.explained_ratio[0], rel=1e-6)
+    assert comps[0].sigma == pytest.approx(math.sqrt(m.variances[0]), rel=1e-6)
+
+
+def test_fifty_keys_on_fifty_thousand_vertices_is_fast(scene):
+    import time
+    from types import SimpleNamespace
+    from bodymodel.blender import model_object
+    rng = np.random.default_rng(1)
+    k, t = 50000, 50
+    mean = rng.standard_normal((k, 3))
+    m = SimpleNamespace(mean=mean, components=rng.standard_normal((t, k, 3)) * 1e-3,
+                        variances=np.linspace(2, 1, t), explained_ratio=np.full(t, 1 / t),
+                        faces=np.arange(3 * (k // 3), dtype=np.int32).reshape(-1, 3),
+                        landmark_names=[], template_landmarks=np.zeros((0, 3)), metadata={})
+    t0 = time.perf_counter()
+    obj = model_object.create_body_model(m, rig=False)
+    dt = time.perf_counter() - t0
+    assert len(obj.data.shape_keys.key_blocks) == t + 1
+    print(f"\n50 keys x 50k vertices: {dt:.3f} s on Blender {bpy.app.version_string}")
+    assert dt < 1.0
+
+
+def test_random_and_reset(scene, humanoid_model):
+    from bodymodel.blender import model_object
+    obj = model_object.create_body_model(humanoid_model, rig=False)
+    _select_only(obj)
+    assert bpy.ops.bodymodel.random_body() == {"FINISHED"}
+    vals = [kb.value for kb in model_object.model_keys(obj)]
+    assert any(v != 0 for v in vals) and all(-3 <= v <= 3 for v in vals)
+    assert bpy.ops.bodymodel.reset_body() == {"FINISHED"}
+    assert all(kb.value == 0 for kb in model_object.model_keys(obj))
+
+
+def test_rig_deforms_the_body_plausibly(scene, humanoid_model):
+    from bodymodel.blender import model_object, rig_layout
+    obj = model_object.create_body_model(humanoid_model)
+    arm = obj.parent
+    assert arm is not None and arm.type == "ARMATURE"
+    assert set(rig_layout.BONE_NAMES) <= set(arm.data.bones.keys())
+    mods = [m for m in obj.modifiers if m.type == "ARMATURE"]
+    assert len(mods) == 1 and mods[0].object == arm
+    assert set(rig_layout.BONE_NAMES) <= set(obj.vertex_groups.keys())
+    rest = _ev(obj)
+    assert np.allclose(rest, humanoid_model.mean, atol=1e-2)  # rest pose = the mean
+    pb = arm.pose.bones["upper_arm_l"]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (math.radians(60.0), 0.0, 0.0)  # about the bone's local X
+    bpy.context.view_layer.update()
+    posed = _ev(obj)
+    moved = np.linalg.norm(posed - rest, axis=1)
+    lm = dict(zip(humanoid_model.landmark_names, humanoid_model.template_landmarks))
+    near = lambda p, r: np.linalg.norm(humanoid_model.mean - p, axis=1) < r  # noqa: E731
+    assert moved[near(lm["dactylion_l"], 60)].min() > 100.0      # left hand swings
+    assert moved[near(lm["dactylion_r"], 60)].max() < 1e-3       # right hand stays
+    assert moved[near(lm["calcaneus_posterior_l"], 80)].max() < 1e-3  # feet stay
+    pb.rotation_euler = (0, 0, 0)
+    # shape keys and pose work together
+    obj.data.shape_keys.key_blocks["PC01"].value = 2.0
+    bpy.context.view_layer.update()
+    assert not np.allclose(_ev(obj), rest)
+
+
+def test_template_missing_a_landmark_is_a_report(scene, humanoid_model, tmp_path):
+    from bodymodel.core.model_file import BodyModelData, save_model
+    m = humanoid_model
+    keep = [i for i, n in enumerate(m.landmark_names) if n != "olecranon_l"]
+    data = BodyModelData(mean=m.mean, components=m.components, variances=m.variances,
+                         explained_ratio=m.explained_ratio, faces=m.faces,
+                         landmark_names=[m.landmark_names[i] for i in keep],
+                         template_landmarks=m.template_landmarks[keep], metadata={"units": "mm"})
+    path = tmp_path / "missing.npz"
+    save_model(path, data)
+    with pytest.raises(RuntimeError, match="olecranon_l"):
+        bpy.ops.bodymodel.load_model(filepath=str(path))
+
+
+def test_model_npz_roundtrip_and_load(scene, humanoid_model, tmp_path):
+    from bodymodel.core.model_file import load_model
+    from bodymodel.blender import model_object
+    obj = model_object.create_body_model(humanoid_model)
+    _select_only(obj)
+    path = tmp_path / "m.npz"
+    assert bpy.ops.bodymodel.save_model(filepath=str(path)) == {"FINISHED"}
+    back = load_model(path)
+    assert back.n_components == 5 and back.n_vertices == len(humanoid_model.mean)
+    assert np.allclose(back.mean, humanoid_model.mean, atol=1e-3)
+    assert np.allclose(back.variances, humanoid_model.variances, rtol=1e-6)
+    assert back.landmark_names == humanoid_model.landmark_names
+    clear_scene()
+    assert bpy.ops.bodymodel.load_model(filepath=str(path)) == {"FINISHED"}
+    new = bpy.data.objects["BodyModel"]
+    assert len(new.data.shape_keys.key_blocks) == 6 and new.parent.type == "ARMATURE"
+
+
+def test_rigged_template_rig_and_weights_carry_over(scene, humanoid_model):
+    from bodymodel.blender import model_object
+    first = model_object.create_body_model(humanoid_model, name="Template")
+    first.vertex_groups["hand_l"].add([0], 0.25, "REPLACE")  # a recognisable weight
+    model = humanoid_model
+    obj = model_object.create_body_model(model, template_obj=first)
+    assert obj.name == "BodyModel" and obj.parent is not None and obj.parent != first.parent
+    assert set(obj.vertex_groups.keys()) == set(first.vertex_groups.keys())
+    g = obj.vertex_groups["hand_l"].index
+    assert any(e.group == g and abs(e.weight - 0.25) < 1e-6 for e in obj.data.vertices[0].groups)
+    assert set(obj.parent.data.bones.keys()) == set(first.parent.data.bones.keys())
+
+
+# ------------------------------------------------------------------------------ save / reload
+
+def test_save_reload_keeps_landmarks_keys_and_rig(scene, scan_dir, humanoid_model, tmp_path):
+    from bodymodel.blender import model_object
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    scan = bpy.data.objects["s00"]
+    lms = {lm.name: tuple(lm.co) for lm in scan.bodymodel.landmarks}
+    obj = model_object.create_body_model(humanoid_model)
+    obj.data.shape_keys.key_blocks["PC02"].value = 1.5
+    obj.data.shape_keys.key_blocks["PC02"].keyframe_insert("value", frame=1)
+    pb = obj.parent.pose.bones["shin_l"]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (0.7, 0.0, 0.0)
+    pb.keyframe_insert("rotation_euler", frame=1)
+    n_groups = len(obj.vertex_groups)
+    path = tmp_path / "saved.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert "BodyModel" not in bpy.data.objects
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    scan = bpy.data.objects["s00"]
+    assert {lm.name: tuple(lm.co) for lm in scan.bodymodel.landmarks} == lms
+    assert len([c for c in scan.children if c.bodymodel.role == "LANDMARK"]) == 25
+    obj = bpy.data.objects["BodyModel"]
+    keys = obj.data.shape_keys.key_blocks
+    assert [k.name for k in keys][1:] == [f"PC{j:02d}" for j in range(1, 6)]
+    assert keys["PC02"].value == pytest.approx(1.5) and keys["PC02"].slider_min == -3.0
+    assert obj.data.shape_keys.animation_data is not None
+    assert obj.parent.type == "ARMATURE" and len(obj.vertex_groups) == n_groups
+    assert obj.parent.animation_data is not None and obj.parent.animation_data.action is not None
+    assert tuple(obj.parent.pose.bones["shin_l"].rotation_euler) == pytest.approx((0.7, 0.0, 0.0))
+    bpy.context.scene.frame_set(1)
+    assert not np.allclose(_ev(obj), humanoid_model.mean, atol=1.0)  # keyed shape + pose evaluate
+    assert obj.bodymodel.components[0].explained == pytest.approx(humanoid_model.explained_ratio[0], rel=1e-6)
+
+
+# ------------------------------------------------------------------------------ registration
+
+def test_register_without_template_or_landmarks_is_a_report(scene, scan_dir, bare_scan):
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    with pytest.raises(RuntimeError, match="template"):
+        bpy.ops.bodymodel.register_scans()
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    bpy.ops.bodymodel.import_scans(filepath=str(bare_scan))
+    if not has_pipeline():
+        pytest.skip("bodymodel.core.pipeline is not there yet (the integrator lands it)")
+    with pytest.raises(RuntimeError, match="bare"):
+        bpy.ops.bodymodel.register_scans()
+
+
+def test_template_without_landmarks_is_a_report(scene, bare_scan):
+    bpy.ops.bodymodel.import_scans(filepath=str(bare_scan))
+    obj = bpy.data.objects["bare"]
+    _select_only(obj)
+    bpy.ops.bodymodel.set_template()
+    with pytest.raises(RuntimeError, match="landmarks"):
+        bpy.ops.bodymodel.register_scans()
+
+
+def test_build_model_needs_registered_scans(scene, scan_dir):
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    with pytest.raises(RuntimeError, match="registered"):
+        bpy.ops.bodymodel.build_model()
+
+
+@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
+def test_register_and_build_model(scene, scan_dir):
+    bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    regs = [o for o in bpy.data.collections["Registered"].objects if o.bodymodel.role == "REGISTERED"]
+    assert len(regs) == 5
+    k = len(bpy.data.objects["s00"].data.vertices)
+    for o in regs:
+        assert len(o.data.vertices) == k
+        assert o.data.color_attributes.get("confidence") is not None
+        assert 0.0 <= o.bodymodel.qa_hit <= 1.0
+    scene.bodymodel.n_components = 10
+    for o in regs:
+        o.bodymodel.outlier = False
+    assert bpy.ops.bodymodel.build_model() == {"FINISHED"}
+    model = bpy.data.objects["BodyModel"]
+    names = [kb.name for kb in model.data.shape_keys.key_blocks]
+    assert names == ["Basis", "PC01", "PC02", "PC03", "PC04"]  # N-1 = 4 components
+    assert model.parent is not None and model.parent.type == "ARMATURE"
+
+
+# ------------------------------------------------------------------------------ to-blend
+
+def _to_blend():
+    import importlib.util
+    from conftest import REPO
+    spec = importlib.util.spec_from_file_location("bodymodel_to_blend", REPO / "addon" / "to_blend.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_to_blend_builds_and_saves_the_rigged_model(scene, humanoid_model, tmp_path):
+    from bodymodel.core.model_file import BodyModelData, save_model
+    m = humanoid_model
+    path = tmp_path / "m.npz"
+    save_model(path, BodyModelData(mean=m.mean, components=m.components, variances=m.variances,
+                                   explained_ratio=m.explained_ratio, faces=m.faces,
+                                   landmark_names=m.landmark_names,
+                                   template_landmarks=m.template_landmarks, metadata={"units": "mm"}))
+    tb = _to_blend()
+    out = tmp_path / "out.blend"
+    assert tb.main(["x", "--", "--model", str(path), "--out", str(out)]) == 0
+    out2 = tmp_path / "out2.blend"
+    assert tb.main(["x", "--", "--model", str(path), "--out", str(out2), "--template-blend", str(out)]) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(out2))
+    obj = bpy.data.objects["BodyModel"]
+    assert len(obj.data.shape_keys.key_blocks) == 6 and obj.parent.name == "BodyModel.Rig"
+    assert sorted(o.name for o in bpy.data.objects) == ["BodyModel", "BodyModel.Rig"]
+    assert tb.main(["x", "--", "--model", str(tmp_path / "none.npz"), "--out", str(out)]) == 1
+
+
+# ------------------------------------------------------------------------------ the job
+
+def test_registration_job_cancel_keeps_finished_work(addon):
+    import threading
+    import time
+    from bodymodel.blender.ops_register import RegistrationJob
+    gate = threading.Event()
+    calls = []
+
+    def fake(template, mesh, lms, options, name):
+        calls.append(name)
+        if name == "b":
+            gate.wait(5)
+        return name.upper()
+
+    job = RegistrationJob(None, [("a", None, {}), ("b", None, {}), ("c", None, {})], None, fake).start()
+    got = []
+    t_end = time.time() + 5
+    while not got and time.time() < t_end:
+        got += job.poll()
+        time.sleep(0.01)
+    assert [g[1] for g in got] == ["A"]
+    job.cancel()
+    gate.set()
+    job.join(5)
+    got += job.poll()
+    assert [g[1] for g in got] == ["A"] and job.finished and "c" not in calls
+
+
+@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
+def test_registration_job_runs_off_the_main_thread(scene, scan_dir):
+    import time
+    from bodymodel.blender import ops_register
+    bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    template, core_t, faces, jobs, options = ops_register.prepare(bpy.context, False)
+    job = ops_register.RegistrationJob(core_t, jobs * 3, options).start()
+    results, worst, last = [], 0.0, time.perf_counter()
+    while not job.finished:
+        results += job.poll(0.05)
+        now = time.perf_counter()
+        worst, last = max(worst, now - last), now
+        time.sleep(0.005)
+    assert len(results) == 15 and all(r[2] is None for r in results)
+    assert worst < 0.1, f"the main thread was blocked {worst:.3f} s"
+    for name, res, _e, _s in results[:5]:
+        ops_register.store_result(bpy.context, template, faces, name, res)
+    assert len(bpy.data.collections["Registered"].objects) == 5
+
+
+# ------------------------------------------------------------------------------ no native module
+
+_NO_NATIVE_SCRIPT = r'''
+import os, sys
+import bpy, addon_utils
+bpy.ops.preferences.addon_install(filepath=os.environ["ZIP"], overwrite=True)
+addon_utils.modules_refresh()
+mod = addon_utils.enable("bodymodel", default_set=True, handle_error=None)
+print("ENABLED", mod is not None)
+try:
+    bpy.ops.bodymodel.register_scans()
+    print("MSG none")
+except RuntimeError as exc:
+    print("MSG", str(exc).strip())
+addon_utils.disable("bodymodel", default_set=True)
+'''
+
+
+def test_missing_native_module_is_one_sentence(addon, tmp_path):
+    import importlib.util
+    import subprocess
+    import sys
+    from conftest import REPO
+    spec = importlib.util.spec_from_file_location("build_zip", REPO / "addon" / "build_zip.py")
+    bz = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bz)
+    zip_path = bz.build_zip(tmp_path / "nobuild", tmp_path / "nonative.zip", allow_missing_native=True)
+    script = tmp_path / "s.py"
+    script.write_text(_NO_NATIVE_SCRIPT)
+    if bpy.app.binary_path and "python" not in Path(bpy.app.binary_path).name:
+        cmd = [bpy.app.binary_path, "-b", "--factory-startup", "--python-exit-code", "1",
+               "--python", str(script)]
+    else:
+        cmd = [sys.executable, str(script)]
+    env = dict(os.environ, ZIP=str(zip_path), BLENDER_USER_SCRIPTS=str(tmp_path / "user"))
+    env.pop("PYTHONPATH", None)
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "ENABLED True" in out.stdout
+    msg = next(line for line in out.stdout.splitlines() if line.startswith("MSG"))
+    assert "native module could not be loaded" in msg and "Traceback" not in out.stdout + out.stderr
+
+
+# ------------------------------------------------------------------------------ sample data
+
+def _end_to_end(scene, folder, names, n_components=10):
+    import time
+    from bodymodel.blender import rig_layout
+    for n in names:
+        assert bpy.ops.bodymodel.import_scans(filepath=str(folder / f"{n}.ply")) == {"FINISHED"}
+    scene.bodymodel.template = bpy.data.objects[names[0]]
+    t0 = time.perf_counter()
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    t_reg = time.perf_counter() - t0
+    regs = [o for o in bpy.data.collections["Registered"].objects]
+    assert len(regs) == len(names)
+    hits = [o.bodymodel.qa_hit for o in regs]
+    assert min(hits) > 0.5, hits
+    for o in regs:
+        o.bodymodel.outlier = False
+    scene.bodymodel.n_components = n_components
+    t0 = time.perf_counter()
+    assert bpy.ops.bodymodel.build_model() == {"FINISHED"}
+    t_build = time.perf_counter() - t0
+    model = bpy.data.objects["BodyModel"]
+    t = min(n_components, len(names) - 1)
+    assert len(model.data.shape_keys.key_blocks) == t + 1
+    arm = model.parent
+    assert set(rig_layout.BONE_NAMES) <= set(arm.data.bones.keys())
+    rest = _ev(model)
+    pb = arm.pose.bones["lower_arm_r"]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (math.radians(70), 0, 0)
+    bpy.context.view_layer.update()
+    moved = np.linalg.norm(_ev(model) - rest, axis=1)
+    lms = {lm.name: np.array(lm.co) for lm in model.bodymodel.landmarks}
+    Vm = np.array([v.co for v in model.data.vertices])
+    near = lambda p, r: np.linalg.norm(Vm - p, axis=1) < r  # noqa: E731
+    assert moved[near(lms["dactylion_r"], 40)].min() > 50.0  # mm: the right hand swings
+    assert moved[near(lms["dactylion_l"], 40)].max() < 1.0
+    assert moved[near(lms["vertex"], 60)].max() < 1.0
+    print(f"\n{len(names)} scans ({len(scene.bodymodel.template.data.vertices)} template vertices): "
+          f"register {t_reg:.2f} s, build {t_build:.2f} s on Blender {bpy.app.version_string}")
+
+
+def test_sample_population_end_to_end(scene, sample_scans):
+    names = sorted(p.name.split(".")[0] for p in sample_scans.glob("*.ply"))[:5]
+    _end_to_end(scene, sample_scans, names)
+
+
+def test_shared_population_end_to_end(scene, shared_scans):
+    _end_to_end(scene, shared_scans, ["mh000", "mh001", "mh002", "mh003"])
+
+
+_EXTENSION_SCRIPT = r'''
+import os, sys, importlib
+import bpy, addon_utils
+r = bpy.ops.extensions.package_install_files(filepath=os.environ["ZIP"], repo="user_default",
+                                              enable_on_install=True)
+names = [k for k in bpy.context.preferences.addons.keys() if k.endswith(".bodymodel")]
+print("ENABLED", names)
+common = importlib.import_module(names[0] + ".blender.common")
+print("NATIVE", common.native_problem())
+addon_utils.disable(names[0])
+'''
+
+
+@pytest.mark.skipif(tuple(bpy.app.version) < (4, 2, 0), reason="extensions exist from Blender 4.2 on")
+def test_installs_as_a_4x_extension(addon, tmp_path):
+    import subprocess
+    import sys
+    from conftest import REPO
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("build_zip", REPO / "addon" / "build_zip.py")
+    bz = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bz)
+    build = Path(os.environ.get("BODYMODEL_BUILD_DIR", REPO / "build"))
+    zip_path = bz.build_zip(build, tmp_path / "ext.zip", layout="extension")
+    script = tmp_path / "s.py"
+    script.write_text(_EXTENSION_SCRIPT)
+    cmd = ([bpy.app.binary_path, "-b", "--factory-startup", "--python-exit-code", "1", "--python", str(script)]
+           if bpy.app.binary_path and "python" not in Path(bpy.app.binary_path).name
+           else [sys.executable, str(script)])
+    env = dict(os.environ, ZIP=str(zip_path), BLENDER_USER_RESOURCES=str(tmp_path / "res"),
+               BLENDER_USER_SCRIPTS=str(tmp_path / "scripts"))  # no legacy copy on sys.path
+    env.pop("PYTHONPATH", None)
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "ENABLED ['bl_ext.user_default.bodymodel']" in out.stdout, out.stdout + out.stderr
+    native = next(line for line in out.stdout.splitlines() if line.startswith("NATIVE"))
+    assert native == "NATIVE None", native  # the compiled module loads inside bl_ext.user_default.bodymodel
+
+
+def test_automatic_weights_or_fallback_deform(scene, humanoid_model):
+    from bodymodel.blender import model_object
+    obj = model_object.create_body_model(humanoid_model, weights="auto")
+    arm = obj.parent
+    assert arm is not None and len(obj.vertex_groups) >= 21
+    assert all(any(g.weight > 0 for g in v.groups) for v in obj.data.vertices)
+    rest = _ev(obj)
+    assert np.allclose(rest, humanoid_model.mean, atol=1e-2)
+    pb = arm.pose.bones["thigh_r"]
+    pb.rotation_mode = "XYZ"
+    pb.rotation_euler = (math.radians(45), 0, 0)
+    bpy.context.view_layer.update()
+    moved = np.linalg.norm(_ev(obj) - rest, axis=1)
+    lm = dict(zip(humanoid_model.landmark_names, humanoid_model.template_landmarks))
+    near = np.linalg.norm(humanoid_model.mean - lm["calcaneus_posterior_r"], axis=1) < 60
+    assert moved[near].min() > 100.0
+
+
+def test_to_blend_render_writes_a_picture(scene, humanoid_model, tmp_path):
+    from bodymodel.core.model_file import BodyModelData, save_model
+    m = humanoid_model
+    path = tmp_path / "m.npz"
+    save_model(path, BodyModelData(mean=m.mean, components=m.components, variances=m.variances,
+                                   explained_ratio=m.explained_ratio, faces=m.faces,
+                                   landmark_names=m.landmark_names,
+                                   template_landmarks=m.template_landmarks, metadata={"units": "mm"}))
+    png = tmp_path / "pic.png"
+    assert _to_blend().main(["x", "--", "--model", str(path), "--out", str(tmp_path / "o.blend"),
+                             "--render", str(png), "--samples", "1"]) == 0
+    assert png.is_file() and png.stat().st_size > 1000
+
+
+@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
+def test_a_failing_scan_is_reported_and_the_others_kept(scene, scan_dir):
+    from bodymodel.blender import landmark_data
+    for n in ("s00", "s01", "s02"):
+        bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / f"{n}.ply"))
+    bad = bpy.data.objects["s01"]
+    landmark_data.set_landmarks(bad, {lm.name: (1.0, 2.0, 3.0) for lm in bad.bodymodel.landmarks})
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    assert bad.bodymodel.status == "failed"
+    assert "2 of 3 registered, 1 failed" in scene.bodymodel.job_status
+    assert {o.name for o in bpy.data.collections["Registered"].objects} == {"s00.reg", "s02.reg"}
