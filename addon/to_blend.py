@@ -136,16 +136,24 @@ def render_variants(bpy, obj, png: Path, samples: int = 16):
     for i, (value, posed) in enumerate([(-3, False), (0, False), (3, False), (-3, True), (0, True), (3, True)]):
         o = obj.copy()
         o.data = obj.data.copy()
+        if o.data.shape_keys is not None:
+            o.data.shape_keys.animation_data_clear()  # keyed PC values would override this copy's
         scene.collection.objects.link(o)
         a = None
         if arm is not None:
             a = arm.copy()  # shares the armature data; the pose is per object
+            a.animation_data_clear()  # the pose of this copy is set below, not by keyframes
             scene.collection.objects.link(a)
             o.parent = a
             for mod in o.modifiers:
                 if mod.type == "ARMATURE":
                     mod.object = a
             a.location = arm.location + Vector(((i - 2.5) * width, 0.0, 0.0))
+            for pb in a.pose.bones:  # start from the rest pose, whatever frame the original is at
+                pb.location = (0.0, 0.0, 0.0)
+                pb.rotation_quaternion = (1.0, 0.0, 0.0, 0.0)
+                pb.rotation_euler = (0.0, 0.0, 0.0)
+                pb.scale = (1.0, 1.0, 1.0)
             if posed:
                 for name, rot in DEMO_POSE:
                     pb = a.pose.bones.get(name)
@@ -162,16 +170,20 @@ def render_variants(bpy, obj, png: Path, samples: int = 16):
         copies.append((o, a))
     obj.hide_render = True
     bpy.context.view_layer.update()
+    # Frame all six as deformed (the -3 sigma body can be much larger than the mean).
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    corners = [o.evaluated_get(depsgraph).matrix_world @ Vector(c)
+               for o, _ in copies for c in o.evaluated_get(depsgraph).bound_box]
+    lo = Vector((min(v.x for v in corners), min(v.y for v in corners), min(v.z for v in corners)))
+    hi = Vector((max(v.x for v in corners), max(v.y for v in corners), max(v.z for v in corners)))
+    span_x, span_z = (hi.x - lo.x) * 1.04, (hi.z - lo.z) * 1.08
     cam_data = bpy.data.cameras.new("DemoCamera")
     cam_data.type = "ORTHO"
-    cam_data.ortho_scale = 6.3 * width
+    cam_data.ortho_scale = max(span_x, span_z)
     cam = bpy.data.objects.new("DemoCamera", cam_data)
     scene.collection.objects.link(cam)
-    bb = [obj.matrix_world @ Vector(c) for c in obj.bound_box]
-    xc = sum(v.x for v in bb) / 8.0
-    yc = sum(v.y for v in bb) / 8.0
-    zc = sum(v.z for v in bb) / 8.0
-    cam.location = Vector((xc, yc - 10.0 * dims.z, zc))
+    centre = (lo + hi) * 0.5
+    cam.location = Vector((centre.x, lo.y - 10.0 * span_z, centre.z))
     cam.rotation_euler = (math.pi / 2, 0.0, 0.0)  # looks along +Y: the body's front
     scene.camera = cam
     sun_data = bpy.data.lights.new("DemoSun", type="SUN")
@@ -188,7 +200,7 @@ def render_variants(bpy, obj, png: Path, samples: int = 16):
     if hasattr(scene.cycles, "use_denoising"):
         scene.cycles.use_denoising = False
     scene.render.resolution_x = 1800
-    scene.render.resolution_y = int(1800 * 1.3 * dims.z / (6.3 * width)) or 600
+    scene.render.resolution_y = max(200, int(1800 * span_z / span_x))
     scene.render.film_transparent = False
     scene.render.image_settings.file_format = "PNG"
     png = Path(png).resolve()

@@ -130,8 +130,35 @@ def cmd_demo(args) -> int:
                "scans": stems, "seconds": time.perf_counter() - t0}
     (out / "demo.json").write_text(json.dumps(figures, indent=1) + "\n")
     print(f"picture: {picture}")
+    if not args.no_blender:
+        blend, render = out / "body_model.blend", out / "body_model.png"
+        print("building the rigged, shape-keyed BodyModel in headless Blender and rendering it "
+              "(Cycles on the CPU)...", flush=True)
+        if run_to_blend(["--model", str(out / "model.npz"), "--out", str(blend), "--pose",
+                         "--render", str(render)]) != 0:
+            _eprint("demo: the Blender step failed (see above); the model and picture are still written")
+            return 1
+        print(f"Blender scene: {blend}; render: {render}")
     print(f"demo finished in {time.perf_counter() - t0:.1f} s; outputs in {out}/")
     return 0
+
+
+def run_to_blend(to_blend_args: list[str]) -> int:
+    """Runs addon/to_blend.py in headless Blender (the CLI itself never imports bpy)."""
+    import os
+    import shutil
+    import subprocess
+
+    blender = os.environ.get("BLENDER") or shutil.which("blender")
+    if not blender:
+        _eprint("Blender was not found (install Debian's 'blender' or set $BLENDER)")
+        return 1
+    cmd = [blender, "-b", "--factory-startup", "--python-exit-code", "1",
+           "--python", str(REPO / "addon" / "to_blend.py"), "--", *to_blend_args]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        _eprint(proc.stdout[-3000:] + proc.stderr[-3000:])
+    return proc.returncode
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -178,6 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="demo-output", help="output folder")
     d.add_argument("--components", type=int, default=10)
     d.add_argument("--jobs", type=int, default=2)
+    d.add_argument("--no-blender", action="store_true",
+                   help="skip the Blender step (BodyModel .blend and its Cycles render)")
     d.set_defaults(func=cmd_demo)
     return p
 
