@@ -16,7 +16,7 @@ import math
 import bpy
 import numpy as np
 
-from . import compat, meshdata, placing, rig_layout, skinning
+from . import compat, live_joints, meshdata, placing, rig_layout, skinning
 
 MODEL_NAME = "BodyModel"
 RIG_SUFFIX = ".Rig"
@@ -91,12 +91,14 @@ def _remove_existing(name: str, keep=None) -> None:
 
 
 def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, collection=None,
-                      matrix_world=None, rig: bool = True, weights: str = "core"):
+                      matrix_world=None, rig: bool = True, weights: str = "core",
+                      live_joints_enabled: bool = True):
     """Builds (replacing an older one) the BodyModel object; returns it.
 
     template_obj: a mesh of the same topology; when rigged, its rig and weights carry over and
     its transform is used. weights: "core" (bodymodel.blender.skinning) or "auto" (Blender's
-    automatic weights, falling back to "core" when bone heat fails).
+    automatic weights, falling back to "core" when bone heat fails). live_joints_enabled: the
+    rig's joints follow the PC keys (bodymodel.blender.live_joints; drivers, no Python).
     """
     mean, comps, var, faces = _check_model(model)
     k, t = mean.shape[0], comps.shape[0]
@@ -155,6 +157,10 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
                 tv = meshdata.get_vertices(template_obj.data)
             landmarks = model_landmarks_on_mean(model, mean, faces, tv)
             build_rig(obj, landmarks, weights=weights)
+        if live_joints_enabled and t > 0:
+            arm = _find_armature(obj)
+            if arm is not None:
+                live_joints.install(obj, arm, model)
     return obj
 
 

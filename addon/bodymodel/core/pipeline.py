@@ -427,6 +427,15 @@ def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
         explained_ratio=np.asarray(pca.explained_ratio, dtype=np.float64),
         faces=faces, landmark_names=names, template_landmarks=template_lms,
         metadata=metadata, extras=extras)
+    if "subdivision" not in info:
+        # the joint regressor of the landmark-placed humanoid rig: J(b) = J_mean + Q b
+        from .joints import regressor_from_landmark_rig
+        try:
+            reg = regressor_from_landmark_rig(model)
+        except ValueError:
+            reg = None
+        if reg is not None:
+            model.extras.update(reg.to_extras())
     save_model(out_path, model)
     coeffs = coefficients_of(pca, shapes)
     return model, coeffs, stems

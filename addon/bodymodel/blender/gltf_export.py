@@ -1,0 +1,55 @@
+"""glTF 2.0 export of BodyModel: mesh + skin + the PC keys as morph targets (Blender's exporter),
+and the joint matrix Q beside it as JSON (<file>.joints.json) so an engine can move the joints:
+joint(b) = mean + Q b with b the morph-target weights (standard deviations)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from . import live_joints
+
+# Blender +Z up -> glTF +Y up (what the exporter does with export_yup)
+_YUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def joints_json(obj, arm) -> dict:
+    reg = live_joints.stored(arm) or live_joints.regressor(obj, arm)
+    doc = reg.to_json()
+    M = np.array(arm.matrix_world, np.float64)
+    L, T = _YUP @ M[:3, :3], _YUP @ M[:3, 3]
+    for b in doc["bones"]:
+        for k in ("head_mean", "tail_mean"):
+            b[k] = (L @ np.array(b[k]) + T).tolist()
+        for k in ("head_Q", "tail_Q"):
+            b[k] = (L @ np.array(b[k])).tolist()
+    doc["frame"] = "glTF scene (+Y up, the exporter's axes), model units times the rig's world scale"
+    doc["morph_targets"] = [kb.name for kb in live_joints.pc_keys(obj)]
+    return doc
+
+
+def export_gltf(obj, path, *, animations: bool = False) -> Path:
+    """Writes path (.glb or .gltf) with obj and its rig; returns the path of the joints JSON."""
+    path = Path(path).resolve()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arm = obj.parent if obj.parent is not None and obj.parent.type == "ARMATURE" else None
+    if arm is None:
+        raise ValueError(f"'{obj.name}' has no rig to export as a glTF skin")
+    view_layer = bpy.context.view_layer
+    if bpy.context.object is not None and bpy.context.object.mode != "OBJECT":
+        bpy.ops.object.mode_set(mode="OBJECT")
+    for o in view_layer.objects:
+        o.select_set(False)
+    obj.select_set(True)
+    arm.select_set(True)
+    view_layer.objects.active = obj
+    fmt = "GLB" if path.suffix.lower() == ".glb" else "GLTF_SEPARATE"
+    bpy.ops.export_scene.gltf(filepath=str(path), export_format=fmt, use_selection=True,
+                              export_apply=False, export_skins=True, export_morph=True,
+                              export_morph_normal=False, export_animations=animations,
+                              export_yup=True)
+    out = path.with_suffix(".joints.json")
+    out.write_text(json.dumps(joints_json(obj, arm), indent=1))
+    return out
