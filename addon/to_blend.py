@@ -2,7 +2,7 @@
 
   blender -b --factory-startup --python-exit-code 1 --python addon/to_blend.py -- \
       --model MODEL.npz --out FILE.blend [--template-blend RIGGED.blend [--template-object NAME]]
-      [--weights core|auto] [--pose]
+      [--weights core|auto] [--pose] [--render PNG] [--render-joints PNG] [--gltf FILE.glb]
 
 Runs in Debian's Blender 3.4 (`blender -b`) and under a Python with PyPI's bpy 4.5
 (`.venv-bpy/bin/python addon/to_blend.py --model ... --out ...`). The add-on is taken from the
@@ -36,6 +36,10 @@ def _args(argv):
     ap.add_argument("--render", type=Path, help="also render a PNG (Cycles, CPU) of BodyModel at "
                     "PC01 -3/0/+3 sigma, unposed and posed (the .blend is saved before, unchanged)")
     ap.add_argument("--samples", type=int, default=16, help="Cycles samples for --render")
+    ap.add_argument("--render-joints", type=Path, help="also render a PNG strip: one pose at PC01 "
+                    "-3/0/+3 sigma, body see-through, the skeleton (the rig's effective joints) drawn")
+    ap.add_argument("--gltf", type=Path, help="also export BodyModel as glTF 2.0 (.glb or .gltf: "
+                    "skin + PC morph targets) and the joint matrix Q as <name>.joints.json")
     return ap.parse_args(argv)
 
 
@@ -106,9 +110,19 @@ def _run(a, bpy, t0) -> int:
             _demo_pose(obj)
         a.out.parent.mkdir(parents=True, exist_ok=True)
         bpy.ops.wm.save_as_mainfile(filepath=str(a.out.resolve()))
+        if a.gltf:
+            from bodymodel.blender import gltf_export
+            q = gltf_export.export_gltf(obj, a.gltf)
+            print(f"to-blend: wrote {a.gltf} and {q}")
         if a.render:
             render_variants(bpy, obj, a.render, a.samples)
             print(f"to-blend: rendered {a.render}")
+        if a.render_joints:
+            if a.render:  # a fresh scene state: the variants above are not in this strip
+                bpy.ops.wm.open_mainfile(filepath=str(a.out.resolve()))
+                obj = bpy.data.objects[model_object.MODEL_NAME]
+            render_joints(bpy, obj, a.render_joints, a.samples)
+            print(f"to-blend: rendered {a.render_joints}")
     except (ValueError, OSError, RuntimeError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"to-blend: {msg}", file=sys.stderr)
@@ -144,6 +158,7 @@ def render_variants(bpy, obj, png: Path, samples: int = 16):
             a = arm.copy()  # shares the armature data; the pose is per object
             a.animation_data_clear()  # the pose of this copy is set below, not by keyframes
             scene.collection.objects.link(a)
+            _relink_live_joints(o, a, arm)
             o.parent = a
             for mod in o.modifiers:
                 if mod.type == "ARMATURE":
@@ -202,6 +217,168 @@ def render_variants(bpy, obj, png: Path, samples: int = 16):
     scene.render.resolution_x = 1800
     scene.render.resolution_y = max(200, int(1800 * span_z / span_x))
     scene.render.film_transparent = False
+    scene.render.image_settings.file_format = "PNG"
+    png = Path(png).resolve()
+    png.parent.mkdir(parents=True, exist_ok=True)
+    scene.render.filepath = str(png)
+    bpy.ops.render.render(write_still=True)
+
+
+def _relink_live_joints(o, a, arm):
+    """The copy's joints follow the copy's keys (the drivers were cleared with its animation)."""
+    from bodymodel.blender import live_joints
+    reg = live_joints.stored(arm)
+    if reg is not None and o.data.shape_keys is not None:
+        live_joints.install(o, a, reg=reg)
+
+
+def _copy_posed(bpy, obj, arm, offset, value, pose):
+    from mathutils import Vector
+    from bodymodel.blender import model_object
+    o = obj.copy()
+    o.data = obj.data.copy()
+    if o.data.shape_keys is not None:
+        o.data.shape_keys.animation_data_clear()
+    bpy.context.scene.collection.objects.link(o)
+    a = arm.copy()
+    a.animation_data_clear()
+    bpy.context.scene.collection.objects.link(a)
+    o.parent = a
+    for mod in o.modifiers:
+        if mod.type == "ARMATURE":
+            mod.object = a
+    a.location = arm.location + Vector(offset)
+    _relink_live_joints(o, a, arm)
+    for pb in a.pose.bones:
+        pb.location = (0.0, 0.0, 0.0)
+        pb.rotation_mode = "XYZ"
+        pb.rotation_euler = pose.get(pb.name, (0.0, 0.0, 0.0))
+        pb.scale = (1.0, 1.0, 1.0)
+    keys = model_object.model_keys(o)
+    for kb in keys:
+        kb.value = 0.0
+    if keys:
+        keys[0].value = float(value)
+    return o, a
+
+
+JOINTS_POSE = {"upper_arm_l": (0.0, 0.0, -0.9), "upper_arm_r": (0.0, 0.0, 0.9),
+               "lower_arm_l": (0.0, 0.0, -1.1), "lower_arm_r": (0.0, 0.0, 1.1),
+               "thigh_l": (-0.6, 0.0, -0.35), "shin_l": (1.3, 0.0, 0.0),
+               "thigh_r": (-0.2, 0.0, 0.2), "shin_r": (0.5, 0.0, 0.0)}
+
+
+def _skeleton_mesh(heads, tails, radius):
+    """Arrays of thin cylinders head->tail and spheres at the heads (numpy)."""
+    import numpy as np
+    V, F = [], []
+
+    def add(v, f):
+        F.append(np.asarray(f) + sum(len(x) for x in V))
+        V.append(np.asarray(v))
+
+    seg = 10
+    ang = np.linspace(0, 2 * np.pi, seg, endpoint=False)
+    for h, t in zip(heads, tails):
+        d = t - h
+        L = np.linalg.norm(d)
+        if L <= 0:
+            continue
+        u = d / L
+        e1 = np.cross(u, [1.0, 0, 0] if abs(u[0]) < 0.9 else [0, 1.0, 0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(u, e1)
+        ring = radius * 0.45 * (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2)
+        v = np.vstack([h + ring, t + ring])
+        f = [[i, (i + 1) % seg, seg + (i + 1) % seg] for i in range(seg)] + \
+            [[i, seg + (i + 1) % seg, seg + i] for i in range(seg)]
+        add(v, f)
+    # spheres (lat-long) at every joint
+    nlat, nlon = 6, 10
+    th = np.linspace(0, np.pi, nlat + 1)
+    ph = np.linspace(0, 2 * np.pi, nlon, endpoint=False)
+    unit = np.array([[np.sin(a) * np.cos(b), np.sin(a) * np.sin(b), np.cos(a)] for a in th for b in ph])
+    fs = []
+    for i in range(nlat):
+        for j in range(nlon):
+            p, q = i * nlon + j, i * nlon + (j + 1) % nlon
+            fs += [[p, q, q + nlon], [p, q + nlon, p + nlon]]
+    for c in np.vstack([heads, tails]):
+        add(c + radius * unit, fs)
+    return np.vstack(V), np.vstack(F).astype(np.int32)
+
+
+def render_joints(bpy, obj, png: Path, samples: int = 16):
+    """One pose (knees and elbows bent) at PC01 -3, 0, +3 sigma side by side; the body
+    see-through and the effective skeleton (live_joints.effective_joints) drawn inside."""
+    import math
+    import numpy as np
+    from mathutils import Matrix, Vector
+    from bodymodel.blender import live_joints, meshdata
+    scene = bpy.context.scene
+    arm = obj.parent
+    if arm is None or live_joints.stored(arm) is None:
+        raise ValueError("BodyModel has no rig with live joints to draw")
+    width = max(Vector(obj.dimensions).x, 1e-6) * 1.6
+    copies = [_copy_posed(bpy, obj, arm, ((i - 1) * width, 0.0, 0.0), v, JOINTS_POSE)
+              for i, v in enumerate((-3.0, 0.0, 3.0))]
+    for _, a in copies:  # three-quarter view: the bent knees and elbows show
+        a.rotation_euler = (0.0, 0.0, math.radians(-40.0))
+    obj.hide_render = True
+    for o in scene.objects:
+        if o.type == "EMPTY":
+            o.hide_render = True  # landmark markers
+    glass = bpy.data.materials.new("BodySeeThrough")
+    glass.use_nodes = True
+    bsdf = glass.node_tree.nodes.get("Principled BSDF")
+    bsdf.inputs["Base Color"].default_value = (0.8, 0.7, 0.6, 1.0)
+    bsdf.inputs["Alpha"].default_value = 0.45
+    bone_mat = bpy.data.materials.new("Skeleton")
+    bone_mat.use_nodes = True
+    bsdf2 = bone_mat.node_tree.nodes.get("Principled BSDF")
+    bsdf2.inputs["Base Color"].default_value = (0.8, 0.05, 0.02, 1.0)
+    bpy.context.view_layer.update()
+    dg = bpy.context.evaluated_depsgraph_get()
+    radius = 0.012 * Vector(obj.dimensions).z / max(obj.matrix_world.to_scale().z, 1e-12)
+    corners = []
+    for i, (o, a) in enumerate(copies):
+        o.data.materials.clear()
+        o.data.materials.append(glass)
+        heads, tails = live_joints.effective_joints(o, a, dg)
+        V, F = _skeleton_mesh(heads, tails, radius)
+        me = meshdata.new_mesh(f"Skeleton{i}", V, F)
+        me.materials.append(bone_mat)
+        sk = meshdata.new_object(f"Skeleton{i}", me, scene.collection)
+        sk.matrix_world = a.matrix_world.copy()
+        corners += [o.evaluated_get(dg).matrix_world @ Vector(c) for c in o.evaluated_get(dg).bound_box]
+    lo = Vector((min(v.x for v in corners), min(v.y for v in corners), min(v.z for v in corners)))
+    hi = Vector((max(v.x for v in corners), max(v.y for v in corners), max(v.z for v in corners)))
+    span_x, span_z = (hi.x - lo.x) * 1.06, (hi.z - lo.z) * 1.08
+    cam_data = bpy.data.cameras.new("JointsCamera")
+    cam_data.type = "ORTHO"
+    cam_data.ortho_scale = max(span_x, span_z)
+    cam = bpy.data.objects.new("JointsCamera", cam_data)
+    scene.collection.objects.link(cam)
+    centre = (lo + hi) * 0.5
+    cam.location = Vector((centre.x, lo.y - 10.0 * span_z, centre.z))
+    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
+    cam_data.clip_end = 30.0 * span_z
+    scene.camera = cam
+    sun_data = bpy.data.lights.new("JointsSun", type="SUN")
+    sun_data.energy = 3.0
+    sun = bpy.data.objects.new("JointsSun", sun_data)
+    sun.rotation_euler = (math.radians(60), 0.0, math.radians(-30))
+    scene.collection.objects.link(sun)
+    world = scene.world or bpy.data.worlds.new("World")
+    scene.world = world
+    world.color = (0.9, 0.9, 0.9)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = samples
+    if hasattr(scene.cycles, "use_denoising"):
+        scene.cycles.use_denoising = False
+    scene.render.resolution_x = 1500
+    scene.render.resolution_y = max(200, int(1500 * span_z / span_x))
     scene.render.image_settings.file_format = "PNG"
     png = Path(png).resolve()
     png.parent.mkdir(parents=True, exist_ok=True)

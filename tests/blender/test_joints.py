@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import struct
+from pathlib import Path
 
 import bpy
 import numpy as np
@@ -103,11 +104,12 @@ def reference_mesh(obj, arm, reg, rig, b):
             return
         p = parents[k]
         R = local_rotation(arm.pose.bones[names[k]])
+        loc = rest[k] @ np.array(arm.pose.bones[names[k]].location, np.float64)  # the user's
         if p < 0:
-            Ap, P = np.eye(3), heads[k]
+            Ap, P = np.eye(3), heads[k] + loc
         else:
             solve(p)
-            Ap, P = A[p], A[p] @ heads[k] + t[p]
+            Ap, P = A[p], A[p] @ (heads[k] + loc) + t[p]
         A[k] = Ap @ rest[k] @ R @ rest[k].T
         t[k] = P - A[k] @ heads[k]
 
@@ -136,6 +138,7 @@ def random_pose(arm, rng, scale=0.6):
             pb.rotation_mode = "QUATERNION"
             pb.rotation_quaternion = (math.cos(ang / 2), *(math.sin(ang / 2) * axis))
         poses[pb.name] = pb.rotation_mode
+        pb.location = tuple(rng.uniform(-20, 20, 3)) if i % 5 == 0 else (0.0, 0.0, 0.0)
     return poses
 
 
@@ -167,6 +170,71 @@ def test_drivers_are_simple_expressions(body):
     bad = [fc.data_path for fc in drivers if not fc.driver.is_simple_expression or not fc.driver.is_valid]
     assert bad == []
     assert not any(b.use_connect for b in arm.data.bones)
+
+
+_PROBE_SCRIPT = """
+import bpy, numpy as np, sys
+out = sys.argv[sys.argv.index("--") + 1]
+dg = bpy.context.evaluated_depsgraph_get()
+obj, arm = bpy.data.objects["BodyModel"], bpy.data.objects["BodyModel.Rig"]
+arm["probe"] = -1.0  # the Python driver would make it 3
+arm.update_tag()
+bpy.context.view_layer.update()
+dg = bpy.context.evaluated_depsgraph_get()
+me = obj.evaluated_get(dg).to_mesh()
+co = np.empty(len(me.vertices) * 3, np.float32); me.vertices.foreach_get("co", co)
+np.save(out, np.append(co.astype(np.float64), arm.evaluated_get(dg)["probe"]))
+"""
+
+
+def test_works_with_python_drivers_blocked(body, tmp_path):
+    """With auto-run of scripts off a (non-"secure") Python driver is blocked, ours still give
+    the reference deformation: in this session when it blocks them, else in the file opened by
+    Blender with --disable-autoexec."""
+    import shutil
+    import subprocess
+    from bodymodel.blender import live_joints, model_object
+    obj, arm, _ = body
+    arm["probe"] = 0.0
+    drv = arm.driver_add('["probe"]').driver
+    drv.type = "SCRIPTED"
+    drv.expression = "'abc'.count('a')*3"  # attribute access: not a "secure" expression
+    assert not drv.is_simple_expression
+    model_object.set_coefficients(obj, [3.0, -2.0, 1.0, 2.5, -3.0])
+    random_pose(arm, np.random.default_rng(2))
+    bpy.context.view_layer.update()
+    if arm.evaluated_get(bpy.context.evaluated_depsgraph_get())["probe"] != 3.0:
+        # Python drivers are already blocked in this session (auto-run off): check here
+        ref, _ = reference_mesh(obj, arm, live_joints.stored(arm), rig_arrays(obj, arm),
+                                live_joints.coefficients(obj))
+        err = np.abs(_ev(obj) - ref).max()
+        print(f"\nPython driver blocked in this session; max |Blender - reference| {err:.2e} mm")
+        assert err <= 0.1
+        return
+    binary = bpy.app.binary_path
+    if not binary or "python" in Path(binary).name or not Path(binary).is_file():
+        binary = shutil.which("blender")
+    if not binary:
+        pytest.skip("no Blender binary to start with --disable-autoexec (bpy module without blender)")
+    path = tmp_path / "blocked.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    script = tmp_path / "probe.py"
+    script.write_text(_PROBE_SCRIPT)
+    out = tmp_path / "probe.npy"
+    proc = subprocess.run([binary, "-b", "--factory-startup", "--disable-autoexec", str(path),
+                           "--python", str(script), "--", str(out)], capture_output=True, text=True,
+                          timeout=120)
+    assert out.is_file(), proc.stdout[-2000:] + proc.stderr[-2000:]
+    res = np.load(out)
+    blocked = res[-1] != 3.0
+    V = res[:-1].reshape(-1, 3)
+    ref, _ = reference_mesh(obj, arm, live_joints.stored(arm), rig_arrays(obj, arm),
+                            live_joints.coefficients(obj))
+    err = np.abs(V - ref).max()
+    print(f"\n{Path(binary).name} --disable-autoexec: Python driver blocked {blocked}; "
+          f"max |Blender - reference| {err:.2e} mm")
+    assert blocked, proc.stdout[-2000:]
+    assert err <= 0.1
 
 
 def test_blender_matches_numpy_reference_20_pairs(body):

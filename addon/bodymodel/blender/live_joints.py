@@ -14,16 +14,16 @@ linear-blend (or dual-quaternion) skinning with joints J(b), and orientations an
 rest bones', untouched.
 
 Mechanism (all in the .blend, evaluated by the depsgraph in the viewport, playback, frame_set,
-rendering and headless):
-- per bone and axis, custom properties on the armature object ``bm_j.<bone>.<axis>.<chunk>``
-  driven by SCRIPTED drivers ``c0*a0 + c1*a1 + ...`` over the PC shape-key values (chunks of
-  at most 8 terms, so each expression stays short): their sum is delta_k;
-- each pose bone's location[i] driven by (*) with the bone's rotation read by TRANSFORMS variables
-  (local space, quaternion mode: any rotation mode works) — arithmetic only.
-Every expression is one that Blender's simple-expression evaluator runs without Python, so the
-rig works with auto-run of scripts disabled. Bones are disconnected (rest unchanged) because a
-connected bone ignores its location. Bone locations belong to the mechanism: move the rig by its
-object transform; pose-bone scale is assumed 1.
+rendering and headless): (*) is exactly what Blender's Pivot constraint does in the bone's LOCAL
+space with a relative offset: it turns the bone's local transform [R | l] about l + offset, giving
+location l + (I - R) offset. So each pose bone gets Pivot constraints (first in its stack) whose
+offsets are driven by SCRIPTED drivers ``c0*a0 + c1*a1 + ...`` over the PC shape-key values
+(at most 8 terms per constraint so expressions stay short; pivots with offsets o1, o2 compose to
+one with o1 + o2). The rotation R is the evaluated one (keyframes, drivers, earlier constraints),
+read inside the constraint, so no driver reads its own bone. Every expression is one Blender's
+simple-expression evaluator runs without Python: the rig works with auto-run of scripts disabled.
+The user's own bone locations add on top (exact too). Bones are disconnected (rest unchanged).
+Pose-bone scale is assumed 1 (the pivot uses the normalised rotation).
 """
 from __future__ import annotations
 
@@ -35,12 +35,6 @@ from ..core import joints as core_joints
 
 PREFIX = "bm_j."
 CHUNK = 8
-AXES = "xyz"
-_LOC_EXPR = (
-    "2*((y*y+z*z)*{dx}-(x*y-w*z)*{dy}-(x*z+w*y)*{dz})/(w*w+x*x+y*y+z*z)",
-    "2*((x*x+z*z)*{dy}-(x*y+w*z)*{dx}-(y*z-w*x)*{dz})/(w*w+x*x+y*y+z*z)",
-    "2*((x*x+y*y)*{dz}-(x*z-w*y)*{dx}-(y*z+w*x)*{dy})/(w*w+x*x+y*y+z*z)",
-)
 
 
 def _num(c: float) -> str:

@@ -132,13 +132,16 @@ def cmd_demo(args) -> int:
     print(f"picture: {picture}")
     if not args.no_blender:
         blend, render = out / "body_model.blend", out / "body_model.png"
+        joints_png, glb = out / "body_model_joints.png", out / "body_model.glb"
         print("building the rigged, shape-keyed BodyModel in headless Blender and rendering it "
               "(Cycles on the CPU)...", flush=True)
         if run_to_blend(["--model", str(out / "model.npz"), "--out", str(blend), "--pose",
-                         "--render", str(render)]) != 0:
+                         "--render", str(render), "--render-joints", str(joints_png),
+                         "--gltf", str(glb)]) != 0:
             _eprint("demo: the Blender step failed (see above); the model and picture are still written")
             return 1
-        print(f"Blender scene: {blend}; render: {render}")
+        print(f"Blender scene: {blend}; render: {render}; joints following the shape "
+              f"(PC1 -3/0/+3, one pose): {joints_png}; glTF: {glb} (+ {glb.with_suffix('.joints.json').name})")
     print(f"demo finished in {time.perf_counter() - t0:.1f} s; outputs in {out}/")
     return 0
 
