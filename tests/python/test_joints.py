@@ -1,0 +1,45 @@
+"""Joint regressor (bodymodel.core.joints): exact joints of the mean, J(b) = J_mean + Q b, file round trip."""
+from __future__ import annotations
+
+import numpy as np
+
+from bodymodel.core import joints
+from bodymodel.core.model_file import BodyModelData, load_model, save_model
+
+
+def _cylinder_body(n_rings=30, n_seg=16, length=1000.0, radius=80.0):
+    z = np.linspace(0.0, length, n_rings)
+    a = np.linspace(0, 2 * np.pi, n_seg, endpoint=False)
+    V = np.array([[radius * np.cos(t), radius * np.sin(t), zz] for zz in z for t in a])
+    F = []
+    for i in range(n_rings - 1):
+        for j in range(n_seg):
+            p, q = i * n_seg + j, i * n_seg + (j + 1) % n_seg
+            F += [[p, q, q + n_seg], [p, q + n_seg, p + n_seg]]
+    return V, np.array(F, np.int32)
+
+
+def test_regressor_is_exact_and_linear(tmp_path):
+    V, F = _cylinder_body()
+    rng = np.random.default_rng(0)
+    comps = rng.standard_normal((4,) + V.shape)
+    var = np.array([40.0, 20.0, 5.0, 1.0])
+    heads = np.array([[0.0, 0, 100], [0.0, 0, 500]])
+    tails = np.array([[0.0, 0, 500], [5.0, 3, 900]])
+    reg = joints.build_regressor(V, comps, var, ["a", "b"], heads, tails, [-1, 0])
+    assert reg.indices.shape[0] == 3  # b's head shares a's tail row
+    Jh, Jt = reg.heads_tails(reg.regress(V))
+    assert np.allclose(Jh, heads, atol=1e-9) and np.allclose(Jt, tails, atol=1e-9)
+    assert np.allclose(reg.weights.sum(axis=1), 1.0)
+    b = rng.uniform(-3, 3, 4)
+    Vb = V + np.einsum("j,jkc->kc", b * np.sqrt(var), comps)
+    assert np.abs(reg.regress(Vb) - reg.joints(b)).max() < 1e-9
+    model = BodyModelData(mean=V, components=comps, variances=var, explained_ratio=var / var.sum(),
+                          faces=F, landmark_names=[], template_landmarks=np.zeros((0, 3)),
+                          metadata={}, extras=reg.to_extras())
+    save_model(tmp_path / "m.npz", model)
+    back = joints.from_extras(load_model(tmp_path / "m.npz").extras)
+    assert back.bone_names == ["a", "b"] and np.array_equal(back.Q, reg.Q)
+    doc = reg.to_json()
+    assert doc["n_components"] == 4 and len(doc["bones"]) == 2
+    assert np.allclose(doc["bones"][1]["head_Q"], reg.Q[reg.rows[1, 0]])
