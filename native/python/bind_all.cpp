@@ -8,6 +8,7 @@ void bind_normals(pybind11::module_& m);
 void bind_pca(pybind11::module_& m);  // pca + generalized Procrustes
 void bind_raycast(pybind11::module_& m);
 void bind_correspondence(pybind11::module_& m);
+void bind_nonrigid_icp(pybind11::module_& m);
 
 void bind_all(pybind11::module_& m) {
   bind_tps(m);
@@ -15,6 +16,7 @@ void bind_all(pybind11::module_& m) {
   bind_pca(m);
   bind_raycast(m);
   bind_correspondence(m);
+  bind_nonrigid_icp(m);
 }
 
 }  // namespace bodymodel::python

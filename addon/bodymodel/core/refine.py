@@ -1,0 +1,128 @@
+"""Non-rigid refinement of a registration: optimal-step non-rigid ICP (checked wrapper of the native core).
+
+    scene = RayScene(scan.vertices, scan.faces)
+    lm = LandmarkAnchors.on_mesh(template_vertices, template_faces, template_landmark_points)
+    res = refine_nicp(scene, start, template_faces, lm, scan_landmark_points)
+    res.vertices, res.weights, res.matched_fraction
+
+`start` is the shape the refinement starts from and is regularised against (the TPS-warped
+template, or a model fit); the energy, the stiffness schedule and the matching rules (closest
+compatible scan point, no matches on a hole's rim, normal-angle and cone rejection) are documented
+in the native ``nonrigid_icp.hpp``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .correspondence import RayScene, _faces, _points
+
+
+def _lib():
+    from bodymodel.core.native import lib
+    return lib
+
+
+@dataclass
+class NicpOptions:
+    # stiffness alpha per stage, decreasing, in a frame where the start shape's diagonal is 1
+    stiffness: tuple = (50.0, 20.0, 10.0, 5.0, 2.0, 1.0)
+    iterations_per_stage: int = 3
+    tolerance: float = 2e-4          # stage ends when the mean vertex motion < tolerance x diagonal
+    gamma: float = 1.0               # weight of the translation part in the stiffness term
+    landmark_weight: float = 10.0    # beta at the first stage
+    landmark_decay: float = 0.5      # beta_s = landmark_weight * (alpha_s / alpha_0) ** decay
+    max_distance: float = 0.0        # scan units; 0 = 2% of the start shape's diagonal
+    max_normal_angle_deg: float = 45.0
+    reject_boundary: bool = True     # no matches on faces touching a hole's rim
+    cone_deg: float = 45.0
+    cone_min_distance: float = 0.0   # scan units; 0 = 0.2% of the diagonal
+    initial_target_stages: int = 0   # stages that use the given initial targets (e.g. the ray hits)
+    threads: int = 0
+
+    def validate(self) -> "NicpOptions":
+        s = tuple(float(a) for a in self.stiffness)
+        if not s or not all(np.isfinite(a) and a > 0 for a in s):
+            raise ValueError(f"the stiffness schedule must be one or more numbers > 0, got {self.stiffness!r}")
+        if self.iterations_per_stage < 1:
+            raise ValueError(f"iterations per stage must be at least 1, got {self.iterations_per_stage}")
+        if not (self.landmark_weight >= 0):
+            raise ValueError(f"the landmark weight must be >= 0, got {self.landmark_weight}")
+        if not (self.max_distance >= 0):
+            raise ValueError(f"max distance must be >= 0 (0 = automatic), got {self.max_distance}")
+        self.stiffness = s
+        return self
+
+
+@dataclass
+class LandmarkAnchors:
+    """Template landmarks as barycentric points of the template's faces."""
+    names: list
+    faces: np.ndarray        # (L,) int32 face index
+    bary: np.ndarray         # (L,3) float64
+
+    @classmethod
+    def on_mesh(cls, vertices, faces, points, names=None) -> "LandmarkAnchors":
+        v = _points("template vertices", vertices)
+        f = _faces("template faces", faces, v.shape[0])
+        p = _points("template landmarks", points, allow_empty=True)
+        if p.shape[0] == 0:
+            return cls(names=list(names or []), faces=np.zeros(0, np.int32), bary=np.zeros((0, 3)))
+        face, bary = _lib().closest_barycentric(v, f, p)
+        return cls(names=list(names) if names is not None else [str(i) for i in range(p.shape[0])],
+                   faces=np.asarray(face, np.int32), bary=np.ascontiguousarray(bary))
+
+    def positions(self, vertices, faces) -> np.ndarray:
+        """The anchors' positions (L,3) on a mesh of the template's topology."""
+        tri = np.asarray(faces)[self.faces]
+        v = np.asarray(vertices)
+        return np.einsum("lc,lcd->ld", self.bary, v[tri])
+
+    def subset(self, names) -> "LandmarkAnchors":
+        idx = [self.names.index(n) for n in names]
+        return LandmarkAnchors(names=list(names), faces=self.faces[idx], bary=self.bary[idx])
+
+
+@dataclass
+class NicpResult:
+    vertices: np.ndarray
+    weights: np.ndarray
+    distance: np.ndarray
+    iterations: list
+    matched_fraction: float
+    seconds: dict = field(default_factory=dict)
+
+
+def refine_nicp(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmark_targets,
+                options: NicpOptions | None = None, *, prior_weights=None, initial_targets=None,
+                initial_weights=None) -> NicpResult:
+    """Non-rigid ICP of `start` (k,3) (template topology `faces`) onto the scan of `scene`."""
+    options = (options or NicpOptions()).validate()
+    s = _points("start shape", start)
+    k = s.shape[0]
+    f = _faces("template faces", faces, k)
+    t = _points("landmark targets", landmark_targets, rows=anchors.faces.shape[0], allow_empty=True)
+    pw = np.zeros(0) if prior_weights is None else np.ascontiguousarray(prior_weights, dtype=np.float64)
+    if pw.size not in (0, k):
+        raise ValueError(f"prior weights: {pw.size} values for {k} template vertices")
+    if initial_targets is None:
+        it, iw = np.zeros((0, 3)), np.zeros(0)
+    else:
+        it = _points("initial targets", initial_targets, rows=k)
+        iw = np.ones(k) if initial_weights is None else np.ascontiguousarray(initial_weights, dtype=np.float64)
+        if iw.shape != (k,):
+            raise ValueError(f"initial weights: shape {iw.shape}, expected ({k},)")
+    native_scene = getattr(scene, "_native", scene)
+    o = options
+    d = _lib().nonrigid_icp(native_scene, s, f, np.ascontiguousarray(anchors.faces, np.int32),
+                            np.ascontiguousarray(anchors.bary, np.float64), t, pw, it, iw,
+                            list(o.stiffness), int(o.iterations_per_stage), float(o.tolerance),
+                            float(o.gamma), float(o.landmark_weight), float(o.landmark_decay),
+                            float(o.max_distance), float(o.max_normal_angle_deg), bool(o.reject_boundary),
+                            float(o.cone_deg), float(o.cone_min_distance), int(o.initial_target_stages),
+                            int(o.threads))
+    return NicpResult(vertices=d["vertices"], weights=d["weights"], distance=d["distance"],
+                      iterations=list(d["iterations"]), matched_fraction=float(d["matched_fraction"]),
+                      seconds={"match_s": d["seconds_match"], "factorize_s": d["seconds_factorize"],
+                               "solve_s": d["seconds_solve"]})

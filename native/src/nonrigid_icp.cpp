@@ -1,0 +1,347 @@
+// Optimal-step non-rigid ICP; see nonrigid_icp.hpp for the energy, the schedule and the matching rules.
+#include "bodymodel/nonrigid_icp.hpp"
+
+#include <omp.h>
+
+#include <Eigen/SparseCholesky>
+#include <Eigen/SparseCore>
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <sstream>
+#include <utility>
+#include <vector>
+
+#include "bodymodel/errors.hpp"
+#include "bodymodel/normals.hpp"
+
+namespace bodymodel {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kPi = 3.14159265358979323846;
+
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// Faces of (V, F) that touch a boundary edge (an edge used by exactly one face), as a #F flag.
+std::vector<std::uint8_t> boundary_faces(const Faces& F) {
+  std::vector<std::pair<std::uint64_t, int>> edges;
+  edges.reserve(static_cast<size_t>(F.rows()) * 3);
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    for (int c = 0; c < 3; ++c) {
+      std::uint64_t a = static_cast<std::uint32_t>(F(f, c)), b = static_cast<std::uint32_t>(F(f, (c + 1) % 3));
+      if (a > b) std::swap(a, b);
+      edges.emplace_back((a << 32) | b, static_cast<int>(f));
+    }
+  }
+  std::sort(edges.begin(), edges.end());
+  std::vector<std::uint8_t> flag(static_cast<size_t>(F.rows()), 0);
+  std::vector<std::uint8_t> vflag;
+  // first mark boundary vertices, then every face touching one (a one-ring band around each hole)
+  Eigen::Index nv = F.size() ? F.maxCoeff() + 1 : 0;
+  vflag.assign(static_cast<size_t>(nv), 0);
+  for (size_t i = 0; i < edges.size();) {
+    size_t j = i;
+    while (j < edges.size() && edges[j].first == edges[i].first) ++j;
+    if (j - i == 1) {
+      vflag[edges[i].first >> 32] = 1;
+      vflag[edges[i].first & 0xffffffffu] = 1;
+    }
+    i = j;
+  }
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int c = 0; c < 3; ++c)
+      if (vflag[static_cast<size_t>(F(f, c))]) flag[static_cast<size_t>(f)] = 1;
+  return flag;
+}
+
+void check_points(const PointsRef& P, const char* name) {
+  for (Eigen::Index i = 0; i < P.rows(); ++i) {
+    if (!P.row(i).allFinite()) {
+      std::ostringstream os;
+      os << name << " row " << i << " has a non-finite coordinate; fix or remove it.";
+      throw InvalidInput(os.str());
+    }
+  }
+}
+
+}  // namespace
+
+void closest_barycentric(const PointsRef& V, const FacesRef& F, const PointsRef& P, Eigen::VectorXi& face,
+                         Points& bary) {
+  if (F.rows() == 0) throw InvalidInput("The template has no faces; landmarks cannot be placed on it.");
+  face.resize(P.rows());
+  bary.resize(P.rows(), 3);
+  for (Eigen::Index l = 0; l < P.rows(); ++l) {
+    const Eigen::RowVector3d p = P.row(l);
+    double best = std::numeric_limits<double>::infinity();
+    int bf = -1;
+    Eigen::RowVector3d bq;
+    for (Eigen::Index f = 0; f < F.rows(); ++f) {
+      const Eigen::RowVector3d a = V.row(F(f, 0)), b = V.row(F(f, 1)), c = V.row(F(f, 2));
+      // cheap reject by the distance to the first corner minus the longest edge
+      const double lower = (p - a).norm() - std::max({(b - a).norm(), (c - a).norm()});
+      if (lower > 0.0 && lower * lower > best) continue;
+      const Eigen::RowVector3d q = closest_point_on_triangle(p, a, b, c);
+      const double d2 = (q - p).squaredNorm();
+      if (d2 < best) {
+        best = d2;
+        bf = static_cast<int>(f);
+        bq = q;
+      }
+    }
+    face[l] = bf;
+    const Eigen::RowVector3d a = V.row(F(bf, 0)), b = V.row(F(bf, 1)), c = V.row(F(bf, 2));
+    const Eigen::RowVector3d e0 = b - a, e1 = c - a, e2 = bq - a;
+    const double d00 = e0.dot(e0), d01 = e0.dot(e1), d11 = e1.dot(e1), d20 = e2.dot(e0), d21 = e2.dot(e1);
+    const double den = d00 * d11 - d01 * d01;
+    double v = 0.0, w = 0.0;
+    if (den > 1e-300) {
+      v = (d11 * d20 - d01 * d21) / den;
+      w = (d00 * d21 - d01 * d20) / den;
+    }
+    bary.row(l) << 1.0 - v - w, v, w;
+  }
+}
+
+NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const FacesRef& F,
+                               const Eigen::VectorXi& lm_face, const PointsRef& lm_bary,
+                               const PointsRef& lm_target, const Eigen::VectorXd& prior_weights,
+                               const PointsRef& init_targets, const Eigen::VectorXd& init_weights,
+                               const NonrigidIcpOptions& opt) {
+  const Eigen::Index k = S.rows();
+  if (k < 3) throw InvalidInput("The template needs at least 3 vertices for non-rigid ICP.");
+  if (F.rows() == 0) throw InvalidInput("The template has no faces; non-rigid ICP needs its edges.");
+  check_points(S, "start shape");
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int c = 0; c < 3; ++c)
+      if (F(f, c) < 0 || F(f, c) >= k) {
+        std::ostringstream os;
+        os << "Template face " << f << " refers to vertex " << F(f, c) << " but the start shape has " << k
+           << " vertices; they must come from the same template.";
+        throw InvalidInput(os.str());
+      }
+  const Eigen::Index L = lm_face.size();
+  if (lm_bary.rows() != L || lm_target.rows() != L)
+    throw InvalidInput("landmark_faces, landmark_bary and landmark_targets must have the same number of rows.");
+  check_points(lm_target, "landmark target");
+  for (Eigen::Index l = 0; l < L; ++l)
+    if (lm_face[l] < 0 || lm_face[l] >= F.rows()) {
+      std::ostringstream os;
+      os << "Landmark " << l << " lies on face " << lm_face[l] << ", outside the template's " << F.rows() << " faces.";
+      throw InvalidInput(os.str());
+    }
+  if (prior_weights.size() != 0 && prior_weights.size() != k)
+    throw InvalidInput("prior_weights must be empty or hold one weight per template vertex.");
+  if (prior_weights.size() && !(prior_weights.array() >= 0.0).all())
+    throw InvalidInput("prior_weights must be finite and >= 0.");
+  const bool have_init = init_targets.rows() > 0;
+  if (have_init && (init_targets.rows() != k || init_weights.size() != k))
+    throw InvalidInput("initial_targets must be #k by 3 and initial_weights #k (one per template vertex), or both empty.");
+  if (have_init) check_points(init_targets, "initial target");
+  if (opt.stiffness.empty()) throw InvalidInput("The stiffness schedule is empty; give at least one value.");
+  for (double a : opt.stiffness)
+    if (!(a > 0.0) || !std::isfinite(a)) throw InvalidInput("Every stiffness value must be a finite number > 0.");
+  if (opt.iterations_per_stage < 1) throw InvalidInput("iterations_per_stage must be at least 1.");
+  if (!(opt.landmark_weight >= 0.0) || !(opt.gamma > 0.0))
+    throw InvalidInput("landmark_weight must be >= 0 and gamma > 0.");
+
+  // ---- internal frame: centred, unit diagonal
+  const Eigen::RowVector3d centre = S.colwise().mean();
+  const double diag = (S.colwise().maxCoeff() - S.colwise().minCoeff()).norm();
+  if (!(diag > 0.0)) throw InvalidInput("All start-shape vertices coincide; the template is degenerate.");
+  const double inv = 1.0 / diag;
+  Points s = (S.rowwise() - centre) * inv;  // normalised start shape
+  const double max_d = opt.max_distance > 0.0 ? opt.max_distance : 0.02 * diag;
+  const double cone_min = opt.cone_min_distance > 0.0 ? opt.cone_min_distance : 0.002 * diag;
+  const double min_cos = std::cos(opt.max_normal_angle_deg * kPi / 180.0);
+  const double cone_cos = opt.cone_deg >= 0.0 ? std::cos(opt.cone_deg * kPi / 180.0) : -2.0;
+  const std::vector<std::uint8_t> rim = opt.reject_boundary ? boundary_faces(scan.faces())
+                                                             : std::vector<std::uint8_t>();
+
+  // ---- block adjacency (self + edge neighbours), sorted per vertex
+  std::vector<std::vector<int>> nbr(static_cast<size_t>(k));
+  for (Eigen::Index i = 0; i < k; ++i) nbr[i].push_back(static_cast<int>(i));
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int c = 0; c < 3; ++c) {
+      const int a = F(f, c), b = F(f, (c + 1) % 3);
+      if (a == b) continue;
+      nbr[a].push_back(b);
+      nbr[b].push_back(a);
+    }
+  std::vector<int> degree(static_cast<size_t>(k));
+  for (Eigen::Index i = 0; i < k; ++i) {
+    auto& v = nbr[i];
+    std::sort(v.begin(), v.end());
+    v.erase(std::unique(v.begin(), v.end()), v.end());
+    degree[i] = static_cast<int>(v.size()) - 1;
+  }
+  // Compressed column storage of the symmetric 4k x 4k matrix with full 4x4 blocks: column 4j+b
+  // holds, for each i in nbr[j] (sorted), rows 4i..4i+3.
+  const Eigen::Index n4 = 4 * k;
+  std::vector<int> outer(static_cast<size_t>(n4) + 1, 0);
+  for (Eigen::Index j = 0; j < k; ++j)
+    for (int b = 0; b < 4; ++b) outer[4 * j + b + 1] = outer[4 * j + b] + 4 * static_cast<int>(nbr[j].size());
+  const int nnz = outer[n4];
+  std::vector<int> inner(static_cast<size_t>(nnz));
+  for (Eigen::Index j = 0; j < k; ++j)
+    for (int b = 0; b < 4; ++b) {
+      int p = outer[4 * j + b];
+      for (int i : nbr[j])
+        for (int a = 0; a < 4; ++a) inner[p++] = 4 * i + a;
+    }
+  auto block_pos = [&](int i, int j) -> int {  // index of row block i within column block j
+    const auto& v = nbr[j];
+    return static_cast<int>(std::lower_bound(v.begin(), v.end(), i) - v.begin());
+  };
+  std::vector<int> self_pos(static_cast<size_t>(k));
+  for (Eigen::Index j = 0; j < k; ++j) self_pos[j] = block_pos(static_cast<int>(j), static_cast<int>(j));
+
+  Eigen::SparseMatrix<double> A(n4, n4);
+  A.resizeNonZeros(nnz);
+  std::copy(outer.begin(), outer.end(), A.outerIndexPtr());
+  std::copy(inner.begin(), inner.end(), A.innerIndexPtr());
+  std::fill(A.valuePtr(), A.valuePtr() + nnz, 0.0);
+  for (Eigen::Index j = 0; j < k; ++j)
+    for (int b = 0; b < 4; ++b) A.coeffRef(4 * j + b, 4 * j + b) = 1.0;  // a non-singular pattern for the analysis
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;
+  solver.analyzePattern(A);
+  if (solver.info() != Eigen::Success) throw NumericalError("Non-rigid ICP: the symbolic analysis of the normal equations failed.");
+
+  // landmark rows: for each landmark the 3 (vertex, coefficient-vector) pairs
+  std::vector<std::array<int, 3>> lm_v(static_cast<size_t>(L));
+  std::vector<std::array<Eigen::Vector4d, 3>> lm_c(static_cast<size_t>(L));
+  Points lm_t(L, 3);
+  for (Eigen::Index l = 0; l < L; ++l) {
+    for (int c = 0; c < 3; ++c) {
+      const int v = F(lm_face[l], c);
+      lm_v[l][c] = v;
+      lm_c[l][c] << s(v, 0), s(v, 1), s(v, 2), 1.0;
+      lm_c[l][c] *= lm_bary(l, c);
+    }
+    lm_t.row(l) = (lm_target.row(l) - centre) * inv;
+  }
+
+  // ---- state
+  Points X(n4, 3);  // per-vertex affine, identity
+  X.setZero();
+  for (Eigen::Index i = 0; i < k; ++i) X.block<3, 3>(4 * i, 0).setIdentity();
+  Points V = s;      // current deformed (normalised)
+  Points U(k, 3);    // targets (normalised)
+  Eigen::VectorXd w(k), dist(k);
+  Points rhs(n4, 3);
+  NonrigidIcpResult res;
+  const int threads = opt.threads > 0 ? opt.threads : omp_get_max_threads();
+  const double g2[4] = {1.0, 1.0, 1.0, opt.gamma * opt.gamma};
+  const double alpha0 = opt.stiffness.front();
+
+  for (size_t stage = 0; stage < opt.stiffness.size(); ++stage) {
+    const double alpha2 = opt.stiffness[stage] * opt.stiffness[stage];
+    const double beta = opt.landmark_weight * std::pow(opt.stiffness[stage] / alpha0, opt.landmark_decay);
+    const double beta2 = beta * beta;
+    const bool use_init = have_init && static_cast<int>(stage) < opt.initial_target_stages;
+    int it = 0;
+    for (; it < opt.iterations_per_stage; ++it) {
+      // -- data targets
+      auto tm = Clock::now();
+      if (use_init) {
+        for (Eigen::Index i = 0; i < k; ++i) {
+          U.row(i) = (init_targets.row(i) - centre) * inv;
+          double wi = init_weights[i];
+          if (prior_weights.size()) wi *= prior_weights[i];
+          w[i] = std::isfinite(wi) && wi > 0.0 ? wi : 0.0;
+          dist[i] = w[i] > 0.0 ? (U.row(i) - V.row(i)).norm() * diag : kNaN;
+        }
+      } else {
+        const Points Vw = (V * diag).rowwise() + centre;  // current, in scan units
+        const Points N = vertex_normals(Vw, F, NormalWeighting::Mean);
+#pragma omp parallel for schedule(dynamic, 256) num_threads(threads)
+        for (Eigen::Index i = 0; i < k; ++i) {
+          w[i] = 0.0;
+          dist[i] = kNaN;
+          const double pw = prior_weights.size() ? prior_weights[i] : 1.0;
+          const Eigen::RowVector3d n = N.row(i);
+          if (!(pw > 0.0) || n.squaredNorm() < 0.5) continue;
+          const Eigen::RowVector3d p = Vw.row(i);
+          const ClosestPoint cp = scan.closest_point(p, max_d, n, min_cos);
+          if (!cp.found) continue;
+          if (!rim.empty() && rim[static_cast<size_t>(cp.face)]) continue;
+          const Eigen::RowVector3d off = cp.point - p;
+          const double d = off.norm();
+          if (d > cone_min && std::abs(off.dot(n)) < cone_cos * d) continue;
+          w[i] = pw;
+          dist[i] = d;
+          U.row(i) = (cp.point - centre) * inv;
+        }
+      }
+      res.seconds_match += seconds_since(tm);
+
+      // -- normal equations
+      auto tf = Clock::now();
+      double* val = A.valuePtr();
+      std::fill(val, val + nnz, 0.0);
+      rhs.setZero();
+      for (Eigen::Index j = 0; j < k; ++j) {
+        const auto& nb = nbr[j];
+        for (int b = 0; b < 4; ++b) {
+          const int col = outer[4 * j + b];
+          for (size_t q = 0; q < nb.size(); ++q) {
+            const double v = nb[q] == j ? alpha2 * g2[b] * degree[j] : -alpha2 * g2[b];
+            val[col + 4 * static_cast<int>(q) + b] += v;
+          }
+        }
+        if (w[j] > 0.0) {
+          const Eigen::Vector4d sh(s(j, 0), s(j, 1), s(j, 2), 1.0);
+          const int sp = self_pos[j];
+          for (int b = 0; b < 4; ++b)
+            for (int a = 0; a < 4; ++a) val[outer[4 * j + b] + 4 * sp + a] += w[j] * sh[a] * sh[b];
+          for (int a = 0; a < 4; ++a) rhs.row(4 * j + a) += w[j] * sh[a] * U.row(j);
+        }
+      }
+      for (Eigen::Index l = 0; l < L && beta2 > 0.0; ++l) {
+        for (int c = 0; c < 3; ++c) {
+          const int vi = lm_v[l][c];
+          for (int a = 0; a < 4; ++a) rhs.row(4 * vi + a) += beta2 * lm_c[l][c][a] * lm_t.row(l);
+          for (int d = 0; d < 3; ++d) {
+            const int vj = lm_v[l][d];  // column block vj, row block vi
+            const int pos = block_pos(vi, vj);
+            for (int b = 0; b < 4; ++b)
+              for (int a = 0; a < 4; ++a)
+                val[outer[4 * vj + b] + 4 * pos + a] += beta2 * lm_c[l][c][a] * lm_c[l][d][b];
+          }
+        }
+      }
+      solver.factorize(A);
+      res.seconds_factorize += seconds_since(tf);
+      if (solver.info() != Eigen::Success)
+        throw NumericalError("Non-rigid ICP: the normal equations could not be factorised (too few matches for the stiffness?).");
+      auto ts = Clock::now();
+      X = solver.solve(rhs);
+      res.seconds_solve += seconds_since(ts);
+      if (!X.allFinite()) throw NumericalError("Non-rigid ICP: the solve produced non-finite values.");
+
+      Points Vn(k, 3);
+      for (Eigen::Index i = 0; i < k; ++i)
+        Vn.row(i) = s.row(i) * X.block<3, 3>(4 * i, 0) + X.row(4 * i + 3);
+      const double motion = (Vn - V).rowwise().norm().mean();
+      V = std::move(Vn);
+      if (motion < opt.tolerance) {
+        ++it;
+        break;
+      }
+    }
+    res.iterations.push_back(it);
+  }
+  res.vertices = (V * diag).rowwise() + centre;
+  res.weights = w;
+  res.distance = dist;
+  res.matched_fraction = static_cast<double>((w.array() > 0.0).count()) / static_cast<double>(k);
+  return res;
+}
+
+}  // namespace bodymodel
