@@ -16,7 +16,7 @@ namespace bodymodel::python {
 void bind_nonrigid_icp(py::module_& m) {
   m.def(
       "nonrigid_icp",
-      [](const RayScene& scene, const PointsRef& S, const FacesRef& F, const Eigen::VectorXi& lm_face,
+      [](const RayScene& scene, const PointsRef& S, const PointsRef& R, const FacesRef& F, const Eigen::VectorXi& lm_face,
          const PointsRef& lm_bary, const PointsRef& lm_target, const Eigen::VectorXd& prior_weights,
          const PointsRef& init_targets, const Eigen::VectorXd& init_weights, const std::vector<double>& stiffness,
          int iterations_per_stage, double tolerance, double gamma, double landmark_weight, double landmark_decay,
@@ -39,7 +39,7 @@ void bind_nonrigid_icp(py::module_& m) {
         NonrigidIcpResult r;
         {
           py::gil_scoped_release release;
-          r = nonrigid_icp(scene, S, F, lm_face, lm_bary, lm_target, prior_weights, init_targets, init_weights, o);
+          r = nonrigid_icp(scene, S, R, F, lm_face, lm_bary, lm_target, prior_weights, init_targets, init_weights, o);
         }
         py::dict d;
         d["vertices"] = std::move(r.vertices);
@@ -52,7 +52,7 @@ void bind_nonrigid_icp(py::module_& m) {
         d["seconds_solve"] = r.seconds_solve;
         return d;
       },
-      py::arg("scene"), py::arg("start").noconvert(), py::arg("faces").noconvert(), py::arg("landmark_faces"),
+      py::arg("scene"), py::arg("start").noconvert(), py::arg("rest").noconvert(), py::arg("faces").noconvert(), py::arg("landmark_faces"),
       py::arg("landmark_bary").noconvert(), py::arg("landmark_targets").noconvert(), py::arg("prior_weights"),
       py::arg("initial_targets").noconvert(), py::arg("initial_weights"), py::arg("stiffness"),
       py::arg("iterations_per_stage"), py::arg("tolerance"), py::arg("gamma"), py::arg("landmark_weight"),

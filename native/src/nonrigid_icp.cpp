@@ -22,6 +22,7 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kPi = 3.14159265358979323846;
+constexpr double kAnchorWeight = 1e-4;  // weak pull to the start shape, against unit data weights
 
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) {
@@ -109,7 +110,7 @@ void closest_barycentric(const PointsRef& V, const FacesRef& F, const PointsRef&
   }
 }
 
-NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const FacesRef& F,
+NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const PointsRef& Rest, const FacesRef& F,
                                const Eigen::VectorXi& lm_face, const PointsRef& lm_bary,
                                const PointsRef& lm_target, const Eigen::VectorXd& prior_weights,
                                const PointsRef& init_targets, const Eigen::VectorXd& init_weights,
@@ -118,6 +119,10 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const F
   if (k < 3) throw InvalidInput("The template needs at least 3 vertices for non-rigid ICP.");
   if (F.rows() == 0) throw InvalidInput("The template has no faces; non-rigid ICP needs its edges.");
   check_points(S, "start shape");
+  if (Rest.rows() != 0 && Rest.rows() != k)
+    throw InvalidInput("The rest shape must be empty or have one row per start-shape vertex.");
+  const bool have_rest = Rest.rows() == k;
+  if (have_rest) check_points(Rest, "rest shape");
   for (Eigen::Index f = 0; f < F.rows(); ++f)
     for (int c = 0; c < 3; ++c)
       if (F(f, c) < 0 || F(f, c) >= k) {
@@ -152,12 +157,21 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const F
     throw InvalidInput("landmark_weight must be >= 0 and gamma > 0.");
 
   // ---- internal frame: centred, unit diagonal
+  // (the frame of the start shape: it is in the scan's units and place, as the targets)
   const Eigen::RowVector3d centre = S.colwise().mean();
   const double diag = (S.colwise().maxCoeff() - S.colwise().minCoeff()).norm();
   if (!(diag > 0.0)) throw InvalidInput("All start-shape vertices coincide; the template is degenerate.");
   const double inv = 1.0 / diag;
-  Points s = (S.rowwise() - centre) * inv;  // normalised start shape
-  const double max_d = opt.max_distance > 0.0 ? opt.max_distance : 0.02 * diag;
+  Points s;  // normalised rest shape (its own centre and diagonal: only its shape matters)
+  if (have_rest) {
+    const Eigen::RowVector3d rc = Rest.colwise().mean();
+    const double rd = (Rest.colwise().maxCoeff() - Rest.colwise().minCoeff()).norm();
+    if (!(rd > 0.0)) throw InvalidInput("All rest-shape vertices coincide; the template is degenerate.");
+    s = (Rest.rowwise() - rc) / rd;
+  } else {
+    s = (S.rowwise() - centre) * inv;
+  }
+  const double max_d = opt.max_distance > 0.0 ? opt.max_distance : kNicpAutoDistanceFraction * diag;
   const double cone_min = opt.cone_min_distance > 0.0 ? opt.cone_min_distance : 0.002 * diag;
   const double min_cos = std::cos(opt.max_normal_angle_deg * kPi / 180.0);
   const double cone_cos = opt.cone_deg >= 0.0 ? std::cos(opt.cone_deg * kPi / 180.0) : -2.0;
@@ -231,8 +245,9 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const F
   Points X(n4, 3);  // per-vertex affine, identity
   X.setZero();
   for (Eigen::Index i = 0; i < k; ++i) X.block<3, 3>(4 * i, 0).setIdentity();
-  Points V = s;      // current deformed (normalised)
-  Points U(k, 3);    // targets (normalised)
+  const Points V0 = (S.rowwise() - centre) * inv;  // start (normalised)
+  Points V = V0;  // current deformed (normalised)
+  Points U = Points::Zero(k, 3);    // targets (normalised)
   Eigen::VectorXd w(k), dist(k);
   Points rhs(n4, 3);
   NonrigidIcpResult res;
@@ -295,12 +310,17 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const F
             val[col + 4 * static_cast<int>(q) + b] += v;
           }
         }
-        if (w[j] > 0.0) {
+        {
+          // data, plus a weak pull (kAnchorWeight) towards the start shape so that vertices
+          // without data in a part without landmarks (an isolated piece of the template) keep a
+          // well-posed, non-singular system instead of an undetermined affine map
           const Eigen::Vector4d sh(s(j, 0), s(j, 1), s(j, 2), 1.0);
           const int sp = self_pos[j];
+          const double wj = w[j] + kAnchorWeight;
           for (int b = 0; b < 4; ++b)
-            for (int a = 0; a < 4; ++a) val[outer[4 * j + b] + 4 * sp + a] += w[j] * sh[a] * sh[b];
-          for (int a = 0; a < 4; ++a) rhs.row(4 * j + a) += w[j] * sh[a] * U.row(j);
+            for (int a = 0; a < 4; ++a) val[outer[4 * j + b] + 4 * sp + a] += wj * sh[a] * sh[b];
+          for (int a = 0; a < 4; ++a)
+            rhs.row(4 * j + a) += sh[a] * (w[j] * U.row(j) + kAnchorWeight * V0.row(j));
         }
       }
       for (Eigen::Index l = 0; l < L && beta2 > 0.0; ++l) {

@@ -43,7 +43,7 @@ Landmarks vertex_landmarks(const Points& V, const Faces& F, const Points& target
 NonrigidIcpResult run(const RayScene& scene, const Points& S, const Faces& F, const Landmarks& lm,
                       const NonrigidIcpOptions& o) {
   const Points none(0, 3);
-  return nonrigid_icp(scene, S, F, lm.face, lm.bary, lm.target, Eigen::VectorXd(), none, Eigen::VectorXd(), o);
+  return nonrigid_icp(scene, S, none, F, lm.face, lm.bary, lm.target, Eigen::VectorXd(), none, Eigen::VectorXd(), o);
 }
 
 // Residual of the best affine fit of B to A (max over rows).
@@ -109,7 +109,7 @@ TEST(NonrigidIcp, LandmarksAloneMoveTheShapeByTheirAffineMap) {
   o.landmark_decay = 0.0;
   const NonrigidIcpResult r = run(scene, m.V, m.F, lm, o);
   EXPECT_EQ(r.matched_fraction, 0.0);
-  EXPECT_LT((r.vertices - T).rowwise().norm().maxCoeff(), 1e-6);
+  EXPECT_LT((r.vertices - T).rowwise().norm().maxCoeff(), 1e-3);  // the weak pull to the start shape
 }
 
 TEST(NonrigidIcp, HighStiffnessGivesAGlobalAffineMap) {

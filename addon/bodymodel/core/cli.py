@@ -25,7 +25,8 @@ def _registration_options(args):
     from .pipeline import RegistrationOptions
     return RegistrationOptions(kernel=args.kernel, mode=args.mode, smoothing=args.smoothing,
                                max_distance=args.max_distance,
-                               max_normal_angle_deg=args.max_normal_angle).validate()
+                               max_normal_angle_deg=args.max_normal_angle,
+                               refine=getattr(args, "refine", "none")).validate()
 
 
 def _run_registration(template_path, template_landmarks, scans, out, options, jobs, quiet=False):
@@ -153,6 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-normal-angle", type=float, default=60.0,
                    help="robust mode: largest angle between template and scan normals, degrees")
     r.add_argument("--jobs", type=int, default=1, help="scans registered at once")
+    r.add_argument("--refine", choices=["none", "nicp"], default="none",
+                   help="after the rays: non-rigid ICP from the TPS warp (robust mode only)")
     r.set_defaults(func=cmd_register)
 
     b = sub.add_parser("build-model", help="PCA of registered shapes into a model file (.npz)")

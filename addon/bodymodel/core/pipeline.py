@@ -30,6 +30,7 @@ from .tps import ThinPlateSpline
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
 KERNELS = ("r2logr2", "r")
 MODES = ("paper", "robust")
+REFINEMENTS = ("none", "nicp")
 ALIGNMENTS = ("none", "rigid", "similarity")
 
 
@@ -46,6 +47,9 @@ class RegistrationOptions:
     max_normal_angle_deg: float = 60.0
     normal_weighting: str = "mean"   # the paper's vertex normal: mean of adjacent face normals
     threads: int = 0                 # native threads per scan; 0 = all cores
+    # after the rays: "nicp" = optimal-step non-rigid ICP from the TPS warp (core/refine.py);
+    # needs mode "robust" (its ray hits are the first data targets); "none" = the paper's chain
+    refine: str = "none"
 
     def validate(self) -> "RegistrationOptions":
         if self.kernel not in KERNELS:
@@ -56,6 +60,11 @@ class RegistrationOptions:
             raise ValueError(f"TPS smoothing must be a finite number >= 0, got {self.smoothing}")
         if not (self.max_distance >= 0.0):
             raise ValueError(f"max distance must be >= 0 (0 = automatic), got {self.max_distance}")
+        if self.refine not in REFINEMENTS:
+            raise ValueError(f"unknown refinement {self.refine!r}; use one of {', '.join(REFINEMENTS)}")
+        if self.refine != "none" and self.mode == "paper":
+            raise ValueError("--refine nicp goes beyond the paper's chain; use it with --mode robust "
+                             "(--mode paper reproduces the paper exactly, without refinement)")
         return self
 
 
@@ -118,7 +127,20 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
                       normal_weighting=options.normal_weighting, threads=options.threads)
     timings["correspond_s"] = time.perf_counter() - t2
     stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
-    return RegistrationResult(vertices=corr.positions, correspondence=corr, landmark_names=names,
+    vertices = corr.positions
+    if options.refine == "nicp":
+        from .refine import LandmarkAnchors, NicpOptions, refine_nicp
+        t3 = time.perf_counter()
+        anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, src, names)
+        matched = (corr.status == 0) | (corr.status == 1)   # ray hits and closest-point fallbacks
+        nicp = refine_nicp(scene, warped, template.mesh.faces, anchors, dst,
+                           NicpOptions(threads=options.threads),
+                           initial_targets=corr.positions, initial_weights=matched.astype(np.float64))
+        vertices = nicp.vertices
+        timings["refine_s"] = time.perf_counter() - t3
+        stats["refine"] = {"method": "nicp", "matched_fraction": nicp.matched_fraction,
+                           "iterations": nicp.iterations, "seconds": nicp.seconds}
+    return RegistrationResult(vertices=vertices, correspondence=corr, landmark_names=names,
                               stats=stats, timings=timings)
 
 

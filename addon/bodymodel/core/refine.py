@@ -27,14 +27,14 @@ def _lib():
 @dataclass
 class NicpOptions:
     # stiffness alpha per stage, decreasing, in a frame where the start shape's diagonal is 1
-    stiffness: tuple = (50.0, 20.0, 10.0, 5.0, 2.0, 1.0)
-    iterations_per_stage: int = 3
+    stiffness: tuple = (30.0, 10.0, 5.0, 3.0)
+    iterations_per_stage: int = 2
     tolerance: float = 2e-4          # stage ends when the mean vertex motion < tolerance x diagonal
     gamma: float = 1.0               # weight of the translation part in the stiffness term
     landmark_weight: float = 10.0    # beta at the first stage
     landmark_decay: float = 0.5      # beta_s = landmark_weight * (alpha_s / alpha_0) ** decay
-    max_distance: float = 0.0        # scan units; 0 = 2% of the start shape's diagonal
-    max_normal_angle_deg: float = 45.0
+    max_distance: float = 0.0        # scan units; 0 = 0.8% of the start shape's diagonal (~15 mm)
+    max_normal_angle_deg: float = 30.0
     reject_boundary: bool = True     # no matches on faces touching a hole's rim
     cone_deg: float = 45.0
     cone_min_distance: float = 0.0   # scan units; 0 = 0.2% of the diagonal
@@ -95,14 +95,19 @@ class NicpResult:
 
 
 def refine_nicp(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmark_targets,
-                options: NicpOptions | None = None, *, prior_weights=None, initial_targets=None,
+                options: NicpOptions | None = None, *, rest=None, prior_weights=None, initial_targets=None,
                 initial_weights=None) -> NicpResult:
-    """Non-rigid ICP of `start` (k,3) (template topology `faces`) onto the scan of `scene`."""
+    """Non-rigid ICP of `start` (k,3) (template topology `faces`) onto the scan of `scene`.
+
+    rest: the shape the stiffness is measured against (None: start itself); pass the template's
+    own vertices so that the TPS's distortion is not taken as free (Amberg's formulation).
+    """
     options = (options or NicpOptions()).validate()
     s = _points("start shape", start)
     k = s.shape[0]
     f = _faces("template faces", faces, k)
     t = _points("landmark targets", landmark_targets, rows=anchors.faces.shape[0], allow_empty=True)
+    r = np.zeros((0, 3)) if rest is None else _points("rest shape", rest, rows=k)
     pw = np.zeros(0) if prior_weights is None else np.ascontiguousarray(prior_weights, dtype=np.float64)
     if pw.size not in (0, k):
         raise ValueError(f"prior weights: {pw.size} values for {k} template vertices")
@@ -115,7 +120,7 @@ def refine_nicp(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmar
             raise ValueError(f"initial weights: shape {iw.shape}, expected ({k},)")
     native_scene = getattr(scene, "_native", scene)
     o = options
-    d = _lib().nonrigid_icp(native_scene, s, f, np.ascontiguousarray(anchors.faces, np.int32),
+    d = _lib().nonrigid_icp(native_scene, s, r, f, np.ascontiguousarray(anchors.faces, np.int32),
                             np.ascontiguousarray(anchors.bary, np.float64), t, pw, it, iw,
                             list(o.stiffness), int(o.iterations_per_stage), float(o.tolerance),
                             float(o.gamma), float(o.landmark_weight), float(o.landmark_decay),
