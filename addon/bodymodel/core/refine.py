@@ -27,8 +27,8 @@ def _lib():
 @dataclass
 class NicpOptions:
     # stiffness alpha per stage, decreasing, in a frame where the start shape's diagonal is 1
-    stiffness: tuple = (30.0, 10.0, 5.0, 3.0)
-    iterations_per_stage: int = 2
+    stiffness: tuple = (30.0, 10.0, 5.0, 3.0, 2.0)
+    iterations_per_stage: int = 1
     tolerance: float = 2e-4          # stage ends when the mean vertex motion < tolerance x diagonal
     gamma: float = 1.0               # weight of the translation part in the stiffness term
     landmark_weight: float = 10.0    # beta at the first stage

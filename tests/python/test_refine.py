@@ -1,0 +1,78 @@
+"""Non-rigid ICP wrapper (core/refine.py) and the pipeline's refine option, on closed-form meshes."""
+import numpy as np
+import pytest
+
+from bodymodel.core.correspondence import RayScene
+from bodymodel.core.mesh_io import Mesh
+from bodymodel.core.pipeline import RegistrationOptions, Template, register_scan
+from bodymodel.core.refine import LandmarkAnchors, NicpOptions, refine_nicp
+
+
+def icosphere(levels=3):
+    t = (1 + 5 ** 0.5) / 2
+    v = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t), (0, -1, -t), (0, 1, -t),
+         (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
+    v = [np.array(p, float) / np.linalg.norm(p) for p in v]
+    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2), (10, 7, 6),
+         (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10),
+         (8, 6, 7), (9, 8, 1)]
+    for _ in range(levels):
+        mid, g = {}, []
+
+        def m(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in mid:
+                p = v[a] + v[b]
+                v.append(p / np.linalg.norm(p))
+                mid[key] = len(v) - 1
+            return mid[key]
+        for a, b, c in f:
+            ab, bc, ca = m(a, b), m(b, c), m(c, a)
+            g += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        f = g
+    return np.array(v), np.array(f, np.int32)
+
+
+def affine(v):
+    a = np.array([[1.2, 0.1, 0.0], [-0.05, 0.9, 0.1], [0.0, 0.05, 1.1]])
+    return v @ a.T + np.array([0.3, -0.2, 0.1])
+
+
+def test_refine_recovers_an_affine_deformation():
+    v, f = icosphere(3)
+    target = affine(v)
+    scene = RayScene(target, f)
+    anchors = LandmarkAnchors.on_mesh(v, f, v[:12])
+    np.testing.assert_allclose(anchors.positions(v, f), v[:12], atol=1e-9)
+    res = refine_nicp(scene, v, f, anchors, target[:12], NicpOptions(max_distance=1.0, iterations_per_stage=10))
+    assert np.linalg.norm(res.vertices - target, axis=1).max() < 2e-3
+    assert res.matched_fraction > 0.99
+    assert set(res.seconds) == {"match_s", "factorize_s", "solve_s"}
+
+
+def test_refine_checks_its_input():
+    v, f = icosphere(1)
+    scene = RayScene(v, f)
+    anchors = LandmarkAnchors.on_mesh(v, f, v[:6])
+    with pytest.raises(ValueError, match="landmark targets"):
+        refine_nicp(scene, v, f, anchors, v[:5])
+    with pytest.raises(ValueError, match="stiffness"):
+        refine_nicp(scene, v, f, anchors, v[:6], NicpOptions(stiffness=()))
+    with pytest.raises(ValueError, match="rest shape"):
+        refine_nicp(scene, v, f, anchors, v[:6], rest=v[:-1])
+
+
+def test_pipeline_refine_option():
+    with pytest.raises(ValueError, match="unknown refinement"):
+        RegistrationOptions(refine="magic").validate()
+    with pytest.raises(ValueError, match="mode robust"):
+        RegistrationOptions(refine="nicp", mode="paper").validate()
+    v, f = icosphere(3)
+    target = affine(v)
+    landmarks = {f"lm{i}": v[i] for i in range(12)}
+    scan_landmarks = {f"lm{i}": target[i] for i in range(12)}
+    template = Template(mesh=Mesh(vertices=np.ascontiguousarray(v), faces=f), landmarks=landmarks)
+    scan = Mesh(vertices=np.ascontiguousarray(target), faces=f)
+    res = register_scan(template, scan, scan_landmarks, RegistrationOptions(refine="nicp"))
+    assert np.linalg.norm(res.vertices - target, axis=1).max() < 5e-3
+    assert res.stats["refine"]["method"] == "nicp" and "refine_s" in res.timings
