@@ -60,9 +60,40 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
 
 
 def cmd_register(args) -> int:
+    rounds = getattr(args, "rounds", 1)
+    if rounds < 1:
+        _eprint(f"error: --rounds must be at least 1, got {rounds}")
+        return 2
+    if rounds > 1 and getattr(args, "refine", "none") != "nicp":
+        _eprint("error: model-prior rounds (--rounds > 1) refine with non-rigid ICP; add --refine nicp")
+        return 2
     summary = _run_registration(args.template, args.template_landmarks, args.scans, args.out,
                                 _registration_options(args), args.jobs)
-    return 1 if summary.failed else 0
+    failed = bool(summary.failed)
+    if rounds > 1:
+        failed = _run_prior_rounds(args.out, rounds, args.prior_components, args.jobs) or failed
+    return 1 if failed else 0
+
+
+def _run_prior_rounds(out, rounds, components, jobs) -> bool:
+    """Model-prior rounds 2..rounds over a register output (core/bootstrap.py); True if a scan failed."""
+    from .bootstrap import PriorOptions, prior_round
+
+    failed = False
+    for r in range(2, rounds + 1):
+        t0 = time.perf_counter()
+
+        def progress(done, total, outcome, r=r):
+            if not outcome.ok:
+                _eprint(f"[round {r} {done}/{total}] error: {outcome.error}")
+
+        outcomes = prior_round(out, r, PriorOptions(components=components), jobs=jobs, progress=progress)
+        bad = [o for o in outcomes if not o.ok]
+        failed = failed or bool(bad)
+        print(f"round {r}: {len(outcomes) - len(bad)} of {len(outcomes)} scans re-registered with the "
+              f"model prior ({components} components, leave-one-out) in {time.perf_counter() - t0:.1f} s",
+              flush=True)
+    return failed
 
 
 def cmd_build_model(args) -> int:
@@ -156,6 +187,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=1, help="scans registered at once")
     r.add_argument("--refine", choices=["none", "nicp"], default="none",
                    help="after the rays: non-rigid ICP from the TPS warp (robust mode only)")
+    r.add_argument("--rounds", type=int, default=1,
+                   help="registration rounds; rounds 2.. re-register every scan with a leave-one-out "
+                        "PCA of the others as prior (needs --refine nicp)")
+    r.add_argument("--prior-components", type=int, default=10,
+                   help="components of the model prior in rounds 2..")
     r.set_defaults(func=cmd_register)
 
     b = sub.add_parser("build-model", help="PCA of registered shapes into a model file (.npz)")

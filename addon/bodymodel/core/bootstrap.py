@@ -1,0 +1,159 @@
+"""Model-prior rounds ("bootstrapping"): a PCA of the registrations re-registers every scan.
+
+    register (round 1: TPS + robust rays + non-rigid ICP)  ->  OUT/registered/*.ply
+    round r = 2..R, for every scan i:
+        model_i = PCA of the current registrations of the OTHER scans (leave-one-out, rigid
+                  Procrustes), so that a scan's own registration errors are not its prior;
+        fit b and a rigid pose of model_i to scan i's current registration (prior.fit_shape,
+        ridge on b / sigma^2), which keeps only what the population's shape space explains;
+        bounded free refinement: non-rigid ICP onto the scan starting from, and regularised
+        against, that model fit, with a stiff schedule (it cannot slide far from the fit);
+    and the registered files are replaced by the round's result (their .json says which round).
+
+The scan and landmark files are the ones named in each registered/<stem>.json, so a round needs
+only the output folder of `register`. bpy-free; the heavy parts are native (rays, NICP, PCA).
+"""
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .correspondence import RayScene
+from .landmarks import match_landmarks, read_landmarks
+from .mesh_io import atomic_write, read_mesh, write_mesh
+from .pca import fit_pca
+from .prior import fit_shape
+from .refine import LandmarkAnchors, NicpOptions, refine_nicp
+
+
+@dataclass
+class PriorOptions:
+    components: int = 10                 # model components of the prior
+    regularization: float = 1.0          # ridge weight on b_j^2 / sigma_j^2 (mm^2 units)
+    leave_one_out: bool = True           # the prior of scan i is built without scan i
+    stiffness: tuple = (10.0, 5.0, 3.0, 2.0)   # the bounded refinement's schedule (stiffer than round 1's)
+    threads: int = 0
+
+    def validate(self) -> "PriorOptions":
+        if self.components < 1:
+            raise ValueError(f"the prior needs at least 1 component, got {self.components}")
+        if not self.regularization >= 0:
+            raise ValueError(f"regularization must be >= 0, got {self.regularization}")
+        NicpOptions(stiffness=self.stiffness).validate()
+        return self
+
+
+@dataclass
+class RoundOutcome:
+    stem: str
+    ok: bool
+    error: str | None = None
+    stats: dict = field(default_factory=dict)
+
+
+def _read_reports(reg_dir: Path, stems: list[str]) -> list[dict]:
+    reports = []
+    for s in stems:
+        p = reg_dir / f"{s}.json"
+        if not p.is_file():
+            raise ValueError(f"{p} is missing: model-prior rounds need the per-scan reports of 'register'")
+        reports.append(json.loads(p.read_text()))
+    return reports
+
+
+def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOptions | None = None, *,
+                jobs: int = 1, progress: Callable[[int, int, RoundOutcome], None] | None = None,
+                cancel: threading.Event | None = None) -> list[RoundOutcome]:
+    """One model-prior round over a `register` output folder (replaces its registered shapes)."""
+    from .pipeline import load_registered  # the pipeline imports nothing from here
+
+    options = (options or PriorOptions()).validate()
+    out_dir = Path(out_dir)
+    reg_dir = out_dir / "registered"
+    stems, shapes, faces, info = load_registered(out_dir)
+    n = len(stems)
+    if n < 3:
+        raise ValueError(f"a model-prior round needs at least 3 registered scans, {reg_dir} has {n}")
+    reports = _read_reports(reg_dir, stems)
+    template_lms = info.get("template_landmarks") or {}
+    template_v = info.get("template_vertices")
+    if template_v is None or not template_lms:
+        raise ValueError(f"{out_dir} lacks template.ply / template.landmarks.json written by 'register'")
+    names_all = list(template_lms)
+    anchors_all = LandmarkAnchors.on_mesh(template_v, faces, np.array([template_lms[k] for k in names_all]),
+                                          names_all)
+    full = None if options.leave_one_out else fit_pca(shapes, options.components, align="rigid")
+    threads = options.threads or max(1, (os.cpu_count() or 1) // max(1, jobs))
+    nicp_opts = NicpOptions(stiffness=tuple(options.stiffness), threads=threads)
+    results: list = [None] * n
+    done = 0
+    lock = threading.Lock()
+
+    def work(i: int) -> None:
+        nonlocal done
+        if cancel is not None and cancel.is_set():
+            return
+        t0 = time.perf_counter()
+        try:
+            rep = reports[i]
+            scan = read_mesh(rep["scan"])
+            scan_lms = read_landmarks(rep["landmarks"])
+            names, _, dst = match_landmarks(template_lms, scan_lms, scan_label=rep["scan"])
+            t1 = time.perf_counter()
+            pca = full if full is not None else fit_pca(np.delete(shapes, i, axis=0), options.components,
+                                                        align="rigid")
+            fit = fit_shape(pca.mean, pca.components, pca.variances, shapes[i],
+                            regularization=options.regularization)
+            t2 = time.perf_counter()
+            scene = RayScene(scan.vertices, scan.faces)
+            res = refine_nicp(scene, fit.vertices, faces, anchors_all.subset(names), dst, nicp_opts,
+                              rest=fit.vertices)
+            t3 = time.perf_counter()
+            stats = {"round": round_index, "prior": {"components": int(pca.n_components),
+                                                     "leave_one_out": options.leave_one_out,
+                                                     "fit_rms": fit.residual_rms,
+                                                     "b": [float(x) for x in fit.b]},
+                     "refine": {"method": "nicp", "matched_fraction": res.matched_fraction,
+                                "iterations": res.iterations, "seconds": res.seconds},
+                     "seconds_round": {"read_s": t1 - t0, "prior_fit_s": t2 - t1, "refine_s": t3 - t2}}
+            results[i] = (res.vertices, stats)
+            outcome = RoundOutcome(stem=stems[i], ok=True, stats=stats)
+        except Exception as exc:  # keep the previous registration of this scan, report, go on
+            outcome = RoundOutcome(stem=stems[i], ok=False, error=f"{stems[i]}: {type(exc).__name__}: {exc}")
+        with lock:
+            done += 1
+            if progress is not None:
+                progress(done, n, outcome)
+        results[i] = results[i] if outcome.ok else outcome
+
+    if jobs <= 1:
+        for i in range(n):
+            work(i)
+    else:
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            list(pool.map(work, range(n)))
+    outcomes = []
+    for i, r in enumerate(results):  # write only after every scan used the same (previous) shapes
+        if r is None:
+            continue
+        if isinstance(r, RoundOutcome):
+            outcomes.append(r)
+            continue
+        vertices, stats = r
+        write_mesh(reg_dir / f"{stems[i]}.ply", vertices, faces)
+        report = dict(reports[i])
+        report.update(stats)
+        report["prior_options"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
+        with atomic_write(reg_dir / f"{stems[i]}.json", "w") as fh:
+            json.dump(report, fh, indent=1)
+            fh.write("\n")
+        outcomes.append(RoundOutcome(stem=stems[i], ok=True, stats=stats))
+    return outcomes

@@ -1,0 +1,108 @@
+"""Model prior (core/prior.py) on planted models, and the model-prior rounds end to end (CLI)."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bodymodel.core.mesh_io import read_mesh
+from bodymodel.core.prior import coefficients_from_stature, fit_landmarks, fit_shape
+
+REPO = Path(__file__).resolve().parents[2]
+SAMPLES = REPO / "blend-samples" / "mannequins" / "scans"
+
+
+def planted(k=200, t=4, seed=0):
+    rng = np.random.default_rng(seed)
+    mean = rng.normal(size=(k, 3)) * np.array([100.0, 60.0, 300.0])
+    q, _ = np.linalg.qr(rng.normal(size=(3 * k, t)))
+    comps = q.T.reshape(t, k, 3)
+    var = np.array([400.0, 100.0, 25.0, 4.0])[:t]
+    return mean, comps, var
+
+
+def rotation(angle, axis):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
+
+
+def test_fit_shape_recovers_planted_coefficients_and_pose():
+    mean, comps, var = planted()
+    b = np.array([15.0, -8.0, 4.0, 1.0])
+    r, t = rotation(0.3, (0.2, 0.1, 1.0)), np.array([50.0, -20.0, 10.0])
+    target = (mean + np.einsum("i,ikd->kd", b, comps)) @ r.T + t
+    fit = fit_shape(mean, comps, var, target, regularization=0.0, iterations=10)
+    np.testing.assert_allclose(fit.b, b, atol=1e-6)
+    np.testing.assert_allclose(fit.rotation, r, atol=1e-8)
+    np.testing.assert_allclose(fit.vertices, target, atol=1e-6)
+    assert fit.residual_rms < 1e-6
+    shrunk = fit_shape(mean, comps, var, target, regularization=100.0)
+    assert np.all(np.abs(shrunk.b) <= np.abs(fit.b) + 1e-9)   # the prior shrinks towards the mean
+
+
+def test_fit_landmarks_recovers_a_planted_shape_from_enough_landmarks():
+    mean, comps, var = planted(k=60)
+    faces = np.array([[i, i + 1, i + 2] for i in range(0, 57, 3)], np.int32)
+    b = np.array([10.0, 5.0, -3.0, 2.0])
+    target_shape = mean + np.einsum("i,ikd->kd", b, comps) + np.array([5.0, 0, 0])
+    af = np.arange(len(faces))
+    bary = np.tile([0.2, 0.3, 0.5], (len(faces), 1))
+    targets = np.einsum("lc,lcd->ld", bary, target_shape[faces[af]])
+    fit = fit_landmarks(mean, comps, var, af, bary, faces, targets, regularization=0.0, iterations=30)
+    np.testing.assert_allclose(fit.vertices, target_shape, atol=1e-4)
+
+
+def test_coefficients_from_stature_follow_a_linear_trend():
+    h = np.linspace(1500, 1900, 20)
+    B = np.stack([0.1 * (h - 1700), np.sin(h)], axis=1)
+    b = coefficients_from_stature(B, h, 1800.0)
+    assert b[0] == pytest.approx(10.0, abs=1e-9)
+    with pytest.raises(ValueError, match="all equal"):
+        coefficients_from_stature(B, np.full(20, 1700.0), 1800.0)
+
+
+def test_bad_input_is_one_sentence():
+    mean, comps, var = planted()
+    with pytest.raises(ValueError, match="target must have"):
+        fit_shape(mean, comps, var, mean[:-1])
+    with pytest.raises(ValueError, match="weights"):
+        fit_shape(mean, comps, var, mean, weights=-np.ones(len(mean)))
+
+
+def run_cli(*args):
+    proc = subprocess.run([sys.executable, "-m", "bodymodel.core.cli", *map(str, args)],
+                          capture_output=True, text=True, env=dict(os.environ), timeout=600)
+    return proc
+
+
+def test_register_with_model_prior_rounds(tmp_path):
+    scans = sorted(SAMPLES.glob("*.ply"))
+    if len(scans) < 5:
+        pytest.fail(f"the bundled sample {SAMPLES} is missing (expected committed scans)")
+    d = tmp_path / "scans"
+    d.mkdir()
+    for s in scans[:5]:
+        shutil.copy(s, d / s.name)
+        shutil.copy(s.with_name(s.stem + ".landmarks.json"), d / (s.stem + ".landmarks.json"))
+    out = tmp_path / "out"
+    proc = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", out,
+                   "--refine", "nicp", "--rounds", "2", "--prior-components", "3", "--jobs", "2")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "round 2: 5 of 5" in proc.stdout
+    template = read_mesh(out / "template.ply")
+    for s in scans[:5]:
+        reg = read_mesh(out / "registered" / f"{s.stem}.ply")
+        assert reg.vertices.shape == template.vertices.shape
+        assert np.array_equal(reg.faces, template.faces)
+        rep = json.loads((out / "registered" / f"{s.stem}.json").read_text())
+        assert rep["round"] == 2 and rep["prior"]["leave_one_out"] is True
+        # still on the scan: the refinement is pulled to the surface
+        assert rep["refine"]["matched_fraction"] > 0.8
+    bad = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", tmp_path / "o2",
+                  "--rounds", "2")
+    assert bad.returncode == 2 and "--refine nicp" in bad.stderr
