@@ -96,6 +96,24 @@ def _run_prior_rounds(out, rounds, components, jobs) -> bool:
     return failed
 
 
+def cmd_evaluate(args) -> int:
+    from .model_quality import evaluate_model
+
+    rep = evaluate_model(args.model, args.registered, args.truth, args.out, max_components=args.components,
+                         template_truth=args.template_truth)
+    if "generalization_mm" in rep:
+        g = rep["generalization_mm"]
+        print(f"{rep['n_shapes']} shapes: compactness " + " ".join(f"{x:.3f}" for x in rep["compactness"][:5])
+              + " ...; generalization (mm) " + " ".join(f"{x:.2f}" for x in g[:10])
+              + f"; PC1-stature r = {rep['pc_stature_correlation'][0]:+.3f}")
+    if "correspondence" in rep:
+        a = rep["correspondence"]["all"]
+        print(f"correspondence vs truth: mean {a['mean']:.2f}  median {a['median']:.2f}  p95 {a['p95']:.2f}  "
+              f"max {a['max']:.1f} mm")
+    print(f"figures in {rep['out_dir']}/evaluation.json")
+    return 0
+
+
 def cmd_build_model(args) -> int:
     from .pipeline import build_model
 
@@ -193,6 +211,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--prior-components", type=int, default=10,
                    help="components of the model prior in rounds 2..")
     r.set_defaults(func=cmd_register)
+
+    ev = sub.add_parser("evaluate", help="model figures: compactness, generalization, specificity, "
+                                          "PC-stature correlation; correspondence error against truth")
+    ev.add_argument("--model", required=True, help="model file (.npz) of build-model")
+    ev.add_argument("--registered", default=None, help="output folder of 'register' (the training shapes)")
+    ev.add_argument("--truth", default=None, help="folder of <stem>.npy ground truth + faces.npy")
+    ev.add_argument("--template-truth", default=None, help="stem of the template's subject (default: detected)")
+    ev.add_argument("--components", type=int, default=15, help="curves up to this many components")
+    ev.add_argument("--out", default=None, help="folder for evaluation.json and the PNGs (default: beside the model)")
+    ev.set_defaults(func=cmd_evaluate)
 
     b = sub.add_parser("build-model", help="PCA of registered shapes into a model file (.npz)")
     b.add_argument("--registered", required=True, help="output folder of 'register'")

@@ -1,0 +1,203 @@
+"""Quality figures of a statistical shape model (bpy-free, numpy + the native PCA).
+
+All distances are mean per-vertex Euclidean distances (the data's units, mm), computed in the
+model's rigidly aligned frame (generalized Procrustes, as build-model does by default).
+
+- compactness(m): cumulative explained variance ratio of the first m components.
+- generalization(m): leave-one-out: PCA of the other N-1 shapes with m components; the left-out
+  shape (aligned to that model's reference) is projected and reconstructed; mean vertex error,
+  averaged over the N shapes. How well the model describes a body it has not seen.
+- specificity(m): random shapes b_j ~ N(0, sigma_j^2) of the full-data model with m components;
+  distance of each to its nearest training shape, averaged over the samples. How realistic the
+  model's shapes are.
+- PC1-stature correlation: Pearson r between b_1 of the training shapes and their stature (the
+  extent along the vertical axis, +Z by the data's convention, of each registered shape).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .pca import _umeyama, fit_pca
+
+__all__ = ["compactness", "generalization", "specificity", "stature_of", "pc_stature_correlation",
+           "model_quality"]
+
+
+def _aligned(shapes: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    out = np.empty_like(shapes)
+    for i, s in enumerate(shapes):
+        r, t, _ = _umeyama(s, reference, False)
+        out[i] = s @ r.T + t
+    return out
+
+
+def compactness(explained_ratio) -> np.ndarray:
+    return np.cumsum(np.asarray(explained_ratio, dtype=np.float64))
+
+
+def generalization(shapes, max_components: int, align: str = "rigid") -> np.ndarray:
+    """(max_components,) mean leave-one-out reconstruction error for m = 1..max_components."""
+    S = np.asarray(shapes, dtype=np.float64)
+    n = S.shape[0]
+    if n < 3:
+        raise ValueError(f"leave-one-out generalization needs at least 3 shapes, got {n}")
+    m_max = min(int(max_components), n - 2)
+    errs = np.zeros((n, m_max))
+    for i in range(n):
+        pca = fit_pca(np.delete(S, i, axis=0), m_max, align=align)
+        x = pca.align(S[i])
+        b = pca.project(x)
+        for m in range(1, m_max + 1):
+            rec = pca.reconstruct(b[:m])
+            errs[i, m - 1] = np.linalg.norm(rec - x, axis=1).mean()
+    return errs.mean(axis=0)
+
+
+def specificity(shapes, max_components: int, samples: int = 200, seed: int = 0, align: str = "rigid") -> np.ndarray:
+    """(max_components,) mean distance of random model shapes to their nearest training shape."""
+    S = np.asarray(shapes, dtype=np.float64)
+    pca = fit_pca(S, max_components, align=align)
+    train = pca.alignment["aligned"] if pca.alignment is not None else S
+    rng = np.random.default_rng(seed)
+    m_max = pca.n_components
+    z = rng.standard_normal((samples, m_max))
+    out = np.zeros(m_max)
+    for m in range(1, m_max + 1):
+        b = z[:, :m] * np.sqrt(pca.variances[:m])
+        gen = pca.reconstruct(b)                                   # (samples, k, 3)
+        d = np.stack([np.linalg.norm(gen - t[None], axis=2).mean(axis=1) for t in train], axis=1)
+        out[m - 1] = d.min(axis=1).mean()
+    return out
+
+
+def stature_of(shapes, up_axis: int = 2) -> np.ndarray:
+    """Extent of each shape (N,k,3) along the up axis (+Z for this project's data)."""
+    S = np.asarray(shapes, dtype=np.float64)
+    return S[:, :, up_axis].max(axis=1) - S[:, :, up_axis].min(axis=1)
+
+
+def pc_stature_correlation(shapes, n_components: int = 5, align: str = "rigid") -> list[float]:
+    """Pearson r of b_j (training shapes) with stature, j = 1..n_components."""
+    S = np.asarray(shapes, dtype=np.float64)
+    pca = fit_pca(S, n_components, align=align)
+    train = pca.alignment["aligned"] if pca.alignment is not None else S
+    B = np.stack([pca.project(s) for s in train])
+    h = stature_of(S)
+    return [float(np.corrcoef(B[:, j], h)[0, 1]) for j in range(B.shape[1])]
+
+
+def model_quality(shapes, max_components: int = 15, specificity_samples: int = 200, align: str = "rigid") -> dict:
+    """All figures of the module docstring as one JSON-ready dict."""
+    S = np.asarray(shapes, dtype=np.float64)
+    pca = fit_pca(S, max_components, align=align)
+    gen = generalization(S, max_components, align=align)
+    spec = specificity(S, max_components, samples=specificity_samples, align=align)
+    corr = pc_stature_correlation(S, min(5, pca.n_components), align=align)
+    return {
+        "n_shapes": int(S.shape[0]), "n_vertices": int(S.shape[1]), "alignment": align,
+        "compactness": [float(x) for x in compactness(pca.explained_ratio)],
+        "generalization_mm": [float(x) for x in gen],
+        "specificity_mm": [float(x) for x in spec],
+        "pc_stature_correlation": corr,
+        "stature_mm": {"min": float(stature_of(S).min()), "max": float(stature_of(S).max())},
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# the `evaluate` command: figures as JSON, curves and an error heatmap as PNG
+# ----------------------------------------------------------------------------------------------
+def _plot_curves(path, figures: dict) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .mesh_io import atomic_write
+
+    fig = Figure(figsize=(12, 3.6), dpi=100)
+    FigureCanvasAgg(fig)
+    curves = [("compactness", "cumulative explained variance"), ("generalization_mm", "generalization (mm, LOO)"),
+              ("specificity_mm", "specificity (mm)")]
+    for i, (key, label) in enumerate(curves):
+        ax = fig.add_subplot(1, 3, i + 1)
+        y = figures.get(key) or []
+        ax.plot(range(1, len(y) + 1), y, "o-", ms=3)
+        ax.set_xlabel("number of components")
+        ax.set_title(label)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png")
+
+
+def evaluate_model(model_path, registered=None, truth=None, out_dir=None, *, max_components: int = 15,
+                   template_truth: str | None = None, specificity_samples: int = 200) -> dict:
+    """Figures of a model (and of its registrations against truth when `truth` is given)."""
+    import json
+    from pathlib import Path
+
+    from .mesh_io import atomic_write, read_mesh
+    from .model_file import load_model
+
+    model = load_model(model_path)
+    report: dict = {"model": str(model_path), "n_components": int(model.components.shape[0]),
+                    "compactness_model": [float(x) for x in compactness(model.explained_ratio)]}
+    out = Path(out_dir) if out_dir else Path(model_path).with_suffix("")
+    out.mkdir(parents=True, exist_ok=True)
+    if registered is not None:
+        from .pipeline import load_registered
+
+        stems, shapes, faces, info = load_registered(registered)
+        report.update(model_quality(shapes, max_components, specificity_samples))
+        gen = report["generalization_mm"]
+        if len(gen) >= 10:
+            report["generalization_mm_at_10"] = gen[9]
+        _plot_curves(out / "model_curves.png", report)
+        if truth is not None:
+            report["correspondence"] = correspondence_against_truth(
+                stems, shapes, faces, info, Path(truth), out, template_truth=template_truth)
+    with atomic_write(out / "evaluation.json", "w") as fh:
+        json.dump(report, fh, indent=1)
+        fh.write("\n")
+    report["out_dir"] = str(out)
+    return report
+
+
+def correspondence_against_truth(stems, shapes, faces, info, truth_dir, out, *, template_truth=None) -> dict:
+    """Dense-correspondence error of each registration against truth_dir/<stem>.npy (+ faces.npy)."""
+    try:
+        from . import evaluate as ev
+    except ImportError:  # the bench's evaluate.py is not on this branch yet
+        raise ValueError("correspondence against truth needs bodymodel.core.evaluate; update to a "
+                         "version of the project that has it") from None
+    from .render import render_vertex_scalar
+
+    tfaces = np.load(truth_dir / "faces.npy")
+    template_v = info.get("template_vertices")
+    if template_v is None:
+        raise ValueError("the registered folder has no template.ply; it is needed to carry the truth")
+    have = [s for s in stems if (truth_dir / f"{s}.npy").is_file()]
+    if not have:
+        raise ValueError(f"{truth_dir} holds no <stem>.npy truth for any registered shape")
+    if template_truth is None:  # the subject the template came from: its registration is the template
+        d = [np.linalg.norm(shapes[stems.index(s)] - template_v, axis=1).mean() for s in have]
+        template_truth = have[int(np.argmin(d))]
+    t0 = np.load(truth_dir / f"{template_truth}.npy").astype(np.float64)
+    face, bary = ev.carry_template_to_truth(template_v, t0, tfaces)[:2]
+    lms = info.get("template_landmarks") or {}
+    labels = ev.region_labels(template_v, lms) if lms else None
+    errs, per_scan = [], {}
+    for s in have:
+        if s == template_truth:
+            continue
+        e = ev.correspondence_errors(shapes[stems.index(s)], np.load(truth_dir / f"{s}.npy").astype(np.float64),
+                                     tfaces, face, bary)
+        errs.append(e)
+        per_scan[s] = float(np.nanmean(e))
+    E = np.stack(errs)
+    res = {"template_subject": template_truth, "n_scans": len(errs), "all": ev.summary(E), "per_scan_mean": per_scan}
+    if labels is not None:
+        res["regions"] = ev.per_region_summary(E, labels)
+    heat = np.nanmean(E, axis=0)
+    render_vertex_scalar(out / "correspondence_error.png", template_v, faces, heat,
+                         title=f"mean correspondence error over {len(errs)} scans (mm)", vmin=0.0,
+                         vmax=float(np.nanpercentile(heat, 99)), label="mm")
+    return res
