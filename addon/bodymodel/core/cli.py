@@ -114,6 +114,45 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_fit(args) -> int:
+    from .fit import fit_landmarks_only, fit_scan, fit_stature
+    from .landmarks import find_landmark_file, read_landmarks
+    from .mesh_io import atomic_write, read_mesh, write_mesh
+    from .model_file import load_model
+
+    model = load_model(args.model)
+    lm_path = args.landmarks
+    if args.scan is not None and lm_path is None:
+        lm_path = find_landmark_file(Path(args.scan))
+        if lm_path is None:
+            raise ValueError(f"scan {args.scan}: no landmark file beside it; pass --landmarks")
+    if args.scan is not None:
+        res = fit_scan(model, read_mesh(args.scan), read_landmarks(lm_path), n_components=args.components,
+                       refine=args.refine)
+        kind = "scan"
+    elif lm_path is not None:
+        res = fit_landmarks_only(model, read_landmarks(lm_path), n_components=args.components)
+        kind = "landmarks"
+    elif args.stature is not None:
+        res = fit_stature(model, args.stature)
+        kind = "stature"
+    else:
+        raise ValueError("give --scan (with landmarks), --landmarks, or --stature")
+    out = Path(args.out)
+    vertices = res.refined if res.refined is not None else res.fit.vertices
+    write_mesh(out, vertices, model.faces)
+    report = {"model": str(args.model), "from": kind, "b": [float(x) for x in res.fit.b],
+              "rotation": res.fit.rotation.tolist(), "translation": res.fit.translation.tolist(),
+              "residual": res.residual, "mesh": str(out), "refined": res.refined is not None}
+    with atomic_write(out.with_suffix(".json"), "w") as fh:
+        json.dump(report, fh, indent=1)
+        fh.write("\n")
+    print(f"fitted from {kind}: b[:5] = " + " ".join(f"{x:+.1f}" for x in res.fit.b[:5])
+          + f"; residual {json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in res.residual.items()})}"
+          + f"; wrote {out} and {out.with_suffix('.json')}")
+    return 0
+
+
 def cmd_build_model(args) -> int:
     from .pipeline import build_model
 
@@ -221,6 +260,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--components", type=int, default=15, help="curves up to this many components")
     ev.add_argument("--out", default=None, help="folder for evaluation.json and the PNGs (default: beside the model)")
     ev.set_defaults(func=cmd_evaluate)
+
+    ft = sub.add_parser("fit", help="fit a model to a new person: scan + landmarks, landmarks alone, or stature")
+    ft.add_argument("--model", required=True, help="model file (.npz)")
+    ft.add_argument("--scan", default=None, help="scan mesh (with --landmarks, or its <stem>.landmarks.json)")
+    ft.add_argument("--landmarks", default=None, help="landmark file (.landmarks.json or .pp)")
+    ft.add_argument("--stature", type=float, default=None, help="stature (model units, mm): shape from stature alone")
+    ft.add_argument("--components", type=int, default=None, help="use only the first N components")
+    ft.add_argument("--refine", action="store_true", help="also a bounded non-rigid refinement onto the scan")
+    ft.add_argument("--out", default="fit.ply", help="fitted mesh to write (.ply/.obj/.stl); a .json beside it")
+    ft.set_defaults(func=cmd_fit)
 
     b = sub.add_parser("build-model", help="PCA of registered shapes into a model file (.npz)")
     b.add_argument("--registered", required=True, help="output folder of 'register'")

@@ -1,0 +1,128 @@
+"""Fit a model to a new person: from a scan (+ landmarks), from landmarks alone, or from stature.
+
+    model = load_model("model.npz")
+    res = fit_scan(model, scan_mesh, scan_landmarks)          # b, pose, fitted mesh, residual
+    res = fit_landmarks_only(model, scan_landmarks)
+    res = fit_stature(model, 1750.0)
+
+fit_scan: landmark fit (prior.fit_landmarks) for the pose and a first b, then model ICP: the
+closest compatible scan point of every model vertex (normal within 45 deg, within a distance bound
+that shrinks from 40 to 10 mm) and a weighted dense fit of b and pose (prior.fit_shape), repeated.
+Optionally a bounded non-rigid ICP from the model fit ("refined", the person's own detail).
+fit_stature: the expected b given the stature under the model's Gaussian prior, with the stature
+linearised as the extent along +Z between the mean's highest and lowest vertices.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .correspondence import RayScene
+from .prior import ModelFit, fit_landmarks, fit_shape
+from .tps import vertex_normals
+
+__all__ = ["FitResult", "fit_scan", "fit_landmarks_only", "fit_stature", "model_anchors"]
+
+
+@dataclass
+class FitResult:
+    fit: ModelFit                 # b, rotation, translation, vertices (model fit, scan frame)
+    refined: np.ndarray | None    # (k,3) after the bounded non-rigid refinement, or None
+    residual: dict                # distances of the fitted surface to the scan (mm): mean, median, p95
+
+
+def model_anchors(model, names):
+    """Barycentric anchors of the model's landmarks (on its mean) for the given names."""
+    from .refine import LandmarkAnchors
+
+    if not model.landmark_names:
+        raise ValueError("the model has no landmarks; fit it with a scan or rebuild it from a register output")
+    idx = [model.landmark_names.index(n) for n in names]
+    lv = model.extras.get("landmark_vertices") if model.extras else None
+    if lv is not None and len(lv) == len(model.landmark_names):
+        # the template's vertex nearest each landmark (build-model stores it): exact on every shape
+        # of the topology, whereas the template landmarks themselves lie on the template, not the mean
+        faces = np.asarray(model.faces)
+        face_of = np.full(len(model.mean), -1, np.int64)
+        corner_of = np.zeros(len(model.mean), np.int64)
+        for c in range(3):
+            free = face_of[faces[:, c]] < 0
+            face_of[faces[free, c]] = np.flatnonzero(free)
+            corner_of[faces[free, c]] = c
+        verts = np.asarray(lv, np.int64)[idx]
+        if np.all(face_of[verts] >= 0):
+            bary = np.zeros((len(verts), 3))
+            bary[np.arange(len(verts)), corner_of[verts]] = 1.0
+            return LandmarkAnchors(names=list(names), faces=face_of[verts].astype(np.int32), bary=bary)
+    return LandmarkAnchors.on_mesh(model.mean, model.faces, model.template_landmarks[idx], names)
+
+
+def _common(model, landmarks: dict):
+    names = [n for n in model.landmark_names if n in landmarks]
+    if len(names) < 5:
+        raise ValueError(f"only {len(names)} of the model's landmarks are given; at least 5 are needed "
+                         f"(the model has {', '.join(model.landmark_names)})")
+    return names, np.array([landmarks[n] for n in names], dtype=np.float64)
+
+
+def fit_landmarks_only(model, landmarks: dict, *, n_components=None, regularization: float = 1.0) -> FitResult:
+    names, targets = _common(model, landmarks)
+    anchors = model_anchors(model, names)
+    fit = fit_landmarks(model.mean, model.components, model.variances, anchors.faces, anchors.bary,
+                        model.faces, targets, n_components=n_components, regularization=regularization)
+    return FitResult(fit=fit, refined=None, residual={"landmark_rms": fit.residual_rms})
+
+
+def _surface_distance(scene: RayScene, vertices) -> dict:
+    d = scene.closest_points(np.ascontiguousarray(vertices))["distance"]
+    d = d[np.isfinite(d)]
+    return {"mean": float(d.mean()), "median": float(np.median(d)), "p95": float(np.percentile(d, 95))}
+
+
+def fit_scan(model, scan, landmarks: dict, *, n_components=None, regularization: float = 1.0,
+             iterations: int = 8, refine: bool = False) -> FitResult:
+    """Fits b and pose to a scan (Mesh) with its landmarks; see the module docstring."""
+    names, targets = _common(model, landmarks)
+    anchors = model_anchors(model, names)
+    fit = fit_landmarks(model.mean, model.components, model.variances, anchors.faces, anchors.bary,
+                        model.faces, targets, n_components=n_components, regularization=regularization)
+    scene = RayScene(scan.vertices, scan.faces)
+    bounds = np.geomspace(40.0, 10.0, max(1, iterations))
+    for bound in bounds:
+        v = np.ascontiguousarray(fit.vertices)
+        cp = scene.closest_points(v, float(bound))
+        n = vertex_normals(v, model.faces)
+        ok = np.asarray(cp["found"], bool)
+        cos = np.einsum("ij,ij->i", np.nan_to_num(cp["normals"]), n)
+        ok &= cos > np.cos(np.radians(45.0))
+        target = np.where(ok[:, None], np.nan_to_num(cp["points"]), v)
+        fit = fit_shape(model.mean, model.components, model.variances, target, ok.astype(np.float64),
+                        n_components=n_components, regularization=regularization)
+    refined = None
+    if refine:
+        from .refine import NicpOptions, refine_nicp
+
+        res = refine_nicp(scene, fit.vertices, model.faces, anchors, targets,
+                          NicpOptions(stiffness=(10.0, 5.0, 3.0, 2.0)), rest=fit.vertices)
+        refined = res.vertices
+    residual = _surface_distance(scene, fit.vertices)
+    if refined is not None:
+        residual["refined"] = _surface_distance(scene, refined)
+    return FitResult(fit=fit, refined=refined, residual=residual)
+
+
+def fit_stature(model, stature: float) -> FitResult:
+    """Expected shape for a stature (mm) under the model's Gaussian prior (pose = the model's frame)."""
+    top, bottom = int(np.argmax(model.mean[:, 2])), int(np.argmin(model.mean[:, 2]))
+    h0 = float(model.mean[top, 2] - model.mean[bottom, 2])
+    g = model.components[:, top, 2] - model.components[:, bottom, 2]       # d stature / d b
+    var = np.asarray(model.variances, dtype=np.float64)
+    denom = float(g @ (var * g))
+    if not denom > 0:
+        raise ValueError("the model's components do not change the stature; it cannot be fitted from stature")
+    b = var * g * (float(stature) - h0) / denom
+    x = model.mean + np.einsum("i,ikd->kd", b, model.components)
+    fit = ModelFit(b=b, rotation=np.eye(3), translation=np.zeros(3), vertices=x, residual_rms=0.0)
+    return FitResult(fit=fit, refined=None,
+                     residual={"stature_mm": float(x[:, 2].max() - x[:, 2].min())})

@@ -1,0 +1,64 @@
+"""`fit` of a model to a new person (core/fit.py): a scan, landmarks alone, stature (bundled sample)."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bodymodel.core.fit import fit_stature
+from bodymodel.core.mesh_io import read_mesh
+from bodymodel.core.model_file import load_model
+
+REPO = Path(__file__).resolve().parents[2]
+SAMPLES = REPO / "blend-samples" / "mannequins" / "scans"
+
+
+def run(*a):
+    return subprocess.run([sys.executable, "-m", "bodymodel.core.cli", *map(str, a)], capture_output=True,
+                          text=True, env=dict(os.environ), timeout=600)
+
+
+@pytest.fixture(scope="module")
+def held_out_model(tmp_path_factory):
+    """A model of the bundled mannequins without the last one (held out for the fit)."""
+    root = tmp_path_factory.mktemp("fit")
+    scans = sorted(SAMPLES.glob("*.ply"))
+    train = root / "train"
+    train.mkdir()
+    for s in scans[:-1]:
+        shutil.copy(s, train / s.name)
+        shutil.copy(s.with_name(s.stem + ".landmarks.json"), train / (s.stem + ".landmarks.json"))
+    p = run("register", "--template", scans[0], "--scans", train, "--out", root / "out", "--jobs", "2")
+    assert p.returncode == 0, p.stderr
+    p = run("build-model", "--registered", root / "out", "--out", root / "m.npz", "--components", "8")
+    assert p.returncode == 0, p.stderr
+    return root / "m.npz", scans[-1], root
+
+
+def test_fit_a_held_out_scan(held_out_model):
+    model, scan, root = held_out_model
+    out = root / "fit_scan.ply"
+    p = run("fit", "--model", model, "--scan", scan, "--out", out)
+    assert p.returncode == 0, p.stdout + p.stderr
+    rep = json.loads(out.with_suffix(".json").read_text())
+    assert rep["from"] == "scan" and rep["residual"]["mean"] < 5.0
+    m = load_model(model)
+    fitted = read_mesh(out)
+    assert fitted.vertices.shape == m.mean.shape and np.array_equal(fitted.faces, m.faces)
+
+
+def test_fit_from_landmarks_and_from_stature(held_out_model):
+    model, scan, root = held_out_model
+    p = run("fit", "--model", model, "--landmarks", scan.with_name(scan.stem + ".landmarks.json"),
+            "--out", root / "fit_lm.ply")
+    assert p.returncode == 0, p.stderr
+    assert json.loads((root / "fit_lm.json").read_text())["residual"]["landmark_rms"] < 20.0
+    m = load_model(model)
+    res = fit_stature(m, 1750.0)
+    assert res.residual["stature_mm"] == pytest.approx(1750.0, rel=0.02)
+    p = run("fit", "--model", model, "--out", root / "x.ply")
+    assert p.returncode != 0 and "--stature" in p.stderr and "Traceback" not in p.stderr
