@@ -29,10 +29,21 @@ def _registration_options(args):
                                refine=getattr(args, "refine", "none")).validate()
 
 
-def _run_registration(template_path, template_landmarks, scans, out, options, jobs, quiet=False):
-    from .pipeline import load_template, register_directory
+def _run_registration(template_path, template_landmarks, scans, out, options, jobs, quiet=False,
+                      prepare=False, template_vertices=None):
+    from .pipeline import Template, load_template, register_directory
 
     template = load_template(template_path, template_landmarks)
+    if prepare or template_vertices is not None:
+        from .template_prep import prepare_template_mesh
+
+        mesh, lms, rep = prepare_template_mesh(template.mesh, template.landmarks,
+                                               target_vertices=template_vertices, fill=prepare)
+        template = Template(mesh=mesh, landmarks=lms, source=template.source)
+        if not quiet:
+            print(f"template prepared: {rep['input_vertices']} -> {rep['vertices']} vertices, "
+                  f"{rep.get('holes_filled', 0)} holes closed, landmarks re-snapped "
+                  f"(max {rep['landmark_snap_max']:.2f})", flush=True)
     t0 = time.perf_counter()
 
     def progress(done, total, outcome):
@@ -68,7 +79,9 @@ def cmd_register(args) -> int:
         _eprint("error: model-prior rounds (--rounds > 1) refine with non-rigid ICP; add --refine nicp")
         return 2
     summary = _run_registration(args.template, args.template_landmarks, args.scans, args.out,
-                                _registration_options(args), args.jobs)
+                                _registration_options(args), args.jobs,
+                                prepare=getattr(args, "prepare_template", False),
+                                template_vertices=getattr(args, "template_vertices", None))
     failed = bool(summary.failed)
     if rounds > 1:
         failed = _run_prior_rounds(args.out, rounds, args.prior_components, args.jobs) or failed
@@ -247,6 +260,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--rounds", type=int, default=1,
                    help="registration rounds; rounds 2.. re-register every scan with a leave-one-out "
                         "PCA of the others as prior (needs --refine nicp)")
+    r.add_argument("--prepare-template", action="store_true",
+                   help="close the template's holes (crown, armpits, soles) and keep its largest piece; "
+                        "OUT/template.ply is the prepared template")
+    r.add_argument("--template-vertices", type=int, default=None,
+                   help="decimate the template to this many vertices (even density), e.g. 13000")
     r.add_argument("--prior-components", type=int, default=10,
                    help="components of the model prior in rounds 2..")
     r.set_defaults(func=cmd_register)

@@ -1,0 +1,87 @@
+"""Template preparation (core/template_prep.py): holes closed and faired, density evened, landmarks kept."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from bodymodel.core.mesh_io import read_mesh
+from bodymodel.core.template_prep import boundary_loops, fill_holes, prepare_template_mesh
+from bodymodel.core.mesh_io import Mesh
+
+REPO = Path(__file__).resolve().parents[2]
+SAMPLES = REPO / "blend-samples" / "mannequins" / "scans"
+
+
+def uv_sphere(n_lat=30, n_lon=40, r=1.0):
+    v = [(0, 0, r)]
+    for i in range(1, n_lat):
+        th = np.pi * i / n_lat
+        for j in range(n_lon):
+            ph = 2 * np.pi * j / n_lon
+            v.append((r * np.sin(th) * np.cos(ph), r * np.sin(th) * np.sin(ph), r * np.cos(th)))
+    v.append((0, 0, -r))
+    f = []
+    for j in range(n_lon):
+        f.append((0, 1 + j, 1 + (j + 1) % n_lon))
+    for i in range(n_lat - 2):
+        for j in range(n_lon):
+            a, b = 1 + i * n_lon + j, 1 + i * n_lon + (j + 1) % n_lon
+            c, d = a + n_lon, b + n_lon
+            f += [(a, c, d), (a, d, b)]
+    last = len(v) - 1
+    base = 1 + (n_lat - 2) * n_lon
+    for j in range(n_lon):
+        f.append((base + j, last, base + (j + 1) % n_lon))
+    return np.array(v, float), np.array(f, np.int32)
+
+
+def test_a_cap_hole_is_closed_and_faired_onto_the_sphere():
+    v, f = uv_sphere()
+    keep = v[f].mean(axis=1)[:, 2] < 0.8          # cut the north cap off
+    fo = f[keep]
+    assert len(boundary_loops(fo)) == 1
+    V2, F2, n = fill_holes(v, fo)
+    assert n == 1 and boundary_loops(F2) == []
+    new = V2[len(v):]
+    # bi-Laplacian fairing follows the curvature: the patch bulges up towards the pole, not flat
+    assert new[:, 2].max() > 0.9
+    assert np.all(np.abs(np.linalg.norm(new, axis=1) - 1.0) < 0.12)
+    # consistent orientation: every edge used once in each direction
+    he = np.concatenate([F2[:, [0, 1]], F2[:, [1, 2]], F2[:, [2, 0]]])
+    assert len({tuple(e) for e in he.tolist()}) == len(he)
+
+
+def test_prepare_template_decimates_and_keeps_landmarks():
+    v, f = uv_sphere(40, 60)
+    keep = v[f].mean(axis=1)[:, 2] < 0.85
+    lms = {"a": np.array([1.0, 0, 0]), "b": np.array([0, 1.0, 0]), "c": np.array([0, 0, -1.0])}
+    mesh, new_lms, rep = prepare_template_mesh(Mesh(vertices=v, faces=f[keep]), lms, target_vertices=600)
+    assert rep["vertices"] <= 600 and rep["holes_filled"] == 1 and rep["open_loops_left"] == 0
+    assert boundary_loops(mesh.faces) == []
+    for k in lms:
+        assert np.linalg.norm(new_lms[k] - lms[k]) < 0.05
+    assert np.all(np.abs(np.linalg.norm(mesh.vertices, axis=1) - 1.0) < 0.15)
+
+
+def test_register_with_a_prepared_template_writes_it_as_used(tmp_path):
+    scans = sorted(SAMPLES.glob("*.ply"))[:3]
+    d = tmp_path / "scans"
+    d.mkdir()
+    for s in scans:
+        (d / s.name).write_bytes(s.read_bytes())
+        (d / (s.stem + ".landmarks.json")).write_bytes(s.with_name(s.stem + ".landmarks.json").read_bytes())
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "bodymodel.core.cli", "register", "--template", str(d / scans[0].name),
+                        "--scans", str(d), "--out", str(out), "--prepare-template", "--template-vertices", "2000",
+                        "--refine", "nicp"], capture_output=True, text=True, env=dict(os.environ), timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    t = read_mesh(out / "template.ply")
+    assert len(t.vertices) <= 2000
+    for s in scans:
+        r = read_mesh(out / "registered" / f"{s.stem}.ply")
+        assert r.vertices.shape == t.vertices.shape and np.array_equal(r.faces, t.faces)
+    lm = json.loads((out / "template.landmarks.json").read_text())
+    assert len(lm["landmarks"]) == 25
