@@ -53,18 +53,27 @@ def generalization(shapes, max_components: int, align: str = "rigid") -> np.ndar
     return errs.mean(axis=0)
 
 
-def specificity(shapes, max_components: int, samples: int = 200, seed: int = 0, align: str = "rigid") -> np.ndarray:
-    """(max_components,) mean distance of random model shapes to their nearest training shape."""
+def specificity(shapes, max_components: int, samples: int = 200, seed: int = 0, align: str = "rigid",
+                max_vertices: int = 2000) -> np.ndarray:
+    """(max_components,) mean distance of random model shapes to their nearest training shape.
+
+    The mean vertex distance is estimated on a fixed random subset of max_vertices vertices
+    (all of them for smaller meshes): an unbiased estimate that keeps 40 x 200 comparisons cheap."""
     S = np.asarray(shapes, dtype=np.float64)
     pca = fit_pca(S, max_components, align=align)
     train = pca.alignment["aligned"] if pca.alignment is not None else S
     rng = np.random.default_rng(seed)
+    k = S.shape[1]
+    sub = np.sort(rng.choice(k, max_vertices, replace=False)) if k > max_vertices else np.arange(k)
+    mean = pca.mean[sub]
+    comps = pca.components[:, sub]
+    train = train[:, sub]
     m_max = pca.n_components
     z = rng.standard_normal((samples, m_max))
     out = np.zeros(m_max)
     for m in range(1, m_max + 1):
         b = z[:, :m] * np.sqrt(pca.variances[:m])
-        gen = pca.reconstruct(b)                                   # (samples, k, 3)
+        gen = mean[None] + np.einsum("sm,mkd->skd", b, comps[:m])   # (samples, k', 3)
         d = np.stack([np.linalg.norm(gen - t[None], axis=2).mean(axis=1) for t in train], axis=1)
         out[m - 1] = d.min(axis=1).mean()
     return out
