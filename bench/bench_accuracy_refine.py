@@ -24,7 +24,7 @@ import numpy as np
 from bodymodel.core.correspondence import RayScene, correspond
 from bodymodel.core.landmarks import match_landmarks, read_landmarks
 from bodymodel.core.mesh_io import Mesh, read_mesh
-from bodymodel.core.refine import LandmarkAnchors, NicpOptions, refine_nicp
+from bodymodel.core.refine import LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
 from bodymodel.core.tps import ThinPlateSpline
 
 try:
@@ -94,7 +94,7 @@ def main(argv=None) -> int:
         pap = correspond(scene, warped, tmesh.faces, mode="paper", threads=a.threads)
         t2 = time.perf_counter()
         matched = ((rob.status == 0) | (rob.status == 1)).astype(np.float64)
-        res = refine_nicp(scene, warped, tmesh.faces, anchors.subset(names), dst, opts,
+        res = refine_nicp(scene, warped, tmesh.faces, anchors.subset(names), snap_to_surface(scene, dst), opts,
                           initial_targets=rob.positions, initial_weights=matched)
         t3 = time.perf_counter()
         secs["robust"].append(t1 - t0)

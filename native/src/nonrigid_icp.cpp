@@ -173,6 +173,7 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const P
   }
   const double max_d = opt.max_distance > 0.0 ? opt.max_distance : kNicpAutoDistanceFraction * diag;
   const double cone_min = opt.cone_min_distance > 0.0 ? opt.cone_min_distance : 0.002 * diag;
+  const double on_surface = 1e-4 * diag;  // "on the scan already" (0.2 mm on a 1.75 m body)
   const double min_cos = std::cos(opt.max_normal_angle_deg * kPi / 180.0);
   const double cone_cos = opt.cone_deg >= 0.0 ? std::cos(opt.cone_deg * kPi / 180.0) : -2.0;
   const std::vector<std::uint8_t> rim = opt.reject_boundary ? boundary_faces(scan.faces())
@@ -283,6 +284,15 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const P
           const Eigen::RowVector3d n = N.row(i);
           if (!(pw > 0.0) || n.squaredNorm() < 0.5) continue;
           const Eigen::RowVector3d p = Vw.row(i);
+          // a vertex already on the surface (within on_surface) matches where it is, whatever the
+          // normals say (sharp features, where no adjacent face is within the angle)
+          const ClosestPoint here = scan.closest_point(p, on_surface, n, -2.0);
+          if (here.found) {
+            w[i] = pw;
+            dist[i] = here.distance;
+            U.row(i) = (here.point - centre) * inv;
+            continue;
+          }
           const ClosestPoint cp = scan.closest_point(p, max_d, n, min_cos);
           if (!cp.found) continue;
           if (!rim.empty() && rim[static_cast<size_t>(cp.face)]) continue;

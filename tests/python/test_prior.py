@@ -104,5 +104,9 @@ def test_register_with_model_prior_rounds(tmp_path):
         # still on the scan: the refinement is pulled to the surface
         assert rep["refine"]["matched_fraction"] > 0.8
     bad = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", tmp_path / "o2",
-                  "--rounds", "2")
+                  "--rounds", "2", "--refine", "none")
     assert bad.returncode == 2 and "--refine nicp" in bad.stderr
+    paper = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", tmp_path / "o3",
+                    "--mode", "paper")
+    assert paper.returncode == 0, paper.stderr
+    assert "refine" not in json.loads((tmp_path / "o3" / "registered" / f"{scans[1].stem}.json").read_text())

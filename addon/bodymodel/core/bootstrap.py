@@ -31,7 +31,7 @@ from .landmarks import match_landmarks, read_landmarks
 from .mesh_io import atomic_write, read_mesh, write_mesh
 from .pca import fit_pca
 from .prior import fit_shape
-from .refine import LandmarkAnchors, NicpOptions, refine_nicp
+from .refine import LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
 
 
 @dataclass
@@ -114,7 +114,8 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
                             regularization=options.regularization)
             t2 = time.perf_counter()
             scene = RayScene(scan.vertices, scan.faces)
-            res = refine_nicp(scene, fit.vertices, faces, anchors_all.subset(names), dst, nicp_opts,
+            res = refine_nicp(scene, fit.vertices, faces, anchors_all.subset(names), snap_to_surface(scene, dst),
+                              nicp_opts,
                               rest=fit.vertices)
             t3 = time.perf_counter()
             stats = {"round": round_index, "prior": {"components": int(pca.n_components),

@@ -26,7 +26,16 @@ def _registration_options(args):
     return RegistrationOptions(kernel=args.kernel, mode=args.mode, smoothing=args.smoothing,
                                max_distance=args.max_distance,
                                max_normal_angle_deg=args.max_normal_angle,
-                               refine=getattr(args, "refine", "none")).validate()
+                               refine=_refine_choice(args)).validate()
+
+
+def _refine_choice(args) -> str:
+    """--refine default: nicp in robust mode (measured better on the shared population), none in
+    paper mode (which reproduces the paper's chain exactly)."""
+    refine = getattr(args, "refine", None)
+    if refine is None:
+        return "nicp" if getattr(args, "mode", "robust") == "robust" else "none"
+    return refine
 
 
 def _run_registration(template_path, template_landmarks, scans, out, options, jobs, quiet=False,
@@ -75,7 +84,7 @@ def cmd_register(args) -> int:
     if rounds < 1:
         _eprint(f"error: --rounds must be at least 1, got {rounds}")
         return 2
-    if rounds > 1 and getattr(args, "refine", "none") != "nicp":
+    if rounds > 1 and _refine_choice(args) != "nicp":
         _eprint("error: model-prior rounds (--rounds > 1) refine with non-rigid ICP; add --refine nicp")
         return 2
     summary = _run_registration(args.template, args.template_landmarks, args.scans, args.out,
@@ -255,8 +264,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-normal-angle", type=float, default=60.0,
                    help="robust mode: largest angle between template and scan normals, degrees")
     r.add_argument("--jobs", type=int, default=1, help="scans registered at once")
-    r.add_argument("--refine", choices=["none", "nicp"], default="none",
-                   help="after the rays: non-rigid ICP from the TPS warp (robust mode only)")
+    r.add_argument("--refine", choices=["none", "nicp"], default=None,
+                   help="after the rays: non-rigid ICP from the TPS warp (robust mode only); "
+                        "default nicp with --mode robust, none with --mode paper")
     r.add_argument("--rounds", type=int, default=1,
                    help="registration rounds; rounds 2.. re-register every scan with a leave-one-out "
                         "PCA of the others as prior (needs --refine nicp)")

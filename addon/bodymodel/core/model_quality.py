@@ -192,7 +192,11 @@ def correspondence_against_truth(stems, shapes, faces, info, truth_dir, out, *, 
     t0 = np.load(truth_dir / f"{template_truth}.npy").astype(np.float64)
     face, bary = ev.carry_template_to_truth(template_v, t0, tfaces)[:2]
     lms = info.get("template_landmarks") or {}
-    labels = ev.region_labels(template_v, lms) if lms else None
+    labels, region_note = None, None
+    try:
+        labels = ev.region_labels(template_v, lms) if lms else None
+    except ValueError as exc:  # e.g. the template lacks a landmark the regions are defined by
+        region_note = str(exc)
     errs, per_scan = [], {}
     for s in have:
         if s == template_truth:
@@ -205,6 +209,8 @@ def correspondence_against_truth(stems, shapes, faces, info, truth_dir, out, *, 
     res = {"template_subject": template_truth, "n_scans": len(errs), "all": ev.summary(E), "per_scan_mean": per_scan}
     if labels is not None:
         res["regions"] = ev.per_region_summary(E, labels)
+    elif region_note:
+        res["regions_unavailable"] = region_note
     heat = np.nanmean(E, axis=0)
     render_vertex_scalar(out / "correspondence_error.png", template_v, faces, heat,
                          title=f"mean correspondence error over {len(errs)} scans (mm)", vmin=0.0,

@@ -129,11 +129,11 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
     vertices = corr.positions
     if options.refine == "nicp":
-        from .refine import LandmarkAnchors, NicpOptions, refine_nicp
+        from .refine import LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
         t3 = time.perf_counter()
         anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, src, names)
         matched = (corr.status == 0) | (corr.status == 1)   # ray hits and closest-point fallbacks
-        nicp = refine_nicp(scene, warped, template.mesh.faces, anchors, dst,
+        nicp = refine_nicp(scene, warped, template.mesh.faces, anchors, snap_to_surface(scene, dst),
                            NicpOptions(threads=options.threads),
                            initial_targets=corr.positions, initial_weights=matched.astype(np.float64))
         vertices = nicp.vertices

@@ -84,6 +84,19 @@ class LandmarkAnchors:
         return LandmarkAnchors(names=list(names), faces=self.faces[idx], bary=self.bary[idx])
 
 
+def snap_to_surface(scene: RayScene, points) -> np.ndarray:
+    """Closest scan-surface points of landmark positions (L,3): the template anchors lie on the
+    template's surface, so the targets they are pulled to must lie on the scan's (a landmark a
+    little off its surface would otherwise bend the template, even onto itself)."""
+    p = _points("landmarks", points, allow_empty=True)
+    if p.shape[0] == 0:
+        return p
+    native_scene = getattr(scene, "_native", scene)
+    cp = native_scene.closest_points(p, float("inf"), 0)
+    found = np.asarray(cp["found"], bool)
+    return np.where(found[:, None], np.nan_to_num(cp["points"]), p)
+
+
 @dataclass
 class NicpResult:
     vertices: np.ndarray

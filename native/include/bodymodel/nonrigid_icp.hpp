@@ -26,6 +26,8 @@
 //
 // Matching (the data term) for the current deformed vertex v'_i with normal n_i (mean of the
 // adjacent face normals of the deformed template):
+//   - a vertex within 1e-4 x diag(S) of the scan matches its closest point as it is (it lies on
+//     the surface; this keeps a template registered onto itself exactly in place);
 //   - the exact closest point q on the scan within max_distance among the faces whose normal is
 //     within max_normal_angle_deg of n_i (RayScene::closest_point, an exact constrained optimum);
 //   - rejected when q lies on a face touching the scan's boundary (a hole's rim: a vertex over a
