@@ -10,6 +10,7 @@ void bind_raycast(pybind11::module_& m);
 void bind_correspondence(pybind11::module_& m);
 void bind_nonrigid_icp(pybind11::module_& m);
 void bind_decimate(pybind11::module_& m);
+void bind_subdivision(pybind11::module_& m);
 
 void bind_all(pybind11::module_& m) {
   bind_tps(m);
@@ -19,6 +20,7 @@ void bind_all(pybind11::module_& m) {
   bind_correspondence(m);
   bind_nonrigid_icp(m);
   bind_decimate(m);
+  bind_subdivision(m);
 }
 
 }  // namespace bodymodel::python

@@ -33,16 +33,21 @@ def _refine_choice(args) -> str:
     """--refine default: nicp in robust mode (measured better on the shared population), none in
     paper mode (which reproduces the paper's chain exactly)."""
     refine = getattr(args, "refine", None)
-    if refine is None:
-        return "nicp" if getattr(args, "mode", "robust") == "robust" else "none"
+    if refine is None:  # a --template-subdiv cage is fitted by its own solve, without NICP
+        robust = getattr(args, "mode", "robust") == "robust" and not getattr(args, "template_subdiv", 0)
+        return "nicp" if robust else "none"
     return refine
 
 
 def _run_registration(template_path, template_landmarks, scans, out, options, jobs, quiet=False,
-                      prepare=False, template_vertices=None):
+                      subdiv_level=0, cage_mu=1e-2, prepare=False, template_vertices=None):
     from .pipeline import Template, load_template, register_directory
 
-    template = load_template(template_path, template_landmarks)
+    if subdiv_level and (prepare or template_vertices is not None):
+        raise ValueError("--prepare-template / --template-vertices prepare a triangle template; a "
+                         "--template-subdiv cage is used as it is: give one or the other")
+    template = load_template(template_path, template_landmarks, subdiv_level=subdiv_level,
+                             cage_mu=cage_mu)
     if prepare or template_vertices is not None:
         from .template_prep import prepare_template_mesh
 
@@ -84,11 +89,15 @@ def cmd_register(args) -> int:
     if rounds < 1:
         _eprint(f"error: --rounds must be at least 1, got {rounds}")
         return 2
+    if rounds > 1 and getattr(args, "template_subdiv", 0):
+        _eprint("error: model-prior rounds (--rounds > 1) work on triangle templates, not a --template-subdiv cage")
+        return 2
     if rounds > 1 and _refine_choice(args) != "nicp":
         _eprint("error: model-prior rounds (--rounds > 1) refine with non-rigid ICP; add --refine nicp")
         return 2
     summary = _run_registration(args.template, args.template_landmarks, args.scans, args.out,
                                 _registration_options(args), args.jobs,
+                                subdiv_level=args.template_subdiv, cage_mu=args.cage_mu,
                                 prepare=getattr(args, "prepare_template", False),
                                 template_vertices=getattr(args, "template_vertices", None))
     failed = bool(summary.failed)
@@ -277,6 +286,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="decimate the template to this many vertices (even density), e.g. 13000")
     r.add_argument("--prior-components", type=int, default=10,
                    help="components of the model prior in rounds 2..")
+    r.add_argument("--template-subdiv", type=int, choices=[0, 1, 2, 3], default=0, metavar="L",
+                   help="the template is a polygon cage shown through Catmull-Clark subdivision at "
+                        "level L (1-3, Blender's Subsurf rules): rays from the refined surface, "
+                        "registered outputs are cages (0 = off)")
+    r.add_argument("--cage-mu", type=float, default=1e-2,
+                   help="with --template-subdiv: weight of the cage smoothness term pulling the fitted "
+                        "cage towards the TPS-warped one (>= 0)")
     r.set_defaults(func=cmd_register)
 
     ev = sub.add_parser("evaluate", help="model figures: compactness, generalization, specificity, "

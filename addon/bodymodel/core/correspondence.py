@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._checks import as_faces, as_points
+
 STATUS_HIT = 0
 STATUS_FALLBACK = 1
 STATUS_FILLED = 2
@@ -28,44 +30,16 @@ NORMAL_WEIGHTINGS = ("mean", "angle")
 
 
 def _lib():
-    from bodymodel.core.native import lib
+    from .native import lib
     return lib
 
 
 def _points(name: str, a, *, rows: int | None = None, allow_empty: bool = False) -> np.ndarray:
-    try:
-        arr = np.asarray(a, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a numeric array of shape (n, 3); it could not be read as numbers ({exc}).") from None
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (n, 3), but it has shape {arr.shape}.")
-    if rows is not None and arr.shape[0] != rows:
-        raise ValueError(f"{name} has {arr.shape[0]} rows but {rows} were expected (one per query).")
-    if arr.shape[0] == 0 and not allow_empty:
-        raise ValueError(f"{name} is empty; give at least one point.")
-    if not np.all(np.isfinite(arr)):
-        bad = int(np.argwhere(~np.isfinite(arr))[0][0])
-        raise ValueError(f"{name} row {bad} has a non-finite coordinate (NaN or inf); fix or remove it.")
-    return np.ascontiguousarray(arr)
+    return as_points(name, a, rows=rows, min_rows=0 if allow_empty else 1)
 
 
 def _faces(name: str, f, n_vertices: int) -> np.ndarray:
-    arr = np.asarray(f)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (m, 3) (triangles), but it has shape {arr.shape}.")
-    if arr.shape[0] == 0:
-        raise ValueError(f"{name} is empty; give at least one triangle.")
-    if not np.issubdtype(arr.dtype, np.integer):
-        if np.issubdtype(arr.dtype, np.floating) and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
-            arr = arr.astype(np.int64)
-        else:
-            raise ValueError(f"{name} must hold integer vertex indices, not {arr.dtype}.")
-    lo, hi = int(arr.min()), int(arr.max())
-    if lo < 0 or hi >= n_vertices:
-        bad = int(np.argwhere((arr < 0) | (arr >= n_vertices))[0][0])
-        raise ValueError(f"{name} row {bad} refers to a vertex outside 0..{n_vertices - 1} "
-                         f"(indices are 0-based; the mesh has {n_vertices} vertices).")
-    return np.ascontiguousarray(arr, dtype=np.int32)
+    return as_faces(name, f, n_vertices, min_rows=1)
 
 
 def _max_distance(value, *, allow_inf: bool) -> float:
@@ -132,7 +106,7 @@ class CorrespondenceResult:
 def correspond(scene: RayScene, warped_vertices, template_faces, mode: str = "robust",
                max_distance: float = 0.0, max_normal_angle_deg: float = 60.0,
                fallback_closest: bool = True, fill: bool = True, normal_weighting: str = "mean",
-               threads: int = 0, fallback_cone_deg: float = 30.0) -> CorrespondenceResult:
+               threads: int = 0, fallback_cone_deg: float = 30.0, normals=None) -> CorrespondenceResult:
     """Correspond the warped template (warped_vertices (k,3), template_faces (f,3)) onto scene's scan.
 
     max_distance 0 = automatic: AUTO_DISTANCE_FRACTION (0.01) x the bbox diagonal of warped_vertices.
@@ -162,8 +136,9 @@ def correspond(scene: RayScene, warped_vertices, template_faces, mode: str = "ro
         raise ValueError(f"fallback_cone_deg must be <= 90 (negative disables the test), not {fallback_cone_deg!r}.")
     if int(threads) < 0:
         raise ValueError("threads must be >= 0 (0 = all cores).")
+    n = None if normals is None else _points("normals", normals, rows=w.shape[0])
     r = _lib().correspond(native_scene, w, f, mode, d, a, bool(fallback_closest), bool(fill),
-                          normal_weighting, int(threads), cone)
+                          normal_weighting, int(threads), cone, n)
     return CorrespondenceResult(positions=r["positions"], status=r["status"], confidence=r["confidence"],
                                 distance=r["distance"], normals=r["normals"],
                                 max_distance=float(r["max_distance"]))
