@@ -15,12 +15,6 @@ namespace py = pybind11;
 namespace bodymodel::python {
 namespace {
 
-TpsKernel parse_kernel(const std::string& k) {
-  if (k == "r2logr2") return TpsKernel::R2LogR2;
-  if (k == "r") return TpsKernel::R;
-  throw InvalidInput("unknown TPS kernel '" + k + "'; use 'r2logr2' (the paper's) or 'r' (3D biharmonic).");
-}
-
 struct PyTps {
   std::string kernel;
   TpsOptions options;
@@ -38,7 +32,7 @@ void bind_tps(py::module_& m) {
       .def(py::init([](const std::string& kernel, double smoothing) {
              PyTps t;
              t.kernel = kernel;
-             t.options.kernel = parse_kernel(kernel);
+             t.options.kernel = parse_tps_kernel(kernel);
              t.options.smoothing = smoothing;
              return t;
            }),

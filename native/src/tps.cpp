@@ -37,6 +37,12 @@ double ThinPlateSpline::kernel(double r2) const {
   return r2 > 0.0 ? r2 * std::log(r2) : 0.0;  // r^2 log(r^2), U(0) = 0
 }
 
+TpsKernel parse_tps_kernel(const std::string& name) {
+  if (name == "r2logr2") return TpsKernel::R2LogR2;
+  if (name == "r") return TpsKernel::R;
+  throw InvalidInput("unknown TPS kernel '" + name + "'; use 'r2logr2' (the paper's) or 'r' (3D biharmonic).");
+}
+
 ThinPlateSpline ThinPlateSpline::fit(PointsRef src, PointsRef dst, const TpsOptions& options) {
   const Eigen::Index n = src.rows();
   if (dst.rows() != n) {

@@ -25,30 +25,18 @@ def build_model_data(context, *, skip_outliers: bool = True):
     if len(regs) < 2:
         raise UserError(f"Building a model needs at least 2 registered scans in the template's topology; "
                         f"there are {len(regs)} (register the scans first)")
-    from ..core import pca
-    from ..core.model_file import BodyModelData
+    from ..core.pipeline import model_from_shapes
     shapes = np.stack([scans.object_mesh_arrays(o)[0] for o in regs])
-    t = min(sp.n_components, len(regs) - 1)
-    res = pca.fit_pca(shapes, n_components=t, align=sp.align)
-    mean, comps = np.asarray(res.mean, np.float64), np.asarray(res.components, np.float64)
-    if sp.align != "none":
-        # Procrustes moved the shapes: place the model rigidly where the template stands
-        from ..core.pipeline import rigid_fit
-        r, tr = rigid_fit(mean, scans.object_mesh_arrays(template)[0])
-        mean = mean @ r.T + tr
-        comps = comps @ r.T
+    template_vertices, faces = scans.object_mesh_arrays(template)
     order = landmark_data.landmark_order(context.scene)
     t_lms = landmark_data.get_landmarks(template)
     names = [n for n in order if n in t_lms] + [n for n in t_lms if n not in order]
-    faces = scans.object_mesh_arrays(template)[1]
-    return BodyModelData(
-        mean=np.ascontiguousarray(mean), components=np.ascontiguousarray(comps),
-        variances=np.asarray(res.variances, np.float64),
-        explained_ratio=np.asarray(res.explained_ratio, np.float64), faces=faces,
-        landmark_names=names, template_landmarks=np.array([t_lms[n] for n in names]).reshape(-1, 3),
-        metadata={"n_scans": len(regs), "align": sp.align, "scans": [o.name for o in regs],
-                  "template": template.name, "total_variance": float(res.total_variance),
-                  "source": "blender add-on"})
+    model, _ = model_from_shapes(
+        shapes, faces, components=sp.n_components, align=sp.align,
+        template_vertices=template_vertices, template_landmarks={n: t_lms[n] for n in names},
+        metadata={"scans": [o.name for o in regs], "template": template.name,
+                  "created_by": "bodymodel Blender add-on"})
+    return model
 
 
 class BODYMODEL_OT_build_model(BodyModelOperator, bpy.types.Operator):

@@ -218,6 +218,9 @@ def main(argv=None) -> int:
     except (ValueError, OSError) as exc:  # bad input: one sentence, no traceback
         _eprint(f"bodymodel {args.command}: error: {exc}")
         return 2
+    except (ImportError, RuntimeError) as exc:  # native module missing, or a native failure
+        _eprint(f"bodymodel {args.command}: failed: {exc}")
+        return 1
 
 
 if __name__ == "__main__":

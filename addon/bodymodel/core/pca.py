@@ -22,7 +22,7 @@ import numpy as np
 from ._checks import choice
 from .native import NativeError, lib
 
-__all__ = ["PcaResult", "fit_pca", "generalized_procrustes", "NativeError"]
+__all__ = ["PcaResult", "fit_pca", "generalized_procrustes", "rigid_transform", "NativeError"]
 
 ALIGN_MODES = ("none", "rigid", "similarity")
 METHODS = ("gram", "svd")
@@ -59,7 +59,8 @@ def generalized_procrustes(shapes, mode: str = "rigid", max_iterations: int = 50
     return lib.generalized_procrustes(arr, mode, int(max_iterations), float(tolerance))
 
 
-def _umeyama(source: np.ndarray, target: np.ndarray, with_scale: bool):
+def rigid_transform(source: np.ndarray, target: np.ndarray, with_scale: bool = False):
+    """Least-squares (R, t, s) with target ≈ s * source @ R.T + t (Kabsch/Umeyama, no reflection)."""
     ms, mt = source.mean(axis=0), target.mean(axis=0)
     xs, xt = source - ms, target - mt
     U, S, Vt = np.linalg.svd(xt.T @ xs)
@@ -136,7 +137,7 @@ class PcaResult:
             raise ValueError("align() takes one shape of shape (k, 3).")
         if self.align_mode == "none":
             return arr.copy()
-        R, t, s = _umeyama(arr, self.alignment["reference"], self.align_mode == "similarity")
+        R, t, s = rigid_transform(arr, self.alignment["reference"], self.align_mode == "similarity")
         return s * arr @ R.T + t
 
 

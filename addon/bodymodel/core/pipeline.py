@@ -20,11 +20,11 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from .correspondence import CorrespondenceResult, RayScene, correspond
+from .correspondence import STATUS_HIT, CorrespondenceResult, RayScene, correspond
 from .landmarks import LandmarkError, find_landmark_file, match_landmarks, read_landmarks, write_landmarks
 from .mesh_io import Mesh, MeshFormatError, atomic_write, read_mesh, write_mesh
 from .model_file import FORMAT_VERSION, BodyModelData, save_model
-from .pca import fit_pca
+from .pca import fit_pca, rigid_transform
 from .subdivision import SubdivisionTemplate, read_cage, register_cage, write_cage
 from .tps import ThinPlateSpline
 
@@ -151,7 +151,7 @@ def registration_stats(corr: CorrespondenceResult, names, template: Template, sc
                        tps: ThinPlateSpline, src: np.ndarray, dst: np.ndarray) -> dict:
     """QA figures of one registration: how vertices were matched and how far rays travelled."""
     fractions = corr.fractions()
-    hit = corr.status == 0
+    hit = corr.status == STATUS_HIT
     hit_d = np.abs(corr.distance[hit])
     landmark_residual = np.linalg.norm(tps.apply(src) - dst, axis=1)
     return {
@@ -364,72 +364,73 @@ def load_registered(registered: str | os.PathLike) -> tuple[list[str], np.ndarra
     return stems, np.stack(shapes), np.ascontiguousarray(reference_faces, dtype=np.int32), info
 
 
-def rigid_fit(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares rotation R and translation t with target ≈ source @ R.T + t (Kabsch)."""
-    cs, ct = source.mean(axis=0), target.mean(axis=0)
-    h = (source - cs).T @ (target - ct)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return r, ct - cs @ r.T
-
-
 def nearest_vertices(vertices: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Index of the nearest vertex to each point (brute force; a few dozen points)."""
     d = ((vertices[None, :, :] - points[:, None, :]) ** 2).sum(axis=2)
     return np.argmin(d, axis=1).astype(np.int32)
 
 
-def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
-                components: int = 20, align: str = "rigid") -> tuple[BodyModelData, np.ndarray, list[str]]:
-    """PCA of the registered shapes → model file. Returns (model, coefficients (N,t), stems).
+def model_from_shapes(shapes: np.ndarray, faces: np.ndarray, *, components: int, align: str = "rigid",
+                      template_vertices: np.ndarray | None = None,
+                      template_landmarks: dict[str, np.ndarray] | None = None,
+                      metadata: dict | None = None, extras: dict | None = None):
+    """PCA of registered shapes (N,k,3) in one topology → (BodyModelData, PcaResult).
 
-    With alignment, the shapes are Procrustes-aligned first and the model is then rigidly
-    placed in the template's frame, so the mean stands where the template stood.
+    With alignment, the shapes are Procrustes-aligned first and the model is then rigidly placed
+    on `template_vertices` (when given), so the mean stands where the template stood. Used by
+    `build-model` and by the add-on's Build Model alike.
     """
     if align not in ALIGNMENTS:
         raise ValueError(f"unknown alignment {align!r}; use one of {', '.join(ALIGNMENTS)}")
     if components < 1:
-        raise ValueError(f"--components must be at least 1, got {components}")
-    stems, shapes, faces, info = load_registered(registered)
+        raise ValueError(f"the number of components must be at least 1, got {components}")
     if shapes.shape[0] < 2:
-        raise RegistrationError(f"a model needs at least 2 registered shapes, {registered} has "
-                                f"{shapes.shape[0]}")
-    pca = fit_pca(shapes, components, align=align)
+        raise RegistrationError(f"a model needs at least 2 registered shapes, got {shapes.shape[0]}")
+    pca = fit_pca(shapes, min(components, shapes.shape[0] - 1), align=align)
     mean, comps = pca.mean, pca.components
-    if align != "none" and "template_vertices" in info:
-        r, t = rigid_fit(mean, info["template_vertices"])
+    if align != "none" and template_vertices is not None:
+        r, t, _ = rigid_transform(mean, template_vertices)
         mean = mean @ r.T + t
         comps = comps @ r.T
-    names = list(info["template_landmarks"].keys())
-    template_lms = (np.array([info["template_landmarks"][n] for n in names], dtype=np.float64)
+    template_landmarks = template_landmarks or {}
+    names = list(template_landmarks.keys())
+    template_lms = (np.array([template_landmarks[n] for n in names], dtype=np.float64)
                     if names else np.zeros((0, 3)))
-    extras = {}
+    extras = dict(extras or {})
     if names:
-        base = info.get("template_vertices", mean)
+        base = template_vertices if template_vertices is not None else mean
         extras["landmark_vertices"] = nearest_vertices(base, template_lms)
+    meta = {"format_version": FORMAT_VERSION, "alignment": align, "variance_normalisation": "1/N",
+            "n_scans": int(shapes.shape[0]), "total_variance": float(pca.total_variance),
+            **(metadata or {})}
+    model = BodyModelData(
+        mean=np.ascontiguousarray(mean), components=np.ascontiguousarray(comps),
+        variances=np.asarray(pca.variances, dtype=np.float64),
+        explained_ratio=np.asarray(pca.explained_ratio, dtype=np.float64),
+        faces=np.ascontiguousarray(faces, dtype=np.int32), landmark_names=names,
+        template_landmarks=template_lms, metadata=meta, extras=extras)
+    return model, pca
+
+
+def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
+                components: int = 20, align: str = "rigid") -> tuple[BodyModelData, np.ndarray, list[str]]:
+    """PCA of a `register` output folder → model file. Returns (model, coefficients (N,t), stems)."""
+    stems, shapes, faces, info = load_registered(registered)
     opts = info.get("options", {})
-    metadata = {
-        "format_version": FORMAT_VERSION,
-        "kernel": opts.get("kernel"), "mode": opts.get("mode"),
-        "alignment": align, "variance_normalisation": "1/N",
-        "scans": stems, "n_scans": len(stems),
-        "created_by": "bodymodel build-model",
-    }
+    metadata = {"kernel": opts.get("kernel"), "mode": opts.get("mode"), "scans": stems,
+                "created_by": "bodymodel build-model"}
+    extras = {}
     if "subdivision" in info:  # a cage model: shape keys live on the cage, shown through Subsurf at level L
         metadata["subdivision"] = info["subdivision"]
         extras["subdivision_level"] = np.array(int(info["subdivision"]["level"]), dtype=np.int64)
         extras["cage_face_vertices"] = info["cage"].face_vertices
         extras["cage_face_counts"] = info["cage"].face_counts
-    model = BodyModelData(
-        mean=np.ascontiguousarray(mean), components=np.ascontiguousarray(comps),
-        variances=np.asarray(pca.variances, dtype=np.float64),
-        explained_ratio=np.asarray(pca.explained_ratio, dtype=np.float64),
-        faces=faces, landmark_names=names, template_landmarks=template_lms,
-        metadata=metadata, extras=extras)
+    model, pca = model_from_shapes(shapes, faces, components=components, align=align,
+                                   template_vertices=info.get("template_vertices"),
+                                   template_landmarks=info["template_landmarks"],
+                                   metadata=metadata, extras=extras)
     save_model(out_path, model)
-    coeffs = coefficients_of(pca, shapes)
-    return model, coeffs, stems
+    return model, coefficients_of(pca, shapes), stems
 
 
 def coefficients_of(pca, shapes: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@
 // K - lambda I (equivalently +lambda I on the kernel -r); for R2LogR2 it is K + lambda I. For both,
 // lambda > 0 smooths and lambda -> infinity gives the least-squares affine fit.
 #pragma once
+#include <string>
 #include <Eigen/Core>
 
 #include "bodymodel/types.hpp"
@@ -27,6 +28,9 @@ struct TpsOptions {
   TpsKernel kernel = TpsKernel::R2LogR2;  // the paper's kernel
   double smoothing = 0.0;                 // lambda >= 0; 0 = exact interpolation
 };
+
+// "r2logr2" (the paper's) or "r" (3D biharmonic); anything else throws InvalidInput.
+TpsKernel parse_tps_kernel(const std::string& name);
 
 class ThinPlateSpline {
  public:
