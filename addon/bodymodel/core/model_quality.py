@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .pca import _umeyama, fit_pca
+from .pca import fit_pca, rigid_transform
 
 __all__ = ["compactness", "generalization", "specificity", "stature_of", "pc_stature_correlation",
            "model_quality"]
@@ -26,7 +26,7 @@ __all__ = ["compactness", "generalization", "specificity", "stature_of", "pc_sta
 def _aligned(shapes: np.ndarray, reference: np.ndarray) -> np.ndarray:
     out = np.empty_like(shapes)
     for i, s in enumerate(shapes):
-        r, t, _ = _umeyama(s, reference, False)
+        r, t, _ = rigid_transform(s, reference, False)
         out[i] = s @ r.T + t
     return out
 
