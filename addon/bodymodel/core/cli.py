@@ -29,13 +29,19 @@ def _registration_options(args):
                                refine=_refine_choice(args)).validate()
 
 
+# The --refine default. NICP is measured better (bench/ACCURACY.md) but costs ~1.6 CPU-s per scan on
+# a 13k-vertex template and ~60 s on a raw 51k-vertex scan template, so it stays opt-in until the
+# default template is a prepared one (--prepare-template --template-vertices 13000).
+DEFAULT_REFINE = "none"
+
+
 def _refine_choice(args) -> str:
-    """--refine default: nicp in robust mode (measured better on the shared population), none in
-    paper mode (which reproduces the paper's chain exactly)."""
+    """--refine: as given, else DEFAULT_REFINE in robust mode and none in paper mode (which
+    reproduces the paper's chain exactly) or with a --template-subdiv cage (its own solve)."""
     refine = getattr(args, "refine", None)
-    if refine is None:  # a --template-subdiv cage is fitted by its own solve, without NICP
+    if refine is None:
         robust = getattr(args, "mode", "robust") == "robust" and not getattr(args, "template_subdiv", 0)
-        return "nicp" if robust else "none"
+        return DEFAULT_REFINE if robust else "none"
     return refine
 
 
@@ -301,8 +307,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="robust mode: largest angle between template and scan normals, degrees")
     r.add_argument("--jobs", type=int, default=1, help="scans registered at once")
     r.add_argument("--refine", choices=["none", "nicp"], default=None,
-                   help="after the rays: non-rigid ICP from the TPS warp (robust mode only); "
-                        "default nicp with --mode robust, none with --mode paper")
+                   help="after the rays: non-rigid ICP from the TPS warp (robust mode only; default none; "
+                        "use it with --prepare-template --template-vertices 13000 on a scan template)")
     r.add_argument("--rounds", type=int, default=1,
                    help="registration rounds; rounds 2.. re-register every scan with a leave-one-out "
                         "PCA of the others as prior (needs --refine nicp)")
