@@ -110,3 +110,18 @@ def test_register_with_model_prior_rounds(tmp_path):
                     "--mode", "paper")
     assert paper.returncode == 0, paper.stderr
     assert "refine" not in json.loads((tmp_path / "o3" / "registered" / f"{scans[1].stem}.json").read_text())
+
+
+def test_leave_one_out_models_equal_a_pca_of_the_others():
+    from bodymodel.core.bootstrap import _LeaveOneOut
+    from bodymodel.core.pca import fit_pca, generalized_procrustes
+
+    rng = np.random.default_rng(0)
+    S = rng.normal(size=(8, 50, 3)) + np.linspace(0, 1, 8)[:, None, None] * rng.normal(size=(50, 3))
+    loo = _LeaveOneOut(S, 4).without(3)
+    aligned = generalized_procrustes(S, "rigid")["aligned"]
+    ref = fit_pca(np.delete(aligned, 3, axis=0), 4, align="none")
+    np.testing.assert_allclose(loo.variances, ref.variances, rtol=1e-9)
+    np.testing.assert_allclose(loo.mean, ref.mean, atol=1e-12)
+    dots = np.einsum("ikd,ikd->i", loo.components, ref.components)
+    np.testing.assert_allclose(np.abs(dots), 1.0, atol=1e-9)

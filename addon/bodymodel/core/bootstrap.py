@@ -29,7 +29,7 @@ import numpy as np
 from .correspondence import RayScene
 from .landmarks import match_landmarks, read_landmarks
 from .mesh_io import atomic_write, read_mesh, write_mesh
-from .pca import fit_pca
+from .pca import fit_pca, generalized_procrustes
 from .prior import fit_shape
 from .refine import LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
 
@@ -39,6 +39,9 @@ class PriorOptions:
     components: int = 10                 # model components of the prior
     regularization: float = 1.0          # ridge weight on b_j^2 / sigma_j^2 (mm^2 units)
     leave_one_out: bool = True           # the prior of scan i is built without scan i
+    # leave-one-out models from one Procrustes alignment and one N x N Gram matrix of all shapes
+    # (exact PCA of the other N-1 aligned shapes) instead of N separate alignments + PCAs
+    shared_alignment: bool = True
     stiffness: tuple = (10.0, 5.0, 3.0, 2.0)   # the bounded refinement's schedule (stiffer than round 1's)
     threads: int = 0
 
@@ -49,6 +52,44 @@ class PriorOptions:
             raise ValueError(f"regularization must be >= 0, got {self.regularization}")
         NicpOptions(stiffness=self.stiffness).validate()
         return self
+
+
+@dataclass
+class _Model:
+    mean: np.ndarray
+    components: np.ndarray
+    variances: np.ndarray
+
+    @property
+    def n_components(self) -> int:
+        return int(self.variances.shape[0])
+
+
+class _LeaveOneOut:
+    """PCA models of all shapes but one, from one rigid Procrustes alignment of all of them and
+    their Gram matrix: for the N-1 others, the centred Gram matrix's eigenvectors give the
+    components exactly as a PCA of those N-1 aligned shapes (1/(N-1) variances)."""
+
+    def __init__(self, shapes: np.ndarray, components: int):
+        aligned = generalized_procrustes(shapes, "rigid")["aligned"]
+        self.k = shapes.shape[1]
+        self.A = np.ascontiguousarray(aligned.reshape(len(shapes), -1))
+        self.G = self.A @ self.A.T
+        self.t = components
+
+    def without(self, i: int) -> _Model:
+        n = len(self.A)
+        idx = np.array([j for j in range(n) if j != i])
+        m = len(idx)
+        h = np.eye(m) - 1.0 / m
+        gc = h @ self.G[np.ix_(idx, idx)] @ h
+        w, v = np.linalg.eigh(gc)
+        order = np.argsort(w)[::-1]
+        t = min(self.t, m - 1)
+        w, v = np.maximum(w[order[:t]], 1e-300), v[:, order[:t]]
+        mean = self.A[idx].mean(axis=0)
+        comps = ((self.A[idx] - mean).T @ v) / np.sqrt(w)
+        return _Model(mean=mean.reshape(self.k, 3), components=comps.T.reshape(t, self.k, 3), variances=w / m)
 
 
 @dataclass
@@ -91,6 +132,7 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
     anchors_all = LandmarkAnchors.on_mesh(template_v, faces, np.array([template_lms[k] for k in names_all]),
                                           names_all)
     full = None if options.leave_one_out else fit_pca(shapes, options.components, align="rigid")
+    loo = _LeaveOneOut(shapes, options.components) if options.leave_one_out and options.shared_alignment else None
     threads = options.threads or max(1, (os.cpu_count() or 1) // max(1, jobs))
     nicp_opts = NicpOptions(stiffness=tuple(options.stiffness), threads=threads)
     results: list = [None] * n
@@ -108,8 +150,12 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
             scan_lms = read_landmarks(rep["landmarks"])
             names, _, dst = match_landmarks(template_lms, scan_lms, scan_label=rep["scan"])
             t1 = time.perf_counter()
-            pca = full if full is not None else fit_pca(np.delete(shapes, i, axis=0), options.components,
-                                                        align="rigid")
+            if full is not None:
+                pca = full
+            elif loo is not None:
+                pca = loo.without(i)
+            else:
+                pca = fit_pca(np.delete(shapes, i, axis=0), options.components, align="rigid")
             fit = fit_shape(pca.mean, pca.components, pca.variances, shapes[i],
                             regularization=options.regularization)
             t2 = time.perf_counter()
