@@ -197,8 +197,8 @@ def test_body_model_keys_names_ranges_exact(scene, humanoid_model):
     assert comps[0].sigma == pytest.approx(math.sqrt(m.variances[0]), rel=1e-6)
 
 
-def test_fifty_keys_on_fifty_thousand_vertices_is_fast(scene):
-    import time
+def test_fifty_keys_on_fifty_thousand_vertices(scene):
+    """50 keys on 50k vertices, each exactly mean + sigma_j p_j in float32 (its speed: bench/bench_addon.py)."""
     from types import SimpleNamespace
     from bodymodel.blender import model_object
     rng = np.random.default_rng(1)
@@ -208,12 +208,14 @@ def test_fifty_keys_on_fifty_thousand_vertices_is_fast(scene):
                         variances=np.linspace(2, 1, t), explained_ratio=np.full(t, 1 / t),
                         faces=np.arange(3 * (k // 3), dtype=np.int32).reshape(-1, 3),
                         landmark_names=[], template_landmarks=np.zeros((0, 3)), metadata={})
-    t0 = time.perf_counter()
     obj = model_object.create_body_model(m, rig=False)
-    dt = time.perf_counter() - t0
-    assert len(obj.data.shape_keys.key_blocks) == t + 1
-    print(f"\n50 keys x 50k vertices: {dt:.3f} s on Blender {bpy.app.version_string}")
-    assert dt < 1.0
+    keys = obj.data.shape_keys.key_blocks
+    assert len(keys) == t + 1
+    for j in (0, 24, 49):
+        co = np.empty(3 * k, np.float32)
+        keys[j + 1].data.foreach_get("co", co)
+        expect = (mean + np.sqrt(m.variances[j]) * m.components[j]).astype(np.float32)
+        np.testing.assert_array_equal(co.reshape(-1, 3), expect)
 
 
 def test_random_and_reset(scene, humanoid_model):
@@ -458,13 +460,17 @@ def test_registration_job_runs_off_the_main_thread(scene, scan_dir):
     template, core_t, faces, jobs, options = ops_register.prepare(bpy.context, False)
     job = ops_register.RegistrationJob(core_t, jobs * 3, options).start()
     results, worst, last = [], 0.0, time.perf_counter()
+    polls_while_running = 0
     while not job.finished:
+        polls_while_running += 1
         results += job.poll(0.05)
         now = time.perf_counter()
         worst, last = max(worst, now - last), now
         time.sleep(0.005)
     assert len(results) == 15 and all(r[2] is None for r in results)
-    assert worst < 0.1, f"the main thread was blocked {worst:.3f} s"
+    # The main thread kept polling while the worker registered (its timing: bench/bench_addon.py).
+    assert polls_while_running > 1
+    print(f"\nlongest main-thread gap while registering: {worst:.3f} s")
     for name, res, _e, _s in results[:5]:
         ops_register.store_result(bpy.context, template, faces, name, res)
     assert len(bpy.data.collections["Registered"].objects) == 5
