@@ -92,7 +92,8 @@ def test_import_bad_file_is_a_report(scene, tmp_path):
 # ------------------------------------------------------------------------------ landmarks
 
 def test_place_landmark_at_ray_snaps_and_advances(scene, scan_dir):
-    from bodymodel.blender import landmark_data, placing, scans
+    from bodymodel.blender import landmark_data, scans
+    from bodymodel.core import placing
     bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
     obj = bpy.data.objects["s00"]
     _select_only(obj)
@@ -132,7 +133,8 @@ def test_place_ray_miss_and_non_mesh_are_reports(scene, scan_dir):
 
 
 def test_mirror_landmark_onto_partner(scene, scan_dir):
-    from bodymodel.blender import placing, scans
+    from bodymodel.blender import scans
+    from bodymodel.core import placing
     bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
     obj = bpy.data.objects["s00"]
     _select_only(obj)
@@ -228,7 +230,8 @@ def test_random_and_reset(scene, humanoid_model):
 
 
 def test_rig_deforms_the_body_plausibly(scene, humanoid_model):
-    from bodymodel.blender import model_object, rig_layout
+    from bodymodel.blender import model_object
+    from bodymodel.core import rig_layout
     obj = model_object.create_body_model(humanoid_model)
     arm = obj.parent
     assert arm is not None and arm.type == "ARMATURE"
@@ -517,7 +520,7 @@ def test_missing_native_module_is_one_sentence(addon, tmp_path):
 
 def _end_to_end(scene, folder, names, n_components=10):
     import time
-    from bodymodel.blender import rig_layout
+    from bodymodel.core import rig_layout
     for n in names:
         assert bpy.ops.bodymodel.import_scans(filepath=str(folder / f"{n}.ply")) == {"FINISHED"}
     scene.bodymodel.template = bpy.data.objects[names[0]]

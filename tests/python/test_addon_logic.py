@@ -1,10 +1,10 @@
-"""bpy-free parts of the Blender layer (bodymodel.blender.placing / rig_layout / skinning)."""
+"""bpy-free landmark placing, rig layout and skinning (bodymodel.core.placing / rig_layout / skinning)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from bodymodel.blender import placing, rig_layout, skinning
+from bodymodel.core import placing, rig_layout, skinning
 
 
 def _box():

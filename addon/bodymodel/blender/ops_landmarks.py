@@ -7,7 +7,8 @@ import bpy
 import numpy as np
 from bpy.props import FloatVectorProperty, IntProperty, StringProperty
 
-from . import landmark_data, placing, scans
+from . import landmark_data, scans
+from ..core import placing
 from .common import BodyModelOperator, UserError, active_mesh
 
 _CACHE: dict = {}
