@@ -139,3 +139,30 @@ def test_bone_weights_do_not_bleed_across_a_gap():
     # bone A runs close to bar B's inner surface (x = 1.6), bone B on bar B's far side
     W = skinning.bone_weights(V, F, [[1.05, 0, 0], [3.4, 0, 0]], [[1.05, 0, 10], [3.4, 0, 10]])
     assert np.all(W[len(Va):, 1] > 0.99)
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 90.0, -90.0, 37.0, 180.0])
+def test_mirror_plane_follows_a_body_rotated_about_z(angle_deg):
+    """The plane comes from the pairs' names, not from the sign of x: a body turned 90 deg about z
+    (left/right along y) mirrors as well as one whose left/right runs along x."""
+    lms = {k: np.asarray(v, float) for k, v in _landmarks().items()}
+    partners = {}
+    for n in lms:
+        if n.endswith("_l"):
+            partners[n], partners[n[:-2] + "_r"] = n[:-2] + "_r", n
+        elif not n.endswith("_r"):
+            partners[n] = None
+    a = np.radians(angle_deg)
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    rot = {k: R @ v for k, v in lms.items()}
+    # a click is never exact: 1 micrometre off along world x, alternating, flips x's sign per pair at 90 deg
+    for i, k in enumerate(sorted(n for n in rot if n.endswith("_l"))):
+        rot[k] = rot[k] + [(-1) ** i * 1e-3, 0.0, 0.0]
+    c, n = placing.sagittal_plane(rot, partners)
+    assert abs(n @ (R @ [1.0, 0.0, 0.0])) == pytest.approx(1.0, abs=1e-6)
+    # from the other pairs and the midline: the mirrored landmark lands on its partner
+    for name, partner in [("acromion_l", "acromion_r"), ("trochanterion_r", "trochanterion_l")]:
+        others = {k: v for k, v in rot.items() if k not in (name, partner)}
+        c, n = placing.sagittal_plane(others, partners)
+        q = placing.mirror_point(rot[name], c, n)
+        assert np.allclose(q, rot[partner], atol=0.05), (angle_deg, name, q, rot[partner])

@@ -105,21 +105,46 @@ def next_missing(order: Sequence[str], placed, current: str | None) -> str | Non
     return None
 
 
+_LEFT_SUFFIXES = ("_l", ".l", "-l", "_left", ".left", "left")
+_RIGHT_SUFFIXES = ("_r", ".r", "-r", "_right", ".right", "right")
+
+
+def _left_right(name: str, partner: str) -> tuple[str, str] | None:
+    """(left, right) of a mirror pair from the _l/_r (or left/right) suffix; None when the names
+    do not say which side is which."""
+    a, b = name.lower(), partner.lower()
+    if a.endswith(_LEFT_SUFFIXES) and b.endswith(_RIGHT_SUFFIXES):
+        return name, partner
+    if a.endswith(_RIGHT_SUFFIXES) and b.endswith(_LEFT_SUFFIXES):
+        return partner, name
+    return None
+
+
 def sagittal_plane(landmarks: Mapping[str, object], partner_of: Mapping[str, str | None]):
     """(point (3,), unit normal (3,)) of the body's mirror plane, from the placed L/R pairs
-    (normal = mean left-minus-right direction) and midline landmarks; default: the plane x = 0."""
+    (normal = mean left-minus-right direction) and midline landmarks; default: the plane x = 0.
+
+    Each pair's direction is taken by its names (left minus right from the _l/_r suffix, else the
+    alphabetically first minus the other) and then turned to agree with the first pair, so the
+    mean never cancels whatever way the body faces in the object's frame."""
     normals, points = [], []
+    seen = set()
     for name, partner in partner_of.items():
-        if partner and name in landmarks and partner in landmarks and name < partner:
-            a = np.asarray(landmarks[name], float)
-            b = np.asarray(landmarks[partner], float)
-            d = a - b
-            if np.linalg.norm(d) > 0:
-                d = d / np.linalg.norm(d)
-                if d[0] < 0:
-                    d = -d
-                normals.append(d)
-                points.append(0.5 * (a + b))
+        if not partner or name not in landmarks or partner not in landmarks:
+            continue
+        if frozenset((name, partner)) in seen:
+            continue
+        seen.add(frozenset((name, partner)))
+        left, right = _left_right(name, partner) or (min(name, partner), max(name, partner))
+        a = np.asarray(landmarks[left], float)
+        b = np.asarray(landmarks[right], float)
+        d = a - b
+        if np.linalg.norm(d) > 0:
+            d = d / np.linalg.norm(d)
+            if normals and d @ normals[0] < 0:
+                d = -d
+            normals.append(d)
+            points.append(0.5 * (a + b))
     for name, partner in partner_of.items():
         if not partner and name in landmarks:
             points.append(np.asarray(landmarks[name], float))
