@@ -49,6 +49,35 @@ void bind_raycast(py::module_& m) {
           py::arg("threads") = 0,
           "Nearest intersection of each whole line (both directions); t is signed along the unit direction.")
       .def(
+          "cast_rays",
+          [](const RayScene& s, const PointsRef& O, const PointsRef& D, double max_distance) {
+            const Eigen::Index k = O.rows();
+            std::vector<std::uint8_t> hit(static_cast<size_t>(k), 0);
+            Eigen::VectorXd t = Eigen::VectorXd::Constant(k, std::numeric_limits<double>::quiet_NaN());
+            Points points = Points::Constant(k, 3, std::numeric_limits<double>::quiet_NaN());
+            Eigen::VectorXi face = Eigen::VectorXi::Constant(k, -1);
+            {
+              py::gil_scoped_release release;
+              for (Eigen::Index i = 0; i < k; ++i) {
+                const Eigen::RowVector3d d = D.row(i).normalized();
+                const LineHit h = s.cast(O.row(i), d, max_distance);
+                if (!h.hit) continue;
+                hit[static_cast<size_t>(i)] = 1;
+                t(i) = h.t;
+                points.row(i) = h.point;
+                face(i) = h.face;
+              }
+            }
+            py::dict d;
+            d["hit"] = to_bool_array(hit);
+            d["t"] = std::move(t);
+            d["points"] = std::move(points);
+            d["face"] = std::move(face);
+            return d;
+          },
+          py::arg("origins").noconvert(), py::arg("directions").noconvert(), py::arg("max_distance") = inf,
+          "First hit in front of each origin (t in [0, max_distance] along the unit direction).")
+      .def(
           "closest_points",
           [](const RayScene& s, const PointsRef& P, double max_distance, int threads) {
             ClosestHits h;

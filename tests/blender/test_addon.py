@@ -117,6 +117,67 @@ def test_place_landmark_at_ray_snaps_and_advances(scene, scan_dir):
     assert marker.show_name and np.allclose(np.array(marker.location), got, atol=1e-4)
 
 
+def test_placing_reads_the_current_mesh_not_a_stale_copy(scene, scan_dir):
+    """An edited mesh (same name, same counts; and unflushed edit-mode edits) is placed on as it
+    is now: no cache outlives one placing run."""
+    import bmesh
+    from mathutils import Vector
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    mw = obj.matrix_world
+    origin = mw @ Vector((0.0, -2000.0, 0.91 * 1700 + 5.0))
+    direction = mw.to_3x3() @ Vector((0.0, 1.0, 0.0))
+    bpy.ops.bodymodel.landmark_place_ray(origin=origin, direction=direction, landmark="pronasale")
+    y0 = obj.bodymodel.landmarks["pronasale"].co[1]
+    co = np.empty(len(obj.data.vertices) * 3)
+    obj.data.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    co[:, 1] += 40.0
+    obj.data.vertices.foreach_set("co", co.ravel())
+    obj.data.update()
+    bpy.ops.bodymodel.landmark_place_ray(origin=origin, direction=direction, landmark="pronasale")
+    assert obj.bodymodel.landmarks["pronasale"].co[1] == pytest.approx(y0 + 40.0, abs=1e-2)
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        bm = bmesh.from_edit_mesh(obj.data)
+        for v in bm.verts:
+            v.co.y += 25.0
+        bmesh.update_edit_mesh(obj.data)
+        bpy.ops.bodymodel.landmark_place_ray(origin=origin, direction=direction, landmark="pronasale")
+        assert obj.bodymodel.landmarks["pronasale"].co[1] == pytest.approx(y0 + 65.0, abs=1e-2)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_one_placing_run_builds_one_ray_structure(scene, scan_dir, monkeypatch):
+    """The placing tool's clicks and drags reuse the run's one native ray structure."""
+    from mathutils import Vector
+    from bodymodel.blender import ops_landmarks
+    from bodymodel.core import placing
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    built = []
+    real = placing.Surface
+
+    class Counting(real):
+        def __init__(self, V, F):
+            built.append(len(F))
+            super().__init__(V, F)
+
+    monkeypatch.setattr(placing, "Surface", Counting)
+    session = ops_landmarks.PlacingSession(obj)
+    mw = obj.matrix_world
+    direction = mw.to_3x3() @ Vector((0.0, 1.0, 0.0))
+    for z in (1500.0, 1400.0, 1000.0):
+        ops_landmarks.place_at_ray(bpy.context, obj, mw @ Vector((0.0, -2000.0, z)), direction,
+                                   "pronasale", session=session)
+        assert session.hit(obj, mw @ Vector((0.0, -2000.0, z + 3.0)), direction) is not None
+    ops_landmarks.mirror_landmark(bpy.context, obj, "acromion_l", session=session)
+    assert built == [len(obj.data.polygons)]  # one structure for all of it (triangles)
+
+
 def test_place_ray_miss_and_non_mesh_are_reports(scene, scan_dir):
     bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
     obj = bpy.data.objects["s00"]

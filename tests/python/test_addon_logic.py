@@ -166,3 +166,26 @@ def test_mirror_plane_follows_a_body_rotated_about_z(angle_deg):
         c, n = placing.sagittal_plane(others, partners)
         q = placing.mirror_point(rot[name], c, n)
         assert np.allclose(q, rot[partner], atol=0.05), (angle_deg, name, q, rot[partner])
+
+
+def test_surface_casts_a_million_faces_interactively():
+    """The placing tool casts one ray per mouse move: on a 1M-face scan a cast must take
+    milliseconds (the old all-triangles numpy cast took ~3 s)."""
+    import time
+    n = 708  # 2 * 708^2 = 1.0M triangles
+    xs = np.linspace(0.0, 1.0, n + 1)
+    X, Y = np.meshgrid(xs, xs)
+    V = np.c_[X.ravel(), Y.ravel(), 0.05 * np.sin(7 * X.ravel()) * np.cos(5 * Y.ravel())]
+    i = np.arange(n)
+    a = (i[:, None] * (n + 1) + i[None, :]).ravel()
+    F = np.concatenate([np.c_[a, a + 1, a + n + 2], np.c_[a, a + n + 2, a + n + 1]]).astype(np.int32)
+    assert len(F) >= 1_000_000
+    s = placing.Surface(V, F)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(100):
+        x, y = rng.uniform(0.05, 0.95, 2)
+        h = s.raycast([x, y, 5.0], [0.0, 0.0, -1.0])
+        assert h is not None and abs(h.point[2] - 0.05 * np.sin(7 * x) * np.cos(5 * y)) < 1e-3
+        s.closest_point([x, y, 0.5])
+    assert (time.perf_counter() - t0) / 100 < 0.02

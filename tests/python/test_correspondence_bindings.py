@@ -53,6 +53,24 @@ def test_intersect_lines_shapes_dtypes_and_signs():
     np.testing.assert_allclose(r32["t"][:2], r["t"][:2], atol=1e-6)
 
 
+def test_cast_rays_first_hit_in_front_only():
+    V, F = box()
+    scene = corr.RayScene(V, F)
+    # from outside, looking at the box; from outside, looking away (the line hits behind: no hit);
+    # from inside (the whole line's nearest hit is behind at -0.4, the front hit is at +1.6)
+    O = np.array([[0.1, 0.2, 5.0], [0.1, 0.2, 5.0], [0.1, 0.2, -0.6]])
+    D = np.array([[0, 0, -2.0], [0, 0, 1.0], [0, 0, 1.0]])
+    r = scene.cast_rays(O, D)
+    assert r["hit"].dtype == np.bool_ and r["face"].dtype == np.int32 and r["points"].shape == (3, 3)
+    assert list(r["hit"]) == [True, False, True] and r["face"][1] == -1 and math.isnan(r["t"][1])
+    np.testing.assert_allclose(r["t"][[0, 2]], [4.0, 1.6], atol=1e-6)
+    np.testing.assert_allclose(r["points"][[0, 2]], [[0.1, 0.2, 1.0], [0.1, 0.2, 1.0]], atol=1e-6)
+    assert scene.intersect_lines(O[2:], D[2:])["t"][0] == pytest.approx(-0.4, abs=1e-6)  # the line's nearest is behind
+    assert not scene.cast_rays(O[:1], D[:1], max_distance=3.0)["hit"][0]
+    with pytest.raises(ValueError, match="direction"):
+        scene.cast_rays(O[:1], np.zeros((1, 3)))
+
+
 def test_closest_points_against_brute_force():
     V, F = box(0.5)
     scene = corr.RayScene(V, F)

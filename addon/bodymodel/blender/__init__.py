@@ -23,11 +23,14 @@ def register():
         bpy.utils.register_class(cls)
         _registered.append(cls)
     props.register_properties()
+    from . import ops_landmarks
+    ops_landmarks.register_handlers()
 
 
 def unregister():
     import bpy
-    from . import props
+    from . import ops_landmarks, props
+    ops_landmarks.unregister_handlers()
     props.unregister_properties()
     while _registered:
         bpy.utils.unregister_class(_registered.pop())

@@ -11,17 +11,43 @@ from . import landmark_data, scans
 from ..core import placing
 from .common import BodyModelOperator, UserError, active_mesh
 
-_CACHE: dict = {}
+class PlacingSession:
+    """One object's surface for one placing run: the mesh is read once (edit-mode changes
+    flushed first) into ONE native ray structure (bodymodel.core.placing.Surface), reused by every
+    click and drag of the run and dropped with the session. Nothing outlives the run, so an edited,
+    renamed or reloaded mesh is never answered from a stale copy."""
+
+    def __init__(self, obj):
+        self.obj_name = obj.name
+        V, F = scans.object_mesh_arrays(obj)
+        if len(F) == 0:
+            raise UserError(f"'{obj.name}' has no faces to place landmarks on")
+        self.surface = placing.Surface(V, F)
+
+    def hit(self, obj, origin, direction):
+        """The first hit (object-local point) of a world-space ray in front of its origin, or None."""
+        o, d = ray_to_local(obj, origin, direction)
+        return self.surface.raycast(o, d)
 
 
-def mesh_arrays_cached(obj):
-    """(V, F) of obj in local space, cached per mesh datablock and vertex count."""
-    key = (obj.data.name, len(obj.data.vertices), len(obj.data.polygons))
-    hit = _CACHE.get(obj.name)
-    if hit is None or hit[0] != key:
-        hit = (key, scans.object_mesh_arrays(obj))
-        _CACHE[obj.name] = hit
-    return hit[1]
+# the sessions of the running placing tools (normally one); emptied when a file is loaded
+_SESSIONS: dict = {}
+
+
+@bpy.app.handlers.persistent
+def _drop_sessions_on_load(*_args):
+    _SESSIONS.clear()
+
+
+def register_handlers():
+    if _drop_sessions_on_load not in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.append(_drop_sessions_on_load)
+
+
+def unregister_handlers():
+    _SESSIONS.clear()
+    if _drop_sessions_on_load in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.remove(_drop_sessions_on_load)
 
 
 def ray_to_local(obj, origin, direction):
@@ -36,9 +62,10 @@ def _vec(v):
     return Vector(tuple(float(c) for c in v))
 
 
-def place_at_ray(context, obj, origin, direction, name: str | None = None) -> str:
+def place_at_ray(context, obj, origin, direction, name: str | None = None, session=None) -> str:
     """Places `name` (default: the current landmark) where the world-space ray meets obj;
-    returns the landmark placed and advances the current landmark to the next missing one."""
+    returns the landmark placed and advances the current landmark to the next missing one.
+    session: the tool run's PlacingSession (default: a one-off one)."""
     sp = context.scene.bodymodel
     order = landmark_data.landmark_order(context.scene)
     if not name:
@@ -48,9 +75,7 @@ def place_at_ray(context, obj, origin, direction, name: str | None = None) -> st
         name = missing[0] if missing else None
     if not name:
         raise UserError(f"All landmarks of '{obj.name}' are placed; choose one to move")
-    V, F = mesh_arrays_cached(obj)
-    o, d = ray_to_local(obj, origin, direction)
-    hit = placing.raycast(o, d, V, F)
+    hit = (session or PlacingSession(obj)).hit(obj, origin, direction)
     if hit is None:
         raise UserError(f"The ray misses '{obj.name}'; aim at its surface")
     landmark_data.set_landmark(obj, name, hit.point)
@@ -64,6 +89,7 @@ class BODYMODEL_OT_landmark_place_ray(BodyModelOperator, bpy.types.Operator):
     bl_idname = "bodymodel.landmark_place_ray"
     bl_label = "Place Landmark at Ray"
     bl_options = {"REGISTER", "UNDO"}
+    needs_native = True
 
     origin: FloatVectorProperty(size=3)
     direction: FloatVectorProperty(size=3, default=(0.0, 1.0, 0.0))
@@ -95,10 +121,10 @@ class BODYMODEL_OT_landmark_delete(BodyModelOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-def mirror_landmark(context, obj, name: str) -> str:
+def mirror_landmark(context, obj, name: str, session=None) -> str:
     partner_of = landmark_data.partner_map(context.scene)
-    V, F = mesh_arrays_cached(obj)
-    partner, pos = placing.mirror_partner_position(name, landmark_data.get_landmarks(obj), partner_of, V, F)
+    surface = (session or PlacingSession(obj)).surface
+    partner, pos = placing.mirror_partner_position(name, landmark_data.get_landmarks(obj), partner_of, surface)
     landmark_data.set_landmark(obj, partner, pos)
     return partner
 
@@ -108,6 +134,7 @@ class BODYMODEL_OT_landmark_mirror(BodyModelOperator, bpy.types.Operator):
     bl_idname = "bodymodel.landmark_mirror"
     bl_label = "Mirror Landmark"
     bl_options = {"REGISTER", "UNDO"}
+    needs_native = True
 
     landmark: StringProperty(name="Landmark")
 
@@ -301,7 +328,17 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
         missing = landmark_data.missing_landmarks(context.scene, obj)
         if not sp.current_landmark or sp.current_landmark not in landmark_data.landmark_order(context.scene):
             sp.current_landmark = missing[0] if missing else landmark_data.landmark_order(context.scene)[0]
-        mesh_arrays_cached(obj)
+        from .common import native_problem
+        problem = native_problem()
+        if problem:
+            self.report({"ERROR"}, problem)
+            return {"CANCELLED"}
+        try:
+            _SESSIONS[id(self)] = PlacingSession(obj)  # one ray structure for the whole run
+        except (ValueError, RuntimeError) as exc:
+            from .common import sentence
+            self.report({"ERROR"}, sentence(exc))
+            return {"CANCELLED"}
         context.window_manager.modal_handler_add(self)
         self._header(context)
         return {"RUNNING_MODAL"}
@@ -334,12 +371,18 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
         return best
 
     def _finish(self, context):
-        context.area.header_text_set(None)
+        _SESSIONS.pop(id(self), None)
+        if context.area is not None:
+            context.area.header_text_set(None)
         return {"FINISHED"}
+
+    def cancel(self, context):
+        self._finish(context)
 
     def modal(self, context, event):
         obj = bpy.data.objects.get(self._obj_name)
-        if obj is None:
+        session = _SESSIONS.get(id(self))
+        if obj is None or session is None or session.obj_name != obj.name:
             return self._finish(context)
         sp = context.scene.bodymodel
         order = landmark_data.landmark_order(context.scene)
@@ -357,15 +400,13 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
                     sp.current_landmark = picked
                 else:
                     o, d = self._ray(context, event)
-                    name = place_at_ray(context, obj, o, d)
+                    name = place_at_ray(context, obj, o, d, session=session)
                     bpy.ops.ed.undo_push(message=f"Place landmark {name}")
                 self._header(context)
                 return {"RUNNING_MODAL"}
             if event.type == "MOUSEMOVE" and self._drag:
                 o, d = self._ray(context, event)
-                V, F = mesh_arrays_cached(obj)
-                lo, ld = ray_to_local(obj, o, d)
-                hit = placing.raycast(lo, ld, V, F)
+                hit = session.hit(obj, o, d)
                 if hit is not None:
                     landmark_data.set_landmark(obj, self._drag, hit.point)
                 return {"RUNNING_MODAL"}
@@ -379,7 +420,7 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
                 self._header(context)
                 return {"RUNNING_MODAL"}
             if event.type == "M" and event.value == "PRESS":
-                partner = mirror_landmark(context, obj, sp.current_landmark)
+                partner = mirror_landmark(context, obj, sp.current_landmark, session=session)
                 bpy.ops.ed.undo_push(message=f"Mirror landmark to {partner}")
                 self._header(context, f"(mirrored to {partner})")
                 return {"RUNNING_MODAL"}

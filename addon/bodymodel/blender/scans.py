@@ -61,7 +61,10 @@ def registered_objects() -> list:
 
 
 def object_mesh_arrays(obj):
-    """(vertices (n,3) float64, faces (m,3) int32) of obj's mesh, object-local."""
+    """(vertices (n,3) float64, faces (m,3) int32) of obj's mesh, object-local; in edit mode the
+    edits are flushed to the mesh first (else obj.data still holds the state before editing)."""
+    if obj.mode == "EDIT":
+        obj.update_from_editmode()
     return meshdata.get_vertices(obj.data), meshdata.get_triangles(obj.data)
 
 

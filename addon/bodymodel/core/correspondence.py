@@ -78,6 +78,16 @@ class RayScene:
             raise ValueError(f"directions row {int(np.argmax(zero))} is zero; every line needs a direction.")
         return self._native.intersect_lines(o, d, _max_distance(max_distance, allow_inf=True), int(threads))
 
+    def cast_rays(self, origins, directions, max_distance: float = math.inf) -> dict:
+        """First hit IN FRONT of each origin (t in [0, max_distance] along the unit direction; a
+        view ray). Returns dict hit (k,) bool, t (k,), points (k,3), face (k,) int32 (-1 miss)."""
+        o = _points("origins", origins, allow_empty=True)
+        d = _points("directions", directions, rows=o.shape[0], allow_empty=True)
+        zero = np.linalg.norm(d, axis=1) == 0
+        if np.any(zero):
+            raise ValueError(f"directions row {int(np.argmax(zero))} is zero; every ray needs a direction.")
+        return self._native.cast_rays(o, d, _max_distance(max_distance, allow_inf=True))
+
     def closest_points(self, points, max_distance: float = math.inf, threads: int = 0) -> dict:
         """Exact closest surface point within max_distance. Returns dict found (k,) bool, points (k,3),
         face (k,) int32, distance (k,), normals (k,3)."""

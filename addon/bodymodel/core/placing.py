@@ -1,8 +1,9 @@
-"""Landmark placing logic (bpy-free: numpy only), used by the modal placing tool.
+"""Landmark placing logic (bpy-free: numpy + the native RayScene), used by the modal placing tool.
 
 All coordinates are in the scan object's local space (the scan file's frame and units).
-- raycast(origin, direction, V, F): the nearest surface hit in front of the origin.
-- closest_point(p, V, F): the nearest point on the surface (snapping).
+- Surface(V, F): the native ray structure (built once per tool run): .raycast(origin, direction)
+  the nearest surface hit in front of the origin, .closest_point(p) the nearest surface point.
+- raycast / closest_point(…, V, F): one-off versions that build a Surface.
 - next_missing(order, placed, current): the landmark the tool advances to.
 - mirror_partner_position(name, position, landmarks, partner_of, V, F): the L/R partner's
   position, mirrored across the body's sagittal plane and snapped to the surface.
@@ -22,74 +23,47 @@ class Hit:
     distance: float
 
 
-def raycast(origin, direction, V, F, *, eps=1e-12) -> Hit | None:
-    """Möller-Trumbore against all triangles; None when the ray misses the surface."""
-    o = np.asarray(origin, np.float64).reshape(3)
-    d = np.asarray(direction, np.float64).reshape(3)
-    norm = np.linalg.norm(d)
-    if not np.isfinite(norm) or norm == 0:
-        raise ValueError("the ray direction must be a non-zero vector")
-    d = d / norm
-    V = np.asarray(V, np.float64)
-    F = np.asarray(F, np.int64)
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    e1, e2 = b - a, c - a
-    p = np.cross(d, e2)
-    det = np.einsum("ij,ij->i", e1, p)
-    ok = np.abs(det) > eps
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    s = o - a
-    u = np.einsum("ij,ij->i", s, p) * inv
-    q = np.cross(s, e1)
-    v = (q @ d) * inv
-    t = np.einsum("ij,ij->i", e2, q) * inv
-    ok &= (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
-    if not ok.any():
-        return None
-    i = int(np.flatnonzero(ok)[np.argmin(t[ok])])
-    return Hit(point=o + t[i] * d, face=i, distance=float(t[i]))
+class Surface:
+    """One mesh's native ray/closest-point structure (bodymodel.core.correspondence.RayScene,
+    an Embree BVH): build it once (e.g. for one run of the placing tool), query it per mouse event."""
+
+    def __init__(self, V, F):
+        from .correspondence import RayScene
+        self.vertices = np.ascontiguousarray(V, np.float64)
+        self.faces = np.ascontiguousarray(F, np.int32)
+        self._scene = RayScene(self.vertices, self.faces)
+
+    def raycast(self, origin, direction) -> Hit | None:
+        """The first surface hit in front of origin (t >= 0); None when the ray misses."""
+        o = np.asarray(origin, np.float64).reshape(1, 3)
+        d = np.asarray(direction, np.float64).reshape(1, 3)
+        norm = float(np.linalg.norm(d))
+        if not np.isfinite(norm) or norm == 0:
+            raise ValueError("the ray direction must be a non-zero vector")
+        r = self._scene.cast_rays(o, d / norm)
+        if not bool(r["hit"][0]):
+            return None
+        return Hit(point=np.array(r["points"][0]), face=int(r["face"][0]), distance=float(r["t"][0]))
+
+    def closest_points(self, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(points (k,3), face (k,), distance (k,)): the nearest surface points."""
+        P = np.ascontiguousarray(np.asarray(points, np.float64).reshape(-1, 3))
+        r = self._scene.closest_points(P)
+        return np.asarray(r["points"]), np.asarray(r["face"], np.int64), np.asarray(r["distance"])
+
+    def closest_point(self, p) -> Hit:
+        q, f, d = self.closest_points(p)
+        return Hit(point=q[0], face=int(f[0]), distance=float(d[0]))
+
+
+def raycast(origin, direction, V, F) -> Hit | None:
+    """One-off ray cast (builds a Surface; for many casts build one Surface and reuse it)."""
+    return Surface(V, F).raycast(origin, direction)
 
 
 def closest_point(p, V, F) -> Hit:
-    """The nearest point of the triangle surface to p (Ericson's region test, vectorised)."""
-    p = np.asarray(p, np.float64).reshape(3)
-    V = np.asarray(V, np.float64)
-    F = np.asarray(F, np.int64)
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
-    bp = p - b
-    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
-    cp = p - c
-    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        denom = va + vb + vc
-        v = np.where(denom != 0, vb / denom, 0.0)
-        w = np.where(denom != 0, vc / denom, 0.0)
-        res = a + ab * v[:, None] + ac * w[:, None]  # interior
-        # edge regions
-        t_ab = np.where(d1 - d3 != 0, d1 / (d1 - d3), 0.0)
-        m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-        res[m] = (a + ab * t_ab[:, None])[m]
-        t_ac = np.where(d2 - d6 != 0, d2 / (d2 - d6), 0.0)
-        m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-        res[m] = (a + ac * t_ac[:, None])[m]
-        t_bc = np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0)
-        m = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
-        res[m] = (b + (c - b) * t_bc[:, None])[m]
-    # vertex regions
-    m = (d1 <= 0) & (d2 <= 0)
-    res[m] = a[m]
-    m = (d3 >= 0) & (d4 <= d3)
-    res[m] = b[m]
-    m = (d6 >= 0) & (d5 <= d6)
-    res[m] = c[m]
-    dist = np.linalg.norm(res - p, axis=1)
-    i = int(np.argmin(dist))
-    return Hit(point=res[i], face=i, distance=float(dist[i]))
+    """One-off nearest surface point (builds a Surface; reuse one for many queries)."""
+    return Surface(V, F).closest_point(p)
 
 
 def next_missing(order: Sequence[str], placed, current: str | None) -> str | None:
@@ -160,8 +134,9 @@ def mirror_point(p, plane_point, plane_normal) -> np.ndarray:
 
 
 def mirror_partner_position(name: str, landmarks: Mapping[str, object],
-                            partner_of: Mapping[str, str | None], V, F):
-    """(partner name, snapped position) for mirroring landmark `name` onto its partner."""
+                            partner_of: Mapping[str, str | None], V, F=None):
+    """(partner name, snapped position) for mirroring landmark `name` onto its partner.
+    V, F: the mesh, or pass a Surface as V (and no F) to reuse its ray structure."""
     partner = partner_of.get(name)
     if not partner:
         raise ValueError(f"landmark '{name}' has no left/right partner to mirror to")
@@ -172,31 +147,17 @@ def mirror_partner_position(name: str, landmarks: Mapping[str, object],
     # with none of them: the object's x = 0 plane
     c, n = sagittal_plane(others, partner_of)
     q = mirror_point(landmarks[name], c, n)
-    return partner, closest_point(q, V, F).point
+    surface = V if isinstance(V, Surface) else Surface(V, F)
+    return partner, surface.closest_point(q).point
 
 
 def embed_points(points, V, F) -> tuple[np.ndarray, np.ndarray]:
     """Surface coordinates of points: (face (n,) int, barycentric (n,3)) of their closest points."""
-    P = np.asarray(points, float).reshape(-1, 3)
-    V = np.asarray(V, float)
+    from .evaluate import _barycentric_of_points_on_faces
+    V = np.asarray(V, np.float64)
     F = np.asarray(F, np.int64)
-    faces = np.empty(len(P), np.int64)
-    bary = np.empty((len(P), 3))
-    tri = V[F]
-    centroid = tri.mean(axis=1)
-    diam = np.linalg.norm(tri - centroid[:, None, :], axis=2).max(axis=1)
-    for i, p in enumerate(P):
-        # only faces that can hold the closest point: |p - centroid| <= d(p, nearest vertex) + radius
-        d0 = np.sqrt(((V - p) ** 2).sum(axis=1).min())
-        cand = np.flatnonzero(np.linalg.norm(centroid - p, axis=1) <= d0 + diam + 1e-9)
-        h = closest_point(p, V, F[cand])
-        h.face = int(cand[h.face])
-        a, b, c = V[F[h.face]]
-        T = np.stack([b - a, c - a], axis=1)
-        uv, *_ = np.linalg.lstsq(T, h.point - a, rcond=None)
-        faces[i] = h.face
-        bary[i] = (1.0 - uv.sum(), uv[0], uv[1])
-    return faces, bary
+    q, faces, _ = Surface(V, F).closest_points(points)
+    return faces, _barycentric_of_points_on_faces(q, V, F, faces)
 
 
 def evaluate_embedded(V, F, faces, bary) -> np.ndarray:
