@@ -521,17 +521,78 @@ def test_registration_job_runs_off_the_main_thread(scene, scan_dir):
     scene.bodymodel.template = bpy.data.objects["s00"]
     template, core_t, faces, jobs, options = ops_register.prepare(bpy.context, False)
     job = ops_register.RegistrationJob(core_t, jobs * 3, options).start()
-    results, worst, last = [], 0.0, time.perf_counter()
-    while not job.finished:
-        results += job.poll(0.05)
-        now = time.perf_counter()
-        worst, last = max(worst, now - last), now
+    running = ops_register.RunningJob(job, template.name, faces)
+    worst, ticks = 0.0, 0
+    while True:  # what the modal operator does on each 0.1 s timer event: poll AND store
+        t0 = time.perf_counter()
+        finished = running.tick(bpy.context)
+        worst, ticks = max(worst, time.perf_counter() - t0), ticks + 1
+        if finished:
+            break
         time.sleep(0.005)
-    assert len(results) == 15 and all(r[2] is None for r in results)
-    assert worst < 0.1, f"the main thread was blocked {worst:.3f} s"
-    for name, res, _e, _s in results[:5]:
-        ops_register.store_result(bpy.context, template, faces, name, res)
-    assert len(bpy.data.collections["Registered"].objects) == 5
+    assert job.received == 15 and running.failed == [] and running.done == 15
+    assert worst < 0.1, f"one timer tick blocked the main thread {worst:.3f} s"
+    assert ticks >= 15  # one stored result per tick at most
+    assert len(bpy.data.collections["Registered"].objects) == 5  # the same 5 scans, stored again
+
+
+def _prepared_results(scene, scan_dir):
+    from bodymodel.blender import ops_register
+    bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    template, core_t, faces, jobs, options = ops_register.prepare(bpy.context, False)
+    done = {name: ops_register.register_one(core_t, mesh, lms, options, name) for name, mesh, lms in jobs[:3]}
+    return template, faces, jobs, done
+
+
+def test_esc_stores_the_results_already_finished(scene, scan_dir):
+    import threading
+    import time
+    from bodymodel.blender import ops_register
+    template, faces, jobs, done = _prepared_results(scene, scan_dir)
+    gate = threading.Event()
+
+    def fake(_t, _m, _l, _o, name):
+        if name not in done:
+            gate.wait(5)
+        return done.get(name)
+
+    job = ops_register.RegistrationJob(None, jobs, None, fake).start()
+    running = ops_register.RunningJob(job, template.name, faces)
+    t_end = time.time() + 5
+    while job._results.qsize() < 3 and time.time() < t_end:
+        time.sleep(0.01)
+    assert running.tick(bpy.context) is False and running.done == 1  # one stored per tick
+    running.cancel_and_drain(bpy.context)  # ESC: the two finished but not yet stored are kept
+    gate.set()
+    job.join(5)
+    assert running.done == 3 and running.failed == []
+    assert sorted(o.name for o in bpy.data.collections["Registered"].objects) == sorted(f"{n}.reg" for n in done)
+    level, text = ops_register.summary(running.done, job.total, running.failed, cancelled=True)
+    assert level == "INFO" and "cancelled: 3 of 5 registered" in text
+
+
+def test_template_deleted_during_the_job_is_a_failure_sentence(scene, scan_dir):
+    import time
+    from bodymodel.blender import ops_register
+    template, faces, jobs, done = _prepared_results(scene, scan_dir)
+    job = ops_register.RegistrationJob(None, jobs[:3], None, lambda _t, _m, _l, _o, n: done[n]).start()
+    running = ops_register.RunningJob(job, template.name, faces)
+    bpy.data.objects.remove(template, do_unlink=True)
+    t_end = time.time() + 10
+    while not running.tick(bpy.context) and time.time() < t_end:
+        time.sleep(0.01)
+    assert running.done == 0 and len(running.failed) == 3
+    assert all("template 's00' was deleted" in f for f in running.failed)
+    level, text = ops_register.summary(0, 3, running.failed, cancelled=False)
+    assert level == "ERROR" and text.startswith("No scan was registered: s00: the template")
+    assert ops_register.summary(0, 3, [], cancelled=False) == ("ERROR", "No scan was registered.")
+
+
+def test_a_running_job_is_not_saved_in_the_blend(scene):
+    from bodymodel.blender import ops_register
+    assert "job_running" not in scene.bodymodel.bl_rna.properties.keys()
+    assert ops_register.job_running() is False
 
 
 # ------------------------------------------------------------------------------ no native module

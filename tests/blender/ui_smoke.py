@@ -110,7 +110,8 @@ def step():
                     win.event_simulate(type="ESC", value="PRESS")
                     win.event_simulate(type="ESC", value="RELEASE")
             elif s == 3:
-                if sp.job_running:
+                from bodymodel.blender.ops_register import job_running
+                if job_running():
                     return 0.1 if time.time() - state["t0"] < 120 else _fail("the job never ended")
                 n = len(bpy.data.collections["Registered"].objects) if "Registered" in bpy.data.collections else 0
                 print(f"UI: job '{sp.job_status}', {n} registered")

@@ -23,14 +23,16 @@ def register():
         bpy.utils.register_class(cls)
         _registered.append(cls)
     props.register_properties()
-    from . import ops_landmarks
+    from . import ops_landmarks, ops_register
     ops_landmarks.register_handlers()
+    ops_register.register_handlers()
 
 
 def unregister():
     import bpy
-    from . import ops_landmarks, props
+    from . import ops_landmarks, ops_register, props
     ops_landmarks.unregister_handlers()
+    ops_register.unregister_handlers()
     props.unregister_properties()
     while _registered:
         bpy.utils.unregister_class(_registered.pop())

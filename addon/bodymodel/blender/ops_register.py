@@ -11,7 +11,6 @@ import threading
 import time
 
 import bpy
-import numpy as np
 from bpy.props import BoolProperty
 
 from . import landmark_data, scans
@@ -20,23 +19,13 @@ from .common import BodyModelOperator, UserError, redraw_ui, sentence
 MIN_LANDMARKS = 8
 
 
-def _registration_stats(result) -> dict:
-    raw = dict(getattr(result, "stats", {}) or {})
-    stats = {"hit": (raw.get("fractions") or {}).get("hit"),
-             "median_distance": raw.get("hit_distance_median")}
-    stats = {k: v for k, v in stats.items() if v is not None}
-    corr = getattr(result, "correspondence", None)
-    if corr is not None:
-        try:
-            fr = corr.fractions()
-            stats.setdefault("hit", fr.get("hit"))
-        except Exception:
-            pass
-        d = np.asarray(getattr(corr, "distance", []), np.float64)
-        d = d[np.isfinite(d)]
-        if d.size:
-            stats.setdefault("median_distance", float(np.median(np.abs(d))))
-    return stats
+# The job in progress (at most one per Blender session). A module global, not a scene property:
+# a .blend saved (or Blender crashing) during a job must not carry "already running" with it.
+_RUNNING: "RunningJob | None" = None
+
+
+def job_running() -> bool:
+    return _RUNNING is not None
 
 
 def prepare(context, only_selected: bool):
@@ -78,20 +67,19 @@ def prepare(context, only_selected: bool):
     return template, core_template, F, jobs, options
 
 
-def register_one(core_template, mesh, landmarks, options, label="scan"):
-    from ..core import pipeline
-    return pipeline.register_scan(core_template, mesh, landmarks, options, scan_label=label)
-
-
 def store_result(context, template, faces, scan_name, result):
+    """The registered object of one core RegistrationResult (its QA from result.stats)."""
     scan_obj = bpy.data.objects.get(scan_name)
     if scan_obj is None:  # deleted while the job ran
         return None
-    corr = getattr(result, "correspondence", None)
-    conf = getattr(corr, "confidence", None) if corr is not None else None
-    return scans.create_registered(scan_obj, template, result.vertices, faces, conf,
-                                   _registration_stats(result),
+    return scans.create_registered(scan_obj, template, result.vertices, faces,
+                                   result.correspondence.confidence, result.stats,
                                    context.scene.bodymodel.outlier_threshold)
+
+
+def register_one(core_template, mesh, landmarks, options, label="scan"):
+    from ..core import pipeline
+    return pipeline.register_scan(core_template, mesh, landmarks, options, scan_label=label)
 
 
 class RegistrationJob:
@@ -140,11 +128,12 @@ class RegistrationJob:
     def cancelled(self) -> bool:
         return self._cancel.is_set()
 
-    def poll(self, budget_s: float = 0.05):
-        """Finished items [(name, result, exception, seconds)] that arrived, within budget_s."""
+    def poll(self, budget_s: float = 0.05, max_items: int | None = None):
+        """Finished items [(name, result, exception, seconds)] that arrived, within budget_s and
+        at most max_items (None: no limit)."""
         out = []
         t_end = time.perf_counter() + budget_s
-        while not self.finished:
+        while not self.finished and (max_items is None or len(out) < max_items):
             try:
                 item = self._results.get_nowait()
             except queue.Empty:
@@ -162,6 +151,62 @@ class RegistrationJob:
         self._thread.join(timeout)
 
 
+class RunningJob:
+    """The main thread's side of a RegistrationJob: stores results into Blender data, one per
+    timer tick (a registered object costs main-thread time; one per 0.1 s tick keeps the UI live)."""
+
+    def __init__(self, job: RegistrationJob, template_name: str, faces):
+        self.job = job
+        self.template_name = template_name
+        self.faces = faces
+        self.done = 0
+        self.failed: list[str] = []
+
+    def _store(self, context, items):
+        sp = context.scene.bodymodel
+        template = bpy.data.objects.get(self.template_name)
+        for name, result, exc, _secs in items:
+            if exc is not None:
+                self.failed.append(f"{name}: {sentence(exc)}")
+            elif template is None:
+                self.failed.append(f"{name}: the template '{self.template_name}' was deleted while the "
+                                   "job ran, so its registration was not stored.")
+            else:
+                try:
+                    if store_result(context, template, self.faces, name, result) is None:
+                        self.failed.append(f"{name}: the scan was deleted while the job ran.")
+                    else:
+                        self.done += 1
+                except (ValueError, RuntimeError, TypeError, KeyError) as e:
+                    self.failed.append(f"{name}: {sentence(e)}")
+            job = self.job
+            sp.job_progress = job.received / job.total
+            nxt = job.names[job.received] if job.received < job.total else ""
+            sp.job_status = (f"registering {nxt} ({job.received + 1}/{job.total})" if nxt else "finishing")
+
+    def tick(self, context) -> bool:
+        """One timer tick: at most one finished result stored. True when the job has ended."""
+        self._store(context, self.job.poll(0.05, max_items=1))
+        return self.job.finished
+
+    def cancel_and_drain(self, context):
+        """ESC: stop the worker after the scan in flight, then store every result already finished."""
+        self.job.cancel()
+        self._store(context, self.job.poll(float("inf")))
+
+
+def summary(done: int, total: int, failed: list, cancelled: bool) -> tuple[str, str]:
+    """(report level, sentence) at the end of a job."""
+    word = "cancelled" if cancelled else "done"
+    status = f"{word}: {done} of {total} registered" + (f", {len(failed)} failed" if failed else "")
+    if done == 0 and not cancelled:
+        return "ERROR", ("No scan was registered: " + "; ".join(failed)) if failed else \
+            "No scan was registered."
+    if failed:
+        return "WARNING", status + ": " + "; ".join(failed)
+    return "INFO", status
+
+
 class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
     """Register every scan onto the template (TPS on the landmarks + normal-ray correspondence); ESC cancels"""
     bl_idname = "bodymodel.register_scans"
@@ -172,9 +217,10 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
     only_selected: BoolProperty(name="Only selected", default=False)
 
     _timer = None
-    _thread = None
 
     def run(self, context):
+        if job_running():
+            raise UserError("A registration job is already running; wait for it or press Esc")
         template, core_t, faces, jobs, options = prepare(context, self.only_selected)
         if bpy.app.background or not context.window_manager.windows:
             return self._run_sync(context, template, core_t, faces, jobs, options)
@@ -202,82 +248,87 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
 
     def _finish(self, context, done, total, failed, cancelled):
         sp = context.scene.bodymodel
-        sp.job_running = False
         word = "cancelled" if cancelled else "done"
         sp.job_status = f"{word}: {done} of {total} registered" + (f", {len(failed)} failed" if failed else "")
-        if done == 0 and not cancelled:
-            self.report({"ERROR"}, "No scan was registered: " + "; ".join(failed))
+        level, text = summary(done, total, failed, cancelled)
+        self.report({level}, text)
+        if level == "ERROR" or cancelled:
             return {"CANCELLED"}
-        if failed:
-            self.report({"WARNING"}, sp.job_status + ": " + "; ".join(failed))
-        else:
-            self.report({"INFO"}, sp.job_status)
-        return {"FINISHED"} if not cancelled else {"CANCELLED"}
+        return {"FINISHED"}
 
     # --- modal (UI) ---------------------------------------------------------------------
     def _start_modal(self, context, template, core_t, faces, jobs, options):
+        global _RUNNING
         sp = context.scene.bodymodel
-        if sp.job_running:
-            raise UserError("A registration job is already running")
-        self._template_name = template.name
-        self._faces = faces
-        self._done = 0
-        self._failed = []
-        self._job = RegistrationJob(core_t, jobs, options)
-        sp.job_running = True
+        job = RegistrationJob(core_t, jobs, options)
+        _RUNNING = RunningJob(job, template.name, faces)
         sp.job_progress = 0.0
-        sp.job_status = f"registering {self._job.names[0]} (1/{self._job.total})"
+        sp.job_status = f"registering {job.names[0]} (1/{job.total})"
         wm = context.window_manager
-        wm.progress_begin(0, self._job.total)
+        wm.progress_begin(0, job.total)
         self._timer = wm.event_timer_add(0.1, window=context.window)
         wm.modal_handler_add(self)
-        self._job.start()
+        job.start()
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
+        running = _RUNNING
+        if running is None:  # the job was dropped (file loaded)
+            return self._end(context, cancelled=True)
         if event.type == "ESC" and event.value == "PRESS":
-            self._job.cancel()
+            running.cancel_and_drain(context)
             return self._end(context, cancelled=True)
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        sp = context.scene.bodymodel
-        job = self._job
-        template = bpy.data.objects.get(self._template_name)
-        for name, result, exc, _secs in job.poll(0.05):  # short ticks: the UI stays responsive
-            if exc is not None:
-                self._failed.append(f"{name}: {sentence(exc)}")
-            elif template is not None:
-                try:
-                    store_result(context, template, self._faces, name, result)
-                    self._done += 1
-                except Exception as e:
-                    self._failed.append(f"{name}: {sentence(e)}")
-            sp.job_progress = job.received / job.total
-            nxt = job.names[job.received] if job.received < job.total else ""
-            sp.job_status = (f"registering {nxt} ({job.received + 1}/{job.total})" if nxt else "finishing")
-            context.window_manager.progress_update(job.received)
+        finished = running.tick(context)
+        context.window_manager.progress_update(running.job.received)
         redraw_ui(context)
-        if job.finished:
+        if finished:
             return self._end(context, cancelled=False)
         return {"PASS_THROUGH"}
 
     def _end(self, context, cancelled):
+        global _RUNNING
+        running, _RUNNING = _RUNNING, None
         wm = context.window_manager
         if self._timer is not None:
             wm.event_timer_remove(self._timer)
             self._timer = None
         wm.progress_end()
-        out = self._finish(context, self._done, self._job.total, self._failed, cancelled)
+        if running is None:
+            return {"CANCELLED"}
+        out = self._finish(context, running.done, running.job.total, running.failed, cancelled)
         redraw_ui(context)
         return out
 
     def cancel(self, context):
-        if getattr(self, "_job", None) is not None:
-            self._job.cancel()
+        global _RUNNING
+        running, _RUNNING = _RUNNING, None
+        if running is not None:
+            running.job.cancel()
         if self._timer is not None:
             context.window_manager.event_timer_remove(self._timer)
             self._timer = None
-        context.scene.bodymodel.job_running = False
+
+
+@bpy.app.handlers.persistent
+def _drop_job_on_load(*_args):
+    """A file load ends the job's modal operator: stop the worker and forget the job."""
+    global _RUNNING
+    running, _RUNNING = _RUNNING, None
+    if running is not None:
+        running.job.cancel()
+
+
+def register_handlers():
+    if _drop_job_on_load not in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.append(_drop_job_on_load)
+
+
+def unregister_handlers():
+    _drop_job_on_load()
+    if _drop_job_on_load in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_drop_job_on_load)
 
 
 CLASSES = (BODYMODEL_OT_register_scans,)

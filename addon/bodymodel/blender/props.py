@@ -78,7 +78,6 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
     random_sigma: FloatProperty(name="Spread", default=1.0, min=0.0, max=3.0,
                                 description="Standard deviations of the random body's coefficients")
     random_seed: IntProperty(name="Seed", default=0, min=0)
-    job_running: BoolProperty(default=False)
     job_progress: FloatProperty(name="Progress", subtype="FACTOR", min=0.0, max=1.0)
     job_status: StringProperty(name="Status")
     outlier_threshold: FloatProperty(name="Outlier below hit fraction", default=0.8,

@@ -109,11 +109,11 @@ def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, 
         attr = compat.add_point_color_attribute(me, "confidence")
         attr.data.foreach_set("color", confidence_colors(confidence).ravel())
         pg.qa_confidence = float(np.mean(confidence))
-    stats = stats or {}
-    hit = stats.get("hit")
+    stats = stats or {}  # the core's RegistrationResult.stats
+    hit = (stats.get("fractions") or {}).get("hit")
     if hit is not None:
         pg.qa_hit = float(hit)
-    dist = stats.get("median_distance")
+    dist = stats.get("hit_distance_median")
     if dist is not None:
         pg.qa_distance = float(dist)
     pg.outlier = hit is not None and float(hit) < outlier_threshold

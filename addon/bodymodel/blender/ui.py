@@ -65,7 +65,8 @@ class BODYMODEL_PT_main(_Panel, bpy.types.Panel):
             for i in range(0, len(problem), 60):
                 box.label(text=problem[i:i + 60], icon="ERROR" if i == 0 else "BLANK1")
         sp = context.scene.bodymodel
-        if sp.job_running or sp.job_status:
+        from .ops_register import job_running
+        if job_running() or sp.job_status:
             compat.draw_progress(layout, sp.job_progress, sp.job_status or "", sp, "job_progress")
 
 
