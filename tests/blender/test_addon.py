@@ -89,6 +89,17 @@ def test_import_bad_file_is_a_report(scene, tmp_path):
         bpy.ops.bodymodel.import_scans(filepath=str(bad))
 
 
+@pytest.mark.parametrize("text", ["{not json", '{"units": "mm", "landmarks": {"%s": [1, 2, 3]}}' % ("x" * 70)])
+def test_bad_landmark_file_leaves_no_half_imported_scan(scene, scan_dir, tmp_path, text):
+    import shutil
+    shutil.copy(scan_dir / "s00.ply", tmp_path / "half.ply")
+    (tmp_path / "half.landmarks.json").write_text(text)
+    meshes_before = set(bpy.data.meshes.keys())
+    with pytest.raises(RuntimeError, match="half"):
+        bpy.ops.bodymodel.import_scans(filepath=str(tmp_path / "half.ply"))
+    assert "half" not in bpy.data.objects and set(bpy.data.meshes.keys()) == meshes_before
+
+
 # ------------------------------------------------------------------------------ landmarks
 
 def test_place_landmark_at_ray_snaps_and_advances(scene, scan_dir):

@@ -28,6 +28,17 @@ def import_scan(path, *, scale: float = 0.001, collection=None, with_landmarks: 
     from ..core import mesh_io
     path = Path(path)
     mesh = mesh_io.read_mesh(path)
+    # read and check everything before creating anything: a bad landmark file leaves no half-imported scan
+    lm_path = core_lm.find_landmark_file(path) if with_landmarks else None
+    lms = core_lm.read_landmarks(lm_path) if lm_path is not None else None
+    if lms is not None:
+        core_lm.validate_landmark_names(list(lms), source=str(lm_path))
+        for n, p in lms.items():
+            if len(n.encode("utf-8")) > 63:
+                raise ValueError(f"{lm_path}: landmark name '{n[:20]}...' is longer than Blender's "
+                                 "63-byte names; shorten it")
+            if not np.all(np.isfinite(np.asarray(p, float))):
+                raise ValueError(f"{lm_path}: landmark '{n}' has a non-finite coordinate")
     collection = collection or meshdata.ensure_collection(SCANS_COLLECTION)
     name = path.name.split(".")[0]
     me = meshdata.new_mesh(name, mesh.vertices, mesh.faces)
@@ -38,9 +49,8 @@ def import_scan(path, *, scale: float = 0.001, collection=None, with_landmarks: 
     pg.source_path = str(path)
     pg.status = "imported"
     if with_landmarks:
-        lm_path = core_lm.find_landmark_file(path)
-        if lm_path is not None:
-            landmark_data.set_landmarks(obj, core_lm.read_landmarks(lm_path))
+        if lms is not None:
+            landmark_data.set_landmarks(obj, lms)
             pg.status = "landmarks"
         else:
             pg.status = "no landmarks"
