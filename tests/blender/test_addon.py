@@ -51,6 +51,27 @@ def test_compat_is_the_only_version_branch(addon):
     assert offenders == []
 
 
+def test_internal_error_is_one_sentence_and_no_traceback_unless_debug(addon, capsys):
+    from bodymodel.blender.common import BodyModelOperator
+
+    class Op(BodyModelOperator):
+        def __init__(self):
+            self.reports = []
+
+        def report(self, level, text):
+            self.reports.append((level, text))
+
+        def run(self, context):
+            raise ZeroDivisionError("boom")
+
+    op = Op()
+    assert op.execute(bpy.context) == {"CANCELLED"}
+    assert op.reports == [({"ERROR"}, "Body Model hit an internal error (ZeroDivisionError: boom.)")]
+    assert "Traceback" not in capsys.readouterr().err
+    if not bpy.app.debug:
+        assert "Traceback" not in capsys.readouterr().out
+
+
 # ------------------------------------------------------------------------------ scans
 
 def test_import_folder_keeps_vertex_order_and_landmarks(scene, scan_dir):

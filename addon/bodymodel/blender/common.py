@@ -46,7 +46,8 @@ class BodyModelOperator:
             self.report({"ERROR"}, sentence(exc))
             return {"CANCELLED"}
         except Exception as exc:  # last resort: never a traceback in the artist's face
-            traceback.print_exc()
+            if bpy.app.debug:  # blender --debug: the developer's traceback on the console
+                traceback.print_exc()
             self.report({"ERROR"}, f"Body Model hit an internal error ({type(exc).__name__}: {sentence(exc)})")
             return {"CANCELLED"}
 
