@@ -38,6 +38,13 @@ def _install_and_enable():
     mod = addon_utils.enable("bodymodel", default_set=True, handle_error=None)
     if mod is None:
         pytest.exit("enabling the bodymodel add-on from the zip failed (see the error above)", 2)
+    if os.environ.get("BODYMODEL_BUILD_DIR"):
+        # a build was given: its compiled core must load here; a test run without it is a failure, not skips
+        try:
+            from bodymodel.core import native, pipeline  # noqa: F401
+        except ImportError as exc:
+            pytest.exit(f"the native module of {os.environ['BODYMODEL_BUILD_DIR']} does not load in this "
+                        f"Blender ({exc}); the add-on's registration and model tests cannot run", 1)
     return mod
 
 
@@ -95,14 +102,6 @@ def scan_dir(tmp_path_factory):
 @pytest.fixture(scope="session")
 def bare_scan(scan_dir):
     return next(Path(p) for p in Path(scan_dir).parent.glob("nolandmarks*/bare.ply"))
-
-
-def has_pipeline() -> bool:
-    try:
-        from bodymodel.core import native, pca, pipeline  # noqa: F401
-        return hasattr(pipeline, "register_scan") and hasattr(pipeline, "Template")
-    except ImportError:
-        return False
 
 
 @pytest.fixture

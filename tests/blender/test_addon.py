@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
-from conftest import ZIP, clear_scene, has_pipeline
+from conftest import ZIP, clear_scene
 
 
 def _ev(obj):
@@ -441,8 +441,6 @@ def test_register_without_template_or_landmarks_is_a_report(scene, scan_dir, bar
         bpy.ops.bodymodel.register_scans()
     scene.bodymodel.template = bpy.data.objects["s00"]
     bpy.ops.bodymodel.import_scans(filepath=str(bare_scan))
-    if not has_pipeline():
-        pytest.skip("bodymodel.core.pipeline is not there yet (the integrator lands it)")
     with pytest.raises(RuntimeError, match="bare"):
         bpy.ops.bodymodel.register_scans()
 
@@ -463,7 +461,6 @@ def test_build_model_needs_registered_scans(scene, scan_dir):
         bpy.ops.bodymodel.build_model()
 
 
-@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
 def test_register_and_build_model(scene, scan_dir):
     bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
     scene.bodymodel.template = bpy.data.objects["s00"]
@@ -545,7 +542,6 @@ def test_registration_job_cancel_keeps_finished_work(addon):
     assert [g[1] for g in got] == ["A"] and job.finished and "c" not in calls
 
 
-@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
 def test_registration_job_runs_off_the_main_thread(scene, scan_dir):
     import time
     from bodymodel.blender import ops_register
@@ -792,7 +788,6 @@ def test_to_blend_render_writes_a_picture(scene, humanoid_model, tmp_path):
     assert png.is_file() and png.stat().st_size > 1000
 
 
-@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
 def test_a_failing_scan_is_reported_and_the_others_kept(scene, scan_dir):
     from bodymodel.blender import landmark_data
     for n in ("s00", "s01", "s02"):

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-render = pytest.importorskip("bodymodel.core.render")
+from bodymodel.core import render  # the core has it: a missing module is a failure, not a skip
 mpl_image = pytest.importorskip("matplotlib.image")
 
 
