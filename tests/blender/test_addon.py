@@ -286,6 +286,17 @@ def test_body_model_keys_names_ranges_exact(scene, humanoid_model):
     keys["PC01"].value = 1.0
     expect = (m.mean + math.sqrt(m.variances[0]) * m.components[0]).astype(np.float32)
     assert np.allclose(_ev(obj), expect, rtol=0, atol=1e-3)
+    # what Blender evaluates: basis + value * (key - basis), in float32; a few ulp of the coordinates
+    basis = meshdata.get_shape_key(keys["Basis"]).astype(np.float32)
+    key = meshdata.get_shape_key(keys["PC01"]).astype(np.float32)
+    blended = basis + np.float32(1.0) * (key - basis)
+    ulp = np.spacing(np.maximum(np.abs(basis), np.abs(key)).astype(np.float32))
+    assert np.all(np.abs(_ev(obj).astype(np.float32) - blended) <= 4 * ulp)
+    keys["PC01"].value = -2.5
+    blended = basis + np.float32(-2.5) * (key - basis)
+    ulp = np.spacing(np.maximum(np.abs(basis), np.abs(blended)).astype(np.float32))
+    assert np.all(np.abs(_ev(obj).astype(np.float32) - blended) <= 4 * ulp)
+    keys["PC01"].value = 1.0
     comps = obj.bodymodel.components
     assert [c.name for c in comps] == [f"PC{j:02d}" for j in range(1, 6)]
     assert comps[0].explained == pytest.approx(m.explained_ratio[0], rel=1e-6)
