@@ -465,6 +465,25 @@ def test_template_without_landmarks_is_a_report(scene, bare_scan):
         bpy.ops.bodymodel.register_scans()
 
 
+def test_outliers_are_flagged_against_the_population(scene, scan_dir):
+    from bodymodel.blender import scans
+    bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    regs = sorted(scans.registered_objects(), key=lambda o: o.name)
+    assert len(regs) == 5 and not any(o.bodymodel.outlier for o in regs)
+    for i, o in enumerate(regs):  # a tight population, and one scan whose rays went 3x as far
+        o.bodymodel.qa_hit, o.bodymodel.qa_distance = 0.95 + 0.002 * i, 1.0 + 0.01 * i
+    regs[2].bodymodel.qa_distance = 3.0
+    out = scans.update_outliers(0.8)
+    assert [o.name for o in out] == [regs[2].name]
+    assert regs[2].bodymodel.status == "outlier" and regs[2].bodymodel.scan.bodymodel.outlier
+    regs[2].bodymodel.qa_distance = 1.0
+    regs[4].bodymodel.qa_hit = 0.86  # above the absolute 0.8, far below the others
+    assert [o.name for o in scans.update_outliers(0.8)] == [regs[4].name]
+    assert regs[2].bodymodel.status == "registered" and not regs[2].bodymodel.outlier
+
+
 def test_build_model_needs_registered_scans(scene, scan_dir):
     bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
     scene.bodymodel.template = bpy.data.objects["s00"]

@@ -189,3 +189,24 @@ def test_surface_casts_a_million_faces_interactively():
         assert h is not None and abs(h.point[2] - 0.05 * np.sin(7 * x) * np.cos(5 * y)) < 1e-3
         s.closest_point([x, y, 0.5])
     assert (time.perf_counter() - t0) / 100 < 0.02
+
+
+def test_population_outliers_median_plus_3_mad():
+    from bodymodel.core.qa import population_outliers
+    rng = np.random.default_rng(1)
+    d = 2.0 + 0.1 * rng.standard_normal(20)
+    h = 0.95 + 0.01 * rng.standard_normal(20)
+    assert not population_outliers(d, h).any()  # ordinary scatter
+    d2, h2 = d.copy(), h.copy()
+    d2[3] = 4.0     # rays travel twice as far
+    h2[7] = 0.85    # 10 % more misses than the others (an absolute 0.8 threshold would pass it)
+    flags = population_outliers(d2, h2)
+    assert list(np.flatnonzero(flags)) == [3, 7]
+    # a whole population at 0.7 hit is not all outliers (it is the population)
+    assert not population_outliers(d, h - 0.25).any()
+    # too few to judge; NaN figures are not flagged
+    assert not population_outliers([1.0, 9.0, 1.1], [0.9, 0.2, 0.9]).any()
+    d2[5] = np.nan
+    assert not population_outliers(d2, h2)[5]
+    with pytest.raises(ValueError, match="hit fractions"):
+        population_outliers([1.0, 2.0], [0.9])

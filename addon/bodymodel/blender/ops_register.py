@@ -248,6 +248,8 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
 
     def _finish(self, context, done, total, failed, cancelled):
         sp = context.scene.bodymodel
+        if done:
+            scans.update_outliers(sp.outlier_threshold)  # the population changed: judge it again
         word = "cancelled" if cancelled else "done"
         sp.job_status = f"{word}: {done} of {total} registered" + (f", {len(failed)} failed" if failed else "")
         level, text = summary(done, total, failed, cancelled)

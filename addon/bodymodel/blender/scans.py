@@ -133,3 +133,24 @@ def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, 
     spg.outlier = pg.outlier
     spg.status = pg.status
     return obj
+
+
+def update_outliers(outlier_threshold: float = 0.8) -> list:
+    """Flags the registered scans against their population (bodymodel.core.qa: QA distance or
+    miss fraction above median + 3 MAD) and below the absolute hit fraction outlier_threshold;
+    returns the outlier objects. Run after every registration job (the population changed)."""
+    from ..core.qa import population_outliers
+    regs = registered_objects()
+    if not regs:
+        return []
+    d = np.array([o.bodymodel.qa_distance for o in regs], np.float64)
+    h = np.array([o.bodymodel.qa_hit for o in regs], np.float64)
+    flags = population_outliers(d, h) | (h < outlier_threshold)
+    for o, flag in zip(regs, flags):
+        pg = o.bodymodel
+        pg.outlier = bool(flag)
+        pg.status = "outlier" if pg.outlier else "registered"
+        if pg.scan is not None:
+            pg.scan.bodymodel.outlier = pg.outlier
+            pg.scan.bodymodel.status = pg.status
+    return [o for o, flag in zip(regs, flags) if flag]
