@@ -484,6 +484,24 @@ def test_outliers_are_flagged_against_the_population(scene, scan_dir):
     assert regs[2].bodymodel.status == "registered" and not regs[2].bodymodel.outlier
 
 
+def test_confidence_attribute_is_the_core_ramp(scene, scan_dir):
+    from bodymodel.core.pipeline import confidence_colors
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s01.ply"))
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    reg = bpy.data.objects["s01.reg"]
+    attr = reg.data.color_attributes["confidence"]
+    got = np.empty(len(attr.data) * 4, np.float32)
+    attr.data.foreach_get("color", got)
+    got = got.reshape(-1, 4)
+    assert np.all(got[:, 3] == 1.0)
+    # the ramp is the core's (the files' colours): green end and red end, same uint8 values
+    rgb8 = np.round(got[:, :3] * 255.0).astype(np.uint8)
+    assert {tuple(c) for c in rgb8} <= {tuple(c) for c in confidence_colors(np.linspace(0, 1, 100001))}
+    assert rgb8[:, 1].mean() > rgb8[:, 0].mean()  # mostly confident hits: the green end
+
+
 def test_build_model_needs_registered_scans(scene, scan_dir):
     bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
     scene.bodymodel.template = bpy.data.objects["s00"]

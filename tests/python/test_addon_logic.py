@@ -210,3 +210,11 @@ def test_population_outliers_median_plus_3_mad():
     assert not population_outliers(d2, h2)[5]
     with pytest.raises(ValueError, match="hit fractions"):
         population_outliers([1.0, 2.0], [0.9])
+
+
+def test_confidence_rgba_is_the_uint8_ramp():
+    from bodymodel.core.pipeline import confidence_colors, confidence_colors_rgba
+    c = np.array([0.0, 0.25, 1.0, 1.7, -1.0])
+    rgba = confidence_colors_rgba(c)
+    assert rgba.dtype == np.float32 and rgba.shape == (5, 4) and np.all(rgba[:, 3] == 1.0)
+    assert np.array_equal(np.round(rgba[:, :3] * 255).astype(np.uint8), confidence_colors(c))

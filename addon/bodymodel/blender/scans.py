@@ -78,16 +78,6 @@ def object_mesh_arrays(obj):
     return meshdata.get_vertices(obj.data), meshdata.get_triangles(obj.data)
 
 
-def confidence_colors(confidence) -> np.ndarray:
-    """(n,4) RGBA: red (0) -> yellow -> green (1)."""
-    c = np.clip(np.asarray(confidence, np.float64), 0.0, 1.0)
-    rgba = np.ones((len(c), 4), np.float32)
-    rgba[:, 0] = np.clip(2.0 * (1.0 - c), 0, 1)
-    rgba[:, 1] = np.clip(2.0 * c, 0, 1)
-    rgba[:, 2] = 0.0
-    return rgba
-
-
 def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, stats=None,
                       outlier_threshold: float = 0.8):
     """A registered mesh (template topology) in "Registered", with a "confidence" attribute."""
@@ -117,7 +107,8 @@ def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, 
     pg.source_path = scan_obj.bodymodel.source_path
     if confidence is not None:
         attr = compat.add_point_color_attribute(me, "confidence")
-        attr.data.foreach_set("color", confidence_colors(confidence).ravel())
+        from ..core.pipeline import confidence_colors_rgba
+        attr.data.foreach_set("color", confidence_colors_rgba(confidence).ravel())
         pg.qa_confidence = float(np.mean(confidence))
     stats = stats or {}  # the core's RegistrationResult.stats
     hit = (stats.get("fractions") or {}).get("hit")

@@ -173,6 +173,12 @@ def confidence_colors(confidence: np.ndarray) -> np.ndarray:
     return np.round(red * (1.0 - c) + green * c).astype(np.uint8)
 
 
+def confidence_colors_rgba(confidence: np.ndarray) -> np.ndarray:
+    """The same ramp as (n,4) float32 RGBA in [0,1] (alpha 1), for Blender colour attributes."""
+    rgb = confidence_colors(confidence).astype(np.float32) / np.float32(255.0)
+    return np.concatenate([rgb, np.ones((len(rgb), 1), np.float32)], axis=1)
+
+
 def find_scans(scans_dir: str | os.PathLike) -> list[Path]:
     scans_dir = Path(scans_dir)
     if not scans_dir.is_dir():
