@@ -72,6 +72,21 @@ def test_internal_error_is_one_sentence_and_no_traceback_unless_debug(addon, cap
         assert "Traceback" not in capsys.readouterr().out
 
 
+def test_file_browsers_use_blenders_import_export_helpers(addon):
+    from bpy_extras.io_utils import ExportHelper, ImportHelper
+    from bodymodel.blender import ops_landmarks, ops_model, ops_scans
+    for cls in (ops_scans.BODYMODEL_OT_import_scans, ops_landmarks.BODYMODEL_OT_landmarks_import,
+                ops_model.BODYMODEL_OT_load_model):
+        assert issubclass(cls, ImportHelper), cls
+    for cls in (ops_landmarks.BODYMODEL_OT_landmarks_export, ops_model.BODYMODEL_OT_save_model):
+        assert issubclass(cls, ExportHelper), cls
+    for name in ("import_scans", "landmarks_import", "load_model", "landmarks_export", "save_model"):
+        props = getattr(bpy.ops.bodymodel, name).get_rna_type().properties
+        assert props["filepath"].subtype == "FILE_PATH" and props["filter_glob"].is_hidden, name
+    src = Path(ops_scans.__file__).parent
+    assert [p.name for p in src.glob("ops_*.py") if "fileselect_add" in p.read_text()] == []
+
+
 # ------------------------------------------------------------------------------ scans
 
 def test_import_folder_keeps_vertex_order_and_landmarks(scene, scan_dir):

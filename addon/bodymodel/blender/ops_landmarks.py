@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 import numpy as np
 from bpy.props import FloatVectorProperty, IntProperty, StringProperty
 
@@ -247,18 +248,13 @@ class BODYMODEL_OT_landmark_defs_reset(BodyModelOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class BODYMODEL_OT_landmarks_import(BodyModelOperator, bpy.types.Operator):
+class BODYMODEL_OT_landmarks_import(BodyModelOperator, ImportHelper, bpy.types.Operator):
     """Import landmarks (.landmarks.json or MeshLab .pp) onto the active mesh"""
     bl_idname = "bodymodel.landmarks_import"
     bl_label = "Import Landmarks"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(subtype="FILE_PATH")
     filter_glob: StringProperty(default="*.json;*.pp", options={"HIDDEN"})
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     def run(self, context):
         from ..core.landmarks import read_landmarks
@@ -274,20 +270,20 @@ class BODYMODEL_OT_landmarks_import(BodyModelOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class BODYMODEL_OT_landmarks_export(BodyModelOperator, bpy.types.Operator):
+class BODYMODEL_OT_landmarks_export(BodyModelOperator, ExportHelper, bpy.types.Operator):
     """Export the active mesh's landmarks (.landmarks.json or MeshLab .pp, by the file's suffix)"""
     bl_idname = "bodymodel.landmarks_export"
     bl_label = "Export Landmarks"
 
-    filepath: StringProperty(subtype="FILE_PATH")
+    filename_ext = ".json"
+    check_extension = None  # .json or .pp: the suffix the artist types decides the format
     filter_glob: StringProperty(default="*.json;*.pp", options={"HIDDEN"})
 
     def invoke(self, context, event):
         obj = context.active_object
         if not self.filepath and obj is not None:
             self.filepath = f"{obj.name}.landmarks.json"
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
+        return ExportHelper.invoke(self, context, event)
 
     def run(self, context):
         from ..core.landmarks import write_landmarks

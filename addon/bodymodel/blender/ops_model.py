@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 
@@ -96,18 +97,14 @@ def load_model_file(context, path, *, template_obj=None, weights="core", scale=N
     return obj
 
 
-class BODYMODEL_OT_load_model(BodyModelOperator, bpy.types.Operator):
+class BODYMODEL_OT_load_model(BodyModelOperator, ImportHelper, bpy.types.Operator):
     """Load a model (.npz) as BodyModel (rig and weights from the template when it is rigged)"""
     bl_idname = "bodymodel.load_model"
     bl_label = "Load Model"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(subtype="FILE_PATH")
+    filename_ext = ".npz"
     filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     def run(self, context):
         if not self.filepath:
@@ -120,19 +117,18 @@ class BODYMODEL_OT_load_model(BodyModelOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class BODYMODEL_OT_save_model(BodyModelOperator, bpy.types.Operator):
+class BODYMODEL_OT_save_model(BodyModelOperator, ExportHelper, bpy.types.Operator):
     """Save BodyModel as the core's model file (.npz)"""
     bl_idname = "bodymodel.save_model"
     bl_label = "Save Model"
 
-    filepath: StringProperty(subtype="FILE_PATH")
+    filename_ext = ".npz"
     filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})
 
     def invoke(self, context, event):
-        if not self.filepath:
+        if not self.filepath and not bpy.data.filepath:
             self.filepath = "body_model.npz"
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
+        return ExportHelper.invoke(self, context, event)
 
     def run(self, context):
         from ..core.model_file import save_model

@@ -4,19 +4,20 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
+from bpy_extras.io_utils import ImportHelper
 from bpy.props import BoolProperty, CollectionProperty, FloatProperty, StringProperty
 
 from . import landmark_data, scans
 from .common import BodyModelOperator, UserError, active_mesh
 
 
-class BODYMODEL_OT_import_scans(BodyModelOperator, bpy.types.Operator):
+class BODYMODEL_OT_import_scans(BodyModelOperator, ImportHelper, bpy.types.Operator):
     """Import scans (PLY/OBJ/STL, vertex order kept) with the landmark file beside each"""
     bl_idname = "bodymodel.import_scans"
     bl_label = "Import Scans"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})  # as ImportHelper's, not saved
     directory: StringProperty(subtype="DIR_PATH", options={"SKIP_SAVE"})
     files: CollectionProperty(type=bpy.types.OperatorFileListElement, options={"SKIP_SAVE"})
     filter_glob: StringProperty(default="*.ply;*.obj;*.stl", options={"HIDDEN"})
@@ -24,10 +25,6 @@ class BODYMODEL_OT_import_scans(BodyModelOperator, bpy.types.Operator):
                          description="Import every PLY/OBJ/STL file of the folder")
     scale: FloatProperty(name="Scale", default=-1.0,
                          description="Object scale (0.001: files in mm, scene in m); -1: the scene setting")
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     def _paths(self) -> list[Path]:
         if self.folder:
