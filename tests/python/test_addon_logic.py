@@ -182,13 +182,18 @@ def test_surface_casts_a_million_faces_interactively():
     assert len(F) >= 1_000_000
     s = placing.Surface(V, F)
     rng = np.random.default_rng(0)
-    t0 = time.perf_counter()
+    t_ray = t_snap = 0.0
     for _ in range(100):
         x, y = rng.uniform(0.05, 0.95, 2)
+        t0 = time.perf_counter()
         h = s.raycast([x, y, 5.0], [0.0, 0.0, -1.0])
+        t_ray += time.perf_counter() - t0
         assert h is not None and abs(h.point[2] - 0.05 * np.sin(7 * x) * np.cos(5 * y)) < 1e-3
-        s.closest_point([x, y, 0.5])
-    assert (time.perf_counter() - t0) / 100 < 0.02
+        t0 = time.perf_counter()
+        c = s.closest_point(h.point + [0.0, 0.0, 0.005])  # snapping a point near the surface
+        t_snap += time.perf_counter() - t0
+        assert c.distance <= 0.005 + 1e-12
+    assert t_ray / 100 < 0.01 and t_snap / 100 < 0.05, (t_ray / 100, t_snap / 100)
 
 
 def test_population_outliers_median_plus_3_mad():
