@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
-from conftest import ZIP, clear_scene, has_pipeline
+from conftest import ZIP, clear_scene
 
 
 def _ev(obj):
@@ -51,6 +51,42 @@ def test_compat_is_the_only_version_branch(addon):
     assert offenders == []
 
 
+def test_internal_error_is_one_sentence_and_no_traceback_unless_debug(addon, capsys):
+    from bodymodel.blender.common import BodyModelOperator
+
+    class Op(BodyModelOperator):
+        def __init__(self):
+            self.reports = []
+
+        def report(self, level, text):
+            self.reports.append((level, text))
+
+        def run(self, context):
+            raise ZeroDivisionError("boom")
+
+    op = Op()
+    assert op.execute(bpy.context) == {"CANCELLED"}
+    assert op.reports == [({"ERROR"}, "Body Model hit an internal error (ZeroDivisionError: boom.)")]
+    assert "Traceback" not in capsys.readouterr().err
+    if not bpy.app.debug:
+        assert "Traceback" not in capsys.readouterr().out
+
+
+def test_file_browsers_use_blenders_import_export_helpers(addon):
+    from bpy_extras.io_utils import ExportHelper, ImportHelper
+    from bodymodel.blender import ops_landmarks, ops_model, ops_scans
+    for cls in (ops_scans.BODYMODEL_OT_import_scans, ops_landmarks.BODYMODEL_OT_landmarks_import,
+                ops_model.BODYMODEL_OT_load_model):
+        assert issubclass(cls, ImportHelper), cls
+    for cls in (ops_landmarks.BODYMODEL_OT_landmarks_export, ops_model.BODYMODEL_OT_save_model):
+        assert issubclass(cls, ExportHelper), cls
+    for name in ("import_scans", "landmarks_import", "load_model", "landmarks_export", "save_model"):
+        props = getattr(bpy.ops.bodymodel, name).get_rna_type().properties
+        assert props["filepath"].subtype == "FILE_PATH" and props["filter_glob"].is_hidden, name
+    src = Path(ops_scans.__file__).parent
+    assert [p.name for p in src.glob("ops_*.py") if "fileselect_add" in p.read_text()] == []
+
+
 # ------------------------------------------------------------------------------ scans
 
 def test_import_folder_keeps_vertex_order_and_landmarks(scene, scan_dir):
@@ -89,10 +125,22 @@ def test_import_bad_file_is_a_report(scene, tmp_path):
         bpy.ops.bodymodel.import_scans(filepath=str(bad))
 
 
+@pytest.mark.parametrize("text", ["{not json", '{"units": "mm", "landmarks": {"%s": [1, 2, 3]}}' % ("x" * 70)])
+def test_bad_landmark_file_leaves_no_half_imported_scan(scene, scan_dir, tmp_path, text):
+    import shutil
+    shutil.copy(scan_dir / "s00.ply", tmp_path / "half.ply")
+    (tmp_path / "half.landmarks.json").write_text(text)
+    meshes_before = set(bpy.data.meshes.keys())
+    with pytest.raises(RuntimeError, match="half"):
+        bpy.ops.bodymodel.import_scans(filepath=str(tmp_path / "half.ply"))
+    assert "half" not in bpy.data.objects and set(bpy.data.meshes.keys()) == meshes_before
+
+
 # ------------------------------------------------------------------------------ landmarks
 
 def test_place_landmark_at_ray_snaps_and_advances(scene, scan_dir):
-    from bodymodel.blender import landmark_data, placing, scans
+    from bodymodel.blender import landmark_data, scans
+    from bodymodel.core import placing
     bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
     obj = bpy.data.objects["s00"]
     _select_only(obj)
@@ -116,6 +164,67 @@ def test_place_landmark_at_ray_snaps_and_advances(scene, scan_dir):
     assert marker.show_name and np.allclose(np.array(marker.location), got, atol=1e-4)
 
 
+def test_placing_reads_the_current_mesh_not_a_stale_copy(scene, scan_dir):
+    """An edited mesh (same name, same counts; and unflushed edit-mode edits) is placed on as it
+    is now: no cache outlives one placing run."""
+    import bmesh
+    from mathutils import Vector
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    mw = obj.matrix_world
+    origin = mw @ Vector((0.0, -2000.0, 0.91 * 1700 + 5.0))
+    direction = mw.to_3x3() @ Vector((0.0, 1.0, 0.0))
+    bpy.ops.bodymodel.landmark_place_ray(origin=origin, direction=direction, landmark="pronasale")
+    y0 = obj.bodymodel.landmarks["pronasale"].co[1]
+    co = np.empty(len(obj.data.vertices) * 3)
+    obj.data.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    co[:, 1] += 40.0
+    obj.data.vertices.foreach_set("co", co.ravel())
+    obj.data.update()
+    bpy.ops.bodymodel.landmark_place_ray(origin=origin, direction=direction, landmark="pronasale")
+    assert obj.bodymodel.landmarks["pronasale"].co[1] == pytest.approx(y0 + 40.0, abs=1e-2)
+    bpy.ops.object.mode_set(mode="EDIT")
+    try:
+        bm = bmesh.from_edit_mesh(obj.data)
+        for v in bm.verts:
+            v.co.y += 25.0
+        bmesh.update_edit_mesh(obj.data)
+        bpy.ops.bodymodel.landmark_place_ray(origin=origin, direction=direction, landmark="pronasale")
+        assert obj.bodymodel.landmarks["pronasale"].co[1] == pytest.approx(y0 + 65.0, abs=1e-2)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_one_placing_run_builds_one_ray_structure(scene, scan_dir, monkeypatch):
+    """The placing tool's clicks and drags reuse the run's one native ray structure."""
+    from mathutils import Vector
+    from bodymodel.blender import ops_landmarks
+    from bodymodel.core import placing
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    obj = bpy.data.objects["s00"]
+    _select_only(obj)
+    built = []
+    real = placing.Surface
+
+    class Counting(real):
+        def __init__(self, V, F):
+            built.append(len(F))
+            super().__init__(V, F)
+
+    monkeypatch.setattr(placing, "Surface", Counting)
+    session = ops_landmarks.PlacingSession(obj)
+    mw = obj.matrix_world
+    direction = mw.to_3x3() @ Vector((0.0, 1.0, 0.0))
+    for z in (1500.0, 1400.0, 1000.0):
+        ops_landmarks.place_at_ray(bpy.context, obj, mw @ Vector((0.0, -2000.0, z)), direction,
+                                   "pronasale", session=session)
+        assert session.hit(obj, mw @ Vector((0.0, -2000.0, z + 3.0)), direction) is not None
+    ops_landmarks.mirror_landmark(bpy.context, obj, "acromion_l", session=session)
+    assert built == [len(obj.data.polygons)]  # one structure for all of it (triangles)
+
+
 def test_place_ray_miss_and_non_mesh_are_reports(scene, scan_dir):
     bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
     obj = bpy.data.objects["s00"]
@@ -132,7 +241,8 @@ def test_place_ray_miss_and_non_mesh_are_reports(scene, scan_dir):
 
 
 def test_mirror_landmark_onto_partner(scene, scan_dir):
-    from bodymodel.blender import placing, scans
+    from bodymodel.blender import scans
+    from bodymodel.core import placing
     bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
     obj = bpy.data.objects["s00"]
     _select_only(obj)
@@ -191,6 +301,17 @@ def test_body_model_keys_names_ranges_exact(scene, humanoid_model):
     keys["PC01"].value = 1.0
     expect = (m.mean + math.sqrt(m.variances[0]) * m.components[0]).astype(np.float32)
     assert np.allclose(_ev(obj), expect, rtol=0, atol=1e-3)
+    # what Blender evaluates: basis + value * (key - basis), in float32; a few ulp of the coordinates
+    basis = meshdata.get_shape_key(keys["Basis"]).astype(np.float32)
+    key = meshdata.get_shape_key(keys["PC01"]).astype(np.float32)
+    blended = basis + np.float32(1.0) * (key - basis)
+    ulp = np.spacing(np.maximum(np.abs(basis), np.abs(key)).astype(np.float32))
+    assert np.all(np.abs(_ev(obj).astype(np.float32) - blended) <= 4 * ulp)
+    keys["PC01"].value = -2.5
+    blended = basis + np.float32(-2.5) * (key - basis)
+    ulp = np.spacing(np.maximum(np.abs(basis), np.abs(blended)).astype(np.float32))
+    assert np.all(np.abs(_ev(obj).astype(np.float32) - blended) <= 4 * ulp)
+    keys["PC01"].value = 1.0
     comps = obj.bodymodel.components
     assert [c.name for c in comps] == [f"PC{j:02d}" for j in range(1, 6)]
     assert comps[0].explained == pytest.approx(m.explained_ratio[0], rel=1e-6)
@@ -230,7 +351,8 @@ def test_random_and_reset(scene, humanoid_model):
 
 
 def test_rig_deforms_the_body_plausibly(scene, humanoid_model):
-    from bodymodel.blender import model_object, rig_layout
+    from bodymodel.blender import model_object
+    from bodymodel.core import rig_layout
     obj = model_object.create_body_model(humanoid_model)
     arm = obj.parent
     assert arm is not None and arm.type == "ARMATURE"
@@ -347,8 +469,6 @@ def test_register_without_template_or_landmarks_is_a_report(scene, scan_dir, bar
         bpy.ops.bodymodel.register_scans()
     scene.bodymodel.template = bpy.data.objects["s00"]
     bpy.ops.bodymodel.import_scans(filepath=str(bare_scan))
-    if not has_pipeline():
-        pytest.skip("bodymodel.core.pipeline is not there yet (the integrator lands it)")
     with pytest.raises(RuntimeError, match="bare"):
         bpy.ops.bodymodel.register_scans()
 
@@ -362,6 +482,43 @@ def test_template_without_landmarks_is_a_report(scene, bare_scan):
         bpy.ops.bodymodel.register_scans()
 
 
+def test_outliers_are_flagged_against_the_population(scene, scan_dir):
+    from bodymodel.blender import scans
+    bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    regs = sorted(scans.registered_objects(), key=lambda o: o.name)
+    assert len(regs) == 5 and not any(o.bodymodel.outlier for o in regs)
+    for i, o in enumerate(regs):  # a tight population, and one scan whose rays went 3x as far
+        o.bodymodel.qa_hit, o.bodymodel.qa_distance = 0.95 + 0.002 * i, 1.0 + 0.01 * i
+    regs[2].bodymodel.qa_distance = 3.0
+    out = scans.update_outliers(0.8)
+    assert [o.name for o in out] == [regs[2].name]
+    assert regs[2].bodymodel.status == "outlier" and regs[2].bodymodel.scan.bodymodel.outlier
+    regs[2].bodymodel.qa_distance = 1.0
+    regs[4].bodymodel.qa_hit = 0.86  # above the absolute 0.8, far below the others
+    assert [o.name for o in scans.update_outliers(0.8)] == [regs[4].name]
+    assert regs[2].bodymodel.status == "registered" and not regs[2].bodymodel.outlier
+
+
+def test_confidence_attribute_is_the_core_ramp(scene, scan_dir):
+    from bodymodel.core.pipeline import confidence_colors
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s01.ply"))
+    bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    reg = bpy.data.objects["s01.reg"]
+    attr = reg.data.color_attributes["confidence"]
+    got = np.empty(len(attr.data) * 4, np.float32)
+    attr.data.foreach_get("color", got)
+    got = got.reshape(-1, 4)
+    assert np.all(got[:, 3] == 1.0)
+    # the ramp is the core's (the files' colours): green end and red end, same uint8 values
+    rgb8 = np.round(got[:, :3] * 255.0).astype(np.uint8)
+    assert {tuple(c) for c in rgb8} <= {tuple(c) for c in confidence_colors(np.linspace(0, 1, 100001))}
+    assert rgb8[:, 1].mean() > rgb8[:, 0].mean()  # mostly confident hits: the green end
+
+
 def test_build_model_needs_registered_scans(scene, scan_dir):
     bpy.ops.bodymodel.import_scans(filepath=str(scan_dir / "s00.ply"))
     scene.bodymodel.template = bpy.data.objects["s00"]
@@ -369,7 +526,6 @@ def test_build_model_needs_registered_scans(scene, scan_dir):
         bpy.ops.bodymodel.build_model()
 
 
-@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
 def test_register_and_build_model(scene, scan_dir):
     bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
     scene.bodymodel.template = bpy.data.objects["s00"]
@@ -451,7 +607,6 @@ def test_registration_job_cancel_keeps_finished_work(addon):
     assert [g[1] for g in got] == ["A"] and job.finished and "c" not in calls
 
 
-@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
 def test_registration_job_runs_off_the_main_thread(scene, scan_dir):
     import time
     from bodymodel.blender import ops_register
@@ -459,21 +614,78 @@ def test_registration_job_runs_off_the_main_thread(scene, scan_dir):
     scene.bodymodel.template = bpy.data.objects["s00"]
     template, core_t, faces, jobs, options = ops_register.prepare(bpy.context, False)
     job = ops_register.RegistrationJob(core_t, jobs * 3, options).start()
-    results, worst, last = [], 0.0, time.perf_counter()
-    polls_while_running = 0
-    while not job.finished:
-        polls_while_running += 1
-        results += job.poll(0.05)
-        now = time.perf_counter()
-        worst, last = max(worst, now - last), now
+    running = ops_register.RunningJob(job, template.name, faces)
+    worst, ticks = 0.0, 0
+    while True:  # what the modal operator does on each 0.1 s timer event: poll AND store
+        t0 = time.perf_counter()
+        finished = running.tick(bpy.context)
+        worst, ticks = max(worst, time.perf_counter() - t0), ticks + 1
+        if finished:
+            break
         time.sleep(0.005)
-    assert len(results) == 15 and all(r[2] is None for r in results)
-    # The main thread kept polling while the worker registered (its timing: bench/bench_addon.py).
-    assert polls_while_running > 1
-    print(f"\nlongest main-thread gap while registering: {worst:.3f} s")
-    for name, res, _e, _s in results[:5]:
-        ops_register.store_result(bpy.context, template, faces, name, res)
-    assert len(bpy.data.collections["Registered"].objects) == 5
+    assert job.received == 15 and running.failed == [] and running.done == 15
+    print(f"\nlongest timer tick (poll + store): {worst:.3f} s (measured in bench/bench_addon.py)")
+    assert ticks >= 15  # one stored result per tick at most
+    assert len(bpy.data.collections["Registered"].objects) == 5  # the same 5 scans, stored again
+
+
+def _prepared_results(scene, scan_dir):
+    from bodymodel.blender import ops_register
+    bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    template, core_t, faces, jobs, options = ops_register.prepare(bpy.context, False)
+    done = {name: ops_register.register_one(core_t, mesh, lms, options, name) for name, mesh, lms in jobs[:3]}
+    return template, faces, jobs, done
+
+
+def test_esc_stores_the_results_already_finished(scene, scan_dir):
+    import threading
+    import time
+    from bodymodel.blender import ops_register
+    template, faces, jobs, done = _prepared_results(scene, scan_dir)
+    gate = threading.Event()
+
+    def fake(_t, _m, _l, _o, name):
+        if name not in done:
+            gate.wait(5)
+        return done.get(name)
+
+    job = ops_register.RegistrationJob(None, jobs, None, fake).start()
+    running = ops_register.RunningJob(job, template.name, faces)
+    t_end = time.time() + 5
+    while job._results.qsize() < 3 and time.time() < t_end:
+        time.sleep(0.01)
+    assert running.tick(bpy.context) is False and running.done == 1  # one stored per tick
+    running.cancel_and_drain(bpy.context)  # ESC: the two finished but not yet stored are kept
+    gate.set()
+    job.join(5)
+    assert running.done == 3 and running.failed == []
+    assert sorted(o.name for o in bpy.data.collections["Registered"].objects) == sorted(f"{n}.reg" for n in done)
+    level, text = ops_register.summary(running.done, job.total, running.failed, cancelled=True)
+    assert level == "INFO" and "cancelled: 3 of 5 registered" in text
+
+
+def test_template_deleted_during_the_job_is_a_failure_sentence(scene, scan_dir):
+    import time
+    from bodymodel.blender import ops_register
+    template, faces, jobs, done = _prepared_results(scene, scan_dir)
+    job = ops_register.RegistrationJob(None, jobs[:3], None, lambda _t, _m, _l, _o, n: done[n]).start()
+    running = ops_register.RunningJob(job, template.name, faces)
+    bpy.data.objects.remove(template, do_unlink=True)
+    t_end = time.time() + 10
+    while not running.tick(bpy.context) and time.time() < t_end:
+        time.sleep(0.01)
+    assert running.done == 0 and len(running.failed) == 3
+    assert all("template 's00' was deleted" in f for f in running.failed)
+    level, text = ops_register.summary(0, 3, running.failed, cancelled=False)
+    assert level == "ERROR" and text.startswith("No scan was registered: s00: the template")
+    assert ops_register.summary(0, 3, [], cancelled=False) == ("ERROR", "No scan was registered.")
+
+
+def test_a_running_job_is_not_saved_in_the_blend(scene):
+    from bodymodel.blender import ops_register
+    assert "job_running" not in scene.bodymodel.bl_rna.properties.keys()
+    assert ops_register.job_running() is False
 
 
 # ------------------------------------------------------------------------------ no native module
@@ -523,7 +735,7 @@ def test_missing_native_module_is_one_sentence(addon, tmp_path):
 
 def _end_to_end(scene, folder, names, n_components=10):
     import time
-    from bodymodel.blender import rig_layout
+    from bodymodel.core import rig_layout
     for n in names:
         assert bpy.ops.bodymodel.import_scans(filepath=str(folder / f"{n}.ply")) == {"FINISHED"}
     scene.bodymodel.template = bpy.data.objects[names[0]]
@@ -641,7 +853,6 @@ def test_to_blend_render_writes_a_picture(scene, humanoid_model, tmp_path):
     assert png.is_file() and png.stat().st_size > 1000
 
 
-@pytest.mark.skipif(not has_pipeline(), reason="bodymodel.core.pipeline / native core not landed yet")
 def test_a_failing_scan_is_reported_and_the_others_kept(scene, scan_dir):
     from bodymodel.blender import landmark_data
     for n in ("s00", "s01", "s02"):

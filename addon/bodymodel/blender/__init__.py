@@ -1,8 +1,9 @@
 """The Blender layer of bodymodel: a thin adapter between Blender data and bodymodel.core.
 
 Modules that import bpy: compat (the one place branching on the Blender version), props, meshdata,
-landmark_data, scans, model_object, common, ops_*, ui. bpy-free (numpy only, testable without
-Blender): placing, rig_layout, skinning. bpy is imported only by register()/unregister().
+landmark_data, scans, model_object, common, ops_*, ui. The bpy-free algorithms they use (landmark
+placing, rig layout, skinning) live in bodymodel.core (placing, rig_layout, skinning); blender/placing,
+rig_layout and skinning are aliases of them. bpy is imported only by register()/unregister().
 """
 from __future__ import annotations
 
@@ -22,11 +23,16 @@ def register():
         bpy.utils.register_class(cls)
         _registered.append(cls)
     props.register_properties()
+    from . import ops_landmarks, ops_register
+    ops_landmarks.register_handlers()
+    ops_register.register_handlers()
 
 
 def unregister():
     import bpy
-    from . import props
+    from . import ops_landmarks, ops_register, props
+    ops_landmarks.unregister_handlers()
+    ops_register.unregister_handlers()
     props.unregister_properties()
     while _registered:
         bpy.utils.unregister_class(_registered.pop())
