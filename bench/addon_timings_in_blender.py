@@ -60,13 +60,14 @@ def import_and_register(scans_dir: Path, n: int) -> dict:
     template, core_t, faces, jobs, options = ops_register.prepare(bpy.context, False)
     t0 = time.perf_counter()
     job = ops_register.RegistrationJob(core_t, jobs, options).start()
+    running = ops_register.RunningJob(job, template.name, faces)
     ticks = []
-    while not job.finished:
+    while True:  # what the modal operator does on each timer event
         tick0 = time.perf_counter()
-        for name, res, exc, _s in job.poll(0.05):
-            if exc is None:
-                ops_register.store_result(bpy.context, template, faces, name, res)
+        finished = running.tick(bpy.context)
         ticks.append(time.perf_counter() - tick0)
+        if finished:
+            break
         time.sleep(0.1)  # the modal operator's timer interval
     t_register = time.perf_counter() - t0
     return {"scans": len(jobs), "import_s": t_import, "register_s": t_register,
