@@ -111,7 +111,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
         t = -bwd.t;
       }
       if (!best) continue;
-      const double c = FN.row(best->face).dot(n);
+      const double c = best->normal.dot(n);
       out.positions.row(i) = best->point;
       out.status[i] = kHit;
       out.distance[i] = t;
@@ -123,7 +123,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
     const LineHit* best = nullptr;
     double t = kNaN, cbest = 0.0;
     if (fwd.hit) {
-      const double c = FN.row(fwd.face).dot(n);
+      const double c = fwd.normal.dot(n);
       if (c >= c0) {
         best = &fwd;
         t = fwd.t;
@@ -131,7 +131,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
       }
     }
     if (bwd.hit && (!best || bwd.t < fwd.t)) {
-      const double c = FN.row(bwd.face).dot(n);
+      const double c = bwd.normal.dot(n);
       if (c >= c0) {
         best = &bwd;
         t = -bwd.t;

@@ -11,6 +11,7 @@
 #include <mutex>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "bodymodel/errors.hpp"
 
@@ -91,10 +92,18 @@ Eigen::RowVector3d closest_point_on_triangle(const Eigen::RowVector3d& p, const 
   return a + v * ab + w * ac;
 }
 
+// What cast() needs of a hit face, in one cache line: the face is a random access per ray, and
+// reading N, F and V separately cost three cache misses (a fifth of the correspondence time).
+struct alignas(64) FacePlane {
+  Eigen::RowVector3d n;   // = N.row(f)
+  Eigen::RowVector3d v0;  // = V.row(F(f, 0))
+};
+
 struct RayScene::Impl {
   Points V;
   Faces F;
   Points N;              // unit face normals (zero for degenerate faces)
+  std::vector<FacePlane> planes;  // #F, see FacePlane
   double pad = 0.0;      // float32 slack for BVH bounds, in mesh units
   double diag = 0.0;
   ErrorRecord errors;
@@ -165,6 +174,8 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
     const double len = n.norm();
     if (len > 0.0 && std::isfinite(len)) s.N.row(f) = n / len;
   }
+  s.planes.resize(static_cast<size_t>(nf));
+  for (Eigen::Index f = 0; f < nf; ++f) s.planes[f] = FacePlane{s.N.row(f), s.V.row(F(f, 0))};
   s.diag = (s.V.colwise().maxCoeff() - s.V.colwise().minCoeff()).norm();
   s.pad = 1e-6 * std::max(amax, s.diag) + 1e-30;
 
@@ -243,10 +254,11 @@ LineHit RayScene::cast(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d,
   if (f < 0 || f >= s.F.rows()) return out;
   // Recompute t in double: the line against the plane of the double-precision triangle.
   double t = rh.ray.tfar;
-  const Eigen::RowVector3d n = s.N.row(f);
+  const FacePlane& plane = s.planes[static_cast<size_t>(f)];
+  const Eigen::RowVector3d& n = plane.n;
   const double denom = n.dot(d);
   if (std::abs(denom) > 1e-9) {
-    const double te = n.dot(s.V.row(s.F(f, 0)) - o) / denom;
+    const double te = n.dot(plane.v0 - o) / denom;
     if (std::isfinite(te) && std::abs(te - t) <= 1e-3 * std::abs(t) + 10.0 * s.pad) t = te;
   }
   if (t < 0.0) t = 0.0;  // a hit at the origin seen as slightly behind it in double
@@ -255,6 +267,7 @@ LineHit RayScene::cast(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d,
   out.face = f;
   out.t = t;
   out.point = o + t * d;
+  out.normal = n;
   return out;
 }
 

@@ -49,6 +49,7 @@ struct LineHit {
   int face = -1;
   double t = std::numeric_limits<double>::quiet_NaN();  // signed, along the unit direction
   Eigen::RowVector3d point;
+  Eigen::RowVector3d normal;  // unit geometric normal of the hit face (= face_normals().row(face))
 };
 
 class RayScene {
