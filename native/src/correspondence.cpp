@@ -100,7 +100,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
     if (n.squaredNorm() == 0.0) continue;  // no valid face around it: no normal, no ray
     const Eigen::RowVector3d o = W.row(i);
     if (!robust) {
-      const LineHit fwd = scene.cast(o, n, inf), bwd = scene.cast(o, -n, inf);
+      const auto [fwd, bwd] = scene.cast_both(o, n, inf);
       const LineHit* best = nullptr;
       double t = kNaN;
       if (fwd.hit && (!bwd.hit || fwd.t <= bwd.t)) {
@@ -119,7 +119,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
       continue;
     }
     // Robust: the nearer compatible one of the first forward and the first backward hit.
-    const LineHit fwd = scene.cast(o, n, D), bwd = scene.cast(o, -n, D);
+    const auto [fwd, bwd] = scene.cast_both(o, n, D);
     const LineHit* best = nullptr;
     double t = kNaN, cbest = 0.0;
     if (fwd.hit) {

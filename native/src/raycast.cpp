@@ -225,12 +225,12 @@ const Faces& RayScene::faces() const { return impl_->F; }
 const Points& RayScene::face_normals() const { return impl_->N; }
 double RayScene::bbox_diagonal() const { return impl_->diag; }
 
-LineHit RayScene::cast(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d, double max_distance) const {
-  const Impl& s = *impl_;
-  LineHit out;
+namespace {
+// The Embree half of a cast: the first float32 hit along the unit direction d.
+void trace(RTCScene scene, double pad, const Eigen::RowVector3d& o, const Eigen::RowVector3d& d,
+           double max_distance, RTCRayHit& rh) {
   RTCIntersectContext ctx;
   rtcInitIntersectContext(&ctx);
-  RTCRayHit rh;
   std::memset(&rh, 0, sizeof(rh));
   rh.ray.org_x = static_cast<float>(o[0]);
   rh.ray.org_y = static_cast<float>(o[1]);
@@ -240,7 +240,7 @@ LineHit RayScene::cast(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d,
   rh.ray.dir_z = static_cast<float>(d[2]);
   rh.ray.tnear = 0.0f;
   // float(max_distance) may round down; widen by the float slack and re-check in double below.
-  rh.ray.tfar = std::isfinite(max_distance) ? static_cast<float>(max_distance + s.pad)
+  rh.ray.tfar = std::isfinite(max_distance) ? static_cast<float>(max_distance + pad)
                                             : std::numeric_limits<float>::infinity();
   rh.ray.mask = 0xFFFFFFFFu;  // Debian's Embree is built with ray masks: 0 would miss everything
   rh.ray.flags = 0;
@@ -248,11 +248,25 @@ LineHit RayScene::cast(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d,
   rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
   rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
   rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
-  rtcIntersect1(s.scene, &ctx, &rh);
-  if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return out;
+  rtcIntersect1(scene, &ctx, &rh);
+}
+
+// The face an Embree hit names, or -1.
+int hit_face(const RTCRayHit& rh, Eigen::Index n_faces) {
+  if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return -1;
   const int f = static_cast<int>(rh.hit.primID);
-  if (f < 0 || f >= s.F.rows()) return out;
-  // Recompute t in double: the line against the plane of the double-precision triangle.
+  return (f < 0 || f >= n_faces) ? -1 : f;
+}
+}  // namespace
+
+// The double half of a cast: t recomputed against the plane of the double-precision triangle.
+LineHit RayScene::finish(const void* hit, const Eigen::RowVector3d& o, const Eigen::RowVector3d& d,
+                         double max_distance) const {
+  const Impl& s = *impl_;
+  const RTCRayHit& rh = *static_cast<const RTCRayHit*>(hit);
+  LineHit out;
+  const int f = hit_face(rh, s.F.rows());
+  if (f < 0) return out;
   double t = rh.ray.tfar;
   const FacePlane& plane = s.planes[static_cast<size_t>(f)];
   const Eigen::RowVector3d& n = plane.n;
@@ -269,6 +283,27 @@ LineHit RayScene::cast(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d,
   out.point = o + t * d;
   out.normal = n;
   return out;
+}
+
+LineHit RayScene::cast(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d, double max_distance) const {
+  RTCRayHit rh;
+  trace(impl_->scene, impl_->pad, o, d, max_distance, rh);
+  return finish(&rh, o, d, max_distance);
+}
+
+std::array<LineHit, 2> RayScene::cast_both(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d,
+                                           double max_distance) const {
+  const Impl& s = *impl_;
+  const Eigen::RowVector3d back = -d;
+  RTCRayHit fwd, bwd;
+  // The hit face's plane is a random access (a cache miss): fetch it while the other ray runs.
+  trace(s.scene, s.pad, o, d, max_distance, fwd);
+  const int ff = hit_face(fwd, s.F.rows());
+  if (ff >= 0) __builtin_prefetch(&s.planes[static_cast<size_t>(ff)]);
+  trace(s.scene, s.pad, o, back, max_distance, bwd);
+  const int fb = hit_face(bwd, s.F.rows());
+  if (fb >= 0) __builtin_prefetch(&s.planes[static_cast<size_t>(fb)]);
+  return {finish(&fwd, o, d, max_distance), finish(&bwd, o, back, max_distance)};
 }
 
 namespace {
@@ -374,8 +409,7 @@ LineHits RayScene::intersect_lines(const PointsRef& O, const PointsRef& D, doubl
     Eigen::RowVector3d d;
     unit_direction(D.row(i), d);
     const Eigen::RowVector3d o = O.row(i);
-    const LineHit fwd = cast(o, d, max_distance);
-    const LineHit bwd = cast(o, -d, max_distance);
+    const auto [fwd, bwd] = cast_both(o, d, max_distance);
     int f = -1;
     double t = kNaN;
     if (fwd.hit && (!bwd.hit || fwd.t <= bwd.t)) {

@@ -8,6 +8,7 @@
 // t, normal, closest point, distance) is recomputed in double from the original mesh.
 // The class owns its RTCDevice/RTCScene (RAII, move-only); queries are const and thread-safe.
 #pragma once
+#include <array>
 #include <cstdint>
 #include <limits>
 #include <memory>
@@ -80,6 +81,10 @@ class RayScene {
   // --- single queries (thread-safe; used inside parallel loops elsewhere) ---
   // First hit along the unit direction d (t in [0, max_distance]); d must be unit length.
   LineHit cast(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d, double max_distance) const;
+  // {cast(o, d, max_distance), cast(o, -d, max_distance)}, the same answers, faster: the second ray
+  // is traced while the first hit's face data is fetched.
+  std::array<LineHit, 2> cast_both(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d,
+                                   double max_distance) const;
   // Closest point within max_distance restricted to faces whose unit normal n_f satisfies
   // n_f . normal >= min_cos (pass min_cos = -2 for no restriction). normal must be unit (or ignored
   // when min_cos <= -1).
@@ -94,6 +99,9 @@ class RayScene {
   double bbox_diagonal() const;
 
  private:
+  // The double-precision half of a cast from an Embree RTCRayHit (void: keeps Embree out of the header).
+  LineHit finish(const void* hit, const Eigen::RowVector3d& o, const Eigen::RowVector3d& d,
+                 double max_distance) const;
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
