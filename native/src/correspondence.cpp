@@ -191,6 +191,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
       const int a = F(f, c), b = F(f, (c + 1) % 3);
       if (a == b) continue;
       const int ua = unknown[a], ub = unknown[b];
+      if (ua < 0 && ub < 0) continue;  // an edge between matched vertices adds nothing
       const Eigen::RowVector3d da = out.positions.row(a) - W.row(a);
       const Eigen::RowVector3d db = out.positions.row(b) - W.row(b);
       if (ua >= 0) {

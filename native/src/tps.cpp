@@ -30,11 +30,19 @@ void normaliser(PointsRef P, Eigen::RowVector3d& mean, double& scale) {
   if (!std::isfinite(scale) || scale <= 0.0) scale = 1.0;
 }
 
+// U(r^2) of each kernel, inlined into the apply loop (the member kernel() is an exported,
+// interposable symbol: called through the PLT per point and control point, it cost a third of apply).
+struct R2LogR2Kernel {  // r^2 log(r^2), U(0) = 0
+  double operator()(double r2) const { return r2 > 0.0 ? r2 * std::log(r2) : 0.0; }
+};
+struct RKernel {
+  double operator()(double r2) const { return std::sqrt(r2); }
+};
+
 }  // namespace
 
 double ThinPlateSpline::kernel(double r2) const {
-  if (options_.kernel == TpsKernel::R) return std::sqrt(r2);
-  return r2 > 0.0 ? r2 * std::log(r2) : 0.0;  // r^2 log(r^2), U(0) = 0
+  return options_.kernel == TpsKernel::R ? RKernel()(r2) : R2LogR2Kernel()(r2);
 }
 
 ThinPlateSpline ThinPlateSpline::fit(PointsRef src, PointsRef dst, const TpsOptions& options) {
@@ -167,20 +175,33 @@ ThinPlateSpline ThinPlateSpline::fit(PointsRef src, PointsRef dst, const TpsOpti
   return tps;
 }
 
-Points ThinPlateSpline::apply(PointsRef points) const {
-  check_finite(points, "point");
-  const Eigen::Index m = points.rows();
-  const Eigen::Index n = src_n_.rows();
-  Points out(m, 3);
-  const Eigen::RowVector3d a0 = a_n_.row(0);
-  const Eigen::Matrix3d AL = a_n_.bottomRows(3);
+namespace {
+template <class Kernel>
+void apply_kernel(PointsRef points, const Points& C, const Points& W, const Eigen::RowVector3d& a0,
+                  const Eigen::Matrix3d& AL, const Eigen::RowVector3d& src_mean, double src_scale,
+                  const Eigen::RowVector3d& dst_mean, double dst_scale, Points& out) {
+  const Kernel U;
+  const Eigen::Index m = points.rows(), n = C.rows();
 #pragma omp parallel for schedule(static)
   for (Eigen::Index i = 0; i < m; ++i) {
-    const Eigen::RowVector3d p = (points.row(i) - src_mean_) / src_scale_;
+    const Eigen::RowVector3d p = (points.row(i) - src_mean) / src_scale;
     Eigen::RowVector3d acc = a0 + p * AL;
-    for (Eigen::Index j = 0; j < n; ++j) acc += w_n_.row(j) * kernel((p - src_n_.row(j)).squaredNorm());
-    out.row(i) = dst_mean_ + dst_scale_ * acc;
+    for (Eigen::Index j = 0; j < n; ++j) acc += W.row(j) * U((p - C.row(j)).squaredNorm());
+    out.row(i) = dst_mean + dst_scale * acc;
   }
+}
+}  // namespace
+
+Points ThinPlateSpline::apply(PointsRef points) const {
+  check_finite(points, "point");
+  Points out(points.rows(), 3);
+  const Eigen::RowVector3d a0 = a_n_.row(0);
+  const Eigen::Matrix3d AL = a_n_.bottomRows(3);
+  if (options_.kernel == TpsKernel::R)
+    apply_kernel<RKernel>(points, src_n_, w_n_, a0, AL, src_mean_, src_scale_, dst_mean_, dst_scale_, out);
+  else
+    apply_kernel<R2LogR2Kernel>(points, src_n_, w_n_, a0, AL, src_mean_, src_scale_, dst_mean_,
+                                dst_scale_, out);
   return out;
 }
 
