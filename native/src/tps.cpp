@@ -45,6 +45,12 @@ double ThinPlateSpline::kernel(double r2) const {
   return options_.kernel == TpsKernel::R ? RKernel()(r2) : R2LogR2Kernel()(r2);
 }
 
+TpsKernel parse_tps_kernel(const std::string& name) {
+  if (name == "r2logr2") return TpsKernel::R2LogR2;
+  if (name == "r") return TpsKernel::R;
+  throw InvalidInput("unknown TPS kernel '" + name + "'; use 'r2logr2' (the paper's) or 'r' (3D biharmonic).");
+}
+
 ThinPlateSpline ThinPlateSpline::fit(PointsRef src, PointsRef dst, const TpsOptions& options) {
   const Eigen::Index n = src.rows();
   if (dst.rows() != n) {
