@@ -92,9 +92,9 @@ Eigen::RowVector3d closest_point_on_triangle(const Eigen::RowVector3d& p, const 
   return a + v * ab + w * ac;
 }
 
-// What cast() needs of a hit face, in one cache line: the face is a random access per ray, and
+// What cast() needs of a hit face, side by side: the face is a random access per ray, and
 // reading N, F and V separately cost three cache misses (a fifth of the correspondence time).
-struct alignas(64) FacePlane {
+struct FacePlane {
   Eigen::RowVector3d n;   // = N.row(f)
   Eigen::RowVector3d v0;  // = V.row(F(f, 0))
 };
