@@ -100,7 +100,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
     if (n.squaredNorm() == 0.0) continue;  // no valid face around it: no normal, no ray
     const Eigen::RowVector3d o = W.row(i);
     if (!robust) {
-      const LineHit fwd = scene.cast(o, n, inf), bwd = scene.cast(o, -n, inf);
+      const auto [fwd, bwd] = scene.cast_both(o, n, inf);
       const LineHit* best = nullptr;
       double t = kNaN;
       if (fwd.hit && (!bwd.hit || fwd.t <= bwd.t)) {
@@ -111,7 +111,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
         t = -bwd.t;
       }
       if (!best) continue;
-      const double c = FN.row(best->face).dot(n);
+      const double c = best->normal.dot(n);
       out.positions.row(i) = best->point;
       out.status[i] = kHit;
       out.distance[i] = t;
@@ -119,11 +119,11 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
       continue;
     }
     // Robust: the nearer compatible one of the first forward and the first backward hit.
-    const LineHit fwd = scene.cast(o, n, D), bwd = scene.cast(o, -n, D);
+    const auto [fwd, bwd] = scene.cast_both(o, n, D);
     const LineHit* best = nullptr;
     double t = kNaN, cbest = 0.0;
     if (fwd.hit) {
-      const double c = FN.row(fwd.face).dot(n);
+      const double c = fwd.normal.dot(n);
       if (c >= c0) {
         best = &fwd;
         t = fwd.t;
@@ -131,7 +131,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
       }
     }
     if (bwd.hit && (!best || bwd.t < fwd.t)) {
-      const double c = FN.row(bwd.face).dot(n);
+      const double c = bwd.normal.dot(n);
       if (c >= c0) {
         best = &bwd;
         t = -bwd.t;
@@ -191,6 +191,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
       const int a = F(f, c), b = F(f, (c + 1) % 3);
       if (a == b) continue;
       const int ua = unknown[a], ub = unknown[b];
+      if (ua < 0 && ub < 0) continue;  // an edge between matched vertices adds nothing
       const Eigen::RowVector3d da = out.positions.row(a) - W.row(a);
       const Eigen::RowVector3d db = out.positions.row(b) - W.row(b);
       if (ua >= 0) {

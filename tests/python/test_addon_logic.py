@@ -1,10 +1,10 @@
-"""bpy-free parts of the Blender layer (bodymodel.blender.placing / rig_layout / skinning)."""
+"""bpy-free landmark placing, rig layout and skinning (bodymodel.core.placing / rig_layout / skinning)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from bodymodel.blender import placing, rig_layout, skinning
+from bodymodel.core import placing, rig_layout, skinning
 
 
 def _box():
@@ -139,3 +139,87 @@ def test_bone_weights_do_not_bleed_across_a_gap():
     # bone A runs close to bar B's inner surface (x = 1.6), bone B on bar B's far side
     W = skinning.bone_weights(V, F, [[1.05, 0, 0], [3.4, 0, 0]], [[1.05, 0, 10], [3.4, 0, 10]])
     assert np.all(W[len(Va):, 1] > 0.99)
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 90.0, -90.0, 37.0, 180.0])
+def test_mirror_plane_follows_a_body_rotated_about_z(angle_deg):
+    """The plane comes from the pairs' names, not from the sign of x: a body turned 90 deg about z
+    (left/right along y) mirrors as well as one whose left/right runs along x."""
+    lms = {k: np.asarray(v, float) for k, v in _landmarks().items()}
+    partners = {}
+    for n in lms:
+        if n.endswith("_l"):
+            partners[n], partners[n[:-2] + "_r"] = n[:-2] + "_r", n
+        elif not n.endswith("_r"):
+            partners[n] = None
+    a = np.radians(angle_deg)
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    rot = {k: R @ v for k, v in lms.items()}
+    # a click is never exact: 1 micrometre off along world x, alternating, flips x's sign per pair at 90 deg
+    for i, k in enumerate(sorted(n for n in rot if n.endswith("_l"))):
+        rot[k] = rot[k] + [(-1) ** i * 1e-3, 0.0, 0.0]
+    c, n = placing.sagittal_plane(rot, partners)
+    assert abs(n @ (R @ [1.0, 0.0, 0.0])) == pytest.approx(1.0, abs=1e-6)
+    # from the other pairs and the midline: the mirrored landmark lands on its partner
+    for name, partner in [("acromion_l", "acromion_r"), ("trochanterion_r", "trochanterion_l")]:
+        others = {k: v for k, v in rot.items() if k not in (name, partner)}
+        c, n = placing.sagittal_plane(others, partners)
+        q = placing.mirror_point(rot[name], c, n)
+        assert np.allclose(q, rot[partner], atol=0.05), (angle_deg, name, q, rot[partner])
+
+
+def test_surface_casts_a_million_faces_interactively():
+    """The placing tool casts one ray per mouse move: on a 1M-face scan a cast must take
+    milliseconds (the old all-triangles numpy cast took ~3 s)."""
+    import time
+    n = 708  # 2 * 708^2 = 1.0M triangles
+    xs = np.linspace(0.0, 1.0, n + 1)
+    X, Y = np.meshgrid(xs, xs)
+    V = np.c_[X.ravel(), Y.ravel(), 0.05 * np.sin(7 * X.ravel()) * np.cos(5 * Y.ravel())]
+    i = np.arange(n)
+    a = (i[:, None] * (n + 1) + i[None, :]).ravel()
+    F = np.concatenate([np.c_[a, a + 1, a + n + 2], np.c_[a, a + n + 2, a + n + 1]]).astype(np.int32)
+    assert len(F) >= 1_000_000
+    s = placing.Surface(V, F)
+    rng = np.random.default_rng(0)
+    t_ray = t_snap = 0.0
+    for _ in range(100):
+        x, y = rng.uniform(0.05, 0.95, 2)
+        t0 = time.perf_counter()
+        h = s.raycast([x, y, 5.0], [0.0, 0.0, -1.0])
+        t_ray += time.perf_counter() - t0
+        assert h is not None and abs(h.point[2] - 0.05 * np.sin(7 * x) * np.cos(5 * y)) < 1e-3
+        t0 = time.perf_counter()
+        c = s.closest_point(h.point + [0.0, 0.0, 0.005])  # snapping a point near the surface
+        t_snap += time.perf_counter() - t0
+        assert c.distance <= 0.005 + 1e-12
+    print(f"\nper mouse move: ray {t_ray * 10:.2f} ms, snap {t_snap * 10:.2f} ms")
+
+
+def test_population_outliers_median_plus_3_mad():
+    from bodymodel.core.qa import population_outliers
+    rng = np.random.default_rng(1)
+    d = 2.0 + 0.1 * rng.standard_normal(20)
+    h = 0.95 + 0.01 * rng.standard_normal(20)
+    assert not population_outliers(d, h).any()  # ordinary scatter
+    d2, h2 = d.copy(), h.copy()
+    d2[3] = 4.0     # rays travel twice as far
+    h2[7] = 0.85    # 10 % more misses than the others (an absolute 0.8 threshold would pass it)
+    flags = population_outliers(d2, h2)
+    assert list(np.flatnonzero(flags)) == [3, 7]
+    # a whole population at 0.7 hit is not all outliers (it is the population)
+    assert not population_outliers(d, h - 0.25).any()
+    # too few to judge; NaN figures are not flagged
+    assert not population_outliers([1.0, 9.0, 1.1], [0.9, 0.2, 0.9]).any()
+    d2[5] = np.nan
+    assert not population_outliers(d2, h2)[5]
+    with pytest.raises(ValueError, match="hit fractions"):
+        population_outliers([1.0, 2.0], [0.9])
+
+
+def test_confidence_rgba_is_the_uint8_ramp():
+    from bodymodel.core.pipeline import confidence_colors, confidence_colors_rgba
+    c = np.array([0.0, 0.25, 1.0, 1.7, -1.0])
+    rgba = confidence_colors_rgba(c)
+    assert rgba.dtype == np.float32 and rgba.shape == (5, 4) and np.all(rgba[:, 3] == 1.0)
+    assert np.array_equal(np.round(rgba[:, :3] * 255).astype(np.uint8), confidence_colors(c))

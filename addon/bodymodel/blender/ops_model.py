@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 
@@ -25,30 +26,18 @@ def build_model_data(context, *, skip_outliers: bool = True):
     if len(regs) < 2:
         raise UserError(f"Building a model needs at least 2 registered scans in the template's topology; "
                         f"there are {len(regs)} (register the scans first)")
-    from ..core import pca
-    from ..core.model_file import BodyModelData
+    from ..core.pipeline import model_from_shapes
     shapes = np.stack([scans.object_mesh_arrays(o)[0] for o in regs])
-    t = min(sp.n_components, len(regs) - 1)
-    res = pca.fit_pca(shapes, n_components=t, align=sp.align)
-    mean, comps = np.asarray(res.mean, np.float64), np.asarray(res.components, np.float64)
-    if sp.align != "none":
-        # Procrustes moved the shapes: place the model rigidly where the template stands
-        from ..core.pipeline import rigid_fit
-        r, tr = rigid_fit(mean, scans.object_mesh_arrays(template)[0])
-        mean = mean @ r.T + tr
-        comps = comps @ r.T
+    template_vertices, faces = scans.object_mesh_arrays(template)
     order = landmark_data.landmark_order(context.scene)
     t_lms = landmark_data.get_landmarks(template)
     names = [n for n in order if n in t_lms] + [n for n in t_lms if n not in order]
-    faces = scans.object_mesh_arrays(template)[1]
-    return BodyModelData(
-        mean=np.ascontiguousarray(mean), components=np.ascontiguousarray(comps),
-        variances=np.asarray(res.variances, np.float64),
-        explained_ratio=np.asarray(res.explained_ratio, np.float64), faces=faces,
-        landmark_names=names, template_landmarks=np.array([t_lms[n] for n in names]).reshape(-1, 3),
-        metadata={"n_scans": len(regs), "align": sp.align, "scans": [o.name for o in regs],
-                  "template": template.name, "total_variance": float(res.total_variance),
-                  "source": "blender add-on"})
+    model, _ = model_from_shapes(
+        shapes, faces, components=sp.n_components, align=sp.align,
+        template_vertices=template_vertices, template_landmarks={n: t_lms[n] for n in names},
+        metadata={"scans": [o.name for o in regs], "template": template.name,
+                  "created_by": "bodymodel Blender add-on"})
+    return model
 
 
 class BODYMODEL_OT_build_model(BodyModelOperator, bpy.types.Operator):
@@ -96,18 +85,14 @@ def load_model_file(context, path, *, template_obj=None, weights="core", scale=N
     return obj
 
 
-class BODYMODEL_OT_load_model(BodyModelOperator, bpy.types.Operator):
+class BODYMODEL_OT_load_model(BodyModelOperator, ImportHelper, bpy.types.Operator):
     """Load a model (.npz) as BodyModel (rig and weights from the template when it is rigged)"""
     bl_idname = "bodymodel.load_model"
     bl_label = "Load Model"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(subtype="FILE_PATH")
+    filename_ext = ".npz"
     filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
 
     def run(self, context):
         if not self.filepath:
@@ -120,19 +105,18 @@ class BODYMODEL_OT_load_model(BodyModelOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class BODYMODEL_OT_save_model(BodyModelOperator, bpy.types.Operator):
+class BODYMODEL_OT_save_model(BodyModelOperator, ExportHelper, bpy.types.Operator):
     """Save BodyModel as the core's model file (.npz)"""
     bl_idname = "bodymodel.save_model"
     bl_label = "Save Model"
 
-    filepath: StringProperty(subtype="FILE_PATH")
+    filename_ext = ".npz"
     filter_glob: StringProperty(default="*.npz", options={"HIDDEN"})
 
     def invoke(self, context, event):
-        if not self.filepath:
+        if not self.filepath and not bpy.data.filepath:
             self.filepath = "body_model.npz"
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
+        return ExportHelper.invoke(self, context, event)
 
     def run(self, context):
         from ..core.model_file import save_model

@@ -28,6 +28,17 @@ def import_scan(path, *, scale: float = 0.001, collection=None, with_landmarks: 
     from ..core import mesh_io
     path = Path(path)
     mesh = mesh_io.read_mesh(path)
+    # read and check everything before creating anything: a bad landmark file leaves no half-imported scan
+    lm_path = core_lm.find_landmark_file(path) if with_landmarks else None
+    lms = core_lm.read_landmarks(lm_path) if lm_path is not None else None
+    if lms is not None:
+        core_lm.validate_landmark_names(list(lms), source=str(lm_path))
+        for n, p in lms.items():
+            if len(n.encode("utf-8")) > 63:
+                raise ValueError(f"{lm_path}: landmark name '{n[:20]}...' is longer than Blender's "
+                                 "63-byte names; shorten it")
+            if not np.all(np.isfinite(np.asarray(p, float))):
+                raise ValueError(f"{lm_path}: landmark '{n}' has a non-finite coordinate")
     collection = collection or meshdata.ensure_collection(SCANS_COLLECTION)
     name = path.name.split(".")[0]
     me = meshdata.new_mesh(name, mesh.vertices, mesh.faces)
@@ -38,9 +49,8 @@ def import_scan(path, *, scale: float = 0.001, collection=None, with_landmarks: 
     pg.source_path = str(path)
     pg.status = "imported"
     if with_landmarks:
-        lm_path = core_lm.find_landmark_file(path)
-        if lm_path is not None:
-            landmark_data.set_landmarks(obj, core_lm.read_landmarks(lm_path))
+        if lms is not None:
+            landmark_data.set_landmarks(obj, lms)
             pg.status = "landmarks"
         else:
             pg.status = "no landmarks"
@@ -61,18 +71,11 @@ def registered_objects() -> list:
 
 
 def object_mesh_arrays(obj):
-    """(vertices (n,3) float64, faces (m,3) int32) of obj's mesh, object-local."""
+    """(vertices (n,3) float64, faces (m,3) int32) of obj's mesh, object-local; in edit mode the
+    edits are flushed to the mesh first (else obj.data still holds the state before editing)."""
+    if obj.mode == "EDIT":
+        obj.update_from_editmode()
     return meshdata.get_vertices(obj.data), meshdata.get_triangles(obj.data)
-
-
-def confidence_colors(confidence) -> np.ndarray:
-    """(n,4) RGBA: red (0) -> yellow -> green (1)."""
-    c = np.clip(np.asarray(confidence, np.float64), 0.0, 1.0)
-    rgba = np.ones((len(c), 4), np.float32)
-    rgba[:, 0] = np.clip(2.0 * (1.0 - c), 0, 1)
-    rgba[:, 1] = np.clip(2.0 * c, 0, 1)
-    rgba[:, 2] = 0.0
-    return rgba
 
 
 def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, stats=None,
@@ -104,13 +107,14 @@ def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, 
     pg.source_path = scan_obj.bodymodel.source_path
     if confidence is not None:
         attr = compat.add_point_color_attribute(me, "confidence")
-        attr.data.foreach_set("color", confidence_colors(confidence).ravel())
+        from ..core.pipeline import confidence_colors_rgba
+        attr.data.foreach_set("color", confidence_colors_rgba(confidence).ravel())
         pg.qa_confidence = float(np.mean(confidence))
-    stats = stats or {}
-    hit = stats.get("hit")
+    stats = stats or {}  # the core's RegistrationResult.stats
+    hit = (stats.get("fractions") or {}).get("hit")
     if hit is not None:
         pg.qa_hit = float(hit)
-    dist = stats.get("median_distance")
+    dist = stats.get("hit_distance_median")
     if dist is not None:
         pg.qa_distance = float(dist)
     pg.outlier = hit is not None and float(hit) < outlier_threshold
@@ -120,3 +124,24 @@ def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, 
     spg.outlier = pg.outlier
     spg.status = pg.status
     return obj
+
+
+def update_outliers(outlier_threshold: float = 0.8) -> list:
+    """Flags the registered scans against their population (bodymodel.core.qa: QA distance or
+    miss fraction above median + 3 MAD) and below the absolute hit fraction outlier_threshold;
+    returns the outlier objects. Run after every registration job (the population changed)."""
+    from ..core.qa import population_outliers
+    regs = registered_objects()
+    if not regs:
+        return []
+    d = np.array([o.bodymodel.qa_distance for o in regs], np.float64)
+    h = np.array([o.bodymodel.qa_hit for o in regs], np.float64)
+    flags = population_outliers(d, h) | (h < outlier_threshold)
+    for o, flag in zip(regs, flags):
+        pg = o.bodymodel
+        pg.outlier = bool(flag)
+        pg.status = "outlier" if pg.outlier else "registered"
+        if pg.scan is not None:
+            pg.scan.bodymodel.outlier = pg.outlier
+            pg.scan.bodymodel.status = pg.status
+    return [o for o, flag in zip(regs, flags) if flag]

@@ -25,15 +25,45 @@ def _registration_options(args):
     from .pipeline import RegistrationOptions
     return RegistrationOptions(kernel=args.kernel, mode=args.mode, smoothing=args.smoothing,
                                max_distance=args.max_distance,
-                               max_normal_angle_deg=args.max_normal_angle).validate()
+                               max_normal_angle_deg=args.max_normal_angle,
+                               refine=_refine_choice(args)).validate()
+
+
+# The --refine default. NICP is measured better (bench/ACCURACY.md) but costs ~1.6 CPU-s per scan on
+# a 13k-vertex template and ~60 s on a raw 51k-vertex scan template, so it stays opt-in until the
+# default template is a prepared one (--prepare-template --template-vertices 13000).
+DEFAULT_REFINE = "none"
+
+
+def _refine_choice(args) -> str:
+    """--refine: as given, else DEFAULT_REFINE in robust mode and none in paper mode (which
+    reproduces the paper's chain exactly) or with a --template-subdiv cage (its own solve)."""
+    refine = getattr(args, "refine", None)
+    if refine is None:
+        robust = getattr(args, "mode", "robust") == "robust" and not getattr(args, "template_subdiv", 0)
+        return DEFAULT_REFINE if robust else "none"
+    return refine
 
 
 def _run_registration(template_path, template_landmarks, scans, out, options, jobs, quiet=False,
-                      subdiv_level=0, cage_mu=1e-2):
-    from .pipeline import load_template, register_directory
+                      subdiv_level=0, cage_mu=1e-2, prepare=False, template_vertices=None):
+    from .pipeline import Template, load_template, register_directory
 
+    if subdiv_level and (prepare or template_vertices is not None):
+        raise ValueError("--prepare-template / --template-vertices prepare a triangle template; a "
+                         "--template-subdiv cage is used as it is: give one or the other")
     template = load_template(template_path, template_landmarks, subdiv_level=subdiv_level,
                              cage_mu=cage_mu)
+    if prepare or template_vertices is not None:
+        from .template_prep import prepare_template_mesh
+
+        mesh, lms, rep = prepare_template_mesh(template.mesh, template.landmarks,
+                                               target_vertices=template_vertices, fill=prepare)
+        template = Template(mesh=mesh, landmarks=lms, source=template.source)
+        if not quiet:
+            print(f"template prepared: {rep['input_vertices']} -> {rep['vertices']} vertices, "
+                  f"{rep.get('holes_filled', 0)} holes closed, landmarks re-snapped "
+                  f"(max {rep['landmark_snap_max']:.2f})", flush=True)
     t0 = time.perf_counter()
 
     def progress(done, total, outcome):
@@ -61,10 +91,103 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
 
 
 def cmd_register(args) -> int:
+    rounds = getattr(args, "rounds", 1)
+    if rounds < 1:
+        _eprint(f"error: --rounds must be at least 1, got {rounds}")
+        return 2
+    if rounds > 1 and getattr(args, "template_subdiv", 0):
+        _eprint("error: model-prior rounds (--rounds > 1) work on triangle templates, not a --template-subdiv cage")
+        return 2
+    if rounds > 1 and _refine_choice(args) != "nicp":
+        _eprint("error: model-prior rounds (--rounds > 1) refine with non-rigid ICP; add --refine nicp")
+        return 2
     summary = _run_registration(args.template, args.template_landmarks, args.scans, args.out,
                                 _registration_options(args), args.jobs,
-                                subdiv_level=args.template_subdiv, cage_mu=args.cage_mu)
-    return 1 if summary.failed else 0
+                                subdiv_level=args.template_subdiv, cage_mu=args.cage_mu,
+                                prepare=getattr(args, "prepare_template", False),
+                                template_vertices=getattr(args, "template_vertices", None))
+    failed = bool(summary.failed)
+    if rounds > 1:
+        failed = _run_prior_rounds(args.out, rounds, args.prior_components, args.jobs) or failed
+    return 1 if failed else 0
+
+
+def _run_prior_rounds(out, rounds, components, jobs) -> bool:
+    """Model-prior rounds 2..rounds over a register output (core/bootstrap.py); True if a scan failed."""
+    from .bootstrap import PriorOptions, prior_round
+
+    failed = False
+    for r in range(2, rounds + 1):
+        t0 = time.perf_counter()
+
+        def progress(done, total, outcome, r=r):
+            if not outcome.ok:
+                _eprint(f"[round {r} {done}/{total}] error: {outcome.error}")
+
+        outcomes = prior_round(out, r, PriorOptions(components=components), jobs=jobs, progress=progress)
+        bad = [o for o in outcomes if not o.ok]
+        failed = failed or bool(bad)
+        print(f"round {r}: {len(outcomes) - len(bad)} of {len(outcomes)} scans re-registered with the "
+              f"model prior ({components} components, leave-one-out) in {time.perf_counter() - t0:.1f} s",
+              flush=True)
+    return failed
+
+
+def cmd_evaluate(args) -> int:
+    from .model_quality import evaluate_model
+
+    rep = evaluate_model(args.model, args.registered, args.truth, args.out, max_components=args.components,
+                         template_truth=args.template_truth)
+    if "generalization_mm" in rep:
+        g = rep["generalization_mm"]
+        print(f"{rep['n_shapes']} shapes: compactness " + " ".join(f"{x:.3f}" for x in rep["compactness"][:5])
+              + " ...; generalization (mm) " + " ".join(f"{x:.2f}" for x in g[:10])
+              + f"; PC1-stature r = {rep['pc_stature_correlation'][0]:+.3f}")
+    if "correspondence" in rep:
+        a = rep["correspondence"]["all"]
+        print(f"correspondence vs truth: mean {a['mean']:.2f}  median {a['median']:.2f}  p95 {a['p95']:.2f}  "
+              f"max {a['max']:.1f} mm")
+    print(f"figures in {rep['out_dir']}/evaluation.json")
+    return 0
+
+
+def cmd_fit(args) -> int:
+    from .fit import fit_landmarks_only, fit_scan, fit_stature
+    from .landmarks import find_landmark_file, read_landmarks
+    from .mesh_io import atomic_write, read_mesh, write_mesh
+    from .model_file import load_model
+
+    model = load_model(args.model)
+    lm_path = args.landmarks
+    if args.scan is not None and lm_path is None:
+        lm_path = find_landmark_file(Path(args.scan))
+        if lm_path is None:
+            raise ValueError(f"scan {args.scan}: no landmark file beside it; pass --landmarks")
+    if args.scan is not None:
+        res = fit_scan(model, read_mesh(args.scan), read_landmarks(lm_path), n_components=args.components,
+                       refine=args.refine)
+        kind = "scan"
+    elif lm_path is not None:
+        res = fit_landmarks_only(model, read_landmarks(lm_path), n_components=args.components)
+        kind = "landmarks"
+    elif args.stature is not None:
+        res = fit_stature(model, args.stature)
+        kind = "stature"
+    else:
+        raise ValueError("give --scan (with landmarks), --landmarks, or --stature")
+    out = Path(args.out)
+    vertices = res.refined if res.refined is not None else res.fit.vertices
+    write_mesh(out, vertices, model.faces)
+    report = {"model": str(args.model), "from": kind, "b": [float(x) for x in res.fit.b],
+              "rotation": res.fit.rotation.tolist(), "translation": res.fit.translation.tolist(),
+              "residual": res.residual, "mesh": str(out), "refined": res.refined is not None}
+    with atomic_write(out.with_suffix(".json"), "w") as fh:
+        json.dump(report, fh, indent=1)
+        fh.write("\n")
+    print(f"fitted from {kind}: b[:5] = " + " ".join(f"{x:+.1f}" for x in res.fit.b[:5])
+          + f"; residual {json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in res.residual.items()})}"
+          + f"; wrote {out} and {out.with_suffix('.json')}")
+    return 0
 
 
 def cmd_build_model(args) -> int:
@@ -186,6 +309,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-normal-angle", type=float, default=60.0,
                    help="robust mode: largest angle between template and scan normals, degrees")
     r.add_argument("--jobs", type=int, default=1, help="scans registered at once")
+    r.add_argument("--refine", choices=["none", "nicp"], default=None,
+                   help="after the rays: non-rigid ICP from the TPS warp (robust mode only; default none; "
+                        "use it with --prepare-template --template-vertices 13000 on a scan template)")
+    r.add_argument("--rounds", type=int, default=1,
+                   help="registration rounds; rounds 2.. re-register every scan with a leave-one-out "
+                        "PCA of the others as prior (needs --refine nicp)")
+    r.add_argument("--prepare-template", action="store_true",
+                   help="close the template's holes (crown, armpits, soles) and keep its largest piece; "
+                        "OUT/template.ply is the prepared template")
+    r.add_argument("--template-vertices", type=int, default=None,
+                   help="decimate the template to this many vertices (even density), e.g. 13000")
+    r.add_argument("--prior-components", type=int, default=10,
+                   help="components of the model prior in rounds 2..")
     r.add_argument("--template-subdiv", type=int, choices=[0, 1, 2, 3], default=0, metavar="L",
                    help="the template is a polygon cage shown through Catmull-Clark subdivision at "
                         "level L (1-3, Blender's Subsurf rules): rays from the refined surface, "
@@ -194,6 +330,26 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --template-subdiv: weight of the cage smoothness term pulling the fitted "
                         "cage towards the TPS-warped one (>= 0)")
     r.set_defaults(func=cmd_register)
+
+    ev = sub.add_parser("evaluate", help="model figures: compactness, generalization, specificity, "
+                                          "PC-stature correlation; correspondence error against truth")
+    ev.add_argument("--model", required=True, help="model file (.npz) of build-model")
+    ev.add_argument("--registered", default=None, help="output folder of 'register' (the training shapes)")
+    ev.add_argument("--truth", default=None, help="folder of <stem>.npy ground truth + faces.npy")
+    ev.add_argument("--template-truth", default=None, help="stem of the template's subject (default: detected)")
+    ev.add_argument("--components", type=int, default=15, help="curves up to this many components")
+    ev.add_argument("--out", default=None, help="folder for evaluation.json and the PNGs (default: beside the model)")
+    ev.set_defaults(func=cmd_evaluate)
+
+    ft = sub.add_parser("fit", help="fit a model to a new person: scan + landmarks, landmarks alone, or stature")
+    ft.add_argument("--model", required=True, help="model file (.npz)")
+    ft.add_argument("--scan", default=None, help="scan mesh (with --landmarks, or its <stem>.landmarks.json)")
+    ft.add_argument("--landmarks", default=None, help="landmark file (.landmarks.json or .pp)")
+    ft.add_argument("--stature", type=float, default=None, help="stature (model units, mm): shape from stature alone")
+    ft.add_argument("--components", type=int, default=None, help="use only the first N components")
+    ft.add_argument("--refine", action="store_true", help="also a bounded non-rigid refinement onto the scan")
+    ft.add_argument("--out", default="fit.ply", help="fitted mesh to write (.ply/.obj/.stl); a .json beside it")
+    ft.set_defaults(func=cmd_fit)
 
     b = sub.add_parser("build-model", help="PCA of registered shapes into a model file (.npz)")
     b.add_argument("--registered", required=True, help="output folder of 'register'")
@@ -221,6 +377,9 @@ def main(argv=None) -> int:
     except (ValueError, OSError) as exc:  # bad input: one sentence, no traceback
         _eprint(f"bodymodel {args.command}: error: {exc}")
         return 2
+    except (ImportError, RuntimeError) as exc:  # native module missing, or a native failure
+        _eprint(f"bodymodel {args.command}: failed: {exc}")
+        return 1
 
 
 if __name__ == "__main__":

@@ -155,7 +155,7 @@ def build_regressor(vertices, components, variances, bone_names, heads, tails, p
 def regressor_from_landmark_rig(model) -> JointRegressor | None:
     """The regressor of the humanoid rig the add-on places from the landmarks (rig_layout), or None
     when the model has no landmarks on its vertices."""
-    from ..blender import rig_layout  # bpy-free
+    from . import rig_layout
     names = list(getattr(model, "landmark_names", []) or [])
     lv = (getattr(model, "extras", {}) or {}).get("landmark_vertices")
     if not names or lv is None or len(lv) != len(names):

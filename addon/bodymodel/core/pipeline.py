@@ -20,17 +20,18 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from .correspondence import CorrespondenceResult, RayScene, correspond
+from .correspondence import STATUS_HIT, CorrespondenceResult, RayScene, correspond
 from .landmarks import LandmarkError, find_landmark_file, match_landmarks, read_landmarks, write_landmarks
 from .mesh_io import Mesh, MeshFormatError, atomic_write, read_mesh, write_mesh
 from .model_file import FORMAT_VERSION, BodyModelData, save_model
-from .pca import fit_pca
+from .pca import fit_pca, rigid_transform
 from .subdivision import SubdivisionTemplate, read_cage, register_cage, write_cage
 from .tps import ThinPlateSpline
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
 KERNELS = ("r2logr2", "r")
 MODES = ("paper", "robust")
+REFINEMENTS = ("none", "nicp")
 ALIGNMENTS = ("none", "rigid", "similarity")
 
 
@@ -47,6 +48,9 @@ class RegistrationOptions:
     max_normal_angle_deg: float = 60.0
     normal_weighting: str = "mean"   # the paper's vertex normal: mean of adjacent face normals
     threads: int = 0                 # native threads per scan; 0 = all cores
+    # after the rays: "nicp" = optimal-step non-rigid ICP from the TPS warp (core/refine.py);
+    # needs mode "robust" (its ray hits are the first data targets); "none" = the paper's chain
+    refine: str = "none"
 
     def validate(self) -> "RegistrationOptions":
         if self.kernel not in KERNELS:
@@ -57,6 +61,11 @@ class RegistrationOptions:
             raise ValueError(f"TPS smoothing must be a finite number >= 0, got {self.smoothing}")
         if not (self.max_distance >= 0.0):
             raise ValueError(f"max distance must be >= 0 (0 = automatic), got {self.max_distance}")
+        if self.refine not in REFINEMENTS:
+            raise ValueError(f"unknown refinement {self.refine!r}; use one of {', '.join(REFINEMENTS)}")
+        if self.refine != "none" and self.mode == "paper":
+            raise ValueError("--refine nicp goes beyond the paper's chain; use it with --mode robust "
+                             "(--mode paper reproduces the paper exactly, without refinement)")
         return self
 
 
@@ -143,7 +152,20 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
                       normal_weighting=options.normal_weighting, threads=options.threads)
     timings["correspond_s"] = time.perf_counter() - t2
     stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
-    return RegistrationResult(vertices=corr.positions, correspondence=corr, landmark_names=names,
+    vertices = corr.positions
+    if options.refine == "nicp":
+        from .refine import LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
+        t3 = time.perf_counter()
+        anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, src, names)
+        matched = (corr.status == 0) | (corr.status == 1)   # ray hits and closest-point fallbacks
+        nicp = refine_nicp(scene, warped, template.mesh.faces, anchors, snap_to_surface(scene, dst),
+                           NicpOptions(threads=options.threads),
+                           initial_targets=corr.positions, initial_weights=matched.astype(np.float64))
+        vertices = nicp.vertices
+        timings["refine_s"] = time.perf_counter() - t3
+        stats["refine"] = {"method": "nicp", "matched_fraction": nicp.matched_fraction,
+                           "iterations": nicp.iterations, "seconds": nicp.seconds}
+    return RegistrationResult(vertices=vertices, correspondence=corr, landmark_names=names,
                               stats=stats, timings=timings)
 
 
@@ -151,7 +173,7 @@ def registration_stats(corr: CorrespondenceResult, names, template: Template, sc
                        tps: ThinPlateSpline, src: np.ndarray, dst: np.ndarray) -> dict:
     """QA figures of one registration: how vertices were matched and how far rays travelled."""
     fractions = corr.fractions()
-    hit = corr.status == 0
+    hit = corr.status == STATUS_HIT
     hit_d = np.abs(corr.distance[hit])
     landmark_residual = np.linalg.norm(tps.apply(src) - dst, axis=1)
     return {
@@ -171,6 +193,12 @@ def confidence_colors(confidence: np.ndarray) -> np.ndarray:
     red = np.array([220.0, 40.0, 40.0])
     green = np.array([40.0, 200.0, 60.0])
     return np.round(red * (1.0 - c) + green * c).astype(np.uint8)
+
+
+def confidence_colors_rgba(confidence: np.ndarray) -> np.ndarray:
+    """The same ramp as (n,4) float32 RGBA in [0,1] (alpha 1), for Blender colour attributes."""
+    rgb = confidence_colors(confidence).astype(np.float32) / np.float32(255.0)
+    return np.concatenate([rgb, np.ones((len(rgb), 1), np.float32)], axis=1)
 
 
 def find_scans(scans_dir: str | os.PathLike) -> list[Path]:
@@ -364,70 +392,52 @@ def load_registered(registered: str | os.PathLike) -> tuple[list[str], np.ndarra
     return stems, np.stack(shapes), np.ascontiguousarray(reference_faces, dtype=np.int32), info
 
 
-def rigid_fit(source: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares rotation R and translation t with target ≈ source @ R.T + t (Kabsch)."""
-    cs, ct = source.mean(axis=0), target.mean(axis=0)
-    h = (source - cs).T @ (target - ct)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T))
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return r, ct - cs @ r.T
-
-
 def nearest_vertices(vertices: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Index of the nearest vertex to each point (brute force; a few dozen points)."""
     d = ((vertices[None, :, :] - points[:, None, :]) ** 2).sum(axis=2)
     return np.argmin(d, axis=1).astype(np.int32)
 
 
-def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
-                components: int = 20, align: str = "rigid") -> tuple[BodyModelData, np.ndarray, list[str]]:
-    """PCA of the registered shapes → model file. Returns (model, coefficients (N,t), stems).
+def model_from_shapes(shapes: np.ndarray, faces: np.ndarray, *, components: int, align: str = "rigid",
+                      template_vertices: np.ndarray | None = None,
+                      template_landmarks: dict[str, np.ndarray] | None = None,
+                      metadata: dict | None = None, extras: dict | None = None):
+    """PCA of registered shapes (N,k,3) in one topology → (BodyModelData, PcaResult).
 
-    With alignment, the shapes are Procrustes-aligned first and the model is then rigidly
-    placed in the template's frame, so the mean stands where the template stood.
+    With alignment, the shapes are Procrustes-aligned first and the model is then rigidly placed
+    on `template_vertices` (when given), so the mean stands where the template stood. Used by
+    `build-model` and by the add-on's Build Model alike.
     """
     if align not in ALIGNMENTS:
         raise ValueError(f"unknown alignment {align!r}; use one of {', '.join(ALIGNMENTS)}")
     if components < 1:
-        raise ValueError(f"--components must be at least 1, got {components}")
-    stems, shapes, faces, info = load_registered(registered)
+        raise ValueError(f"the number of components must be at least 1, got {components}")
     if shapes.shape[0] < 2:
-        raise RegistrationError(f"a model needs at least 2 registered shapes, {registered} has "
-                                f"{shapes.shape[0]}")
-    pca = fit_pca(shapes, components, align=align)
+        raise RegistrationError(f"a model needs at least 2 registered shapes, got {shapes.shape[0]}")
+    pca = fit_pca(shapes, min(components, shapes.shape[0] - 1), align=align)
     mean, comps = pca.mean, pca.components
-    if align != "none" and "template_vertices" in info:
-        r, t = rigid_fit(mean, info["template_vertices"])
+    if align != "none" and template_vertices is not None:
+        r, t, _ = rigid_transform(mean, template_vertices)
         mean = mean @ r.T + t
         comps = comps @ r.T
-    names = list(info["template_landmarks"].keys())
-    template_lms = (np.array([info["template_landmarks"][n] for n in names], dtype=np.float64)
+    template_landmarks = template_landmarks or {}
+    names = list(template_landmarks.keys())
+    template_lms = (np.array([template_landmarks[n] for n in names], dtype=np.float64)
                     if names else np.zeros((0, 3)))
-    extras = {}
+    extras = dict(extras or {})
     if names:
-        base = info.get("template_vertices", mean)
+        base = template_vertices if template_vertices is not None else mean
         extras["landmark_vertices"] = nearest_vertices(base, template_lms)
-    opts = info.get("options", {})
-    metadata = {
-        "format_version": FORMAT_VERSION,
-        "kernel": opts.get("kernel"), "mode": opts.get("mode"),
-        "alignment": align, "variance_normalisation": "1/N",
-        "scans": stems, "n_scans": len(stems),
-        "created_by": "bodymodel build-model",
-    }
-    if "subdivision" in info:  # a cage model: shape keys live on the cage, shown through Subsurf at level L
-        metadata["subdivision"] = info["subdivision"]
-        extras["subdivision_level"] = np.array(int(info["subdivision"]["level"]), dtype=np.int64)
-        extras["cage_face_vertices"] = info["cage"].face_vertices
-        extras["cage_face_counts"] = info["cage"].face_counts
+    meta = {"format_version": FORMAT_VERSION, "alignment": align, "variance_normalisation": "1/N",
+            "n_scans": int(shapes.shape[0]), "total_variance": float(pca.total_variance),
+            **(metadata or {})}
     model = BodyModelData(
         mean=np.ascontiguousarray(mean), components=np.ascontiguousarray(comps),
         variances=np.asarray(pca.variances, dtype=np.float64),
         explained_ratio=np.asarray(pca.explained_ratio, dtype=np.float64),
-        faces=faces, landmark_names=names, template_landmarks=template_lms,
-        metadata=metadata, extras=extras)
-    if "subdivision" not in info:
+        faces=np.ascontiguousarray(faces, dtype=np.int32), landmark_names=names,
+        template_landmarks=template_lms, metadata=meta, extras=extras)
+    if "cage_face_vertices" not in extras:
         # the joint regressor of the landmark-placed humanoid rig: J(b) = J_mean + Q b
         from .joints import regressor_from_landmark_rig
         try:
@@ -436,9 +446,28 @@ def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
             reg = None
         if reg is not None:
             model.extras.update(reg.to_extras())
+    return model, pca
+
+
+def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
+                components: int = 20, align: str = "rigid") -> tuple[BodyModelData, np.ndarray, list[str]]:
+    """PCA of a `register` output folder → model file. Returns (model, coefficients (N,t), stems)."""
+    stems, shapes, faces, info = load_registered(registered)
+    opts = info.get("options", {})
+    metadata = {"kernel": opts.get("kernel"), "mode": opts.get("mode"), "scans": stems,
+                "created_by": "bodymodel build-model"}
+    extras = {}
+    if "subdivision" in info:  # a cage model: shape keys live on the cage, shown through Subsurf at level L
+        metadata["subdivision"] = info["subdivision"]
+        extras["subdivision_level"] = np.array(int(info["subdivision"]["level"]), dtype=np.int64)
+        extras["cage_face_vertices"] = info["cage"].face_vertices
+        extras["cage_face_counts"] = info["cage"].face_counts
+    model, pca = model_from_shapes(shapes, faces, components=components, align=align,
+                                   template_vertices=info.get("template_vertices"),
+                                   template_landmarks=info["template_landmarks"],
+                                   metadata=metadata, extras=extras)
     save_model(out_path, model)
-    coeffs = coefficients_of(pca, shapes)
-    return model, coeffs, stems
+    return model, coefficients_of(pca, shapes), stems
 
 
 def coefficients_of(pca, shapes: np.ndarray) -> np.ndarray:
