@@ -2,8 +2,8 @@
 
 Modules that import bpy: compat (the one place branching on the Blender version), props, meshdata,
 landmark_data, scans, model_object, common, ops_*, ui. The bpy-free algorithms they use (landmark
-placing, rig layout, skinning) live in bodymodel.core (placing, rig_layout, skinning); blender/placing,
-rig_layout and skinning are aliases of them. bpy is imported only by register()/unregister().
+placing, rig layout, skinning, joints) live in bodymodel.core. bpy is imported only by
+register()/unregister().
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ landmark_names, template_landmarks (n,3), metadata) and builds:
   mean + sigma_j * p_j (sigma_j = sqrt(variance_j)), computed in float64 and stored as float32;
   slider -3..+3 so a value reads in standard deviations;
 - an armature "BodyModel.Rig" (the rigged template's, carried over, or a humanoid placed from the
-  landmarks and skinned with bodymodel.blender.skinning), an Armature modifier, vertex groups.
+  landmarks and skinned with bodymodel.core.skinning), an Armature modifier, vertex groups.
 """
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ import math
 import bpy
 import numpy as np
 
-from . import compat, live_joints, meshdata, placing, rig_layout, skinning
+from ..core import placing, rig_layout, skinning
+from . import compat, live_joints, meshdata
 
 MODEL_NAME = "BodyModel"
 RIG_SUFFIX = ".Rig"
@@ -96,7 +97,7 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
     """Builds (replacing an older one) the BodyModel object; returns it.
 
     template_obj: a mesh of the same topology; when rigged, its rig and weights carry over and
-    its transform is used. weights: "core" (bodymodel.blender.skinning) or "auto" (Blender's
+    its transform is used. weights: "core" (bodymodel.core.skinning) or "auto" (Blender's
     automatic weights, falling back to "core" when bone heat fails). live_joints_enabled: the
     rig's joints follow the PC keys (bodymodel.blender.live_joints; drivers, no Python).
     """

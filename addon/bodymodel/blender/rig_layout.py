@@ -1,7 +1,0 @@
-"""Alias of bodymodel.core.rig_layout (the bpy-free algorithm lives in the core; this name stays for
-blender/model_object.py until it imports from ..core)."""
-import sys
-
-from ..core import rig_layout as _impl
-
-sys.modules[__name__] = _impl
