@@ -12,17 +12,26 @@ from . import compat
 
 def new_mesh(name: str, vertices, faces) -> "bpy.types.Mesh":
     """A triangle mesh: vertices (n,3) float, faces (m,3) int; vertex order is kept."""
-    V = np.ascontiguousarray(vertices, dtype=np.float32).reshape(-1, 3)
     F = np.ascontiguousarray(faces, dtype=np.int32).reshape(-1, 3)
-    if F.size and (F.min() < 0 or F.max() >= len(V)):
+    return new_polygon_mesh(name, vertices, F.ravel(), np.full(len(F), 3, dtype=np.int32))
+
+
+def new_polygon_mesh(name: str, vertices, face_vertices, face_counts) -> "bpy.types.Mesh":
+    """A polygon mesh (a quad cage, say): face f = face_vertices[sum(counts[:f]):][:counts[f]]."""
+    V = np.ascontiguousarray(vertices, dtype=np.float32).reshape(-1, 3)
+    FV = np.ascontiguousarray(face_vertices, dtype=np.int32).ravel()
+    FC = np.ascontiguousarray(face_counts, dtype=np.int32).ravel()
+    if FV.size and (FV.min() < 0 or FV.max() >= len(V)):
         raise ValueError(f"mesh '{name}' has face indices outside 0..{len(V) - 1}")
+    if int(FC.sum()) != FV.size or (FC.size and FC.min() < 3):
+        raise ValueError(f"mesh '{name}': face sizes must be >= 3 and add up to the {FV.size} indices")
     me = bpy.data.meshes.new(name)
     me.vertices.add(len(V))
     me.vertices.foreach_set("co", V.ravel())
-    me.loops.add(F.size)
-    me.loops.foreach_set("vertex_index", F.ravel())
-    compat.set_polygons(me, len(F), np.arange(0, F.size, 3, dtype=np.int32),
-                        np.full(len(F), 3, dtype=np.int32))
+    me.loops.add(FV.size)
+    me.loops.foreach_set("vertex_index", FV)
+    starts = np.concatenate([[0], np.cumsum(FC)[:-1]]).astype(np.int32) if FC.size else FC
+    compat.set_polygons(me, len(FC), starts, FC)
     me.update(calc_edges=True)
     return me
 

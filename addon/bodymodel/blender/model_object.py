@@ -108,7 +108,12 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
     carry = template_obj is not None and is_rigged(template_obj) and \
         _same_topology(template_obj.data, faces, k)
 
-    me = meshdata.new_mesh(name, mean, faces)
+    from ..core.subdivision import model_cage
+    cage = model_cage(model)  # a cage model: the keys live on the quad cage, shown through Subsurf
+    if cage is not None:
+        me = meshdata.new_polygon_mesh(name, mean, cage[0].face_vertices, cage[0].face_counts)
+    else:
+        me = meshdata.new_mesh(name, mean, faces)
     meshdata.set_smooth(me)
     obj = meshdata.new_object(name, me, collection)
     if carry:
@@ -162,7 +167,21 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
             arm = _find_armature(obj)
             if arm is not None:
                 live_joints.install(obj, arm, model)
+    if cage is not None:
+        add_subdivision_modifier(obj, cage[2])
     return obj
+
+
+def add_subdivision_modifier(obj, settings: dict):
+    """Subdivision Surface last in the stack (shape keys -> armature -> subsurf), with the settings
+    the native refinement used (bodymodel.core.subdivision.model_cage), so what Blender shows is
+    what was fitted to the scans."""
+    mod = obj.modifiers.new("Subdivision", "SUBSURF")
+    for key in ("subdivision_type", "levels", "render_levels", "use_limit_surface",
+                "boundary_smooth", "use_creases"):
+        if key in settings and hasattr(mod, key):
+            setattr(mod, key, settings[key])
+    return mod
 
 
 def model_landmarks_on_mean(model, mean, faces, template_vertices=None) -> dict[str, np.ndarray]:
