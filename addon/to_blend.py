@@ -189,39 +189,7 @@ def render_variants(bpy, obj, png: Path, samples: int = 16):
     depsgraph = bpy.context.evaluated_depsgraph_get()
     corners = [o.evaluated_get(depsgraph).matrix_world @ Vector(c)
                for o, _ in copies for c in o.evaluated_get(depsgraph).bound_box]
-    lo = Vector((min(v.x for v in corners), min(v.y for v in corners), min(v.z for v in corners)))
-    hi = Vector((max(v.x for v in corners), max(v.y for v in corners), max(v.z for v in corners)))
-    span_x, span_z = (hi.x - lo.x) * 1.04, (hi.z - lo.z) * 1.08
-    cam_data = bpy.data.cameras.new("DemoCamera")
-    cam_data.type = "ORTHO"
-    cam_data.ortho_scale = max(span_x, span_z)
-    cam = bpy.data.objects.new("DemoCamera", cam_data)
-    scene.collection.objects.link(cam)
-    centre = (lo + hi) * 0.5
-    cam.location = Vector((centre.x, lo.y - 10.0 * span_z, centre.z))
-    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)  # looks along +Y: the body's front
-    scene.camera = cam
-    sun_data = bpy.data.lights.new("DemoSun", type="SUN")
-    sun_data.energy = 3.0
-    sun = bpy.data.objects.new("DemoSun", sun_data)
-    sun.rotation_euler = (math.radians(60), 0.0, math.radians(-30))
-    scene.collection.objects.link(sun)
-    world = scene.world or bpy.data.worlds.new("World")
-    scene.world = world
-    world.color = (0.8, 0.8, 0.8)
-    scene.render.engine = "CYCLES"
-    scene.cycles.device = "CPU"
-    scene.cycles.samples = samples
-    if hasattr(scene.cycles, "use_denoising"):
-        scene.cycles.use_denoising = False
-    scene.render.resolution_x = 1800
-    scene.render.resolution_y = max(200, int(1800 * span_z / span_x))
-    scene.render.film_transparent = False
-    scene.render.image_settings.file_format = "PNG"
-    png = Path(png).resolve()
-    png.parent.mkdir(parents=True, exist_ok=True)
-    scene.render.filepath = str(png)
-    bpy.ops.render.render(write_still=True)
+    render_front(bpy, corners, png, samples, width_px=1800, margin_x=1.04, grey=0.8)
 
 
 def _relink_live_joints(o, a, arm):
@@ -351,40 +319,50 @@ def render_joints(bpy, obj, png: Path, samples: int = 16):
         sk = meshdata.new_object(f"Skeleton{i}", me, scene.collection)
         sk.matrix_world = a.matrix_world.copy()
         corners += [o.evaluated_get(dg).matrix_world @ Vector(c) for c in o.evaluated_get(dg).bound_box]
+    render_front(bpy, corners, png, samples, width_px=1500, margin_x=1.06, grey=0.9)
+
+
+
+def render_front(bpy, corners, png: Path, samples: int, *, width_px: int, margin_x: float, grey: float):
+    """Cycles (CPU) render of everything inside `corners` (world points), seen from the front
+    (along +Y) by an orthographic camera, lit by a sun; writes `png`."""
+    import math
+    from mathutils import Vector
+    scene = bpy.context.scene
     lo = Vector((min(v.x for v in corners), min(v.y for v in corners), min(v.z for v in corners)))
     hi = Vector((max(v.x for v in corners), max(v.y for v in corners), max(v.z for v in corners)))
-    span_x, span_z = (hi.x - lo.x) * 1.06, (hi.z - lo.z) * 1.08
-    cam_data = bpy.data.cameras.new("JointsCamera")
+    span_x, span_z = (hi.x - lo.x) * margin_x, (hi.z - lo.z) * 1.08
+    cam_data = bpy.data.cameras.new("FrontCamera")
     cam_data.type = "ORTHO"
     cam_data.ortho_scale = max(span_x, span_z)
-    cam = bpy.data.objects.new("JointsCamera", cam_data)
+    cam_data.clip_end = 30.0 * span_z
+    cam = bpy.data.objects.new("FrontCamera", cam_data)
     scene.collection.objects.link(cam)
     centre = (lo + hi) * 0.5
     cam.location = Vector((centre.x, lo.y - 10.0 * span_z, centre.z))
-    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
-    cam_data.clip_end = 30.0 * span_z
+    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)  # looks along +Y: the body's front
     scene.camera = cam
-    sun_data = bpy.data.lights.new("JointsSun", type="SUN")
+    sun_data = bpy.data.lights.new("FrontSun", type="SUN")
     sun_data.energy = 3.0
-    sun = bpy.data.objects.new("JointsSun", sun_data)
+    sun = bpy.data.objects.new("FrontSun", sun_data)
     sun.rotation_euler = (math.radians(60), 0.0, math.radians(-30))
     scene.collection.objects.link(sun)
     world = scene.world or bpy.data.worlds.new("World")
     scene.world = world
-    world.color = (0.9, 0.9, 0.9)
+    world.color = (grey, grey, grey)
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.samples = samples
     if hasattr(scene.cycles, "use_denoising"):
         scene.cycles.use_denoising = False
-    scene.render.resolution_x = 1500
-    scene.render.resolution_y = max(200, int(1500 * span_z / span_x))
+    scene.render.resolution_x = width_px
+    scene.render.resolution_y = max(200, int(width_px * span_z / span_x))
+    scene.render.film_transparent = False
     scene.render.image_settings.file_format = "PNG"
     png = Path(png).resolve()
     png.parent.mkdir(parents=True, exist_ok=True)
     scene.render.filepath = str(png)
     bpy.ops.render.render(write_still=True)
-
 
 def _remove_template(bpy, template, obj):
     from bodymodel.blender import model_object
