@@ -19,7 +19,6 @@ import json
 import os
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -30,6 +29,7 @@ from .correspondence import RayScene
 from .landmarks import match_landmarks, read_landmarks
 from .mesh_io import atomic_write, read_mesh, write_mesh
 from .pca import fit_pca, generalized_procrustes
+from .pipeline import load_registered, run_per_scan
 from .prior import fit_shape
 from .refine import LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
 
@@ -114,8 +114,6 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
                 jobs: int = 1, progress: Callable[[int, int, RoundOutcome], None] | None = None,
                 cancel: threading.Event | None = None) -> list[RoundOutcome]:
     """One model-prior round over a `register` output folder (replaces its registered shapes)."""
-    from .pipeline import load_registered  # the pipeline imports nothing from here
-
     options = (options or PriorOptions()).validate()
     out_dir = Path(out_dir)
     reg_dir = out_dir / "registered"
@@ -135,14 +133,8 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
     loo = _LeaveOneOut(shapes, options.components) if options.leave_one_out and options.shared_alignment else None
     threads = options.threads or max(1, (os.cpu_count() or 1) // max(1, jobs))
     nicp_opts = NicpOptions(stiffness=tuple(options.stiffness), threads=threads)
-    results: list = [None] * n
-    done = 0
-    lock = threading.Lock()
-
-    def work(i: int) -> None:
-        nonlocal done
-        if cancel is not None and cancel.is_set():
-            return
+    def work(i: int):
+        """(vertices, stats) of scan i's new registration, or its failure as a RoundOutcome."""
         t0 = time.perf_counter()
         try:
             rep = reports[i]
@@ -171,22 +163,16 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
                      "refine": {"method": "nicp", "matched_fraction": res.matched_fraction,
                                 "iterations": res.iterations, "seconds": res.seconds},
                      "seconds_round": {"read_s": t1 - t0, "prior_fit_s": t2 - t1, "refine_s": t3 - t2}}
-            results[i] = (res.vertices, stats)
-            outcome = RoundOutcome(stem=stems[i], ok=True, stats=stats)
+            return res.vertices, stats, stems[i]
         except Exception as exc:  # keep the previous registration of this scan, report, go on
-            outcome = RoundOutcome(stem=stems[i], ok=False, error=f"{stems[i]}: {type(exc).__name__}: {exc}")
-        with lock:
-            done += 1
-            if progress is not None:
-                progress(done, n, outcome)
-        results[i] = results[i] if outcome.ok else outcome
+            return RoundOutcome(stem=stems[i], ok=False, error=f"{stems[i]}: {type(exc).__name__}: {exc}")
 
-    if jobs <= 1:
-        for i in range(n):
-            work(i)
-    else:
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
-            list(pool.map(work, range(n)))
+    def report_progress(done: int, total: int, result) -> None:
+        if progress is not None:
+            progress(done, total, result if isinstance(result, RoundOutcome)
+                     else RoundOutcome(stem=result[2], ok=True, stats=result[1]))
+
+    results = run_per_scan(work, n, jobs=jobs, progress=report_progress, cancel=cancel)
     outcomes = []
     for i, r in enumerate(results):  # write only after every scan used the same (previous) shapes
         if r is None:
@@ -194,7 +180,7 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
         if isinstance(r, RoundOutcome):
             outcomes.append(r)
             continue
-        vertices, stats = r
+        vertices, stats, _stem = r
         write_mesh(reg_dir / f"{stems[i]}.ply", vertices, faces)
         report = dict(reports[i])
         report.update(stats)

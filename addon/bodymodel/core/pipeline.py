@@ -294,6 +294,35 @@ def register_one_file(template: Template, scan_path: Path, out_dir: Path,
                            timings=timings)
 
 
+def run_per_scan(work: Callable[[int], object], n: int, *, jobs: int = 1,
+                 progress: Callable[[int, int, object], None] | None = None,
+                 cancel: threading.Event | None = None) -> list:
+    """Runs work(i) for i in 0..n-1 on `jobs` threads (the native calls release the GIL) and
+    returns the outcomes in scan order, None for scans skipped after `cancel` was set.
+    progress(done, n, outcome) is called once per finished scan, from one thread at a time."""
+    outcomes: list = [None] * n
+    done = 0
+    lock = threading.Lock()
+
+    def one(i: int) -> None:
+        nonlocal done
+        if cancel is not None and cancel.is_set():
+            return
+        outcomes[i] = work(i)
+        with lock:
+            done += 1
+            if progress is not None:
+                progress(done, n, outcomes[i])
+
+    if jobs <= 1:
+        for i in range(n):
+            one(i)
+    else:
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            list(pool.map(one, range(n)))
+    return outcomes
+
+
 def register_directory(template: Template, scans: Iterable[Path] | str | os.PathLike, out_dir,
                        options: RegistrationOptions | None = None, *, jobs: int = 1,
                        progress: Callable[[int, int, ScanOutcome], None] | None = None,
@@ -313,27 +342,11 @@ def register_directory(template: Template, scans: Iterable[Path] | str | os.Path
                                          "threads": max(1, (os.cpu_count() or 1) // jobs)})
     write_template(template, out_dir)
     (out_dir / "registered").mkdir(parents=True, exist_ok=True)
-    outcomes: list[ScanOutcome | None] = [None] * len(scan_paths)
-    done = 0
-    lock = threading.Lock()
 
-    def work(i: int) -> None:
-        nonlocal done
-        if cancel is not None and cancel.is_set():
-            return
-        outcome = register_one_file(template, scan_paths[i], out_dir, options)
-        outcomes[i] = outcome
-        with lock:
-            done += 1
-            if progress is not None:
-                progress(done, len(scan_paths), outcome)
+    def work(i: int) -> ScanOutcome:
+        return register_one_file(template, scan_paths[i], out_dir, options)
 
-    if jobs == 1:
-        for i in range(len(scan_paths)):
-            work(i)
-    else:
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
-            list(pool.map(work, range(len(scan_paths))))
+    outcomes = run_per_scan(work, len(scan_paths), jobs=jobs, progress=progress, cancel=cancel)
     finished = [o for o in outcomes if o is not None]
     return RegistrationSummary(outcomes=finished, out_dir=out_dir,
                                cancelled=len(finished) < len(scan_paths))
