@@ -9,7 +9,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from . import live_joints
+from . import live_joints, meshdata
 
 # Blender +Z up -> glTF +Y up (what the exporter does with export_yup)
 _YUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -26,7 +26,7 @@ def joints_json(obj, arm) -> dict:
         for k in ("head_Q", "tail_Q"):
             b[k] = (L @ np.array(b[k])).tolist()
     doc["frame"] = "glTF scene (+Y up, the exporter's axes), model units times the rig's world scale"
-    doc["morph_targets"] = [kb.name for kb in live_joints.pc_keys(obj)]
+    doc["morph_targets"] = [kb.name for kb in meshdata.pc_keys(obj)]
     return doc
 
 

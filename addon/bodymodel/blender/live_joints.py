@@ -32,6 +32,7 @@ import numpy as np
 import bpy
 
 from ..core import joints as core_joints
+from . import meshdata
 
 PREFIX = "bm_j."
 CHUNK = 8
@@ -44,19 +45,11 @@ def _num(c: float) -> str:
     return s
 
 
-def pc_keys(obj) -> list:
-    keys = obj.data.shape_keys
-    if keys is None:
-        return []
-    return [kb for kb in keys.key_blocks if kb.name.startswith("PC")]
-
-
 def _key_arrays(obj) -> tuple[np.ndarray, np.ndarray]:
     """(basis (k,3), offsets (t,k,3)) of the mesh, float64 of the stored float32 keys."""
-    from . import meshdata
     keys = obj.data.shape_keys
     basis = meshdata.get_shape_key(keys.key_blocks["Basis"]).astype(np.float64)
-    offs = [meshdata.get_shape_key(kb).astype(np.float64) - basis for kb in pc_keys(obj)]
+    offs = [meshdata.get_shape_key(kb).astype(np.float64) - basis for kb in meshdata.pc_keys(obj)]
     return basis, (np.stack(offs) if offs else np.zeros((0,) + basis.shape))
 
 
@@ -174,7 +167,7 @@ def install(obj, arm, model=None, reg: core_joints.JointRegressor | None = None)
     reg = reg or regressor(obj, arm, model)
     disconnect_bones(arm)
     remove_drivers(arm)
-    keys = pc_keys(obj)
+    keys = meshdata.pc_keys(obj)
     key_id = obj.data.shape_keys
     t = reg.Q.shape[2]
     for bi, bone in enumerate(arm.data.bones):
@@ -214,7 +207,7 @@ def our_drivers(arm) -> list:
 
 
 def coefficients(obj) -> np.ndarray:
-    return np.array([kb.value for kb in pc_keys(obj)], np.float64)
+    return np.array([kb.value for kb in meshdata.pc_keys(obj)], np.float64)
 
 
 def effective_joints(obj, arm, depsgraph=None) -> tuple[np.ndarray, np.ndarray]:
@@ -226,7 +219,7 @@ def effective_joints(obj, arm, depsgraph=None) -> tuple[np.ndarray, np.ndarray]:
     depsgraph = depsgraph or bpy.context.evaluated_depsgraph_get()
     ae = arm.evaluated_get(depsgraph)
     key = obj.data.shape_keys
-    b = np.array([key.key_blocks[kb.name].value for kb in pc_keys(obj)], np.float64)
+    b = np.array([key.key_blocks[kb.name].value for kb in meshdata.pc_keys(obj)], np.float64)
     H, T = reg.heads_tails(reg.joints(b))
     outh, outt = np.empty_like(H), np.empty_like(T)
     for i, name in enumerate(reg.bone_names):

@@ -107,3 +107,11 @@ def new_object(name: str, data, collection=None):
     obj = bpy.data.objects.new(name, data)
     (collection or bpy.context.scene.collection).objects.link(obj)
     return obj
+
+
+def pc_keys(obj) -> list:
+    """The model's principal-component shape keys (PC01…PCnn) of a mesh object, in order."""
+    keys = obj.data.shape_keys
+    if keys is None:
+        return []
+    return [kb for kb in keys.key_blocks if kb.name.startswith("PC")]

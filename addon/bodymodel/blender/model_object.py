@@ -364,11 +364,7 @@ def _automatic_weights(obj, arm) -> bool:
 
 # ---------------------------------------------------------------------------- model use
 
-def model_keys(obj) -> list:
-    keys = obj.data.shape_keys
-    if keys is None:
-        return []
-    return [kb for kb in keys.key_blocks if kb.name.startswith("PC")]
+model_keys = meshdata.pc_keys  # the PC01…PCnn keys of a BodyModel
 
 
 def set_coefficients(obj, values) -> None:
