@@ -547,6 +547,32 @@ def test_register_and_build_model(scene, scan_dir):
     assert model.parent is not None and model.parent.type == "ARMATURE"
 
 
+def test_register_with_nonrigid_icp_refinement(scene, scan_dir):
+    """The Refinement option reaches the core: NICP moves the registration off the plain rays'."""
+    import numpy as np
+    bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    scene.bodymodel.template = bpy.data.objects["s00"]
+
+    def registered_vertices():
+        regs = {o.name: o for o in bpy.data.collections["Registered"].objects if o.bodymodel.role == "REGISTERED"}
+        obj = next(o for n, o in sorted(regs.items()) if "s01" in n)
+        v = np.zeros(len(obj.data.vertices) * 3, np.float32)
+        obj.data.vertices.foreach_get("co", v)
+        return v.reshape(-1, 3).astype(np.float64)
+
+    assert scene.bodymodel.refine == "none"
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    rays = registered_vertices()
+    scene.bodymodel.refine = "nicp"
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    nicp = registered_vertices()
+    assert nicp.shape == rays.shape and np.all(np.isfinite(nicp))
+    moved = np.linalg.norm(nicp - rays, axis=1)
+    diag = np.linalg.norm(rays.max(0) - rays.min(0))
+    assert moved.max() > 1e-4 * diag          # the refinement ran
+    assert np.median(moved) < 0.05 * diag     # and stayed a registration of the same scan
+
+
 # ------------------------------------------------------------------------------ to-blend
 
 def _to_blend():

@@ -91,7 +91,8 @@ def test_register_with_model_prior_rounds(tmp_path):
         shutil.copy(s.with_name(s.stem + ".landmarks.json"), d / (s.stem + ".landmarks.json"))
     out = tmp_path / "out"
     proc = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", out,
-                   "--refine", "nicp", "--rounds", "2", "--prior-components", "3", "--jobs", "2")
+                   "--refine", "nicp", "--rounds", "2", "--prior-components", "3", "--jobs", "2",
+                   "--nicp-stiffness", "30,10,3", "--prior-stiffness", "4,2")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "round 2: 5 of 5" in proc.stdout
     template = read_mesh(out / "template.ply")
@@ -101,11 +102,18 @@ def test_register_with_model_prior_rounds(tmp_path):
         assert np.array_equal(reg.faces, template.faces)
         rep = json.loads((out / "registered" / f"{s.stem}.json").read_text())
         assert rep["round"] == 2 and rep["prior"]["leave_one_out"] is True
+        # the schedules given are the ones used: round 1's recorded in its options, the prior
+        # round's one stage in its refinement
+        assert rep["options"]["nicp_stiffness"] == [30.0, 10.0, 3.0]
+        assert rep["prior_options"]["stiffness"] == [4.0, 2.0] and len(rep["refine"]["iterations"]) == 2
         # still on the scan: the refinement is pulled to the surface
         assert rep["refine"]["matched_fraction"] > 0.8
     bad = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", tmp_path / "o2",
                   "--rounds", "2", "--refine", "none")
     assert bad.returncode == 2 and "--refine nicp" in bad.stderr
+    bad = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", tmp_path / "o4",
+                  "--refine", "nicp", "--nicp-stiffness", "5,10")
+    assert bad.returncode == 2 and "stiff to soft" in bad.stderr and "Traceback" not in bad.stderr
     paper = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", tmp_path / "o3",
                     "--mode", "paper")
     assert paper.returncode == 0, paper.stderr

@@ -76,3 +76,12 @@ def test_pipeline_refine_option():
     res = register_scan(template, scan, scan_landmarks, RegistrationOptions(refine="nicp"))
     assert np.linalg.norm(res.vertices - target, axis=1).max() < 5e-3
     assert res.stats["refine"]["method"] == "nicp" and "refine_s" in res.timings
+
+
+def test_stiffness_schedules_parse_and_must_go_from_stiff_to_soft():
+    from bodymodel.core.refine import DEFAULT_STIFFNESS, PRIOR_STIFFNESS, parse_stiffness
+    assert parse_stiffness("30, 10,5,2") == (30.0, 10.0, 5.0, 2.0)
+    assert NicpOptions().stiffness == DEFAULT_STIFFNESS and len(PRIOR_STIFFNESS) >= 1
+    for bad, msg in (("5,10", "stiff to soft"), ("", "one or more"), ("3,x", "commas"), ("3,0", "> 0")):
+        with pytest.raises(ValueError, match=msg):
+            parse_stiffness(bad)

@@ -59,7 +59,8 @@ def prepare(context, only_selected: bool):
     V, F = scans.object_mesh_arrays(template)
     core_template = pipeline.Template(mesh=mesh_io.Mesh(vertices=V, faces=F), landmarks=t_lms,
                                       source=template.name)
-    options = pipeline.RegistrationOptions(kernel=sp.kernel, mode=sp.mode, smoothing=sp.smoothing)
+    options = pipeline.RegistrationOptions(kernel=sp.kernel, mode=sp.mode, smoothing=sp.smoothing,
+                                           refine=sp.refine if sp.mode == "robust" else "none").validate()
     jobs = []
     for o in objs:
         sv, sf = scans.object_mesh_arrays(o)

@@ -71,6 +71,11 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
         ("robust", "Robust", "Bounded, normal-checked rays, closest-point fallback, filling"),
         ("paper", "Paper", "Plain normal rays as in the paper")])
     smoothing: FloatProperty(name="TPS smoothing", default=0.0, min=0.0)
+    refine: EnumProperty(name="Refinement", default="none", items=[
+        ("none", "None", "The rays' correspondence as it is (the paper's chain)"),
+        ("nicp", "Non-rigid ICP", "After the rays, deform the template onto the scan from stiff to soft "
+                                  "(robust correspondence only; about 1.5 s per scan on a 13k-vertex "
+                                  "template, slower on denser ones)")])
     n_components: IntProperty(name="Components", default=10, min=1, max=200)
     align: EnumProperty(name="Align", default="rigid", items=[
         ("none", "None", ""), ("rigid", "Rigid", "Procrustes (rotation + translation)"),

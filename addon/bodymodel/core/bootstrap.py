@@ -31,7 +31,7 @@ from .mesh_io import atomic_write, read_mesh, write_mesh
 from .pca import fit_pca, generalized_procrustes
 from .pipeline import load_registered, run_per_scan
 from .prior import fit_shape
-from .refine import LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
+from .refine import PRIOR_STIFFNESS, LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
 
 
 @dataclass
@@ -42,7 +42,7 @@ class PriorOptions:
     # leave-one-out models from one Procrustes alignment and one N x N Gram matrix of all shapes
     # (exact PCA of the other N-1 aligned shapes) instead of N separate alignments + PCAs
     shared_alignment: bool = True
-    stiffness: tuple = (10.0, 5.0, 3.0, 2.0)   # the bounded refinement's schedule (stiffer than round 1's)
+    stiffness: tuple = PRIOR_STIFFNESS   # the bounded refinement's schedule (refine.py: why these values)
     threads: int = 0
 
     def validate(self) -> "PriorOptions":

@@ -26,13 +26,22 @@ def _registration_options(args):
     return RegistrationOptions(kernel=args.kernel, mode=args.mode, smoothing=args.smoothing,
                                max_distance=args.max_distance,
                                max_normal_angle_deg=args.max_normal_angle,
-                               refine=_refine_choice(args)).validate()
+                               refine=_refine_choice(args),
+                               nicp_stiffness=getattr(args, "nicp_stiffness", None) or ()).validate()
 
 
 # The --refine default. NICP is measured better (bench/ACCURACY.md) but costs ~1.6 CPU-s per scan on
 # a 13k-vertex template and ~60 s on a raw 51k-vertex scan template, so it stays opt-in until the
 # default template is a prepared one (--prepare-template --template-vertices 13000).
 DEFAULT_REFINE = "none"
+
+
+def _stiffness_arg(text: str) -> tuple:
+    from .refine import parse_stiffness
+    try:
+        return parse_stiffness(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _refine_choice(args) -> str:
@@ -108,11 +117,12 @@ def cmd_register(args) -> int:
                                 template_vertices=getattr(args, "template_vertices", None))
     failed = bool(summary.failed)
     if rounds > 1:
-        failed = _run_prior_rounds(args.out, rounds, args.prior_components, args.jobs) or failed
+        failed = _run_prior_rounds(args.out, rounds, args.prior_components, args.jobs,
+                                   getattr(args, "prior_stiffness", None)) or failed
     return 1 if failed else 0
 
 
-def _run_prior_rounds(out, rounds, components, jobs) -> bool:
+def _run_prior_rounds(out, rounds, components, jobs, stiffness=None) -> bool:
     """Model-prior rounds 2..rounds over a register output (core/bootstrap.py); True if a scan failed."""
     from .bootstrap import PriorOptions, prior_round
 
@@ -124,7 +134,8 @@ def _run_prior_rounds(out, rounds, components, jobs) -> bool:
             if not outcome.ok:
                 _eprint(f"[round {r} {done}/{total}] error: {outcome.error}")
 
-        outcomes = prior_round(out, r, PriorOptions(components=components), jobs=jobs, progress=progress)
+        opts = PriorOptions(components=components, **({"stiffness": stiffness} if stiffness else {}))
+        outcomes = prior_round(out, r, opts, jobs=jobs, progress=progress)
         bad = [o for o in outcomes if not o.ok]
         failed = failed or bool(bad)
         print(f"round {r}: {len(outcomes) - len(bad)} of {len(outcomes)} scans re-registered with the "
@@ -322,6 +333,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="decimate the template to this many vertices (even density), e.g. 13000")
     r.add_argument("--prior-components", type=int, default=10,
                    help="components of the model prior in rounds 2..")
+    r.add_argument("--nicp-stiffness", type=_stiffness_arg, default=None, metavar="A,B,..",
+                   help="--refine nicp: stiffness per stage, stiff to soft (default 30,10,5,2; "
+                        "30,10,5,3,2 is ~0.2 mm more accurate and ~0.3 s per scan slower)")
+    r.add_argument("--prior-stiffness", type=_stiffness_arg, default=None, metavar="A,B,..",
+                   help="rounds 2..: stiffness per stage of the bounded refinement (default 5,2; "
+                        "10,5,3,2 is ~0.15 mm more accurate and ~0.3 s per scan and round slower)")
     r.add_argument("--template-subdiv", type=int, choices=[0, 1, 2, 3], default=0, metavar="L",
                    help="the template is a polygon cage shown through Catmull-Clark subdivision at "
                         "level L (1-3, Blender's Subsurf rules): rays from the refined surface, "

@@ -51,6 +51,7 @@ class RegistrationOptions:
     # after the rays: "nicp" = optimal-step non-rigid ICP from the TPS warp (core/refine.py);
     # needs mode "robust" (its ray hits are the first data targets); "none" = the paper's chain
     refine: str = "none"
+    nicp_stiffness: tuple = ()       # the NICP's stiffness schedule; () = refine.DEFAULT_STIFFNESS
 
     def validate(self) -> "RegistrationOptions":
         if self.kernel not in KERNELS:
@@ -63,6 +64,9 @@ class RegistrationOptions:
             raise ValueError(f"max distance must be >= 0 (0 = automatic), got {self.max_distance}")
         if self.refine not in REFINEMENTS:
             raise ValueError(f"unknown refinement {self.refine!r}; use one of {', '.join(REFINEMENTS)}")
+        if self.nicp_stiffness:
+            from .refine import NicpOptions
+            self.nicp_stiffness = NicpOptions(stiffness=self.nicp_stiffness).validate().stiffness
         if self.refine != "none" and self.mode == "paper":
             raise ValueError("--refine nicp goes beyond the paper's chain; use it with --mode robust "
                              "(--mode paper reproduces the paper exactly, without refinement)")
@@ -159,7 +163,8 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
         anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, src, names)
         matched = (corr.status == 0) | (corr.status == 1)   # ray hits and closest-point fallbacks
         nicp = refine_nicp(scene, warped, template.mesh.faces, anchors, snap_to_surface(scene, dst),
-                           NicpOptions(threads=options.threads),
+                           NicpOptions(threads=options.threads,
+                                       **({"stiffness": options.nicp_stiffness} if options.nicp_stiffness else {})),
                            initial_targets=corr.positions, initial_weights=matched.astype(np.float64))
         vertices = nicp.vertices
         timings["refine_s"] = time.perf_counter() - t3

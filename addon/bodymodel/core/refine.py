@@ -24,10 +24,29 @@ def _lib():
     return lib
 
 
+# Stiffness schedules (alpha per stage, decreasing, in a frame where the start shape's diagonal is 1).
+# Each stage costs one sparse factorisation (~0.21 s on a 13k-vertex template). Measured on the shared
+# population (bench/ACCURACY.md, mean correspondence error after 2 model-prior rounds / s per scan on
+# 2 cores): round 1 (30,10,5,3,2) + prior (10,5,3,2): 10.10 mm / 2.14 s; round 1 (30,10,5,2) + prior
+# (5,2): the defaults, ~10.3 mm / ~1.5 s; one stiffness stage per prior round: 10.6 mm.
+DEFAULT_STIFFNESS = (30.0, 10.0, 5.0, 2.0)
+PRIOR_STIFFNESS = (5.0, 2.0)
+
+
+def parse_stiffness(text: str) -> tuple:
+    """'30,10,5,2' -> (30.0, 10.0, 5.0, 2.0): a schedule of numbers > 0, each below the one before."""
+    try:
+        values = tuple(float(x) for x in str(text).split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"a stiffness schedule is numbers separated by commas, e.g. 30,10,5,2; got {text!r}") from None
+    NicpOptions(stiffness=values).validate()
+    return values
+
+
 @dataclass
 class NicpOptions:
     # stiffness alpha per stage, decreasing, in a frame where the start shape's diagonal is 1
-    stiffness: tuple = (30.0, 10.0, 5.0, 3.0, 2.0)
+    stiffness: tuple = DEFAULT_STIFFNESS
     iterations_per_stage: int = 1
     tolerance: float = 2e-4          # stage ends when the mean vertex motion < tolerance x diagonal
     gamma: float = 1.0               # weight of the translation part in the stiffness term
@@ -45,6 +64,9 @@ class NicpOptions:
         s = tuple(float(a) for a in self.stiffness)
         if not s or not all(np.isfinite(a) and a > 0 for a in s):
             raise ValueError(f"the stiffness schedule must be one or more numbers > 0, got {self.stiffness!r}")
+        if any(b > a for a, b in zip(s, s[1:])):
+            raise ValueError(f"the stiffness schedule goes from stiff to soft: each value at most the one "
+                             f"before, got {self.stiffness!r}")
         if self.iterations_per_stage < 1:
             raise ValueError(f"iterations per stage must be at least 1, got {self.iterations_per_stage}")
         if not (self.landmark_weight >= 0):
