@@ -27,13 +27,25 @@ def _registration_options(args):
                                max_distance=args.max_distance,
                                max_normal_angle_deg=args.max_normal_angle,
                                refine=_refine_choice(args),
-                               nicp_stiffness=getattr(args, "nicp_stiffness", None) or ()).validate()
+                               nicp_stiffness=_round_one_stiffness(args)).validate()
 
 
 # The --refine default. NICP is measured better (bench/ACCURACY.md) but costs ~1.6 CPU-s per scan on
 # a 13k-vertex template and ~60 s on a raw 51k-vertex scan template, so it stays opt-in until the
 # default template is a prepared one (--prepare-template --template-vertices 13000).
 DEFAULT_REFINE = "none"
+
+
+def _round_one_stiffness(args) -> tuple:
+    """--nicp-stiffness as given; else the shorter round-one schedule when model-prior rounds follow
+    (refine.py says why), () = the single-pass default otherwise."""
+    given = getattr(args, "nicp_stiffness", None)
+    if given:
+        return tuple(given)
+    if getattr(args, "rounds", 1) > 1:
+        from .refine import ROUND_ONE_STIFFNESS
+        return ROUND_ONE_STIFFNESS
+    return ()
 
 
 def _stiffness_arg(text: str) -> tuple:
@@ -334,11 +346,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--prior-components", type=int, default=10,
                    help="components of the model prior in rounds 2..")
     r.add_argument("--nicp-stiffness", type=_stiffness_arg, default=None, metavar="A,B,..",
-                   help="--refine nicp: stiffness per stage, stiff to soft (default 30,10,5,2; "
-                        "30,10,5,3,2 is ~0.2 mm more accurate and ~0.3 s per scan slower)")
+                   help="--refine nicp: stiffness per stage, stiff to soft (default 30,10,5,3,2; "
+                        "30,10,5,2 with --rounds > 1, where the rounds make up for the stage left out)")
     r.add_argument("--prior-stiffness", type=_stiffness_arg, default=None, metavar="A,B,..",
                    help="rounds 2..: stiffness per stage of the bounded refinement (default 5,2; "
-                        "10,5,3,2 is ~0.15 mm more accurate and ~0.3 s per scan and round slower)")
+                        "10,5,3,2 with --nicp-stiffness 30,10,5,3,2 is ~0.3 mm more accurate and "
+                        "~0.6 s per scan slower with 3 rounds)")
     r.add_argument("--template-subdiv", type=int, choices=[0, 1, 2, 3], default=0, metavar="L",
                    help="the template is a polygon cage shown through Catmull-Clark subdivision at "
                         "level L (1-3, Blender's Subsurf rules): rays from the refined surface, "

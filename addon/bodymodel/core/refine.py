@@ -26,10 +26,14 @@ def _lib():
 
 # Stiffness schedules (alpha per stage, decreasing, in a frame where the start shape's diagonal is 1).
 # Each stage costs one sparse factorisation (~0.21 s on a 13k-vertex template). Measured on the shared
-# population (bench/ACCURACY.md, mean correspondence error after 2 model-prior rounds / s per scan on
-# 2 cores): round 1 (30,10,5,3,2) + prior (10,5,3,2): 10.10 mm / 2.14 s; round 1 (30,10,5,2) + prior
-# (5,2): the defaults, ~10.3 mm / ~1.5 s; one stiffness stage per prior round: 10.6 mm.
-DEFAULT_STIFFNESS = (30.0, 10.0, 5.0, 2.0)
+# population (bench/ACCURACY.md; mean correspondence error, s per scan on 2 cores):
+#   one pass, (30,10,5,3,2): 11.35 mm; (30,10,5,2): 11.80 mm;
+#   with 2 model-prior rounds: (30,10,5,3,2) + prior (10,5,3,2): 10.10 mm, 2.14 s per scan;
+#   (30,10,5,2) + prior (5,2): 10.38 mm, 1.50 s per scan; one stage per prior round: 10.6 mm.
+# So a single pass keeps the five stages, and when model-prior rounds follow (they make up for
+# most of the difference) round 1 and the rounds take the shorter schedules.
+DEFAULT_STIFFNESS = (30.0, 10.0, 5.0, 3.0, 2.0)
+ROUND_ONE_STIFFNESS = (30.0, 10.0, 5.0, 2.0)
 PRIOR_STIFFNESS = (5.0, 2.0)
 
 

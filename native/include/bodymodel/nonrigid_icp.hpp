@@ -54,7 +54,7 @@ constexpr double kNicpAutoDistanceFraction = 0.008;
 
 struct NonrigidIcpOptions {
   // Stiffness schedule alpha (decreasing), in the normalised frame (diagonal of S = 1).
-  std::vector<double> stiffness = {30.0, 10.0, 5.0, 2.0};  // the Python default (core/refine.py)
+  std::vector<double> stiffness = {30.0, 10.0, 5.0, 3.0, 2.0};  // the Python default (core/refine.py)
   int iterations_per_stage = 1;       // >= 1: match/solve steps per stiffness at most
   double tolerance = 2e-4;            // stop a stage when the mean vertex motion < tolerance x diag(S)
   double gamma = 1.0;                 // weight of the translation part in the stiffness term
