@@ -102,6 +102,8 @@ def test_register_with_model_prior_rounds(tmp_path):
         assert np.array_equal(reg.faces, template.faces)
         rep = json.loads((out / "registered" / f"{s.stem}.json").read_text())
         assert rep["round"] == 2 and rep["prior"]["leave_one_out"] is True
+        assert rep["prior"]["unposed"] is True       # the model is built in the template's posture
+        assert rep["prealign"]["applied"] is True    # round 1 posed the template like the scan
         # the schedules given are the ones used: round 1's recorded in its options, the prior
         # round's one stage in its refinement
         assert rep["options"]["nicp_stiffness"] == [30.0, 10.0, 3.0]

@@ -60,7 +60,8 @@ def prepare(context, only_selected: bool):
     core_template = pipeline.Template(mesh=mesh_io.Mesh(vertices=V, faces=F), landmarks=t_lms,
                                       source=template.name)
     options = pipeline.RegistrationOptions(kernel=sp.kernel, mode=sp.mode, smoothing=sp.smoothing,
-                                           refine=sp.refine if sp.mode == "robust" else "none").validate()
+                                           refine=sp.refine if sp.mode == "robust" else "none",
+                                           prealign=sp.prealign if sp.mode == "robust" else "none").validate()
     jobs = []
     for o in objs:
         sv, sf = scans.object_mesh_arrays(o)

@@ -71,6 +71,10 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
         ("robust", "Robust", "Bounded, normal-checked rays, closest-point fallback, filling"),
         ("paper", "Paper", "Plain normal rays as in the paper")])
     smoothing: FloatProperty(name="TPS smoothing", default=0.0, min=0.0)
+    prealign: EnumProperty(name="Pre-align", default="limbs", items=[
+        ("limbs", "Limbs", "Pose the template like each scan, limb by limb, from the landmarks, before the "
+                           "TPS (robust correspondence only; scans missing a limb landmark are not pre-aligned)"),
+        ("none", "None", "The plain TPS, as in the paper")])
     refine: EnumProperty(name="Refinement", default="none", items=[
         ("none", "None", "The rays' correspondence as it is (the paper's chain)"),
         ("nicp", "Non-rigid ICP", "After the rays, deform the template onto the scan from stiff to soft "

@@ -126,9 +126,10 @@ class BODYMODEL_PT_register(_Panel, bpy.types.Panel):
         layout.prop(sp, "kernel")
         layout.prop(sp, "mode")
         layout.prop(sp, "smoothing")
-        row = layout.row()
-        row.enabled = sp.mode == "robust"
-        row.prop(sp, "refine")
+        col = layout.column()
+        col.enabled = sp.mode == "robust"
+        col.prop(sp, "prealign")
+        col.prop(sp, "refine")
         layout.prop(sp, "outlier_threshold")
         layout.operator("bodymodel.register_scans", icon="PLAY")
 

@@ -31,6 +31,7 @@ from .mesh_io import atomic_write, read_mesh, write_mesh
 from .pca import fit_pca, generalized_procrustes
 from .pipeline import load_registered, run_per_scan
 from .prior import fit_shape
+from .tps import ThinPlateSpline
 from .refine import PRIOR_STIFFNESS, LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
 
 
@@ -43,6 +44,14 @@ class PriorOptions:
     # (exact PCA of the other N-1 aligned shapes) instead of N separate alignments + PCAs
     shared_alignment: bool = True
     stiffness: tuple = PRIOR_STIFFNESS   # the bounded refinement's schedule (refine.py: why these values)
+    # the model in the template's posture: every registration is unposed limb by limb (articulate.py,
+    # the posture from its scan's landmarks) before the PCA, the fit is made there and posed back,
+    # so posture differences are not taken for shape (needs the rig's landmarks; scans without
+    # them enter as they are)
+    unpose: bool = True
+    # a TPS from the fit's landmarks onto the scan's before the refinement: measured -0.4 mm on a
+    # posed population, +0.4 mm on the A-pose one (it brings the landmark noise back), so off
+    landmark_warp: bool = False
     threads: int = 0
 
     def validate(self) -> "PriorOptions":
@@ -110,6 +119,27 @@ def _read_reports(reg_dir: Path, stems: list[str]) -> list[dict]:
     return reports
 
 
+def _unposed(template_v, faces, template_lms, reports, shapes):
+    """(shapes in the template's posture, per scan (rig, ScanPose) or None): each registration
+    unposed with the posture its scan's landmarks give (articulate.py). Without the rig's
+    landmarks on the template nothing is unposed; a scan without them enters as it is."""
+    from .articulate import LimbRig
+    try:
+        rig = LimbRig.from_template(template_v, faces, template_lms)
+    except ValueError:
+        return shapes, [None] * len(shapes)
+    out, poses = shapes.copy(), []
+    for i, rep in enumerate(reports):
+        try:
+            pose = rig.scan_pose(read_landmarks(rep["landmarks"]))
+        except ValueError:
+            poses.append(None)
+            continue
+        out[i] = rig.unpose(shapes[i], pose)
+        poses.append((rig, pose))
+    return out, poses
+
+
 def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOptions | None = None, *,
                 jobs: int = 1, progress: Callable[[int, int, RoundOutcome], None] | None = None,
                 cancel: threading.Event | None = None) -> list[RoundOutcome]:
@@ -129,8 +159,13 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
     names_all = list(template_lms)
     anchors_all = LandmarkAnchors.on_mesh(template_v, faces, np.array([template_lms[k] for k in names_all]),
                                           names_all)
-    full = None if options.leave_one_out else fit_pca(shapes, options.components, align="rigid")
-    loo = _LeaveOneOut(shapes, options.components) if options.leave_one_out and options.shared_alignment else None
+    poses = [None] * n
+    model_shapes = shapes
+    if options.unpose:
+        model_shapes, poses = _unposed(template_v, faces, template_lms, reports, shapes)
+    full = None if options.leave_one_out else fit_pca(model_shapes, options.components, align="rigid")
+    loo = (_LeaveOneOut(model_shapes, options.components)
+           if options.leave_one_out and options.shared_alignment else None)
     threads = options.threads or max(1, (os.cpu_count() or 1) // max(1, jobs))
     nicp_opts = NicpOptions(stiffness=tuple(options.stiffness), threads=threads)
     def work(i: int):
@@ -147,18 +182,24 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
             elif loo is not None:
                 pca = loo.without(i)
             else:
-                pca = fit_pca(np.delete(shapes, i, axis=0), options.components, align="rigid")
-            fit = fit_shape(pca.mean, pca.components, pca.variances, shapes[i],
+                pca = fit_pca(np.delete(model_shapes, i, axis=0), options.components, align="rigid")
+            fit = fit_shape(pca.mean, pca.components, pca.variances, model_shapes[i],
                             regularization=options.regularization)
+            start = fit.vertices if poses[i] is None else poses[i][0].repose(fit.vertices, poses[i][1])
+            if options.landmark_warp:
+                # the fit explains shape and posture, not the last few mm at the landmarks: a TPS
+                # from its landmarks to the scan's puts the start where the scan's landmarks are
+                sub_anchors = anchors_all.subset(names)
+                start = ThinPlateSpline().fit(sub_anchors.positions(start, faces), dst).apply(start)
             t2 = time.perf_counter()
             scene = RayScene(scan.vertices, scan.faces)
-            res = refine_nicp(scene, fit.vertices, faces, anchors_all.subset(names), snap_to_surface(scene, dst),
-                              nicp_opts,
-                              rest=fit.vertices)
+            res = refine_nicp(scene, start, faces, anchors_all.subset(names), snap_to_surface(scene, dst),
+                              nicp_opts, rest=start)
             t3 = time.perf_counter()
             stats = {"round": round_index, "prior": {"components": int(pca.n_components),
                                                      "leave_one_out": options.leave_one_out,
                                                      "fit_rms": fit.residual_rms,
+                                                     "unposed": poses[i] is not None,
                                                      "b": [float(x) for x in fit.b]},
                      "refine": {"method": "nicp", "matched_fraction": res.matched_fraction,
                                 "iterations": res.iterations, "seconds": res.seconds},

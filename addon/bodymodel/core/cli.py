@@ -27,13 +27,25 @@ def _registration_options(args):
                                max_distance=args.max_distance,
                                max_normal_angle_deg=args.max_normal_angle,
                                refine=_refine_choice(args),
-                               nicp_stiffness=_round_one_stiffness(args)).validate()
+                               nicp_stiffness=_round_one_stiffness(args),
+                               prealign=_prealign_choice(args)).validate()
 
 
 # The --refine default. NICP is measured better (bench/ACCURACY.md) but costs ~1.6 CPU-s per scan on
 # a 13k-vertex template and ~60 s on a raw 51k-vertex scan template, so it stays opt-in until the
 # default template is a prepared one (--prepare-template --template-vertices 13000).
 DEFAULT_REFINE = "none"
+
+
+def _prealign_choice(args) -> str:
+    """--prealign as given; else limbs in robust mode on a triangle template (measured: 2.7 mm
+    better on a population in varied postures, the same on the A-pose one; bench/ACCURACY.md),
+    none in paper mode (the paper's chain) and for a --template-subdiv cage."""
+    given = getattr(args, "prealign", None)
+    if given:
+        return given
+    robust = getattr(args, "mode", "robust") == "robust" and not getattr(args, "template_subdiv", 0)
+    return "limbs" if robust else "none"
 
 
 def _round_one_stiffness(args) -> tuple:
@@ -335,6 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--refine", choices=["none", "nicp"], default=None,
                    help="after the rays: non-rigid ICP from the TPS warp (robust mode only; default none; "
                         "use it with --prepare-template --template-vertices 13000 on a scan template)")
+    r.add_argument("--prealign", choices=["none", "limbs"], default=None,
+                   help="before the TPS: limbs = pose the template like each scan, limb by limb, from "
+                        "the landmarks (default in robust mode; none in paper mode)")
     r.add_argument("--rounds", type=int, default=1,
                    help="registration rounds; rounds 2.. re-register every scan with a leave-one-out "
                         "PCA of the others as prior (needs --refine nicp)")

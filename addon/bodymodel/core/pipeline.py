@@ -32,6 +32,7 @@ MESH_SUFFIXES = (".ply", ".obj", ".stl")
 KERNELS = ("r2logr2", "r")
 MODES = ("paper", "robust")
 REFINEMENTS = ("none", "nicp")
+PREALIGNMENTS = ("none", "limbs")
 ALIGNMENTS = ("none", "rigid", "similarity")
 
 
@@ -52,6 +53,9 @@ class RegistrationOptions:
     # needs mode "robust" (its ray hits are the first data targets); "none" = the paper's chain
     refine: str = "none"
     nicp_stiffness: tuple = ()       # the NICP's stiffness schedule; () = refine.DEFAULT_STIFFNESS
+    # before the TPS: "limbs" = pose the template like the scan, limb by limb, from the landmarks
+    # (core/articulate.py); "none" = the plain TPS (the paper's chain)
+    prealign: str = "none"
 
     def validate(self) -> "RegistrationOptions":
         if self.kernel not in KERNELS:
@@ -62,6 +66,10 @@ class RegistrationOptions:
             raise ValueError(f"TPS smoothing must be a finite number >= 0, got {self.smoothing}")
         if not (self.max_distance >= 0.0):
             raise ValueError(f"max distance must be >= 0 (0 = automatic), got {self.max_distance}")
+        if self.prealign not in PREALIGNMENTS:
+            raise ValueError(f"unknown pre-alignment {self.prealign!r}; use one of {', '.join(PREALIGNMENTS)}")
+        if self.prealign != "none" and self.mode == "paper":
+            raise ValueError("--prealign limbs goes beyond the paper's chain; use it with --mode robust")
         if self.refine not in REFINEMENTS:
             raise ValueError(f"unknown refinement {self.refine!r}; use one of {', '.join(REFINEMENTS)}")
         if self.nicp_stiffness:
@@ -81,6 +89,14 @@ class Template:
     # A Catmull-Clark cage template (--template-subdiv L): mesh holds the cage (polygons
     # fan-triangulated), registered shapes are cages, the correspondence runs on the refined surface.
     subdivision: SubdivisionTemplate | None = None
+    # the template's limb rig for --prealign limbs, built on first use (articulate.LimbRigCache)
+    limb_rig: object = field(default=None, repr=False, compare=False)
+
+    def get_limb_rig(self):
+        if self.limb_rig is None:
+            from .articulate import LimbRigCache
+            self.limb_rig = LimbRigCache()
+        return self.limb_rig.get(self.mesh.vertices, self.mesh.faces, self.landmarks)
 
     @property
     def vertex_count(self) -> int:
@@ -132,8 +148,19 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     names, src, dst = match_landmarks(template.landmarks, scan_landmarks, scan_label=scan_label)
+    start, prealign, src_on_template = template.mesh.vertices, None, src
+    if options.prealign == "limbs" and template.subdivision is None:
+        try:
+            posed = template.get_limb_rig().pose_like(scan_landmarks)
+        except ValueError as exc:   # a landmark the rig needs is missing: the plain TPS
+            prealign = {"method": "limbs", "applied": False, "reason": str(exc)}
+        else:
+            start, src = posed.vertices, posed.landmark_points(src)
+            prealign = {"method": "limbs", "applied": True,
+                        "swing_deg": {k: round(v, 2) for k, v in posed.swing_deg.items()},
+                        "skipped": posed.skipped}
     tps = ThinPlateSpline(kernel=options.kernel, smoothing=options.smoothing).fit(src, dst)
-    warped = tps.apply(template.mesh.vertices)
+    warped = tps.apply(start)
     t1 = time.perf_counter()
     timings["tps_s"] = t1 - t0
     if scene is None:
@@ -156,11 +183,13 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
                       normal_weighting=options.normal_weighting, threads=options.threads)
     timings["correspond_s"] = time.perf_counter() - t2
     stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
+    if prealign is not None:
+        stats["prealign"] = prealign
     vertices = corr.positions
     if options.refine == "nicp":
         from .refine import LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
         t3 = time.perf_counter()
-        anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, src, names)
+        anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, src_on_template, names)
         matched = (corr.status == 0) | (corr.status == 1)   # ray hits and closest-point fallbacks
         nicp = refine_nicp(scene, warped, template.mesh.faces, anchors, snap_to_surface(scene, dst),
                            NicpOptions(threads=options.threads,

@@ -1,0 +1,214 @@
+"""Per-limb pre-alignment: pose the template like the scan before the TPS (bpy-free, numpy only).
+
+A TPS from 25 landmarks bends a template whose arms hang at 40 degrees onto a scan whose arms
+hang at 55 degrees: the whole shoulder, armpit and flank are smeared to follow, and the error stays
+after the rays (they cannot slide points along the surface). Posing the template first turns the
+posture difference into rigid limb rotations and leaves the TPS the shape difference only:
+
+    rig = LimbRig.from_template(vertices, faces, landmarks)      # once per template
+    posed = rig.pose_like(template_landmarks, scan_landmarks)    # per scan -> PosedTemplate
+    posed.vertices, posed.landmark_points(names), posed.swing_deg
+
+The rig is the add-on's humanoid skeleton (core/rig_layout.py, from the landmarks) with its skin
+weights (core/skinning.py). For a scan:
+  1. a rigid fit of the template's trunk landmarks onto the scan's brings the scan's landmarks
+     into the template's frame (posture is measured there, not the scan's placement);
+  2. the scan's skeleton is placed from those landmarks by the same rules;
+  3. down each limb chain (clavicle, upper arm, forearm, hand; thigh, shin, foot, toe), each bone
+     turns by the smallest rotation that takes its direction -- as already turned by its parent --
+     to the scan bone's direction, about its head as carried by the parent (trunk bones do not
+     turn: their directions from the landmarks are too short to trust). A rotation about the
+     bone's own axis is not observable from two points and is left out; a swing over
+     MAX_SWING_DEG (a misplaced landmark, not a posture) is not applied;
+  4. linear blend skinning with the rig's weights poses the template.
+Then the TPS maps the posed template's landmarks onto the scan's (its affine part takes the
+scan's placement). Scans missing a landmark the rig needs are not pre-aligned (the reason is
+returned, and the registration goes on from the plain TPS).
+"""
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .pca import rigid_transform
+from .rig_layout import Bone, joints_from_landmarks, missing_landmarks
+from .skinning import bone_weights
+
+TRUNK_LANDMARKS = ("vertex", "sellion", "pronasale", "cervicale", "suprasternale", "acromion_l", "acromion_r",
+                   "asis_l", "asis_r", "trochanterion_l", "trochanterion_r")
+LIMB_PREFIXES = ("clavicle_", "upper_arm_", "lower_arm_", "hand_", "thigh_", "shin_", "foot_", "toe_")
+MAX_SWING_DEG = 60.0
+
+
+def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking direction a to direction b (3x3)."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    v = np.cross(a, b)
+    c = float(a @ b)
+    s = float(np.linalg.norm(v))
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        # opposite: half a turn about any axis perpendicular to a
+        p = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        p /= np.linalg.norm(p)
+        return 2.0 * np.outer(p, p) - np.eye(3)
+    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + K + K @ K * ((1.0 - c) / (s * s))
+
+
+def _angle_deg(R: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+@dataclass
+class PosedTemplate:
+    vertices: np.ndarray               # (k,3) the template posed like the scan (template frame)
+    rotations: np.ndarray              # (B,3,3) per bone
+    translations: np.ndarray           # (B,3)
+    swing_deg: dict                    # bone name -> applied swing relative to its parent (degrees)
+    skipped: list                      # bones whose swing was over MAX_SWING_DEG (not applied)
+    _rig: "LimbRig" = field(repr=False, default=None)
+
+    def landmark_points(self, points: np.ndarray) -> np.ndarray:
+        """Template landmark points (L,3) carried by the pose (each with the skin weights of its
+        nearest template vertex)."""
+        return self._rig.pose_points(points, self.rotations, self.translations)
+
+
+@dataclass
+class ScanPose:
+    R0: np.ndarray                     # (3,3) trunk placement: template frame -> scan frame, x @ R0.T + t0
+    t0: np.ndarray                     # (3,)
+    rotations: np.ndarray              # (B,3,3) per bone, template frame
+    translations: np.ndarray           # (B,3)
+    swing_deg: dict
+    skipped: list
+
+
+@dataclass
+class LimbRig:
+    bones: list                        # rig_layout.Bone, parents first
+    weights: np.ndarray                # (k,B) skin weights of the template's vertices
+    vertices: np.ndarray               # (k,3) the template's vertices
+    landmarks: dict                    # the template's landmarks the rig was placed from
+
+    @classmethod
+    def from_template(cls, vertices, faces, landmarks) -> "LimbRig":
+        """Raises ValueError naming the landmarks the rig needs when the template lacks them."""
+        V = np.asarray(vertices, np.float64)
+        bones = joints_from_landmarks(landmarks)
+        W = np.asarray(bone_weights(V, faces, np.array([b.head for b in bones]), np.array([b.tail for b in bones])),
+                       np.float64)
+        W /= np.maximum(W.sum(axis=1, keepdims=True), 1e-300)   # float32 weights: rows to 1 in double
+        return cls(bones=bones, weights=W, vertices=V,
+                   landmarks={k: np.asarray(v, np.float64) for k, v in landmarks.items()})
+
+    def pose(self, R: np.ndarray, t: np.ndarray, vertices=None, weights=None) -> np.ndarray:
+        V = self.vertices if vertices is None else np.asarray(vertices, np.float64)
+        W = self.weights if weights is None else weights
+        out = np.zeros_like(V)
+        for b in range(len(self.bones)):
+            w = W[:, b]
+            nz = w > 0
+            if nz.any():
+                out[nz] += w[nz, None] * (V[nz] @ R[b].T + t[b])
+        return out
+
+    def pose_points(self, points, R, t) -> np.ndarray:
+        P = np.asarray(points, np.float64).reshape(-1, 3)
+        if P.shape[0] == 0:
+            return P.copy()
+        d2 = ((P[:, None, :] - self.vertices[None, :, :]) ** 2).sum(-1)
+        nearest = np.argmin(d2, axis=1)
+        return self.pose(R, t, vertices=P, weights=self.weights[nearest])
+
+    def scan_pose(self, scan_landmarks: dict) -> "ScanPose":
+        """The posture of the scan whose landmarks are given, relative to the template's: per-bone
+        rotations and translations in the template's frame, and the trunk's rigid placement
+        (template frame -> scan frame). Raises ValueError naming missing landmarks."""
+        R0, t0, R, t, swing, skipped = self._transforms(scan_landmarks)
+        return ScanPose(R0=R0, t0=t0, rotations=R, translations=t, swing_deg=swing, skipped=skipped)
+
+    def unpose(self, points, pose: "ScanPose") -> np.ndarray:
+        """Points of the template's topology (k,3) in the scan's frame and posture -> the template's
+        frame and posture (the inverse transforms blended with the same weights: exact for one
+        bone, a close approximation across the joints for the small angles of a posture change)."""
+        X = (np.asarray(points, np.float64) - pose.t0) @ pose.R0
+        out = np.zeros_like(X)
+        for b in range(len(self.bones)):
+            w = self.weights[:, b]
+            nz = w > 0
+            if nz.any():
+                out[nz] += w[nz, None] * ((X[nz] - pose.translations[b]) @ pose.rotations[b])
+        return out
+
+    def repose(self, points, pose: "ScanPose") -> np.ndarray:
+        """The inverse of unpose: template frame and posture -> the scan's."""
+        return self.pose(pose.rotations, pose.translations, vertices=points) @ pose.R0.T + pose.t0
+
+    def _transforms(self, scan_landmarks: dict):
+        missing = missing_landmarks(scan_landmarks)
+        if missing:
+            raise ValueError("the scan lacks the landmark(s) the limb pre-alignment needs: " + ", ".join(missing))
+        trunk = [n for n in TRUNK_LANDMARKS if n in scan_landmarks and n in self.landmarks]
+        src = np.array([self.landmarks[n] for n in trunk])
+        dst = np.array([np.asarray(scan_landmarks[n], np.float64) for n in trunk])
+        R0, t0, _ = rigid_transform(src, dst)       # template frame -> scan frame: x @ R0.T + t0
+        in_template = {n: (np.asarray(p, np.float64) - t0) @ R0 for n, p in scan_landmarks.items()}
+        scan_bones = {b.name: b for b in joints_from_landmarks(in_template)}
+        B = len(self.bones)
+        R = np.repeat(np.eye(3)[None], B, axis=0)
+        t = np.zeros((B, 3))
+        index = {b.name: i for i, b in enumerate(self.bones)}
+        swing, skipped = {}, []
+        for i, b in enumerate(self.bones):
+            if b.parent is None:
+                continue
+            p = index[b.parent]
+            Rp, tp = R[p], t[p]
+            head_posed = Rp @ b.head + tp
+            Ri = Rp
+            if b.name.startswith(LIMB_PREFIXES):
+                sb: Bone = scan_bones[b.name]
+                d_now = Rp @ (b.tail - b.head)
+                d_scan = sb.tail - sb.head
+                if np.linalg.norm(d_now) > 0 and np.linalg.norm(d_scan) > 0:
+                    S = _swing(d_now, d_scan)
+                    ang = _angle_deg(S)
+                    if ang <= MAX_SWING_DEG:
+                        Ri = S @ Rp
+                        swing[b.name] = ang
+                    else:
+                        skipped.append(b.name)
+            R[i] = Ri
+            t[i] = head_posed - Ri @ b.head
+        return R0, t0, R, t, swing, skipped
+
+    def pose_like(self, scan_landmarks: dict) -> PosedTemplate:
+        _, _, R, t, swing, skipped = self._transforms(scan_landmarks)
+        return PosedTemplate(vertices=self.pose(R, t), rotations=R, translations=t, swing_deg=swing,
+                             skipped=skipped, _rig=self)
+
+
+class LimbRigCache:
+    """One LimbRig per template, built on first use (thread-safe: registration runs scans on threads)."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._rig = None
+        self._error = None
+
+    def get(self, vertices, faces, landmarks) -> LimbRig:
+        with self._lock:
+            if self._rig is None and self._error is None:
+                try:
+                    self._rig = LimbRig.from_template(vertices, faces, landmarks)
+                except ValueError as exc:
+                    self._error = exc
+            if self._error is not None:
+                raise self._error
+            return self._rig

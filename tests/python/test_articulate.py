@@ -1,0 +1,149 @@
+"""Per-limb pre-alignment (core/articulate.py) on a bundled mannequin posed by known rotations."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bodymodel.core.articulate import LimbRig, _swing
+from bodymodel.core.landmarks import read_landmarks
+from bodymodel.core.mesh_io import Mesh, read_mesh
+from bodymodel.core.pipeline import RegistrationOptions, Template, register_scan
+
+REPO = Path(__file__).resolve().parents[2]
+SAMPLES = REPO / "blend-samples" / "mannequins" / "scans"
+
+
+def rotation(axis, degrees):
+    k = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    a = np.radians(degrees)
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+
+
+@pytest.fixture(scope="module")
+def mannequin():
+    scans = sorted(SAMPLES.glob("*.ply"))
+    if not scans:
+        pytest.fail(f"the bundled sample {SAMPLES} is missing (expected committed scans)")
+    mesh = read_mesh(scans[0])
+    lms = read_landmarks(scans[0].with_name(scans[0].stem + ".landmarks.json"))
+    return mesh, lms, LimbRig.from_template(mesh.vertices, mesh.faces, lms)
+
+
+def posed_copy(rig, changes):
+    """The rig's template posed by local rotations {bone: (axis, degrees)} about the bone heads,
+    composed down the hierarchy (the generator of bench_posed_population does the same)."""
+    index = {b.name: i for i, b in enumerate(rig.bones)}
+    B = len(rig.bones)
+    R = np.repeat(np.eye(3)[None], B, axis=0)
+    t = np.zeros((B, 3))
+    for i, b in enumerate(rig.bones):
+        local = rotation(*changes[b.name]) if b.name in changes else np.eye(3)
+        lt = b.head - local @ b.head
+        if b.parent is None:
+            R[i], t[i] = local, lt
+        else:
+            p = index[b.parent]
+            R[i], t[i] = R[p] @ local, R[p] @ lt + t[p]
+    return R, t
+
+
+def test_the_template_posed_like_itself_stays_in_place(mannequin):
+    mesh, lms, rig = mannequin
+    posed = rig.pose_like(lms)
+    diag = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    assert np.abs(posed.vertices - mesh.vertices).max() < 1e-9 * diag
+    assert max(posed.swing_deg.values()) < 1e-6 and posed.skipped == []
+
+
+def test_swing_is_the_smallest_rotation_between_two_directions():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        S = _swing(a, b)
+        np.testing.assert_allclose(S @ S.T, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(S @ (a / np.linalg.norm(a)), b / np.linalg.norm(b), atol=1e-12)
+        assert abs(np.dot(np.cross(a, b), S @ np.cross(a, b)) - np.dot(np.cross(a, b), np.cross(a, b))) < 1e-9
+    np.testing.assert_allclose(_swing(np.array([0, 0, 1.0]), np.array([0, 0, -1.0])) @ [0, 0, 1.0], [0, 0, -1.0],
+                               atol=1e-12)
+
+
+def test_a_raised_arm_and_a_bent_knee_are_recovered_from_the_landmarks(mannequin):
+    mesh, lms, rig = mannequin
+    R, t = posed_copy(rig, {"upper_arm_l": ((0, 1, 0), 20.0), "lower_arm_l": ((1, 0, 0), -25.0),
+                            "shin_r": ((1, 0, 0), 12.0)})
+    target = rig.pose(R, t)
+    names = list(lms)
+    target_lms = dict(zip(names, rig.pose_points(np.array([lms[n] for n in names]), R, t)))
+    posed = rig.pose_like(target_lms)
+    before = np.linalg.norm(mesh.vertices - target, axis=1)
+    after = np.linalg.norm(posed.vertices - target, axis=1)
+    moved = before > 1e-6 * np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    assert after[moved].mean() < 0.2 * before[moved].mean()
+    # joints are placed from surface landmarks (the acromion moves only partly with the arm;
+    # rig_layout offsets them along fixed axes), so the angles come back to a few degrees
+    assert posed.swing_deg["upper_arm_l"] == pytest.approx(20.0, abs=6.0)
+    assert posed.swing_deg["lower_arm_l"] == pytest.approx(25.0, abs=6.0)
+    assert posed.swing_deg["shin_r"] == pytest.approx(12.0, abs=3.0)
+
+
+def test_registration_onto_a_reposed_body_is_better_with_the_limbs_prealigned(mannequin):
+    mesh, lms, rig = mannequin
+    R, t = posed_copy(rig, {"upper_arm_l": ((0, 1, 0), 18.0), "upper_arm_r": ((0, 1, 0), -12.0),
+                            "lower_arm_r": ((1, 0, 0), -20.0), "thigh_l": ((0, 1, 0), 6.0)})
+    truth = rig.pose(R, t)
+    names = list(lms)
+    scan_lms = dict(zip(names, rig.pose_points(np.array([lms[n] for n in names]), R, t)))
+    template = Template(mesh=mesh, landmarks=lms)
+    scan = Mesh(vertices=truth, faces=mesh.faces)
+    err = {}
+    for prealign in ("none", "limbs"):
+        res = register_scan(template, scan, scan_lms, RegistrationOptions(prealign=prealign))
+        err[prealign] = np.linalg.norm(res.vertices - truth, axis=1).mean()
+        if prealign == "limbs":
+            assert res.stats["prealign"]["applied"] is True
+    assert err["limbs"] < 0.6 * err["none"], err
+
+
+def test_a_scan_missing_a_rig_landmark_falls_back_to_the_plain_tps_and_says_why(mannequin):
+    mesh, lms, rig = mannequin
+    scan_lms = {k: v for k, v in lms.items() if k != "olecranon_l"}
+    with pytest.raises(ValueError, match="olecranon_l"):
+        rig.pose_like(scan_lms)
+    res = register_scan(Template(mesh=mesh, landmarks=lms), mesh, scan_lms, RegistrationOptions(prealign="limbs"))
+    assert res.stats["prealign"]["applied"] is False and "olecranon_l" in res.stats["prealign"]["reason"]
+    with pytest.raises(ValueError, match="pre-alignment"):
+        RegistrationOptions(prealign="bones").validate()
+    with pytest.raises(ValueError, match="robust"):
+        RegistrationOptions(prealign="limbs", mode="paper").validate()
+
+
+def test_unpose_undoes_repose_and_brings_a_reposed_body_back_to_the_template(mannequin):
+    mesh, lms, rig = mannequin
+    R, t = posed_copy(rig, {"upper_arm_l": ((0, 1, 0), 15.0), "lower_arm_r": ((1, 0, 0), -20.0),
+                            "thigh_r": ((0, 1, 0), -6.0), "shin_l": ((1, 0, 0), 8.0)})
+    names = list(lms)
+    # the posed body placed somewhere else, as a scan would be
+    Rg = rotation((0, 0, 1), 25.0)
+    tg = np.array([300.0, -120.0, 40.0])
+    posed = rig.pose(R, t) @ Rg.T + tg
+    scan_lms = dict(zip(names, rig.pose_points(np.array([lms[n] for n in names]), R, t) @ Rg.T + tg))
+    pose = rig.scan_pose(scan_lms)
+    back = rig.unpose(posed, pose)
+    before = np.linalg.norm(posed - (mesh.vertices @ Rg.T + tg), axis=1)
+    # blended inverse transforms: exact inside a bone, approximate across the joints
+    round_trip = np.linalg.norm(rig.unpose(rig.repose(back, pose), pose) - back, axis=1)
+    assert round_trip.mean() < 0.05 * before.mean() and round_trip.max() < 0.1 * before.max()
+    # unposed, the body is the template again up to what the landmark-placed joints miss
+    after = np.linalg.norm(back - mesh.vertices, axis=1)
+    assert after.mean() < 0.25 * before.mean(), (after.mean(), before.mean())
+
+
+def test_the_cli_prealigns_limbs_by_default_in_robust_mode_only():
+    from types import SimpleNamespace
+
+    from bodymodel.core.cli import _prealign_choice
+    assert _prealign_choice(SimpleNamespace(prealign=None, mode="robust", template_subdiv=0)) == "limbs"
+    assert _prealign_choice(SimpleNamespace(prealign=None, mode="paper", template_subdiv=0)) == "none"
+    assert _prealign_choice(SimpleNamespace(prealign=None, mode="robust", template_subdiv=2)) == "none"
+    assert _prealign_choice(SimpleNamespace(prealign="none", mode="robust", template_subdiv=0)) == "none"
