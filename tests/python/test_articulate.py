@@ -131,9 +131,9 @@ def test_unpose_undoes_repose_and_brings_a_reposed_body_back_to_the_template(man
     pose = rig.scan_pose(scan_lms)
     back = rig.unpose(posed, pose)
     before = np.linalg.norm(posed - (mesh.vertices @ Rg.T + tg), axis=1)
-    # blended inverse transforms: exact inside a bone, approximate across the joints
-    round_trip = np.linalg.norm(rig.unpose(rig.repose(back, pose), pose) - back, axis=1)
-    assert round_trip.mean() < 0.05 * before.mean() and round_trip.max() < 0.1 * before.max()
+    # unpose inverts the skinning (fixed-point steps), so the round trip is exact to ~0.01 mm
+    np.testing.assert_allclose(rig.repose(back, pose), posed, atol=1e-2)
+    np.testing.assert_allclose(rig.unpose(rig.repose(back, pose), pose), back, atol=1e-2)
     # unposed, the body is the template again up to what the landmark-placed joints miss
     after = np.linalg.norm(back - mesh.vertices, axis=1)
     assert after.mean() < 0.25 * before.mean(), (after.mean(), before.mean())
