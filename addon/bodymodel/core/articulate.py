@@ -107,16 +107,21 @@ class LimbRig:
         return cls(bones=bones, weights=W, vertices=V,
                    landmarks={k: np.asarray(v, np.float64) for k, v in landmarks.items()})
 
-    def pose(self, R: np.ndarray, t: np.ndarray, vertices=None, weights=None) -> np.ndarray:
-        V = self.vertices if vertices is None else np.asarray(vertices, np.float64)
+    def _blend(self, X, per_bone, weights=None) -> np.ndarray:
+        """Sum over bones b of weight_b * per_bone(b, X) (rows with a zero weight skipped)."""
         W = self.weights if weights is None else weights
-        out = np.zeros_like(V)
+        out = np.zeros_like(X)
         for b in range(len(self.bones)):
             w = W[:, b]
             nz = w > 0
             if nz.any():
-                out[nz] += w[nz, None] * (V[nz] @ R[b].T + t[b])
+                out[nz] += w[nz, None] * per_bone(b, X[nz])
         return out
+
+    def pose(self, R: np.ndarray, t: np.ndarray, vertices=None, weights=None) -> np.ndarray:
+        """Linear blend skinning of the template's vertices (or of `vertices` of its topology)."""
+        V = self.vertices if vertices is None else np.asarray(vertices, np.float64)
+        return self._blend(V, lambda b, Y: Y @ R[b].T + t[b], weights)
 
     def pose_points(self, points, R, t) -> np.ndarray:
         P = np.asarray(points, np.float64).reshape(-1, 3)
@@ -142,31 +147,12 @@ class LimbRig:
         rigid: on a 13k-vertex template posed like a population scan, 2 mm -> 0.04 mm after one step,
         ~0.001 mm after two, 13 + 9 ms)."""
         X = (np.asarray(points, np.float64) - pose.t0) @ pose.R0
-        blended_inverse = lambda Y: self._blend_linear(Y, pose)   # noqa: E731
-        v = self._blend_inverse(X, pose)
+        R, t = pose.rotations, pose.translations
+        v = self._blend(X, lambda b, Y: (Y - t[b]) @ R[b])             # blended inverse transforms
         for _ in range(max(0, int(iterations))):
-            v += blended_inverse(X - self.pose(pose.rotations, pose.translations, vertices=v))
+            residual = X - self.pose(R, t, vertices=v)
+            v += self._blend(residual, lambda b, D: D @ R[b])           # blended inverse rotations
         return v
-
-    def _blend_inverse(self, X, pose) -> np.ndarray:
-        """The inverse bone transforms blended with the skin weights."""
-        out = np.zeros_like(X)
-        for b in range(len(self.bones)):
-            w = self.weights[:, b]
-            nz = w > 0
-            if nz.any():
-                out[nz] += w[nz, None] * ((X[nz] - pose.translations[b]) @ pose.rotations[b])
-        return out
-
-    def _blend_linear(self, D, pose) -> np.ndarray:
-        """The blended inverse rotations applied to offsets D (no translation)."""
-        out = np.zeros_like(D)
-        for b in range(len(self.bones)):
-            w = self.weights[:, b]
-            nz = w > 0
-            if nz.any():
-                out[nz] += w[nz, None] * (D[nz] @ pose.rotations[b])
-        return out
 
     def repose(self, points, pose: "ScanPose") -> np.ndarray:
         """The inverse of unpose: template frame and posture -> the scan's."""
