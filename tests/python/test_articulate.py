@@ -139,11 +139,17 @@ def test_unpose_undoes_repose_and_brings_a_reposed_body_back_to_the_template(man
     assert after.mean() < 0.25 * before.mean(), (after.mean(), before.mean())
 
 
-def test_the_cli_prealigns_limbs_by_default_in_robust_mode_only():
+def test_limbs_are_prealigned_by_default_in_robust_mode_only(mannequin):
     from types import SimpleNamespace
 
     from bodymodel.core.cli import _prealign_choice
-    assert _prealign_choice(SimpleNamespace(prealign=None, mode="robust", template_subdiv=0)) == "limbs"
-    assert _prealign_choice(SimpleNamespace(prealign=None, mode="paper", template_subdiv=0)) == "none"
-    assert _prealign_choice(SimpleNamespace(prealign=None, mode="robust", template_subdiv=2)) == "none"
-    assert _prealign_choice(SimpleNamespace(prealign="none", mode="robust", template_subdiv=0)) == "none"
+    mesh, lms, rig = mannequin
+    template = Template(mesh=mesh, landmarks=lms)
+    robust = register_scan(template, mesh, lms, RegistrationOptions())
+    assert RegistrationOptions().prealign == "auto" and robust.stats["prealign"]["applied"] is True
+    paper = register_scan(template, mesh, lms, RegistrationOptions(mode="paper"))
+    assert "prealign" not in paper.stats
+    off = register_scan(template, mesh, lms, RegistrationOptions(prealign="none"))
+    assert "prealign" not in off.stats
+    assert _prealign_choice(SimpleNamespace(prealign=None)) == "auto"
+    assert _prealign_choice(SimpleNamespace(prealign="none")) == "none"

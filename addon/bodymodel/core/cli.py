@@ -38,14 +38,10 @@ DEFAULT_REFINE = "none"
 
 
 def _prealign_choice(args) -> str:
-    """--prealign as given; else limbs in robust mode on a triangle template (measured: 2.7 mm
+    """--prealign as given; else auto: limbs in robust mode on a triangle template (measured: 2.7 mm
     better on a population in varied postures, the same on the A-pose one; bench/ACCURACY.md),
     none in paper mode (the paper's chain) and for a --template-subdiv cage."""
-    given = getattr(args, "prealign", None)
-    if given:
-        return given
-    robust = getattr(args, "mode", "robust") == "robust" and not getattr(args, "template_subdiv", 0)
-    return "limbs" if robust else "none"
+    return getattr(args, "prealign", None) or "auto"
 
 
 def _round_one_stiffness(args) -> tuple:
@@ -349,7 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "use it with --prepare-template --template-vertices 13000 on a scan template)")
     r.add_argument("--prealign", choices=["none", "limbs"], default=None,
                    help="before the TPS: limbs = pose the template like each scan, limb by limb, from "
-                        "the landmarks (default in robust mode; none in paper mode)")
+                        "the landmarks (default in robust mode; none in paper mode and for a cage)")
     r.add_argument("--rounds", type=int, default=1,
                    help="registration rounds; rounds 2.. re-register every scan with a leave-one-out "
                         "PCA of the others as prior (needs --refine nicp)")

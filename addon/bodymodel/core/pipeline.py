@@ -32,7 +32,7 @@ MESH_SUFFIXES = (".ply", ".obj", ".stl")
 KERNELS = ("r2logr2", "r")
 MODES = ("paper", "robust")
 REFINEMENTS = ("none", "nicp")
-PREALIGNMENTS = ("none", "limbs")
+PREALIGNMENTS = ("auto", "none", "limbs")
 ALIGNMENTS = ("none", "rigid", "similarity")
 
 
@@ -54,8 +54,9 @@ class RegistrationOptions:
     refine: str = "none"
     nicp_stiffness: tuple = ()       # the NICP's stiffness schedule; () = refine.DEFAULT_STIFFNESS
     # before the TPS: "limbs" = pose the template like the scan, limb by limb, from the landmarks
-    # (core/articulate.py); "none" = the plain TPS (the paper's chain)
-    prealign: str = "none"
+    # (core/articulate.py); "none" = the plain TPS (the paper's chain); "auto" = limbs in robust
+    # mode on a triangle template, none in paper mode and for a subdivision cage
+    prealign: str = "auto"
 
     def validate(self) -> "RegistrationOptions":
         if self.kernel not in KERNELS:
@@ -68,7 +69,7 @@ class RegistrationOptions:
             raise ValueError(f"max distance must be >= 0 (0 = automatic), got {self.max_distance}")
         if self.prealign not in PREALIGNMENTS:
             raise ValueError(f"unknown pre-alignment {self.prealign!r}; use one of {', '.join(PREALIGNMENTS)}")
-        if self.prealign != "none" and self.mode == "paper":
+        if self.prealign == "limbs" and self.mode == "paper":
             raise ValueError("--prealign limbs goes beyond the paper's chain; use it with --mode robust")
         if self.refine not in REFINEMENTS:
             raise ValueError(f"unknown refinement {self.refine!r}; use one of {', '.join(REFINEMENTS)}")
@@ -149,7 +150,8 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     t0 = time.perf_counter()
     names, src, dst = match_landmarks(template.landmarks, scan_landmarks, scan_label=scan_label)
     start, prealign, src_on_template = template.mesh.vertices, None, src
-    if options.prealign == "limbs" and template.subdivision is None:
+    limbs = options.prealign == "limbs" or (options.prealign == "auto" and options.mode == "robust")
+    if limbs and template.subdivision is None:
         try:
             posed = template.get_limb_rig().pose_like(scan_landmarks)
         except ValueError as exc:   # a landmark the rig needs is missing: the plain TPS
