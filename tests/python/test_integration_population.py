@@ -92,3 +92,40 @@ def test_regions_cover_the_template(population):
     assert lab.min() >= 0
     counts = np.bincount(lab, minlength=len(ev.REGION_NAMES))
     assert np.all(counts > 0), dict(zip(ev.REGION_NAMES, counts.tolist()))
+
+
+# ------------------------------------------------------------------ scans in other postures
+# Measured 2026-12-13 (3 subjects of bench_posed_population --seed 11 --pose-scale 1.5, robust rays,
+# template = the shared mh000 scan in the A-pose): prealign none mean 20.34 / p95 57.0 mm, limbs
+# 14.38 / 36.6 mm. The assertions ask for a 10 % gain in both.
+def test_posed_scans_register_better_with_the_limbs_prealigned(population, tmp_path):
+    import importlib.util
+    import shutil
+
+    from bodymodel.core.landmarks import read_landmarks
+    from bodymodel.core.mesh_io import read_mesh
+    from bodymodel.core.pipeline import RegistrationOptions, register_scan
+    from conftest import REPO
+    if not (shutil.which("blender") or __import__("os").environ.get("BLENDER")):
+        pytest.skip("Blender is needed to simulate the posed scans (Debian package 'blender')")
+    spec = importlib.util.spec_from_file_location("bench_posed_population", REPO / "bench" / "bench_posed_population.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    out = tmp_path / "posed"
+    assert gen.main(["--out", str(out), "--n", "3", "--seed", "11", "--pose-scale", "1.5"]) == 0
+    errors = {"none": [], "limbs": []}
+    for s in ("mp000", "mp001", "mp002"):
+        scan = read_mesh(out / "scans" / f"{s}.ply")
+        lms = read_landmarks(out / "scans" / f"{s}.landmarks.json")
+        truth = np.load(out / "truth" / f"{s}.npy").astype(np.float64)
+        for prealign in errors:
+            res = register_scan(population["template"], scan, lms, RegistrationOptions(prealign=prealign),
+                                scan_label=s)
+            errors[prealign].append(ev.correspondence_errors(res.vertices, truth, population["faces"],
+                                                             population["face"], population["bary"]))
+    none, limbs = (np.concatenate(errors[k]) for k in ("none", "limbs"))
+    msg = (f"posed scans, mean/p95 mm: prealign none {none.mean():.2f}/{np.percentile(none, 95):.1f}, "
+           f"limbs {limbs.mean():.2f}/{np.percentile(limbs, 95):.1f}")
+    print(msg)
+    assert limbs.mean() < 0.9 * none.mean(), msg
+    assert np.percentile(limbs, 95) < 0.9 * np.percentile(none, 95), msg
