@@ -119,7 +119,7 @@ def _read_reports(reg_dir: Path, stems: list[str]) -> list[dict]:
     return reports
 
 
-def _unposed(template_v, faces, template_lms, reports, shapes):
+def _unposed(template_v, faces, template_lms, scan_landmarks, shapes):
     """(shapes in the template's posture, per scan (rig, ScanPose) or None): each registration
     unposed with the posture its scan's landmarks give (articulate.py). Without the rig's
     landmarks on the template nothing is unposed; a scan without them enters as it is."""
@@ -129,9 +129,9 @@ def _unposed(template_v, faces, template_lms, reports, shapes):
     except ValueError:
         return shapes, [None] * len(shapes)
     out, poses = shapes.copy(), []
-    for i, rep in enumerate(reports):
+    for i, lms in enumerate(scan_landmarks):
         try:
-            pose = rig.scan_pose(read_landmarks(rep["landmarks"]))
+            pose = rig.scan_pose(lms)
         except ValueError:
             poses.append(None)
             continue
@@ -140,42 +140,48 @@ def _unposed(template_v, faces, template_lms, reports, shapes):
     return out, poses
 
 
-def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOptions | None = None, *,
-                jobs: int = 1, progress: Callable[[int, int, RoundOutcome], None] | None = None,
-                cancel: threading.Event | None = None) -> list[RoundOutcome]:
-    """One model-prior round over a `register` output folder (replaces its registered shapes)."""
+def prior_round_shapes(shapes, faces, template_vertices, template_landmarks: dict, scan_landmarks: list,
+                       load_scan: Callable[[int], object], round_index: int, options: PriorOptions | None = None,
+                       *, labels: list | None = None, jobs: int = 1,
+                       progress: Callable[[int, int, RoundOutcome], None] | None = None,
+                       cancel: threading.Event | None = None) -> list:
+    """One model-prior round on arrays (the file-free core of prior_round; the add-on uses it).
+
+    shapes (n,k,3) the current registrations (template topology `faces`, each in its scan's frame);
+    scan_landmarks[i] the landmarks of scan i; load_scan(i) -> its Mesh (called on the worker, once).
+    Returns per scan: (vertices (k,3), stats) for its new registration, RoundOutcome(ok=False)
+    for a failure (keep the previous registration), or None where `cancel` stopped the round
+    before that scan. Every scan is refitted against the same (previous) shapes.
+    """
     options = (options or PriorOptions()).validate()
-    out_dir = Path(out_dir)
-    reg_dir = out_dir / "registered"
-    stems, shapes, faces, info = load_registered(out_dir)
-    n = len(stems)
+    shapes = np.asarray(shapes, np.float64)
+    n = len(shapes)
+    labels = list(labels) if labels is not None else [f"scan {i}" for i in range(n)]
     if n < 3:
-        raise ValueError(f"a model-prior round needs at least 3 registered scans, {reg_dir} has {n}")
-    reports = _read_reports(reg_dir, stems)
-    template_lms = info.get("template_landmarks") or {}
-    template_v = info.get("template_vertices")
-    if template_v is None or not template_lms:
-        raise ValueError(f"{out_dir} lacks template.ply / template.landmarks.json written by 'register'")
+        raise ValueError(f"a model-prior round needs at least 3 registered scans, got {n}")
+    if len(scan_landmarks) != n or len(labels) != n:
+        raise ValueError(f"{n} shapes but {len(scan_landmarks)} landmark sets and {len(labels)} labels")
+    template_lms = dict(template_landmarks)
+    template_v = np.asarray(template_vertices, np.float64)
     names_all = list(template_lms)
     anchors_all = LandmarkAnchors.on_mesh(template_v, faces, np.array([template_lms[k] for k in names_all]),
                                           names_all)
     poses = [None] * n
     model_shapes = shapes
     if options.unpose:
-        model_shapes, poses = _unposed(template_v, faces, template_lms, reports, shapes)
+        model_shapes, poses = _unposed(template_v, faces, template_lms, scan_landmarks, shapes)
     full = None if options.leave_one_out else fit_pca(model_shapes, options.components, align="rigid")
     loo = (_LeaveOneOut(model_shapes, options.components)
            if options.leave_one_out and options.shared_alignment else None)
     threads = options.threads or max(1, (os.cpu_count() or 1) // max(1, jobs))
     nicp_opts = NicpOptions(stiffness=tuple(options.stiffness), threads=threads)
+
     def work(i: int):
-        """(vertices, stats) of scan i's new registration, or its failure as a RoundOutcome."""
+        """(vertices, stats, label) of scan i's new registration, or its failure as a RoundOutcome."""
         t0 = time.perf_counter()
         try:
-            rep = reports[i]
-            scan = read_mesh(rep["scan"])
-            scan_lms = read_landmarks(rep["landmarks"])
-            names, _, dst = match_landmarks(template_lms, scan_lms, scan_label=rep["scan"])
+            scan = load_scan(i)
+            names, _, dst = match_landmarks(template_lms, scan_landmarks[i], scan_label=labels[i])
             t1 = time.perf_counter()
             if full is not None:
                 pca = full
@@ -204,9 +210,9 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
                      "refine": {"method": "nicp", "matched_fraction": res.matched_fraction,
                                 "iterations": res.iterations, "seconds": res.seconds},
                      "seconds_round": {"read_s": t1 - t0, "prior_fit_s": t2 - t1, "refine_s": t3 - t2}}
-            return res.vertices, stats, stems[i]
+            return res.vertices, stats, labels[i]
         except Exception as exc:  # keep the previous registration of this scan, report, go on
-            return RoundOutcome(stem=stems[i], ok=False, error=f"{stems[i]}: {type(exc).__name__}: {exc}")
+            return RoundOutcome(stem=labels[i], ok=False, error=f"{labels[i]}: {type(exc).__name__}: {exc}")
 
     def report_progress(done: int, total: int, result) -> None:
         if progress is not None:
@@ -214,14 +220,38 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
                      else RoundOutcome(stem=result[2], ok=True, stats=result[1]))
 
     results = run_per_scan(work, n, jobs=jobs, progress=report_progress, cancel=cancel)
+    return [r if (r is None or isinstance(r, RoundOutcome)) else (r[0], r[1]) for r in results]
+
+
+def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOptions | None = None, *,
+                jobs: int = 1, progress: Callable[[int, int, RoundOutcome], None] | None = None,
+                cancel: threading.Event | None = None) -> list[RoundOutcome]:
+    """One model-prior round over a `register` output folder (replaces its registered shapes)."""
+    options = (options or PriorOptions()).validate()
+    out_dir = Path(out_dir)
+    reg_dir = out_dir / "registered"
+    stems, shapes, faces, info = load_registered(out_dir)
+    n = len(stems)
+    if n < 3:
+        raise ValueError(f"a model-prior round needs at least 3 registered scans, {reg_dir} has {n}")
+    reports = _read_reports(reg_dir, stems)
+    template_lms = info.get("template_landmarks") or {}
+    template_v = info.get("template_vertices")
+    if template_v is None or not template_lms:
+        raise ValueError(f"{out_dir} lacks template.ply / template.landmarks.json written by 'register'")
+    scan_lms = [read_landmarks(rep["landmarks"]) for rep in reports]
+    results = prior_round_shapes(shapes, faces, template_v, template_lms, scan_lms,
+                                 lambda i: read_mesh(reports[i]["scan"]), round_index, options,
+                                 labels=[rep["scan"] for rep in reports], jobs=jobs, progress=progress,
+                                 cancel=cancel)
     outcomes = []
     for i, r in enumerate(results):  # write only after every scan used the same (previous) shapes
         if r is None:
             continue
         if isinstance(r, RoundOutcome):
-            outcomes.append(r)
+            outcomes.append(RoundOutcome(stem=stems[i], ok=False, error=r.error))
             continue
-        vertices, stats, _stem = r
+        vertices, stats = r
         write_mesh(reg_dir / f"{stems[i]}.ply", vertices, faces)
         report = dict(reports[i])
         report.update(stats)
