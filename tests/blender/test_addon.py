@@ -573,6 +573,34 @@ def test_register_with_nonrigid_icp_refinement(scene, scan_dir):
     assert np.median(moved) < 0.05 * diag     # and stayed a registration of the same scan
 
 
+def test_model_prior_rounds_re_register_the_registered_scans(scene, scan_dir):
+    import numpy as np
+    bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    with pytest.raises(RuntimeError, match="at least 3 scans registered"):   # nothing registered yet
+        bpy.ops.bodymodel.prior_rounds()
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    regs = sorted((o for o in bpy.data.collections["Registered"].objects if o.bodymodel.role == "REGISTERED"),
+                  key=lambda o: o.name)
+
+    def verts(o):
+        v = np.zeros(len(o.data.vertices) * 3, np.float32)
+        o.data.vertices.foreach_get("co", v)
+        return v.reshape(-1, 3).astype(np.float64)
+
+    before = [verts(o) for o in regs]
+    scene.bodymodel.prior_rounds = 1
+    scene.bodymodel.prior_components = 3
+    assert bpy.ops.bodymodel.prior_rounds() == {"FINISHED"}
+    after = [verts(o) for o in regs]
+    assert "model-prior rounds done" in scene.bodymodel.job_status
+    diag = np.linalg.norm(np.ptp(before[0], axis=0))
+    moved = [np.linalg.norm(a - b, axis=1) for a, b in zip(after, before)]
+    assert all(np.all(np.isfinite(a)) for a in after)
+    assert max(m.max() for m in moved) > 1e-4 * diag          # the round changed the registrations
+    assert max(float(np.median(m)) for m in moved) < 0.05 * diag   # and kept them on their scans
+
+
 # ------------------------------------------------------------------------------ to-blend
 
 def _to_blend():

@@ -43,3 +43,22 @@ def test_regressor_is_exact_and_linear(tmp_path):
     doc = reg.to_json()
     assert doc["n_components"] == 4 and len(doc["bones"]) == 2
     assert np.allclose(doc["bones"][1]["head_Q"], reg.Q[reg.rows[1, 0]])
+
+
+def test_an_off_centre_joint_is_held_by_a_ring_all_around_it():
+    import numpy as np
+
+    from bodymodel.core.joints import ring_weights
+    # a tube (radius 100) around z; the joint near its +x wall, like the spine near the back
+    ang = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    z = np.linspace(-100, 100, 9)
+    V = np.array([[100 * np.cos(a), 100 * np.sin(a), h] for h in z for a in ang])
+    p = np.array([70.0, 0.0, 0.0])
+    idx, w = ring_weights(V, p, [0, 0, 1.0])
+    np.testing.assert_allclose(w @ V[idx], p, atol=1e-9)
+    np.testing.assert_allclose(w.sum(), 1.0, atol=1e-12)
+    sides = np.sign(V[idx, 0])
+    assert (sides < 0).sum() >= 6 and (sides > 0).sum() >= 6     # both walls, not the nearest only
+    seen_from_joint = np.degrees(np.arctan2(V[idx, 1] - p[1], V[idx, 0] - p[0]))
+    sectors = set((seen_from_joint // 45).astype(int))
+    assert len(sectors) == 8

@@ -11,6 +11,7 @@ import threading
 import time
 
 import bpy
+import numpy as np
 from bpy.props import BoolProperty
 
 from . import landmark_data, scans
@@ -335,4 +336,64 @@ def unregister_handlers():
         bpy.app.handlers.load_pre.remove(_drop_job_on_load)
 
 
-CLASSES = (BODYMODEL_OT_register_scans,)
+class BODYMODEL_OT_prior_rounds(BodyModelOperator, bpy.types.Operator):
+    """Re-register every registered scan with a model of the others as a prior (bootstrapping): fit the model's shape and posture, then a bounded non-rigid refinement; repeated for the given rounds"""
+    bl_idname = "bodymodel.prior_rounds"
+    bl_label = "Model-Prior Rounds"
+    bl_options = {"REGISTER", "UNDO"}
+    needs_native = True
+
+    def run(self, context):
+        if job_running():
+            raise UserError("A registration job is running; wait for it or press Esc")
+        sp = context.scene.bodymodel
+        template = sp.template
+        if template is None or template.type != "MESH":
+            raise UserError("Choose the template the scans were registered to first")
+        t_lms = landmark_data.get_landmarks(template)
+        tv, tf = scans.object_mesh_arrays(template)
+        regs = [o for o in scans.registered_objects()
+                if o.bodymodel.scan is not None and len(o.data.vertices) == len(tv)]
+        if len(regs) < 3:
+            raise UserError(f"Model-prior rounds need at least 3 scans registered to '{template.name}' "
+                            f"({len(regs)} found); register the scans first")
+        from ..core.bootstrap import PriorOptions, RoundOutcome, prior_round_shapes
+        from ..core.mesh_io import Mesh
+        from . import meshdata
+        meshes, lms = [], []
+        for o in regs:
+            sv, sf = scans.object_mesh_arrays(o.bodymodel.scan)
+            meshes.append(Mesh(vertices=sv, faces=sf))
+            lms.append(landmark_data.get_landmarks(o.bodymodel.scan))
+        shapes = np.stack([meshdata.get_vertices(o.data) for o in regs])
+        options = PriorOptions(components=min(sp.prior_components, len(regs) - 2))
+        wm = context.window_manager
+        total = sp.prior_rounds * len(regs)
+        wm.progress_begin(0, total)
+        failed = set()
+        try:
+            for r in range(sp.prior_rounds):
+                def progress(done, _n, _outcome, r=r):
+                    wm.progress_update(r * len(regs) + done)
+                    sp.job_status = f"model-prior round {r + 1}/{sp.prior_rounds}: {done}/{len(regs)}"
+                results = prior_round_shapes(shapes, tf, tv, t_lms, lms, lambda i: meshes[i], r + 2, options,
+                                             labels=[o.bodymodel.scan.name for o in regs], progress=progress)
+                for i, res in enumerate(results):
+                    if isinstance(res, RoundOutcome) or res is None:
+                        failed.add(f"{regs[i].bodymodel.scan.name}: {res.error if res else 'not run'}")
+                    else:
+                        shapes[i] = res[0]
+        finally:
+            wm.progress_end()
+        for o, v in zip(regs, shapes):
+            meshdata.set_vertices(o.data, v)
+            o.data.update()
+        sp.job_status = f"model-prior rounds done: {len(regs)} scans, {sp.prior_rounds} round(s)"
+        if failed:
+            self.report({"WARNING"}, sp.job_status + "; kept the previous registration of: " + "; ".join(sorted(failed)))
+        else:
+            self.report({"INFO"}, sp.job_status)
+        return {"FINISHED"}
+
+
+CLASSES = (BODYMODEL_OT_register_scans, BODYMODEL_OT_prior_rounds)

@@ -71,6 +71,11 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
         ("robust", "Robust", "Bounded, normal-checked rays, closest-point fallback, filling"),
         ("paper", "Paper", "Plain normal rays as in the paper")])
     smoothing: FloatProperty(name="TPS smoothing", default=0.0, min=0.0)
+    prior_rounds: IntProperty(name="Rounds", default=2, min=1, max=5,
+                              description="Model-prior rounds: each re-registers every scan with a model of the "
+                                          "others as a prior (about 0.8 s per scan and round)")
+    prior_components: IntProperty(name="Prior components", default=10, min=1, max=50,
+                                  description="Components of the model used as the prior")
     prealign: EnumProperty(name="Pre-align", default="limbs", items=[
         ("limbs", "Limbs", "Pose the template like each scan, limb by limb, from the landmarks, before the "
                            "TPS (robust correspondence only; scans missing a limb landmark are not pre-aligned)"),

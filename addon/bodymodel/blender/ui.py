@@ -132,6 +132,9 @@ class BODYMODEL_PT_register(_Panel, bpy.types.Panel):
         col.prop(sp, "refine")
         layout.prop(sp, "outlier_threshold")
         layout.operator("bodymodel.register_scans", icon="PLAY")
+        row = layout.row(align=True)
+        row.prop(sp, "prior_rounds")
+        row.operator("bodymodel.prior_rounds", text="Model-Prior Rounds", icon="FILE_REFRESH")
 
 
 class BODYMODEL_PT_model(_Panel, bpy.types.Panel):

@@ -93,8 +93,15 @@ def from_extras(extras) -> JointRegressor | None:
                           np.asarray(e["joint_mean"], np.float64), np.asarray(e["joint_Q"], np.float64))
 
 
-def ring_weights(vertices, point, direction, k: int = 24, axial_factor: float = 2.0):
-    """(idx (k,), w (k,)): affine weights of k ring vertices reproducing `point` exactly."""
+def ring_weights(vertices, point, direction, k: int = 24, axial_factor: float = 2.0, sectors: int = 8):
+    """(idx (k,), w (k,)): affine weights of k ring vertices reproducing `point` exactly.
+
+    The ring surrounds the joint: the k // sectors nearest vertices (distance across the bone plus
+    axial_factor x along it) in each of `sectors` angular sectors around the bone's direction, the
+    rest the nearest overall. A joint off the centre of its cross-section (the spine, near the
+    back) is then held by the surface all around it, not by the nearest side alone, and stays
+    inside the body as the shape changes.
+    """
     V = np.asarray(vertices, np.float64)
     p = np.asarray(point, np.float64)
     u = np.asarray(direction, np.float64)
@@ -105,8 +112,23 @@ def ring_weights(vertices, point, direction, k: int = 24, axial_factor: float = 
     perp2 = np.einsum("ij,ij->i", d, d) - ax * ax
     score = perp2 + (axial_factor * ax) ** 2
     k = int(min(k, len(V)))
-    idx = np.argpartition(score, k - 1)[:k]
-    idx = idx[np.argsort(score[idx], kind="stable")]
+    e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    sector = np.floor((np.arctan2(d @ e2, d @ e1) + np.pi) / (2 * np.pi) * sectors).astype(np.int64) % sectors
+    per = k // max(1, sectors)
+    chosen = []
+    for sct in range(sectors if per > 0 else 0):
+        cand = np.flatnonzero(sector == sct)
+        if cand.size:
+            m = min(per, cand.size)
+            chosen.append(cand[np.argpartition(score[cand], m - 1)[:m]])
+    taken = np.concatenate(chosen) if chosen else np.zeros(0, np.int64)
+    if taken.size < k:   # sectors without vertices (the end of a limb): the nearest others
+        rest = np.setdiff1d(np.argpartition(score, min(len(V) - 1, 2 * k))[:2 * k + 1], taken)
+        rest = rest[np.argsort(score[rest], kind="stable")][:k - taken.size]
+        taken = np.concatenate([taken, rest])
+    idx = taken[np.argsort(score[taken], kind="stable")]
     A = np.vstack([V[idx].T, np.ones(k)])      # (4,k)
     c = np.append(p, 1.0)
     w0 = np.full(k, 1.0 / k)
