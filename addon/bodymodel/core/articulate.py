@@ -27,6 +27,7 @@ returned, and the registration goes on from the plain TPS).
 """
 from __future__ import annotations
 
+import hashlib
 import threading
 from dataclasses import dataclass, field
 
@@ -40,6 +41,8 @@ TRUNK_LANDMARKS = ("vertex", "sellion", "pronasale", "cervicale", "suprasternale
                    "asis_l", "asis_r", "trochanterion_l", "trochanterion_r")
 LIMB_PREFIXES = ("clavicle_", "upper_arm_", "lower_arm_", "hand_", "thigh_", "shin_", "foot_", "toe_")
 MAX_SWING_DEG = 60.0
+_CACHE: dict = {}
+_CACHE_LOCK = threading.Lock()
 
 
 def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -98,8 +101,27 @@ class LimbRig:
 
     @classmethod
     def from_template(cls, vertices, faces, landmarks) -> "LimbRig":
-        """Raises ValueError naming the landmarks the rig needs when the template lacks them."""
+        """Raises ValueError naming the landmarks the rig needs when the template lacks them. The
+        same template (vertices, faces, landmarks) gets the same rig object back: registration and
+        every model-prior round of a run share one (the skin weights take ~0.5 s on 13k vertices)."""
         V = np.asarray(vertices, np.float64)
+        h = hashlib.sha1(np.ascontiguousarray(V).tobytes())
+        h.update(np.ascontiguousarray(np.asarray(faces, np.int64)).tobytes())
+        for k in sorted(landmarks):
+            h.update(k.encode() + np.asarray(landmarks[k], np.float64).tobytes())
+        key = h.hexdigest()
+        with _CACHE_LOCK:
+            rig = _CACHE.get(key)
+        if rig is None:
+            rig = cls._build(V, faces, landmarks)
+            with _CACHE_LOCK:
+                _CACHE[key] = rig
+                while len(_CACHE) > 4:
+                    _CACHE.pop(next(iter(_CACHE)))
+        return rig
+
+    @classmethod
+    def _build(cls, V, faces, landmarks) -> "LimbRig":
         bones = joints_from_landmarks(landmarks)
         W = np.asarray(bone_weights(V, faces, np.array([b.head for b in bones]), np.array([b.tail for b in bones])),
                        np.float64)
@@ -107,21 +129,12 @@ class LimbRig:
         return cls(bones=bones, weights=W, vertices=V,
                    landmarks={k: np.asarray(v, np.float64) for k, v in landmarks.items()})
 
-    def _blend(self, X, per_bone, weights=None) -> np.ndarray:
-        """Sum over bones b of weight_b * per_bone(b, X) (rows with a zero weight skipped)."""
-        W = self.weights if weights is None else weights
-        out = np.zeros_like(X)
-        for b in range(len(self.bones)):
-            w = W[:, b]
-            nz = w > 0
-            if nz.any():
-                out[nz] += w[nz, None] * per_bone(b, X[nz])
-        return out
-
     def pose(self, R: np.ndarray, t: np.ndarray, vertices=None, weights=None) -> np.ndarray:
-        """Linear blend skinning of the template's vertices (or of `vertices` of its topology)."""
+        """Linear blend skinning of the template's vertices (or of `vertices` of its topology):
+        per vertex the weight-blended matrix and translation, applied at once."""
         V = self.vertices if vertices is None else np.asarray(vertices, np.float64)
-        return self._blend(V, lambda b, Y: Y @ R[b].T + t[b], weights)
+        W = self.weights if weights is None else weights
+        return np.einsum("kij,kj->ki", np.einsum("kb,bij->kij", W, R), V) + W @ t
 
     def pose_points(self, points, R, t) -> np.ndarray:
         P = np.asarray(points, np.float64).reshape(-1, 3)
@@ -147,11 +160,14 @@ class LimbRig:
         rigid: on a 13k-vertex template posed like a population scan, 2 mm -> 0.04 mm after one step,
         ~0.001 mm after two, 13 + 9 ms)."""
         X = (np.asarray(points, np.float64) - pose.t0) @ pose.R0
-        R, t = pose.rotations, pose.translations
-        v = self._blend(X, lambda b, Y: (Y - t[b]) @ R[b])             # blended inverse transforms
+        R, t, W = pose.rotations, pose.translations, self.weights
+        M = np.einsum("kb,bij->kij", W, R)                      # blended rotations (skinning)
+        T = W @ t
+        Minv = np.einsum("kb,bji->kij", W, R)                   # blended inverse rotations
+        v = np.einsum("kij,kj->ki", Minv, X) - W @ np.einsum("bji,bj->bi", R, t)
         for _ in range(max(0, int(iterations))):
-            residual = X - self.pose(R, t, vertices=v)
-            v += self._blend(residual, lambda b, D: D @ R[b])           # blended inverse rotations
+            residual = X - (np.einsum("kij,kj->ki", M, v) + T)
+            v += np.einsum("kij,kj->ki", Minv, residual)
         return v
 
     def repose(self, points, pose: "ScanPose") -> np.ndarray:
