@@ -62,3 +62,31 @@ def test_fit_from_landmarks_and_from_stature(held_out_model):
     assert res.residual["stature_mm"] == pytest.approx(1750.0, rel=0.02)
     p = run("fit", "--model", model, "--out", root / "x.ply")
     assert p.returncode != 0 and "--stature" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_a_scan_in_another_posture_is_fitted_with_the_limbs_posed(held_out_model):
+    """The held-out mannequin re-posed (arms raised, a knee bent) by the rig: the articulated fit
+    follows the posture, the rigid one cannot, and "auto" keeps the articulated one."""
+    from bodymodel.core.articulate import LimbRig
+    from bodymodel.core.fit import fit_scan
+    from bodymodel.core.landmarks import read_landmarks
+    from bodymodel.core.mesh_io import Mesh
+    from test_articulate import posed_copy
+    model_path, scan_path, _ = held_out_model
+    model = load_model(model_path)
+    scan = read_mesh(scan_path)
+    lms = read_landmarks(scan_path.with_name(scan_path.stem + ".landmarks.json"))
+    rig = LimbRig.from_template(scan.vertices, scan.faces, lms)
+    R, t = posed_copy(rig, {"upper_arm_l": ((0, 1, 0), 22.0), "upper_arm_r": ((0, 1, 0), -18.0),
+                            "lower_arm_l": ((1, 0, 0), -25.0), "shin_r": ((1, 0, 0), 15.0)})
+    names = list(lms)
+    posed_scan = Mesh(vertices=rig.pose(R, t), faces=scan.faces)
+    posed_lms = dict(zip(names, rig.pose_points(np.array([lms[n] for n in names]), R, t)))
+    rigid = fit_scan(model, posed_scan, posed_lms, articulation="rigid")
+    limbs = fit_scan(model, posed_scan, posed_lms, articulation="limbs")
+    auto = fit_scan(model, posed_scan, posed_lms)
+    assert limbs.residual["mean"] < 0.6 * rigid.residual["mean"], (limbs.residual, rigid.residual)
+    assert auto.residual["articulation"] == "limbs"
+    assert auto.residual["mean"] == pytest.approx(limbs.residual["mean"])
+    with pytest.raises(ValueError, match="articulation"):
+        fit_scan(model, posed_scan, posed_lms, articulation="bones")

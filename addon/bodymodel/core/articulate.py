@@ -151,7 +151,7 @@ class LimbRig:
         R0, t0, R, t, swing, skipped = self._transforms(scan_landmarks)
         return ScanPose(R0=R0, t0=t0, rotations=R, translations=t, swing_deg=swing, skipped=skipped)
 
-    def unpose(self, points, pose: "ScanPose", iterations: int = 2) -> np.ndarray:
+    def unpose(self, points, pose: "ScanPose", iterations: int = 2, weights=None) -> np.ndarray:
         """Points of the template's topology (k,3) in the scan's frame and posture -> the template's
         frame and posture: the v with pose(v) = x. Starts from the inverse transforms blended
         with the same weights (exact inside a bone, approximate across the joints) and corrects by
@@ -160,7 +160,8 @@ class LimbRig:
         rigid: on a 13k-vertex template posed like a population scan, 2 mm -> 0.04 mm after one step,
         ~0.001 mm after two, 13 + 9 ms)."""
         X = (np.asarray(points, np.float64) - pose.t0) @ pose.R0
-        R, t, W = pose.rotations, pose.translations, self.weights
+        R, t = pose.rotations, pose.translations
+        W = self.weights if weights is None else weights     # other points: their own skin weights
         M = np.einsum("kb,bij->kij", W, R)                      # blended rotations (skinning)
         T = W @ t
         Minv = np.einsum("kb,bji->kij", W, R)                   # blended inverse rotations

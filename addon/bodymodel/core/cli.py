@@ -196,7 +196,7 @@ def cmd_fit(args) -> int:
             raise ValueError(f"scan {args.scan}: no landmark file beside it; pass --landmarks")
     if args.scan is not None:
         res = fit_scan(model, read_mesh(args.scan), read_landmarks(lm_path), n_components=args.components,
-                       refine=args.refine)
+                       refine=args.refine, articulation=args.articulation)
         kind = "scan"
     elif lm_path is not None:
         res = fit_landmarks_only(model, read_landmarks(lm_path), n_components=args.components)
@@ -389,6 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--stature", type=float, default=None, help="stature (model units, mm): shape from stature alone")
     ft.add_argument("--components", type=int, default=None, help="use only the first N components")
     ft.add_argument("--refine", action="store_true", help="also a bounded non-rigid refinement onto the scan")
+    ft.add_argument("--articulation", choices=["auto", "rigid", "limbs"], default="auto",
+                    help="--scan: the pose is rigid, or includes the limbs' posture from the landmarks; "
+                         "auto tries both and keeps the one nearer the scan")
     ft.add_argument("--out", default="fit.ply", help="fitted mesh to write (.ply/.obj/.stl); a .json beside it")
     ft.set_defaults(func=cmd_fit)
 
