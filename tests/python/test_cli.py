@@ -112,3 +112,22 @@ def test_bad_arguments_are_one_sentence_not_a_traceback(tmp_path):
     proc = run_cli("build-model", "--registered", tmp_path / "missing", "--out", tmp_path / "m.npz",
                    check=False)
     assert proc.returncode == 2 and "does not exist" in proc.stderr
+
+
+def test_a_scan_missing_a_limb_landmark_is_registered_without_pre_alignment_and_says_so(tiny_sample, tmp_path):
+    scans = tmp_path / "scans"
+    shutil.copytree(tiny_sample, scans)
+    victim = sorted(scans.glob("*.ply"))[1]
+    lm_file = victim.with_name(victim.stem + ".landmarks.json")
+    doc = json.loads(lm_file.read_text())
+    del doc["landmarks"]["olecranon_l"]
+    lm_file.write_text(json.dumps(doc))
+    out = tmp_path / "out"
+    proc = run_cli("register", "--template", sorted(scans.glob("*.ply"))[0], "--scans", scans, "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    line = next(ln for ln in proc.stdout.splitlines() if victim.name in ln)
+    assert "limbs not pre-aligned" in line and "olecranon_l" in line
+    rep = json.loads((out / "registered" / f"{victim.stem}.json").read_text())
+    assert rep["prealign"]["applied"] is False
+    others = [p for p in (out / "registered").glob("*.json") if p.stem != victim.stem]
+    assert all(json.loads(p.read_text())["prealign"]["applied"] is True for p in others)

@@ -100,9 +100,11 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
             return
         if outcome.ok:
             f = outcome.stats["fractions"]
+            pre = outcome.stats.get("prealign") or {}
+            note = "" if pre.get("applied", True) else f" (limbs not pre-aligned: {pre.get('reason')})"
             print(f"[{done}/{total}] {Path(outcome.scan).name}: hit {f['hit']:.1%}, "
                   f"fallback {f['fallback']:.1%}, filled {f['filled']:.1%}, "
-                  f"{outcome.timings.get('total_s', 0):.2f} s", flush=True)
+                  f"{outcome.timings.get('total_s', 0):.2f} s{note}", flush=True)
         else:
             _eprint(f"[{done}/{total}] error: {outcome.error}")
 
