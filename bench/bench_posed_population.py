@@ -38,8 +38,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path[:0] = [str(HERE.parent / "addon")]
 
-from bodymodel.core.rig_layout import joints_from_landmarks  # noqa: E402
-from bodymodel.core.skinning import bone_weights  # noqa: E402
+from bodymodel.core.articulate import LimbRig, axis_rotation  # noqa: E402
 
 # (bone, axis in the body frame (x lateral to the subject's left, y backward, z up), low, high)
 POSE_RANGES = [
@@ -68,35 +67,18 @@ def shared_bodies() -> Path:
                      "set BODYMODEL_SHARED_BODIES")
 
 
-def rotation(axis: np.ndarray, degrees: float) -> np.ndarray:
-    a = np.radians(degrees)
-    k = axis / np.linalg.norm(axis)
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
-
-
 def pose_body(P: np.ndarray, faces: np.ndarray, landmark_vertices: dict, angles: dict) -> np.ndarray:
-    """P (n,3) in the body frame (mm, +Z up, facing -Y) -> the posed vertices (linear blend
-    skinning; each bone's rotation about its head, composed down the hierarchy)."""
-    bones = joints_from_landmarks({n: P[i] for n, i in landmark_vertices.items()})
-    heads = np.array([b.head for b in bones])
-    W = bone_weights(P, faces, heads, np.array([b.tail for b in bones]))
-    glob: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for b in bones:  # parents come first
+    """P (n,3) in the body frame (mm, +Z up, facing -Y) -> the posed vertices: bodymodel's rig and
+    skin weights (articulate.LimbRig), each bone's rotation about its head composed down the
+    hierarchy, linear blend skinning."""
+    rig = LimbRig.from_template(P, faces, {n: P[i] for n, i in landmark_vertices.items()})
+    local = {}
+    for bone, turns in angles.items():
         R = np.eye(3)
-        for axis, deg in angles.get(b.name, []):
-            R = rotation(AXES[axis], deg) @ R
-        local = (R, b.head - R @ b.head)                 # x -> R (x - h) + h
-        if b.parent is None:
-            glob[b.name] = local
-        else:
-            Mp, tp = glob[b.parent]
-            glob[b.name] = (Mp @ local[0], Mp @ local[1] + tp)
-    out = np.zeros_like(P)
-    for j, b in enumerate(bones):
-        M, t = glob[b.name]
-        out += W[:, j:j + 1] * (P @ M.T + t)
-    return out
+        for axis, deg in turns:
+            R = axis_rotation(AXES[axis], deg) @ R
+        local[bone] = R
+    return rig.pose(*rig.transforms_from_local(local))
 
 
 def sample_pose(rng: np.random.Generator, scale: float) -> dict:

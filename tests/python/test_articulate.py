@@ -4,7 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bodymodel.core.articulate import LimbRig, _swing
+from bodymodel.core.articulate import LimbRig, _swing, axis_rotation
 from bodymodel.core.landmarks import read_landmarks
 from bodymodel.core.mesh_io import Mesh, read_mesh
 from bodymodel.core.pipeline import RegistrationOptions, Template, register_scan
@@ -13,11 +13,7 @@ REPO = Path(__file__).resolve().parents[2]
 SAMPLES = REPO / "blend-samples" / "mannequins" / "scans"
 
 
-def rotation(axis, degrees):
-    k = np.asarray(axis, float) / np.linalg.norm(axis)
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    a = np.radians(degrees)
-    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+rotation = axis_rotation
 
 
 @pytest.fixture(scope="module")
@@ -33,19 +29,7 @@ def mannequin():
 def posed_copy(rig, changes):
     """The rig's template posed by local rotations {bone: (axis, degrees)} about the bone heads,
     composed down the hierarchy (the generator of bench_posed_population does the same)."""
-    index = {b.name: i for i, b in enumerate(rig.bones)}
-    B = len(rig.bones)
-    R = np.repeat(np.eye(3)[None], B, axis=0)
-    t = np.zeros((B, 3))
-    for i, b in enumerate(rig.bones):
-        local = rotation(*changes[b.name]) if b.name in changes else np.eye(3)
-        lt = b.head - local @ b.head
-        if b.parent is None:
-            R[i], t[i] = local, lt
-        else:
-            p = index[b.parent]
-            R[i], t[i] = R[p] @ local, R[p] @ lt + t[p]
-    return R, t
+    return rig.transforms_from_local({name: rotation(*turn) for name, turn in changes.items()})
 
 
 def test_the_template_posed_like_itself_stays_in_place(mannequin):
@@ -53,7 +37,7 @@ def test_the_template_posed_like_itself_stays_in_place(mannequin):
     posed = rig.pose_like(lms)
     diag = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
     assert np.abs(posed.vertices - mesh.vertices).max() < 1e-9 * diag
-    assert max(posed.swing_deg.values()) < 1e-6 and posed.skipped == []
+    assert max(posed.pose.swing_deg.values()) < 1e-6 and posed.pose.skipped == []
 
 
 def test_swing_is_the_smallest_rotation_between_two_directions():
@@ -82,9 +66,9 @@ def test_a_raised_arm_and_a_bent_knee_are_recovered_from_the_landmarks(mannequin
     assert after[moved].mean() < 0.2 * before[moved].mean()
     # joints are placed from surface landmarks (the acromion moves only partly with the arm;
     # rig_layout offsets them along fixed axes), so the angles come back to a few degrees
-    assert posed.swing_deg["upper_arm_l"] == pytest.approx(20.0, abs=6.0)
-    assert posed.swing_deg["lower_arm_l"] == pytest.approx(25.0, abs=6.0)
-    assert posed.swing_deg["shin_r"] == pytest.approx(12.0, abs=3.0)
+    assert posed.pose.swing_deg["upper_arm_l"] == pytest.approx(20.0, abs=6.0)
+    assert posed.pose.swing_deg["lower_arm_l"] == pytest.approx(25.0, abs=6.0)
+    assert posed.pose.swing_deg["shin_r"] == pytest.approx(12.0, abs=3.0)
 
 
 def test_registration_onto_a_reposed_body_is_better_with_the_limbs_prealigned(mannequin):

@@ -5,9 +5,10 @@ hang at 55 degrees: the whole shoulder, armpit and flank are smeared to follow, 
 after the rays (they cannot slide points along the surface). Posing the template first turns the
 posture difference into rigid limb rotations and leaves the TPS the shape difference only:
 
-    rig = LimbRig.from_template(vertices, faces, landmarks)      # once per template
-    posed = rig.pose_like(template_landmarks, scan_landmarks)    # per scan -> PosedTemplate
-    posed.vertices, posed.landmark_points(names), posed.swing_deg
+    rig = LimbRig.from_template(vertices, faces, landmarks)   # per template (built once, then shared)
+    posed = rig.pose_like(scan_landmarks)                     # per scan -> PosedTemplate
+    posed.vertices, posed.landmark_points(points), posed.pose.swing_deg
+    x_template = rig.unpose(x_scan, posed.pose)               # and back: rig.repose(x_template, pose)
 
 The rig is the add-on's humanoid skeleton (core/rig_layout.py, from the landmarks) with its skin
 weights (core/skinning.py). For a scan:
@@ -45,6 +46,14 @@ _CACHE: dict = {}
 _CACHE_LOCK = threading.Lock()
 
 
+def axis_rotation(axis, degrees: float) -> np.ndarray:
+    """The rotation (3x3) by `degrees` about `axis` (right-handed)."""
+    k = np.asarray(axis, np.float64) / np.linalg.norm(axis)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    a = np.radians(degrees)
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+
+
 def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest rotation taking direction a to direction b (3x3)."""
     a = a / np.linalg.norm(a)
@@ -68,28 +77,25 @@ def _angle_deg(R: np.ndarray) -> float:
 
 
 @dataclass
-class PosedTemplate:
-    vertices: np.ndarray               # (k,3) the template posed like the scan (template frame)
-    rotations: np.ndarray              # (B,3,3) per bone
-    translations: np.ndarray           # (B,3)
-    swing_deg: dict                    # bone name -> applied swing relative to its parent (degrees)
-    skipped: list                      # bones whose swing was over MAX_SWING_DEG (not applied)
-    _rig: "LimbRig" = field(repr=False, default=None)
-
-    def landmark_points(self, points: np.ndarray) -> np.ndarray:
-        """Template landmark points (L,3) carried by the pose (each with the skin weights of its
-        nearest template vertex)."""
-        return self._rig.pose_points(points, self.rotations, self.translations)
-
-
-@dataclass
 class ScanPose:
     R0: np.ndarray                     # (3,3) trunk placement: template frame -> scan frame, x @ R0.T + t0
     t0: np.ndarray                     # (3,)
     rotations: np.ndarray              # (B,3,3) per bone, template frame
     translations: np.ndarray           # (B,3)
-    swing_deg: dict
-    skipped: list
+    swing_deg: dict                    # bone name -> applied swing relative to its parent (degrees)
+    skipped: list                      # bones whose swing was over MAX_SWING_DEG (not applied)
+
+
+@dataclass
+class PosedTemplate:
+    vertices: np.ndarray               # (k,3) the template posed like the scan (template frame)
+    pose: ScanPose
+    _rig: "LimbRig" = field(repr=False, default=None)
+
+    def landmark_points(self, points: np.ndarray) -> np.ndarray:
+        """Template landmark points (L,3) carried by the pose (each with the skin weights of its
+        nearest template vertex)."""
+        return self._rig.pose_points(points, self.pose.rotations, self.pose.translations)
 
 
 @dataclass
@@ -110,12 +116,10 @@ class LimbRig:
         for k in sorted(landmarks):
             h.update(k.encode() + np.asarray(landmarks[k], np.float64).tobytes())
         key = h.hexdigest()
-        with _CACHE_LOCK:
+        with _CACHE_LOCK:   # held while building: scans registered on threads share the one build
             rig = _CACHE.get(key)
-        if rig is None:
-            rig = cls._build(V, faces, landmarks)
-            with _CACHE_LOCK:
-                _CACHE[key] = rig
+            if rig is None:
+                rig = _CACHE[key] = cls._build(V, faces, landmarks)
                 while len(_CACHE) > 4:
                     _CACHE.pop(next(iter(_CACHE)))
         return rig
@@ -144,13 +148,6 @@ class LimbRig:
         nearest = np.argmin(d2, axis=1)
         return self.pose(R, t, vertices=P, weights=self.weights[nearest])
 
-    def scan_pose(self, scan_landmarks: dict) -> "ScanPose":
-        """The posture of the scan whose landmarks are given, relative to the template's: per-bone
-        rotations and translations in the template's frame, and the trunk's rigid placement
-        (template frame -> scan frame). Raises ValueError naming missing landmarks."""
-        R0, t0, R, t, swing, skipped = self._transforms(scan_landmarks)
-        return ScanPose(R0=R0, t0=t0, rotations=R, translations=t, swing_deg=swing, skipped=skipped)
-
     def unpose(self, points, pose: "ScanPose", iterations: int = 2, weights=None) -> np.ndarray:
         """Points of the template's topology (k,3) in the scan's frame and posture -> the template's
         frame and posture: the v with pose(v) = x. Starts from the inverse transforms blended
@@ -175,7 +172,10 @@ class LimbRig:
         """The inverse of unpose: template frame and posture -> the scan's."""
         return self.pose(pose.rotations, pose.translations, vertices=points) @ pose.R0.T + pose.t0
 
-    def _transforms(self, scan_landmarks: dict):
+    def scan_pose(self, scan_landmarks: dict) -> ScanPose:
+        """The posture of the scan whose landmarks are given, relative to the template's: per-bone
+        rotations and translations in the template's frame, and the trunk's rigid placement
+        (template frame -> scan frame). Raises ValueError naming missing landmarks."""
         missing = missing_landmarks(scan_landmarks)
         if missing:
             raise ValueError("the scan lacks the landmark(s) the limb pre-alignment needs: " + ", ".join(missing))
@@ -211,29 +211,29 @@ class LimbRig:
                         skipped.append(b.name)
             R[i] = Ri
             t[i] = head_posed - Ri @ b.head
-        return R0, t0, R, t, swing, skipped
+        return ScanPose(R0=R0, t0=t0, rotations=R, translations=t, swing_deg=swing, skipped=skipped)
 
     def pose_like(self, scan_landmarks: dict) -> PosedTemplate:
-        _, _, R, t, swing, skipped = self._transforms(scan_landmarks)
-        return PosedTemplate(vertices=self.pose(R, t), rotations=R, translations=t, swing_deg=swing,
-                             skipped=skipped, _rig=self)
+        pose = self.scan_pose(scan_landmarks)
+        return PosedTemplate(vertices=self.pose(pose.rotations, pose.translations), pose=pose, _rig=self)
+
+    def transforms_from_local(self, local: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Per-bone (R (B,3,3), t (B,3)) of local rotations {bone name: 3x3} about each bone's
+        head, composed down the hierarchy (a bone not named keeps its parent's transform)."""
+        index = {b.name: i for i, b in enumerate(self.bones)}
+        B = len(self.bones)
+        R = np.repeat(np.eye(3)[None], B, axis=0)
+        t = np.zeros((B, 3))
+        for i, b in enumerate(self.bones):
+            L = np.asarray(local.get(b.name, np.eye(3)), np.float64)
+            lt = b.head - L @ b.head
+            if b.parent is None:
+                R[i], t[i] = L, lt
+            else:
+                p = index[b.parent]
+                R[i], t[i] = R[p] @ L, R[p] @ lt + t[p]
+        return R, t
 
 
-class LimbRigCache:
-    """One LimbRig per template, built on first use (thread-safe: registration runs scans on threads)."""
 
-    def __init__(self):
-        self._lock = threading.Lock()
-        self._rig = None
-        self._error = None
 
-    def get(self, vertices, faces, landmarks) -> LimbRig:
-        with self._lock:
-            if self._rig is None and self._error is None:
-                try:
-                    self._rig = LimbRig.from_template(vertices, faces, landmarks)
-                except ValueError as exc:
-                    self._error = exc
-            if self._error is not None:
-                raise self._error
-            return self._rig

@@ -31,7 +31,6 @@ from .mesh_io import atomic_write, read_mesh, write_mesh
 from .pca import fit_pca, generalized_procrustes
 from .pipeline import load_registered, run_per_scan
 from .prior import fit_shape
-from .tps import ThinPlateSpline
 from .refine import PRIOR_STIFFNESS, LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
 
 
@@ -49,9 +48,6 @@ class PriorOptions:
     # so posture differences are not taken for shape (needs the rig's landmarks; scans without
     # them enter as they are)
     unpose: bool = True
-    # a TPS from the fit's landmarks onto the scan's before the refinement: measured -0.4 mm on a
-    # posed population, +0.4 mm on the A-pose one (it brings the landmark noise back), so off
-    landmark_warp: bool = False
     threads: int = 0
 
     def validate(self) -> "PriorOptions":
@@ -192,11 +188,6 @@ def prior_round_shapes(shapes, faces, template_vertices, template_landmarks: dic
             fit = fit_shape(pca.mean, pca.components, pca.variances, model_shapes[i],
                             regularization=options.regularization)
             start = fit.vertices if poses[i] is None else poses[i][0].repose(fit.vertices, poses[i][1])
-            if options.landmark_warp:
-                # the fit explains shape and posture, not the last few mm at the landmarks: a TPS
-                # from its landmarks to the scan's puts the start where the scan's landmarks are
-                sub_anchors = anchors_all.subset(names)
-                start = ThinPlateSpline().fit(sub_anchors.positions(start, faces), dst).apply(start)
             t2 = time.perf_counter()
             scene = RayScene(scan.vertices, scan.faces)
             res = refine_nicp(scene, start, faces, anchors_all.subset(names), snap_to_surface(scene, dst),

@@ -38,9 +38,7 @@ DEFAULT_REFINE = "none"
 
 
 def _prealign_choice(args) -> str:
-    """--prealign as given; else auto: limbs in robust mode on a triangle template (measured: 2.7 mm
-    better on a population in varied postures, the same on the A-pose one; bench/ACCURACY.md),
-    none in paper mode (the paper's chain) and for a --template-subdiv cage."""
+    """--prealign as given, else "auto" (RegistrationOptions decides: limbs in robust mode)."""
     return getattr(args, "prealign", None) or "auto"
 
 
@@ -147,6 +145,7 @@ def cmd_register(args) -> int:
 def _run_prior_rounds(out, rounds, components, jobs, stiffness=None) -> bool:
     """Model-prior rounds 2..rounds over a register output (core/bootstrap.py); True if a scan failed."""
     from .bootstrap import PriorOptions, prior_round
+    from .refine import PRIOR_STIFFNESS
 
     failed = False
     for r in range(2, rounds + 1):
@@ -156,7 +155,7 @@ def _run_prior_rounds(out, rounds, components, jobs, stiffness=None) -> bool:
             if not outcome.ok:
                 _eprint(f"[round {r} {done}/{total}] error: {outcome.error}")
 
-        opts = PriorOptions(components=components, **({"stiffness": stiffness} if stiffness else {}))
+        opts = PriorOptions(components=components, stiffness=stiffness or PRIOR_STIFFNESS)
         outcomes = prior_round(out, r, opts, jobs=jobs, progress=progress)
         bad = [o for o in outcomes if not o.ok]
         failed = failed or bool(bad)

@@ -84,7 +84,7 @@ def _limb_pose(model, landmarks: dict):
     """(rig on the model's mean, the scan's ScanPose), or None when the landmarks the rig needs are
     missing on the model or the scan (core/articulate.py)."""
     from .articulate import LimbRig
-    names = [n for n in model.landmark_names]
+    names = list(model.landmark_names)
     if not names:
         return None
     mean_lms = dict(zip(names, model_anchors(model, names).positions(model.mean, model.faces)))

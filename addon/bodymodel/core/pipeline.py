@@ -90,14 +90,6 @@ class Template:
     # A Catmull-Clark cage template (--template-subdiv L): mesh holds the cage (polygons
     # fan-triangulated), registered shapes are cages, the correspondence runs on the refined surface.
     subdivision: SubdivisionTemplate | None = None
-    # the template's limb rig for --prealign limbs, built on first use (articulate.LimbRigCache)
-    limb_rig: object = field(default=None, repr=False, compare=False)
-
-    def get_limb_rig(self):
-        if self.limb_rig is None:
-            from .articulate import LimbRigCache
-            self.limb_rig = LimbRigCache()
-        return self.limb_rig.get(self.mesh.vertices, self.mesh.faces, self.landmarks)
 
     @property
     def vertex_count(self) -> int:
@@ -152,15 +144,17 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     start, prealign, src_on_template = template.mesh.vertices, None, src
     limbs = options.prealign == "limbs" or (options.prealign == "auto" and options.mode == "robust")
     if limbs and template.subdivision is None:
-        try:
-            posed = template.get_limb_rig().pose_like(scan_landmarks)
+        from .articulate import LimbRig
+        try:   # the template's rig is built once and shared (LimbRig.from_template)
+            posed = LimbRig.from_template(template.mesh.vertices, template.mesh.faces,
+                                          template.landmarks).pose_like(scan_landmarks)
         except ValueError as exc:   # a landmark the rig needs is missing: the plain TPS
             prealign = {"method": "limbs", "applied": False, "reason": str(exc)}
         else:
             start, src = posed.vertices, posed.landmark_points(src)
             prealign = {"method": "limbs", "applied": True,
-                        "swing_deg": {k: round(v, 2) for k, v in posed.swing_deg.items()},
-                        "skipped": posed.skipped}
+                        "swing_deg": {k: round(v, 2) for k, v in posed.pose.swing_deg.items()},
+                        "skipped": posed.pose.skipped}
     tps = ThinPlateSpline(kernel=options.kernel, smoothing=options.smoothing).fit(src, dst)
     warped = tps.apply(start)
     t1 = time.perf_counter()
@@ -189,13 +183,12 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
         stats["prealign"] = prealign
     vertices = corr.positions
     if options.refine == "nicp":
-        from .refine import LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
+        from .refine import DEFAULT_STIFFNESS, LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
         t3 = time.perf_counter()
         anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, src_on_template, names)
         matched = (corr.status == 0) | (corr.status == 1)   # ray hits and closest-point fallbacks
         nicp = refine_nicp(scene, warped, template.mesh.faces, anchors, snap_to_surface(scene, dst),
-                           NicpOptions(threads=options.threads,
-                                       **({"stiffness": options.nicp_stiffness} if options.nicp_stiffness else {})),
+                           NicpOptions(threads=options.threads, stiffness=options.nicp_stiffness or DEFAULT_STIFFNESS),
                            initial_targets=corr.positions, initial_weights=matched.astype(np.float64))
         vertices = nicp.vertices
         timings["refine_s"] = time.perf_counter() - t3
