@@ -166,7 +166,7 @@ def _run_prior_rounds(out, rounds, components, jobs, stiffness=None) -> bool:
 
 
 def cmd_evaluate(args) -> int:
-    from .model_quality import evaluate_model
+    from .model_quality import evaluate_model, format_shape_key_artifacts
 
     rep = evaluate_model(args.model, args.registered, args.truth, args.out, max_components=args.components,
                          template_truth=args.template_truth)
@@ -179,6 +179,7 @@ def cmd_evaluate(args) -> int:
         a = rep["correspondence"]["all"]
         print(f"correspondence vs truth: mean {a['mean']:.2f}  median {a['median']:.2f}  p95 {a['p95']:.2f}  "
               f"max {a['max']:.1f} mm")
+    print("\n".join(format_shape_key_artifacts(rep["shape_key_artifacts"])))
     print(f"figures in {rep['out_dir']}/evaluation.json")
     return 0
 
