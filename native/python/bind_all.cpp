@@ -9,6 +9,7 @@ void bind_pca(pybind11::module_& m);  // pca + generalized Procrustes
 void bind_raycast(pybind11::module_& m);
 void bind_correspondence(pybind11::module_& m);
 void bind_nonrigid_icp(pybind11::module_& m);
+void bind_surface_fit(pybind11::module_& m);
 void bind_decimate(pybind11::module_& m);
 void bind_subdivision(pybind11::module_& m);
 
@@ -19,6 +20,7 @@ void bind_all(pybind11::module_& m) {
   bind_raycast(m);
   bind_correspondence(m);
   bind_nonrigid_icp(m);
+  bind_surface_fit(m);
   bind_decimate(m);
   bind_subdivision(m);
 }

@@ -17,6 +17,7 @@
 
 #include "bodymodel/errors.hpp"
 #include "bodymodel/normals.hpp"
+#include "bodymodel/surface_fit.hpp"  // faces_touching_boundary
 
 namespace bodymodel {
 namespace {
@@ -28,38 +29,6 @@ constexpr double kAnchorWeight = 1e-4;  // weak pull to the start shape, against
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
-// Faces of (V, F) that touch a boundary edge (an edge used by exactly one face), as a #F flag.
-std::vector<std::uint8_t> boundary_faces(const Faces& F) {
-  std::vector<std::pair<std::uint64_t, int>> edges;
-  edges.reserve(static_cast<size_t>(F.rows()) * 3);
-  for (Eigen::Index f = 0; f < F.rows(); ++f) {
-    for (int c = 0; c < 3; ++c) {
-      std::uint64_t a = static_cast<std::uint32_t>(F(f, c)), b = static_cast<std::uint32_t>(F(f, (c + 1) % 3));
-      if (a > b) std::swap(a, b);
-      edges.emplace_back((a << 32) | b, static_cast<int>(f));
-    }
-  }
-  std::sort(edges.begin(), edges.end());
-  std::vector<std::uint8_t> flag(static_cast<size_t>(F.rows()), 0);
-  std::vector<std::uint8_t> vflag;
-  // first mark boundary vertices, then every face touching one (a one-ring band around each hole)
-  Eigen::Index nv = F.size() ? F.maxCoeff() + 1 : 0;
-  vflag.assign(static_cast<size_t>(nv), 0);
-  for (size_t i = 0; i < edges.size();) {
-    size_t j = i;
-    while (j < edges.size() && edges[j].first == edges[i].first) ++j;
-    if (j - i == 1) {
-      vflag[edges[i].first >> 32] = 1;
-      vflag[edges[i].first & 0xffffffffu] = 1;
-    }
-    i = j;
-  }
-  for (Eigen::Index f = 0; f < F.rows(); ++f)
-    for (int c = 0; c < 3; ++c)
-      if (vflag[static_cast<size_t>(F(f, c))]) flag[static_cast<size_t>(f)] = 1;
-  return flag;
 }
 
 void check_points(const PointsRef& P, const char* name) {
@@ -177,7 +146,7 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const P
   const double on_surface = 1e-4 * diag;  // "on the scan already" (0.2 mm on a 1.75 m body)
   const double min_cos = std::cos(opt.max_normal_angle_deg * kPi / 180.0);
   const double cone_cos = opt.cone_deg >= 0.0 ? std::cos(opt.cone_deg * kPi / 180.0) : -2.0;
-  const std::vector<std::uint8_t> rim = opt.reject_boundary ? boundary_faces(scan.faces())
+  const std::vector<std::uint8_t> rim = opt.reject_boundary ? faces_touching_boundary(scan.faces())
                                                              : std::vector<std::uint8_t>();
 
   // ---- block adjacency (self + edge neighbours), sorted per vertex

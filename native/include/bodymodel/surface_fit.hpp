@@ -1,0 +1,89 @@
+// Smooth non-rigid surface fit: a template mesh deformed onto a scan by a displacement field that
+// is as smooth as possible (thin-plate energy), with correspondences in both directions.
+//
+//   RayScene scan(Vscan, Fscan);                        // built once per scan
+//   SurfaceFitResult r = fit_surface(scan, S, F, lm_face, lm_bary, lm_target, options);
+//
+// S #k by 3: the start shape (e.g. the TPS-warped, pre-aligned template) in the scan's frame;
+// F #f by 3: the template's faces. The unknowns are the vertex positions X (#k by 3); each step
+// minimises, in an internal frame (centred on S, divided by its bounding-box diagonal, so that
+// every weight below is free of units):
+//
+//   E(X) = sum_i a_i rho_i |x_i - c_i|^2                    template -> scan: c_i = the closest scan
+//                                                           point of x_i with a compatible normal
+//        + w_r sum_j a'_j rho_j |sum_c b_jc x_{f_j c} - q_j|^2   scan -> template: q_j a scan
+//                                                           vertex, (f_j, b_j) its closest point on
+//                                                           the current template (this is what
+//                                                           pulls the template into concave parts:
+//                                                           armpits, crotch, between the fingers)
+//        + alpha (X - S)' K (X - S)                         smoothness: K = L' M^-1 L, the thin-plate
+//                                                           (bi-Laplacian) energy of the displacement
+//                                                           (L the cotangent Laplacian of S with
+//                                                           non-negative weights, M its lumped areas)
+//        + beta sum_l |sum_c b_lc x_{f_l c} - t_l|^2        landmarks (barycentric on F), annealed
+//        + 1e-6 sum_i a_i |x_i - s_i|^2                     keeps parts without data well posed
+//
+// a_i: the area of vertex i on S, a'_j: the area of scan vertex j (both in the internal frame), so
+// both data terms are surface integrals and do not depend on either mesh's density. The thin-plate
+// energy is zero for any affine displacement and penalises bending of the displacement field:
+// per-vertex jitter, which the data's noise would put into a model's shape keys, costs the most.
+//
+// Schedule (coarse to fine): for each smoothing length l_s (a fraction of the diagonal; the
+// displacement's features narrower than about l_s are suppressed; never less than two mean edge
+// lengths of the template, below which it could not filter per-vertex noise), alpha = l_s^4, beta =
+// landmark_weight * (l_s / l_0)^landmark_decay, and matches are accepted within max_distance_s
+// (a fraction of the diagonal). Each stage runs iterations_per_stage match -> solve steps.
+//
+// Matching rules, both directions: the normals must agree within max_normal_angle_deg (scan face
+// vs template vertex normal; template face vs scan vertex normal), the match must lie within the
+// stage's distance, and no match may land on a face that touches a boundary (a hole's rim in the
+// scan, or in the template); robust weight rho = 1 / (1 + (d / (0.5 max_distance_s))^2).
+//
+// The system (#k by #k, 3 right-hand sides) is solved exactly with a sparse LDL' factorisation;
+// its pattern (the 2-ring of K) never changes, so the ordering and symbolic analysis are done once.
+// Deterministic (the matching is parallel but every query is independent).
+#pragma once
+#include <vector>
+
+#include "bodymodel/raycast.hpp"
+#include "bodymodel/types.hpp"
+
+namespace bodymodel {
+
+struct SurfaceFitOptions {
+  // Smoothing length per stage, fraction of the start shape's bounding-box diagonal, decreasing.
+  std::vector<double> smoothing = {0.08, 0.05, 0.035, 0.025, 0.018};
+  // Match distance bound per stage (fraction of the diagonal); one value per stage, or one for all.
+  std::vector<double> max_distance = {0.021, 0.016, 0.0105, 0.008, 0.0063};
+  int iterations_per_stage = 2;       // match -> solve steps per stage (>= 1)
+  double max_normal_angle_deg = 60.0;
+  double reverse_weight = 1.0;        // w_r: scan -> template term against the template -> scan one
+  int reverse_samples = 0;            // scan vertices used for it; 0 = half as many as template vertices
+  double landmark_weight = 1e-2;      // beta at the first stage (internal frame)
+  double landmark_decay = 2.0;        // beta_s = landmark_weight * (l_s / l_0)^landmark_decay
+  bool reject_boundary = true;        // no matches on faces touching a boundary (holes' rims)
+  int threads = 0;                    // 0 = all OpenMP threads
+};
+
+struct SurfaceFitResult {
+  Points vertices;                    // #k by 3 fitted template
+  Eigen::VectorXd weights;            // #k template -> scan data weight of the last step (0 = unmatched)
+  Eigen::VectorXd distance;           // #k distance to the matched scan point of the last step (NaN unmatched)
+  double matched_fraction = 0.0;      // template vertices matched at the last step
+  double reverse_matched_fraction = 0.0;  // sampled scan vertices matched at the last step
+  int steps = 0;                      // match -> solve steps done
+  double seconds_match = 0.0, seconds_factorize = 0.0, seconds_solve = 0.0;
+};
+
+// S #k by 3 (finite), F #f by 3 (indices into S). Landmarks: landmark_faces (#L) face indices into F,
+// landmark_bary #L by 3 barycentric coordinates on those faces, landmark_targets #L by 3 on the scan
+// (L may be 0). Throws InvalidInput naming the problem, NumericalError when a solve fails.
+SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const FacesRef& F,
+                             const Eigen::VectorXi& landmark_faces, const PointsRef& landmark_bary,
+                             const PointsRef& landmark_targets, const SurfaceFitOptions& options = {});
+
+// Faces that touch a boundary edge (an edge used by exactly one face) as a #F flag: one ring of
+// faces around every hole. Shared by the matching rules of the refinements.
+std::vector<std::uint8_t> faces_touching_boundary(const Faces& F);
+
+}  // namespace bodymodel

@@ -1,0 +1,334 @@
+// Smooth non-rigid surface fit; see surface_fit.hpp for the energy, the schedule and the matching rules.
+#include "bodymodel/surface_fit.hpp"
+
+#include <omp.h>
+
+#include <Eigen/Geometry>
+#include <Eigen/SparseCholesky>
+#include <Eigen/SparseCore>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <sstream>
+#include <utility>
+#include <vector>
+
+#include "bodymodel/errors.hpp"
+#include "bodymodel/normals.hpp"
+
+namespace bodymodel {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kAnchorWeight = 1e-6;  // weak pull to the start shape (per unit area)
+using Clock = std::chrono::steady_clock;
+using Sparse = Eigen::SparseMatrix<double>;
+
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+// Lumped (one third of each adjacent face) vertex areas of (V, F).
+Eigen::VectorXd vertex_areas(const Points& V, const FacesRef& F) {
+  Eigen::VectorXd a = Eigen::VectorXd::Zero(V.rows());
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    const Eigen::RowVector3d e1 = V.row(F(f, 1)) - V.row(F(f, 0)), e2 = V.row(F(f, 2)) - V.row(F(f, 0));
+    const double third = e1.cross(e2).norm() / 6.0;
+    for (int c = 0; c < 3; ++c) a[F(f, c)] += third;
+  }
+  return a;
+}
+
+// Cotangent Laplacian (#V by #V, positive semi-definite: L = D - W) with each half-cotangent clamped
+// to [0, 1e3], so that obtuse or degenerate triangles never give a negative (non-smoothing) weight.
+Sparse cotangent_laplacian(const Points& V, const FacesRef& F) {
+  std::vector<Eigen::Triplet<double>> t;
+  t.reserve(static_cast<size_t>(F.rows()) * 12);
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    for (int c = 0; c < 3; ++c) {
+      const int i = F(f, c), j = F(f, (c + 1) % 3), o = F(f, (c + 2) % 3);
+      const Eigen::RowVector3d e1 = V.row(i) - V.row(o), e2 = V.row(j) - V.row(o);
+      const double cr = e1.cross(e2).norm();
+      double w = cr > 1e-300 ? 0.5 * e1.dot(e2) / cr : 0.0;
+      w = std::clamp(w, 0.0, 1e3);
+      t.emplace_back(i, j, -w);
+      t.emplace_back(j, i, -w);
+      t.emplace_back(i, i, w);
+      t.emplace_back(j, j, w);
+    }
+  }
+  Sparse L(V.rows(), V.rows());
+  L.setFromTriplets(t.begin(), t.end());
+  return L;
+}
+
+// Barycentric coordinates of a point q lying on triangle (a, b, c).
+Eigen::RowVector3d barycentric(const Eigen::RowVector3d& q, const Eigen::RowVector3d& a, const Eigen::RowVector3d& b,
+                               const Eigen::RowVector3d& c) {
+  const Eigen::RowVector3d e0 = b - a, e1 = c - a, e2 = q - a;
+  const double d00 = e0.dot(e0), d01 = e0.dot(e1), d11 = e1.dot(e1), d20 = e2.dot(e0), d21 = e2.dot(e1);
+  const double den = d00 * d11 - d01 * d01;
+  if (!(den > 1e-300)) return Eigen::RowVector3d(1.0, 0.0, 0.0);
+  const double v = (d11 * d20 - d01 * d21) / den, w = (d00 * d21 - d01 * d20) / den;
+  return Eigen::RowVector3d(1.0 - v - w, v, w);
+}
+
+void check_finite(const PointsRef& P, const char* name) {
+  for (Eigen::Index i = 0; i < P.rows(); ++i)
+    if (!P.row(i).allFinite()) {
+      std::ostringstream os;
+      os << name << " row " << i << " has a non-finite coordinate; fix or remove it.";
+      throw InvalidInput(os.str());
+    }
+}
+
+}  // namespace
+
+std::vector<std::uint8_t> faces_touching_boundary(const Faces& F) {
+  std::vector<std::pair<std::uint64_t, int>> edges;
+  edges.reserve(static_cast<size_t>(F.rows()) * 3);
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int c = 0; c < 3; ++c) {
+      std::uint64_t a = static_cast<std::uint32_t>(F(f, c)), b = static_cast<std::uint32_t>(F(f, (c + 1) % 3));
+      if (a > b) std::swap(a, b);
+      edges.emplace_back((a << 32) | b, static_cast<int>(f));
+    }
+  std::sort(edges.begin(), edges.end());
+  const Eigen::Index nv = F.size() ? F.maxCoeff() + 1 : 0;
+  std::vector<std::uint8_t> on_boundary(static_cast<size_t>(nv), 0), flag(static_cast<size_t>(F.rows()), 0);
+  for (size_t i = 0; i < edges.size();) {
+    size_t j = i;
+    while (j < edges.size() && edges[j].first == edges[i].first) ++j;
+    if (j - i == 1) {
+      on_boundary[edges[i].first >> 32] = 1;
+      on_boundary[edges[i].first & 0xffffffffu] = 1;
+    }
+    i = j;
+  }
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int c = 0; c < 3; ++c)
+      if (on_boundary[static_cast<size_t>(F(f, c))]) flag[static_cast<size_t>(f)] = 1;
+  return flag;
+}
+
+SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const FacesRef& F, const Eigen::VectorXi& lm_face,
+                             const PointsRef& lm_bary, const PointsRef& lm_target, const SurfaceFitOptions& opt) {
+  // ---- input checks (the Python layer checks shapes and dtypes; these guard the native entry point)
+  const Eigen::Index k = S.rows();
+  if (k < 3) throw InvalidInput("The template needs at least 3 vertices for the surface fit.");
+  if (F.rows() == 0) throw InvalidInput("The template has no faces; the surface fit needs its triangles.");
+  check_finite(S, "start shape");
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int c = 0; c < 3; ++c)
+      if (F(f, c) < 0 || F(f, c) >= k) {
+        std::ostringstream os;
+        os << "Template face " << f << " refers to vertex " << F(f, c) << " but the start shape has " << k
+           << " vertices; they must come from the same template.";
+        throw InvalidInput(os.str());
+      }
+  const Eigen::Index L = lm_face.size();
+  if (lm_bary.rows() != L || lm_target.rows() != L)
+    throw InvalidInput("landmark_faces, landmark_bary and landmark_targets must have the same number of rows.");
+  check_finite(lm_target, "landmark target");
+  check_finite(lm_bary, "landmark barycentric");
+  for (Eigen::Index l = 0; l < L; ++l)
+    if (lm_face[l] < 0 || lm_face[l] >= F.rows()) {
+      std::ostringstream os;
+      os << "Landmark " << l << " lies on face " << lm_face[l] << ", outside the template's " << F.rows() << " faces.";
+      throw InvalidInput(os.str());
+    }
+  const size_t stages = opt.smoothing.size();
+  if (stages == 0) throw InvalidInput("The smoothing schedule is empty; give at least one length.");
+  for (size_t s = 0; s < stages; ++s) {
+    if (!(opt.smoothing[s] > 0.0) || !std::isfinite(opt.smoothing[s]))
+      throw InvalidInput("Every smoothing length must be a finite number > 0 (a fraction of the body's diagonal).");
+    if (s && opt.smoothing[s] > opt.smoothing[s - 1])
+      throw InvalidInput("The smoothing schedule goes from smooth to detailed: each length at most the one before.");
+  }
+  if (opt.max_distance.size() != 1 && opt.max_distance.size() != stages)
+    throw InvalidInput("Give one match distance per smoothing stage, or one for all stages.");
+  for (double d : opt.max_distance)
+    if (!(d > 0.0) || !std::isfinite(d)) throw InvalidInput("Every match distance must be a finite number > 0.");
+  if (opt.iterations_per_stage < 1) throw InvalidInput("iterations_per_stage must be at least 1.");
+  if (!(opt.reverse_weight >= 0.0) || !(opt.landmark_weight >= 0.0) || !std::isfinite(opt.landmark_decay))
+    throw InvalidInput("reverse_weight and landmark_weight must be >= 0, landmark_decay finite.");
+  if (!(opt.max_normal_angle_deg > 0.0 && opt.max_normal_angle_deg <= 180.0))
+    throw InvalidInput("max_normal_angle_deg must lie in (0, 180].");
+
+  // ---- internal frame: centred on S, unit diagonal
+  const Eigen::RowVector3d centre = S.colwise().mean();
+  const double diag = (S.colwise().maxCoeff() - S.colwise().minCoeff()).norm();
+  if (!(diag > 0.0)) throw InvalidInput("All start-shape vertices coincide; the template is degenerate.");
+  const Points s = (S.rowwise() - centre) / diag;
+  const Faces Fm = F;
+  const Eigen::VectorXd area = vertex_areas(s, F);
+  if (!(area.sum() > 0.0)) throw InvalidInput("Every template face has zero area; the template is degenerate.");
+
+  // ---- smoothness operator K = L' M^-1 L and the fixed pattern of the system
+  const Sparse Lc = cotangent_laplacian(s, F);
+  Eigen::VectorXd minv(k);
+  const double area_floor = 1e-6 * area.sum() / static_cast<double>(k);
+  for (Eigen::Index i = 0; i < k; ++i) minv[i] = 1.0 / std::max(area[i], area_floor);
+  const Sparse K = Sparse(Lc.transpose()) * minv.asDiagonal() * Lc;
+  Sparse Z(k, k);  // the 1-ring and the diagonal with zero values: every data term stays inside
+  {
+    std::vector<Eigen::Triplet<double>> t;
+    t.reserve(static_cast<size_t>(F.rows()) * 9);
+    for (Eigen::Index f = 0; f < F.rows(); ++f)
+      for (int a = 0; a < 3; ++a)
+        for (int b = 0; b < 3; ++b) t.emplace_back(F(f, a), F(f, b), 0.0);
+    Z.setFromTriplets(t.begin(), t.end());
+  }
+  const Points Ks = K * s;
+  // The smoothing never goes below two mean edge lengths of the template: finer than its own
+  // vertices, the thin-plate term could not keep the scan's per-vertex noise out of it.
+  double edge_sum = 0.0;
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int c = 0; c < 3; ++c) edge_sum += (s.row(F(f, c)) - s.row(F(f, (c + 1) % 3))).norm();
+  const double min_smoothing = 2.0 * edge_sum / static_cast<double>(3 * F.rows());
+
+  // ---- landmarks: B (#L by #k), constant B'B and B't
+  Sparse BtB(k, k);
+  Points Btt = Points::Zero(k, 3);
+  {
+    std::vector<Eigen::Triplet<double>> t;
+    for (Eigen::Index l = 0; l < L; ++l) {
+      const Eigen::RowVector3d target = (lm_target.row(l) - centre) / diag;
+      for (int a = 0; a < 3; ++a) {
+        const int va = F(lm_face[l], a);
+        Btt.row(va) += lm_bary(l, a) * target;
+        for (int b = 0; b < 3; ++b) t.emplace_back(va, F(lm_face[l], b), lm_bary(l, a) * lm_bary(l, b));
+      }
+    }
+    BtB.setFromTriplets(t.begin(), t.end());
+  }
+
+  // ---- the scan: rims, vertex normals and areas, the reverse samples
+  const Points& SV = scan.vertices();
+  const Faces& SF = scan.faces();
+  const std::vector<std::uint8_t> scan_rim = opt.reject_boundary ? faces_touching_boundary(SF) : std::vector<std::uint8_t>();
+  const std::vector<std::uint8_t> tmpl_rim = opt.reject_boundary ? faces_touching_boundary(Fm) : std::vector<std::uint8_t>();
+  std::vector<int> samples;
+  Points sample_normal;
+  Eigen::VectorXd sample_area;
+  if (opt.reverse_weight > 0.0) {
+    const Points SN = vertex_normals(SV, SF, NormalWeighting::Mean);
+    const Eigen::VectorXd sarea = vertex_areas(SV, SF) / (diag * diag);
+    const Eigen::Index want = opt.reverse_samples > 0 ? opt.reverse_samples : (k + 1) / 2;
+    const Eigen::Index n = SV.rows();
+    const Eigen::Index stride = std::max<Eigen::Index>(1, n / std::max<Eigen::Index>(1, want));
+    for (Eigen::Index j = 0; j < n; j += stride)
+      if (SN.row(j).squaredNorm() > 0.5 && sarea[j] > 0.0) samples.push_back(static_cast<int>(j));
+    sample_normal.resize(static_cast<Eigen::Index>(samples.size()), 3);
+    sample_area.resize(static_cast<Eigen::Index>(samples.size()));
+    for (size_t q = 0; q < samples.size(); ++q) {
+      sample_normal.row(static_cast<Eigen::Index>(q)) = SN.row(samples[q]);
+      sample_area[static_cast<Eigen::Index>(q)] = sarea[samples[q]] * static_cast<double>(stride);
+    }
+  }
+  const Eigen::Index R = static_cast<Eigen::Index>(samples.size());
+
+  // ---- iterate
+  const double min_cos = std::cos(opt.max_normal_angle_deg * kPi / 180.0);
+  const int threads = opt.threads > 0 ? opt.threads : omp_get_max_threads();
+  Points x = s;
+  Eigen::VectorXd w(k), dist(k);
+  Points U(k, 3);
+  std::vector<std::uint8_t> r_ok(static_cast<size_t>(R), 0);
+  std::vector<int> r_face(static_cast<size_t>(R), -1);
+  Points r_bary(R, 3);
+  Eigen::VectorXd r_w(R);
+  SurfaceFitResult res;
+  Eigen::SimplicialLDLT<Sparse> solver;
+  Eigen::Index analysed_nnz = -1;
+  const double l0 = std::max(opt.smoothing.front(), min_smoothing);
+
+  for (size_t stage = 0; stage < stages; ++stage) {
+    const double ell = std::max(opt.smoothing[stage], min_smoothing);
+    const double alpha = ell * ell * ell * ell;
+    const double beta = opt.landmark_weight * std::pow(ell / l0, opt.landmark_decay);
+    const double dmax = (opt.max_distance.size() == 1 ? opt.max_distance[0] : opt.max_distance[stage]) * diag;
+    const double half = 0.5 * dmax;
+    for (int it = 0; it < opt.iterations_per_stage; ++it, ++res.steps) {
+      auto tm = Clock::now();
+      const Points X = (x * diag).rowwise() + centre;  // current, in scan units
+      const Points N = vertex_normals(X, F, NormalWeighting::Mean);
+#pragma omp parallel for schedule(dynamic, 256) num_threads(threads)
+      for (Eigen::Index i = 0; i < k; ++i) {
+        w[i] = 0.0;
+        dist[i] = kNaN;
+        const Eigen::RowVector3d n = N.row(i);
+        if (n.squaredNorm() < 0.5) continue;
+        const ClosestPoint cp = scan.closest_point(X.row(i), dmax, n, min_cos);
+        if (!cp.found || (!scan_rim.empty() && scan_rim[static_cast<size_t>(cp.face)])) continue;
+        const double r = cp.distance / half;
+        w[i] = area[i] / (1.0 + r * r);
+        dist[i] = cp.distance;
+        U.row(i) = (cp.point - centre) / diag;
+      }
+      if (R > 0) {
+        const RayScene tmpl(X, F);
+#pragma omp parallel for schedule(dynamic, 256) num_threads(threads)
+        for (Eigen::Index q = 0; q < R; ++q) {
+          r_ok[q] = 0;
+          const ClosestPoint cp = tmpl.closest_point(SV.row(samples[q]), dmax, sample_normal.row(q), min_cos);
+          if (!cp.found || (!tmpl_rim.empty() && tmpl_rim[static_cast<size_t>(cp.face)])) continue;
+          const int f = cp.face;
+          r_face[q] = f;
+          r_bary.row(q) = barycentric(cp.point, X.row(F(f, 0)), X.row(F(f, 1)), X.row(F(f, 2)));
+          const double r = cp.distance / half;
+          r_w[q] = opt.reverse_weight * sample_area[q] / (1.0 + r * r);
+          r_ok[q] = 1;
+        }
+      }
+      res.seconds_match += seconds_since(tm);
+
+      // -- the normal equations: alpha K + data + beta B'B + anchor, on the fixed pattern
+      auto tf = Clock::now();
+      std::vector<Eigen::Triplet<double>> t;
+      t.reserve(static_cast<size_t>(k + 9 * R));
+      Points rhs = alpha * Ks + beta * Btt;
+      for (Eigen::Index i = 0; i < k; ++i) {
+        const double wi = w[i] + kAnchorWeight * area[i];
+        t.emplace_back(i, i, wi);
+        rhs.row(i) += kAnchorWeight * area[i] * s.row(i);
+        if (w[i] > 0.0) rhs.row(i) += w[i] * U.row(i);
+      }
+      Eigen::Index r_matched = 0;
+      for (Eigen::Index q = 0; q < R; ++q) {
+        if (!r_ok[q]) continue;
+        ++r_matched;
+        const Eigen::RowVector3d p = (SV.row(samples[q]) - centre) / diag;
+        for (int a = 0; a < 3; ++a) {
+          const int va = F(r_face[q], a);
+          rhs.row(va) += r_w[q] * r_bary(q, a) * p;
+          for (int b = 0; b < 3; ++b) t.emplace_back(va, F(r_face[q], b), r_w[q] * r_bary(q, a) * r_bary(q, b));
+        }
+      }
+      Sparse D(k, k);
+      D.setFromTriplets(t.begin(), t.end());
+      const Sparse A = alpha * K + beta * BtB + D + Z;
+      if (A.nonZeros() != analysed_nnz) {  // the pattern is fixed: analysed once
+        solver.analyzePattern(A);
+        analysed_nnz = A.nonZeros();
+      }
+      solver.factorize(A);
+      res.seconds_factorize += seconds_since(tf);
+      if (solver.info() != Eigen::Success)
+        throw NumericalError("Surface fit: the normal equations could not be factorised.");
+      auto ts = Clock::now();
+      Points xn = solver.solve(rhs);
+      res.seconds_solve += seconds_since(ts);
+      if (!xn.allFinite()) throw NumericalError("Surface fit: the solve produced non-finite values.");
+      x = std::move(xn);
+      res.reverse_matched_fraction = R ? static_cast<double>(r_matched) / static_cast<double>(R) : 0.0;
+    }
+  }
+  res.vertices = (x * diag).rowwise() + centre;
+  res.weights = w;
+  res.distance = dist;
+  res.matched_fraction = static_cast<double>((w.array() > 0.0).count()) / static_cast<double>(k);
+  return res;
+}
+
+}  // namespace bodymodel

@@ -1,0 +1,139 @@
+// Closed-form cases of the smooth surface fit (surface_fit.hpp).
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <random>
+
+#include "bodymodel/errors.hpp"
+#include "bodymodel/nonrigid_icp.hpp"  // closest_barycentric
+#include "bodymodel/surface_fit.hpp"
+#include "mesh_fixtures.hpp"
+
+using namespace bodymodel;
+using bodymodel::testing::icosphere;
+
+namespace {
+
+struct Landmarks {
+  Eigen::VectorXi face;
+  Points bary, target;
+};
+
+// Landmarks at every `step`-th template vertex; targets = the same vertices of `target`.
+Landmarks vertex_landmarks(const Points& V, const Faces& F, const Points& target, int step) {
+  Landmarks lm;
+  const Eigen::Index n = (V.rows() + step - 1) / step;
+  Points P(n, 3), T(n, 3);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    P.row(i) = V.row(i * step);
+    T.row(i) = target.row(i * step);
+  }
+  closest_barycentric(V, F, P, lm.face, lm.bary);
+  lm.target = T;
+  return lm;
+}
+
+SurfaceFitResult run(const RayScene& scene, const Points& S, const Faces& F, const Landmarks& lm,
+                     const SurfaceFitOptions& o = {}) {
+  return fit_surface(scene, S, F, lm.face, lm.bary, lm.target, o);
+}
+
+// Largest |radius - r| over the rows of V (distance to the sphere of radius r at the origin).
+double off_sphere(const Points& V, double r) { return (V.rowwise().norm().array() - r).abs().maxCoeff(); }
+
+}  // namespace
+
+TEST(SurfaceFit, TemplateOnItselfStaysInPlace) {
+  const auto m = icosphere(100.0, 3);
+  RayScene scene(m.V, m.F);
+  const Landmarks lm = vertex_landmarks(m.V, m.F, m.V, 37);
+  const SurfaceFitResult r = run(scene, m.V, m.F, lm);
+  EXPECT_LT((r.vertices - m.V).rowwise().norm().maxCoeff(), 1e-6 * 200.0);
+  EXPECT_GT(r.matched_fraction, 0.99);
+  EXPECT_GT(r.reverse_matched_fraction, 0.99);
+  EXPECT_EQ(r.steps, 10);  // 5 stages x 2 steps by default
+}
+
+TEST(SurfaceFit, ReachesAScaledSurfaceAndFollowsAnAffineMap) {
+  // The template is a sphere of radius 100, the scan one of 108 (an affine map, which the
+  // thin-plate energy does not penalise): from the plain template the fit must land on the scan.
+  const auto t = icosphere(100.0, 3);
+  const auto s = icosphere(108.0, 4);
+  RayScene scene(s.V, s.F);
+  const Points target = t.V * 1.08;
+  const Landmarks lm = vertex_landmarks(t.V, t.F, target, 53);
+  const SurfaceFitResult r = run(scene, t.V, t.F, lm);
+  // on the (finer, inscribed-polygon) scan surface: within its chord error of the true sphere
+  EXPECT_LT(off_sphere(r.vertices, 108.0), 0.6);
+  // and where the scaling puts each vertex (no tangential drift): within 1% of the radius
+  EXPECT_LT((r.vertices - target).rowwise().norm().maxCoeff(), 1.1);
+}
+
+TEST(SurfaceFit, IgnoresScanNoiseThatWouldPitTheSurface) {
+  // The scan is the sphere with per-vertex radial noise of 2 (2% of the radius); the fit of a
+  // smooth template must follow the sphere, not the noise: its roughness (the spread of its radii)
+  // stays well below that of the template's closest points on the scan (what a pure data fit gives).
+  const auto t = icosphere(100.0, 3);
+  auto s = icosphere(100.0, 4);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0.0, 2.0);
+  for (Eigen::Index i = 0; i < s.V.rows(); ++i) s.V.row(i) *= (100.0 + noise(rng)) / 100.0;
+  RayScene scene(s.V, s.F);
+  const Landmarks lm = vertex_landmarks(t.V, t.F, t.V, 61);
+  const SurfaceFitResult r = run(scene, t.V, t.F, lm);
+  auto spread_of = [](const Points& V) {
+    const Eigen::ArrayXd radii = V.rowwise().norm().array();
+    return std::sqrt((radii - radii.mean()).square().mean());
+  };
+  const ClosestHits c = scene.closest_points(t.V);
+  const double data_spread = spread_of(c.points), fit_spread = spread_of(r.vertices);
+  EXPECT_GT(data_spread, 1.0);
+  EXPECT_LT(fit_spread, 0.6 * data_spread);
+  EXPECT_LT(std::abs(r.vertices.rowwise().norm().mean() - 100.0), 1.0);
+}
+
+TEST(SurfaceFit, DoesNotMatchIntoAHolesRim) {
+  // Remove a cap of the scan: template vertices over the hole get no data (weight 0) and are
+  // carried by the smoothness, not dragged onto the rim.
+  const auto t = icosphere(100.0, 3);
+  const auto full = icosphere(100.0, 4);
+  std::vector<int> keep;
+  for (Eigen::Index f = 0; f < full.F.rows(); ++f) {
+    const Eigen::RowVector3d c = (full.V.row(full.F(f, 0)) + full.V.row(full.F(f, 1)) + full.V.row(full.F(f, 2))) / 3.0;
+    if (c[2] < 70.0) keep.push_back(static_cast<int>(f));
+  }
+  Faces F(static_cast<Eigen::Index>(keep.size()), 3);
+  for (size_t i = 0; i < keep.size(); ++i) F.row(static_cast<Eigen::Index>(i)) = full.F.row(keep[i]);
+  RayScene scene(full.V, F);
+  const Landmarks lm = vertex_landmarks(t.V, t.F, t.V, 41);
+  const SurfaceFitResult r = run(scene, t.V, t.F, lm);
+  int over_hole = 0;
+  for (Eigen::Index i = 0; i < t.V.rows(); ++i)
+    if (t.V(i, 2) > 85.0) {
+      ++over_hole;
+      EXPECT_EQ(r.weights[i], 0.0) << "vertex " << i;
+    }
+  EXPECT_GT(over_hole, 5);
+  EXPECT_LT(off_sphere(r.vertices, 100.0), 1.5);  // the cap keeps its shape
+}
+
+TEST(SurfaceFit, RejectsBadSchedulesAndInputs) {
+  const auto m = icosphere(1.0, 2);
+  RayScene scene(m.V, m.F);
+  const Landmarks lm = vertex_landmarks(m.V, m.F, m.V, 17);
+  SurfaceFitOptions o;
+  o.smoothing = {};
+  EXPECT_THROW(run(scene, m.V, m.F, lm, o), InvalidInput);
+  o.smoothing = {0.01, 0.05};
+  EXPECT_THROW(run(scene, m.V, m.F, lm, o), InvalidInput);
+  o = SurfaceFitOptions();
+  o.max_distance = {0.1, 0.1};  // neither one nor one per stage
+  EXPECT_THROW(run(scene, m.V, m.F, lm, o), InvalidInput);
+  Points bad = m.V;
+  bad(3, 1) = std::nan("");
+  EXPECT_THROW(fit_surface(scene, bad, m.F, lm.face, lm.bary, lm.target, SurfaceFitOptions()), InvalidInput);
+  Faces badf = m.F;
+  badf(0, 0) = static_cast<int>(m.V.rows());
+  EXPECT_THROW(fit_surface(scene, m.V, badf, lm.face, lm.bary, lm.target, SurfaceFitOptions()), InvalidInput);
+}
