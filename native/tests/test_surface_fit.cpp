@@ -52,7 +52,7 @@ TEST(SurfaceFit, TemplateOnItselfStaysInPlace) {
   EXPECT_LT((r.vertices - m.V).rowwise().norm().maxCoeff(), 1e-6 * 200.0);
   EXPECT_GT(r.matched_fraction, 0.99);
   EXPECT_GT(r.reverse_matched_fraction, 0.99);
-  EXPECT_EQ(r.steps, 10);  // 5 stages x 2 steps by default
+  EXPECT_EQ(r.steps, 14);  // 7 stages x 2 steps by default
 }
 
 TEST(SurfaceFit, ReachesAScaledSurfaceAndFollowsAnAffineMap) {

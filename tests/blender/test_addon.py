@@ -547,8 +547,9 @@ def test_register_and_build_model(scene, scan_dir):
     assert model.parent is not None and model.parent.type == "ARMATURE"
 
 
-def test_register_with_nonrigid_icp_refinement(scene, scan_dir):
-    """The Refinement option reaches the core: NICP moves the registration off the plain rays'."""
+def test_register_with_each_refinement(scene, scan_dir):
+    """The Refinement option reaches the core: the smooth fit (default) and NICP each move the
+    registration off the plain rays', and differ from each other."""
     import numpy as np
     bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
     scene.bodymodel.template = bpy.data.objects["s00"]
@@ -560,17 +561,21 @@ def test_register_with_nonrigid_icp_refinement(scene, scan_dir):
         obj.data.vertices.foreach_get("co", v)
         return v.reshape(-1, 3).astype(np.float64)
 
-    assert scene.bodymodel.refine == "none"
-    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
-    rays = registered_vertices()
-    scene.bodymodel.refine = "nicp"
-    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
-    nicp = registered_vertices()
-    assert nicp.shape == rays.shape and np.all(np.isfinite(nicp))
-    moved = np.linalg.norm(nicp - rays, axis=1)
+    assert scene.bodymodel.refine == "smooth"
+    results = {}
+    for refine in ("none", "nicp", "smooth"):
+        scene.bodymodel.refine = refine
+        assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+        results[refine] = registered_vertices()
+    rays = results["none"]
     diag = np.linalg.norm(rays.max(0) - rays.min(0))
-    assert moved.max() > 1e-4 * diag          # the refinement ran
-    assert np.median(moved) < 0.05 * diag     # and stayed a registration of the same scan
+    for refine in ("nicp", "smooth"):
+        x = results[refine]
+        assert x.shape == rays.shape and np.all(np.isfinite(x))
+        moved = np.linalg.norm(x - rays, axis=1)
+        assert moved.max() > 1e-4 * diag          # the refinement ran
+        assert np.median(moved) < 0.05 * diag     # and stayed a registration of the same scan
+    assert np.abs(results["smooth"] - results["nicp"]).max() > 1e-4 * diag
 
 
 def test_model_prior_rounds_re_register_the_registered_scans(scene, scan_dir):

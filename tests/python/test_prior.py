@@ -112,7 +112,7 @@ def test_register_with_model_prior_rounds(tmp_path):
         assert rep["refine"]["matched_fraction"] > 0.8
     bad = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", tmp_path / "o2",
                   "--rounds", "2", "--refine", "none")
-    assert bad.returncode == 2 and "--refine nicp" in bad.stderr
+    assert bad.returncode == 2 and "--refine none" in bad.stderr
     bad = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", tmp_path / "o4",
                   "--refine", "nicp", "--nicp-stiffness", "5,10")
     assert bad.returncode == 2 and "stiff to soft" in bad.stderr and "Traceback" not in bad.stderr

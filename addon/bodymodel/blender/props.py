@@ -80,11 +80,13 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
         ("limbs", "Limbs", "Pose the template like each scan, limb by limb, from the landmarks, before the "
                            "TPS (robust correspondence only; scans missing a limb landmark are not pre-aligned)"),
         ("none", "None", "The plain TPS, as in the paper")])
-    refine: EnumProperty(name="Refinement", default="none", items=[
-        ("none", "None", "The rays' correspondence as it is (the paper's chain)"),
-        ("nicp", "Non-rigid ICP", "After the rays, deform the template onto the scan from stiff to soft "
-                                  "(robust correspondence only; about 1.5 s per scan on a 13k-vertex "
-                                  "template, slower on denser ones)")])
+    refine: EnumProperty(name="Refinement", default="smooth", items=[
+        ("smooth", "Smooth fit", "Deform the template onto the scan as smoothly as possible, matching in both "
+                                 "directions so armpits and crotch fill (robust correspondence only; the default)"),
+        ("nicp", "Non-rigid ICP", "Deform the template onto the scan with one affine map per vertex, from stiff "
+                                  "to soft (robust correspondence only)"),
+        ("none", "None", "Keep where the normal rays land on the scan, as in the paper: no deformation "
+                         "afterwards")])
     n_components: IntProperty(name="Components", default=10, min=1, max=200)
     align: EnumProperty(name="Align", default="rigid", items=[
         ("none", "None", ""), ("rigid", "Rigid", "Procrustes (rotation + translation)"),

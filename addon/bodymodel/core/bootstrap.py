@@ -31,7 +31,8 @@ from .mesh_io import atomic_write, read_mesh, write_mesh
 from .pca import fit_pca, generalized_procrustes
 from .pipeline import load_registered, run_per_scan
 from .prior import fit_shape
-from .refine import PRIOR_STIFFNESS, LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
+from .refine import (PRIOR_SMOOTHING, PRIOR_STIFFNESS, LandmarkAnchors, NicpOptions, fit_surface, refine_nicp,
+                     snap_to_surface, surface_fit_options)
 
 
 @dataclass
@@ -42,7 +43,10 @@ class PriorOptions:
     # leave-one-out models from one Procrustes alignment and one N x N Gram matrix of all shapes
     # (exact PCA of the other N-1 aligned shapes) instead of N separate alignments + PCAs
     shared_alignment: bool = True
-    stiffness: tuple = PRIOR_STIFFNESS   # the bounded refinement's schedule (refine.py: why these values)
+    # the bounded refinement from the model fit: "smooth" (surface fit, the last stages of its
+    # schedule: refine.PRIOR_SMOOTHING) or "nicp" (stiffness schedule below)
+    refine: str = "smooth"
+    stiffness: tuple = PRIOR_STIFFNESS   # --refine nicp: the bounded refinement's schedule (refine.py: why)
     # the model in the template's posture: every registration is unposed limb by limb (articulate.py,
     # the posture from its scan's landmarks) before the PCA, the fit is made there and posed back,
     # so posture differences are not taken for shape (needs the rig's landmarks; scans without
@@ -55,6 +59,8 @@ class PriorOptions:
             raise ValueError(f"the prior needs at least 1 component, got {self.components}")
         if not self.regularization >= 0:
             raise ValueError(f"regularization must be >= 0, got {self.regularization}")
+        if self.refine not in ("smooth", "nicp"):
+            raise ValueError(f"the rounds refine with 'smooth' or 'nicp', got {self.refine!r}")
         NicpOptions(stiffness=self.stiffness).validate()
         return self
 
@@ -171,6 +177,7 @@ def prior_round_shapes(shapes, faces, template_vertices, template_landmarks: dic
            if options.leave_one_out and options.shared_alignment else None)
     threads = options.threads or max(1, (os.cpu_count() or 1) // max(1, jobs))
     nicp_opts = NicpOptions(stiffness=tuple(options.stiffness), threads=threads)
+    smooth_opts = surface_fit_options(threads=threads, **PRIOR_SMOOTHING)
 
     def work(i: int):
         """(vertices, stats, label) of scan i's new registration, or its failure as a RoundOutcome."""
@@ -190,16 +197,23 @@ def prior_round_shapes(shapes, faces, template_vertices, template_landmarks: dic
             start = fit.vertices if poses[i] is None else poses[i][0].repose(fit.vertices, poses[i][1])
             t2 = time.perf_counter()
             scene = RayScene(scan.vertices, scan.faces)
-            res = refine_nicp(scene, start, faces, anchors_all.subset(names), snap_to_surface(scene, dst),
-                              nicp_opts, rest=start)
+            anchors, targets = anchors_all.subset(names), snap_to_surface(scene, dst)
+            if options.refine == "smooth":
+                res = fit_surface(scene, start, faces, anchors, targets, smooth_opts)
+                refined = {"method": "smooth", "matched_fraction": res.matched_fraction,
+                           "reverse_matched_fraction": res.reverse_matched_fraction, "steps": res.steps,
+                           "seconds": res.seconds}
+            else:
+                res = refine_nicp(scene, start, faces, anchors, targets, nicp_opts, rest=start)
+                refined = {"method": "nicp", "matched_fraction": res.matched_fraction,
+                           "iterations": res.iterations, "seconds": res.seconds}
             t3 = time.perf_counter()
             stats = {"round": round_index, "prior": {"components": int(pca.n_components),
                                                      "leave_one_out": options.leave_one_out,
                                                      "fit_rms": fit.residual_rms,
                                                      "unposed": poses[i] is not None,
                                                      "b": [float(x) for x in fit.b]},
-                     "refine": {"method": "nicp", "matched_fraction": res.matched_fraction,
-                                "iterations": res.iterations, "seconds": res.seconds},
+                     "refine": refined,
                      "seconds_round": {"read_s": t1 - t0, "prior_fit_s": t2 - t1, "refine_s": t3 - t2}}
             return res.vertices, stats, labels[i]
         except Exception as exc:  # keep the previous registration of this scan, report, go on

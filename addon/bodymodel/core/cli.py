@@ -26,15 +26,19 @@ def _registration_options(args):
     return RegistrationOptions(kernel=args.kernel, mode=args.mode, smoothing=args.smoothing,
                                max_distance=args.max_distance,
                                max_normal_angle_deg=args.max_normal_angle,
-                               refine=_refine_choice(args),
+                               refine=getattr(args, "refine", None) or "auto",
                                nicp_stiffness=_round_one_stiffness(args),
                                prealign=_prealign_choice(args)).validate()
 
 
-# The --refine default. NICP is measured better (bench/ACCURACY.md) but costs ~1.6 CPU-s per scan on
-# a 13k-vertex template and ~60 s on a raw 51k-vertex scan template, so it stays opt-in until the
-# default template is a prepared one (--prepare-template --template-vertices 13000).
-DEFAULT_REFINE = "none"
+def _prepare_choice(args):
+    """--prepare-template / --no-prepare-template as given; else None (load_template decides: a
+    triangle template is prepared, a cage is not), except in paper mode, whose chain takes one scan
+    as the template as it is."""
+    given = getattr(args, "prepare_template", None)
+    if given is not None:
+        return given
+    return False if getattr(args, "mode", "robust") == "paper" else None
 
 
 def _prealign_choice(args) -> str:
@@ -48,7 +52,7 @@ def _round_one_stiffness(args) -> tuple:
     given = getattr(args, "nicp_stiffness", None)
     if given:
         return tuple(given)
-    if getattr(args, "rounds", 1) > 1:
+    if getattr(args, "rounds", 1) > 1 and getattr(args, "refine", None) == "nicp":
         from .refine import ROUND_ONE_STIFFNESS
         return ROUND_ONE_STIFFNESS
     return ()
@@ -62,35 +66,17 @@ def _stiffness_arg(text: str) -> tuple:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _refine_choice(args) -> str:
-    """--refine: as given, else DEFAULT_REFINE in robust mode and none in paper mode (which
-    reproduces the paper's chain exactly) or with a --template-subdiv cage (its own solve)."""
-    refine = getattr(args, "refine", None)
-    if refine is None:
-        robust = getattr(args, "mode", "robust") == "robust" and not getattr(args, "template_subdiv", 0)
-        return DEFAULT_REFINE if robust else "none"
-    return refine
-
-
 def _run_registration(template_path, template_landmarks, scans, out, options, jobs, quiet=False,
-                      subdiv_level=0, cage_mu=1e-2, prepare=False, template_vertices=None):
-    from .pipeline import Template, load_template, register_directory
+                      subdiv_level=0, cage_mu=1e-2, prepare=None, template_vertices=None):
+    from .pipeline import load_template, register_directory
 
-    if subdiv_level and (prepare or template_vertices is not None):
-        raise ValueError("--prepare-template / --template-vertices prepare a triangle template; a "
-                         "--template-subdiv cage is used as it is: give one or the other")
     template = load_template(template_path, template_landmarks, subdiv_level=subdiv_level,
-                             cage_mu=cage_mu)
-    if prepare or template_vertices is not None:
-        from .template_prep import prepare_template_mesh
-
-        mesh, lms, rep = prepare_template_mesh(template.mesh, template.landmarks,
-                                               target_vertices=template_vertices, fill=prepare)
-        template = Template(mesh=mesh, landmarks=lms, source=template.source)
-        if not quiet:
-            print(f"template prepared: {rep['input_vertices']} -> {rep['vertices']} vertices, "
-                  f"{rep.get('holes_filled', 0)} holes closed, landmarks re-snapped "
-                  f"(max {rep['landmark_snap_max']:.2f})", flush=True)
+                             cage_mu=cage_mu, prepare=prepare, target_vertices=template_vertices)
+    rep = template.preparation
+    if rep and not quiet:
+        print(f"template prepared: {rep['input_vertices']} -> {rep['vertices']} vertices, "
+              f"{rep.get('holes_filled', 0)} holes closed, landmarks re-snapped "
+              f"(max {rep['landmark_snap_max']:.2f}); --no-prepare-template uses it as it is", flush=True)
     t0 = time.perf_counter()
 
     def progress(done, total, outcome):
@@ -127,22 +113,23 @@ def cmd_register(args) -> int:
     if rounds > 1 and getattr(args, "template_subdiv", 0):
         _eprint("error: model-prior rounds (--rounds > 1) work on triangle templates, not a --template-subdiv cage")
         return 2
-    if rounds > 1 and _refine_choice(args) != "nicp":
-        _eprint("error: model-prior rounds (--rounds > 1) refine with non-rigid ICP; add --refine nicp")
+    if rounds > 1 and getattr(args, "refine", None) == "none":
+        _eprint("error: model-prior rounds (--rounds > 1) refine every scan again; they cannot go with --refine none")
         return 2
     summary = _run_registration(args.template, args.template_landmarks, args.scans, args.out,
                                 _registration_options(args), args.jobs,
                                 subdiv_level=args.template_subdiv, cage_mu=args.cage_mu,
-                                prepare=getattr(args, "prepare_template", False),
+                                prepare=_prepare_choice(args),
                                 template_vertices=getattr(args, "template_vertices", None))
     failed = bool(summary.failed)
     if rounds > 1:
         failed = _run_prior_rounds(args.out, rounds, args.prior_components, args.jobs,
-                                   getattr(args, "prior_stiffness", None)) or failed
+                                   getattr(args, "prior_stiffness", None),
+                                   refine=getattr(args, "refine", None) or "smooth") or failed
     return 1 if failed else 0
 
 
-def _run_prior_rounds(out, rounds, components, jobs, stiffness=None) -> bool:
+def _run_prior_rounds(out, rounds, components, jobs, stiffness=None, refine="smooth") -> bool:
     """Model-prior rounds 2..rounds over a register output (core/bootstrap.py); True if a scan failed."""
     from .bootstrap import PriorOptions, prior_round
     from .refine import PRIOR_STIFFNESS
@@ -155,7 +142,7 @@ def _run_prior_rounds(out, rounds, components, jobs, stiffness=None) -> bool:
             if not outcome.ok:
                 _eprint(f"[round {r} {done}/{total}] error: {outcome.error}")
 
-        opts = PriorOptions(components=components, stiffness=stiffness or PRIOR_STIFFNESS)
+        opts = PriorOptions(components=components, refine=refine, stiffness=stiffness or PRIOR_STIFFNESS)
         outcomes = prior_round(out, r, opts, jobs=jobs, progress=progress)
         bad = [o for o in outcomes if not o.ok]
         failed = failed or bool(bad)
@@ -342,20 +329,22 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-normal-angle", type=float, default=60.0,
                    help="robust mode: largest angle between template and scan normals, degrees")
     r.add_argument("--jobs", type=int, default=1, help="scans registered at once")
-    r.add_argument("--refine", choices=["none", "nicp"], default=None,
-                   help="after the rays: non-rigid ICP from the TPS warp (robust mode only; default none; "
-                        "use it with --prepare-template --template-vertices 13000 on a scan template)")
+    r.add_argument("--refine", choices=["smooth", "nicp", "none"], default=None,
+                   help="after the rays (robust mode): smooth = the smooth surface fit (default: "
+                        "thin-plate regularised, matches both ways); nicp = optimal-step non-rigid ICP; "
+                        "none = the rays' correspondence as the paper has it")
     r.add_argument("--prealign", choices=["none", "limbs"], default=None,
                    help="before the TPS: limbs = pose the template like each scan, limb by limb, from "
                         "the landmarks (default in robust mode; none in paper mode and for a cage)")
     r.add_argument("--rounds", type=int, default=1,
                    help="registration rounds; rounds 2.. re-register every scan with a leave-one-out "
                         "PCA of the others as prior (needs --refine nicp)")
-    r.add_argument("--prepare-template", action="store_true",
-                   help="close the template's holes (crown, armpits, soles) and keep its largest piece; "
-                        "OUT/template.ply is the prepared template")
+    r.add_argument("--prepare-template", action=argparse.BooleanOptionalAction, default=None,
+                   help="prepare the template (default, except in --mode paper): keep its largest piece, close its holes (crown, "
+                        "armpits, soles), decimate it to --template-vertices, re-snap its landmarks; "
+                        "OUT/template.ply is the prepared template. --no-prepare-template uses it as it is")
     r.add_argument("--template-vertices", type=int, default=None,
-                   help="decimate the template to this many vertices (even density), e.g. 13000")
+                   help="vertices of the prepared template (default 12500; a smaller template is kept)")
     r.add_argument("--prior-components", type=int, default=10,
                    help="components of the model prior in rounds 2..")
     r.add_argument("--nicp-stiffness", type=_stiffness_arg, default=None, metavar="A,B,..",

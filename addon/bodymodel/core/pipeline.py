@@ -31,9 +31,12 @@ from .tps import ThinPlateSpline
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
 KERNELS = ("r2logr2", "r")
 MODES = ("paper", "robust")
-REFINEMENTS = ("none", "nicp")
+REFINEMENTS = ("auto", "none", "smooth", "nicp")
 PREALIGNMENTS = ("auto", "none", "limbs")
 ALIGNMENTS = ("none", "rigid", "similarity")
+# A scan used as template is prepared (holes closed, largest piece, decimated to this many
+# vertices, landmarks re-snapped: core/template_prep.py) unless the user asks for it as it is.
+DEFAULT_TEMPLATE_VERTICES = 12500
 
 
 class RegistrationError(ValueError):
@@ -42,6 +45,8 @@ class RegistrationError(ValueError):
 
 @dataclass
 class RegistrationOptions:
+    """How every scan is registered. "auto" fields are decided by resolve(template), the one place
+    where the defaults are made (the CLI, the add-on and the benchmarks all go through it)."""
     kernel: str = "r2logr2"          # the paper's TPS kernel; "r" is the 3D biharmonic one
     mode: str = "robust"             # "paper": plain normal rays; "robust": bounded, checked, filled
     smoothing: float = 0.0           # TPS lambda (K + lambda I); > 0 tolerates landmark noise
@@ -49,9 +54,11 @@ class RegistrationOptions:
     max_normal_angle_deg: float = 60.0
     normal_weighting: str = "mean"   # the paper's vertex normal: mean of adjacent face normals
     threads: int = 0                 # native threads per scan; 0 = all cores
-    # after the rays: "nicp" = optimal-step non-rigid ICP from the TPS warp (core/refine.py);
-    # needs mode "robust" (its ray hits are the first data targets); "none" = the paper's chain
-    refine: str = "none"
+    # after the rays: "smooth" = the smooth surface fit (thin-plate displacement, matches both ways,
+    # landmarks annealed: native surface_fit.hpp); "nicp" = optimal-step non-rigid ICP; "none" =
+    # the rays' correspondence (the paper's chain); "auto" = smooth in robust mode on a triangle
+    # template, none in paper mode and for a subdivision cage (which has its own cage fit)
+    refine: str = "auto"
     nicp_stiffness: tuple = ()       # the NICP's stiffness schedule; () = refine.DEFAULT_STIFFNESS
     # before the TPS: "limbs" = pose the template like the scan, limb by limb, from the landmarks
     # (core/articulate.py); "none" = the plain TPS (the paper's chain); "auto" = limbs in robust
@@ -76,10 +83,30 @@ class RegistrationOptions:
         if self.nicp_stiffness:
             from .refine import NicpOptions
             self.nicp_stiffness = NicpOptions(stiffness=self.nicp_stiffness).validate().stiffness
-        if self.refine != "none" and self.mode == "paper":
-            raise ValueError("--refine nicp goes beyond the paper's chain; use it with --mode robust "
+        if self.refine not in ("auto", "none") and self.mode == "paper":
+            raise ValueError(f"--refine {self.refine} goes beyond the paper's chain; use it with --mode robust "
                              "(--mode paper reproduces the paper exactly, without refinement)")
         return self
+
+    def resolve(self, template: "Template | None" = None) -> "RegistrationOptions":
+        """A copy with every "auto" decided for this template, checked; an option that cannot work
+        with it is refused with a sentence instead of being ignored."""
+        from dataclasses import replace
+        o = replace(self).validate()
+        cage = template is not None and template.subdivision is not None
+        if o.refine == "auto":
+            o.refine = "smooth" if o.mode == "robust" and not cage else "none"
+        if o.prealign == "auto":
+            o.prealign = "limbs" if o.mode == "robust" and not cage else "none"
+        if cage and o.refine != "none":
+            raise ValueError(f"--refine {o.refine} works on a triangle template; a --template-subdiv cage is "
+                             "fitted by its own cage solve (leave --refine out)")
+        if cage and o.prealign == "limbs":
+            raise ValueError("--prealign limbs poses a triangle template; a --template-subdiv cage is not "
+                             "pre-aligned (leave --prealign out)")
+        if o.nicp_stiffness and o.refine != "nicp":
+            raise ValueError("--nicp-stiffness sets the schedule of --refine nicp; add --refine nicp or leave it out")
+        return o
 
 
 @dataclass
@@ -90,6 +117,7 @@ class Template:
     # A Catmull-Clark cage template (--template-subdiv L): mesh holds the cage (polygons
     # fan-triangulated), registered shapes are cages, the correspondence runs on the refined surface.
     subdivision: SubdivisionTemplate | None = None
+    preparation: dict | None = None   # prepare_template()'s report when the mesh was changed
 
     @property
     def vertex_count(self) -> int:
@@ -106,12 +134,15 @@ class RegistrationResult:
 
 
 def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLike | None = None, *,
-                  subdiv_level: int = 0, cage_mu: float = 1e-2) -> Template:
+                  subdiv_level: int = 0, cage_mu: float = 1e-2, prepare: bool | None = None,
+                  target_vertices: int | None = None) -> Template:
     """Reads a template mesh and its landmarks (beside it unless given).
 
     subdiv_level 1-3: the mesh is a polygon cage (quads kept), refined by Catmull-Clark to that
     level for the correspondence; its operators and the cage fit (smoothness cage_mu) are built
-    here, once."""
+    here, once.
+    prepare: None (default) = True for a triangle template (prepare_template() makes it fit for a
+    model; a clean template comes out as it went in), False for a cage; False = as it is."""
     mesh_path = Path(mesh_path)
     subdivision = None
     if subdiv_level:
@@ -130,20 +161,46 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
     if len(landmarks) < 5:
         raise LandmarkError(f"template landmarks {landmarks_path}: {len(landmarks)} landmarks; "
                             "the TPS needs at least 5 (the standard set has 25)")
-    return Template(mesh=mesh, landmarks=landmarks, source=str(mesh_path), subdivision=subdivision)
+    template = Template(mesh=mesh, landmarks=landmarks, source=str(mesh_path), subdivision=subdivision)
+    if subdivision is not None:
+        if prepare or target_vertices is not None:
+            raise ValueError("--prepare-template / --template-vertices prepare a triangle template; a "
+                             "--template-subdiv cage is used as it is: give one or the other")
+        return template
+    if prepare is None or prepare:
+        template = prepare_template(template, target_vertices=target_vertices)
+    elif target_vertices is not None:
+        raise ValueError("--template-vertices sets the prepared template's size; it cannot go with "
+                         "--no-prepare-template")
+    return template
+
+
+def prepare_template(template: Template, *, target_vertices: int | None = None) -> Template:
+    """The template fit for a model: its largest piece, every hole closed (faired), decimated to
+    target_vertices (default DEFAULT_TEMPLATE_VERTICES) where it has more, landmarks re-snapped
+    (core/template_prep.py). A closed template within the size comes out unchanged.
+    template.preparation holds the report (None when nothing was changed)."""
+    from .template_prep import prepare_template_mesh
+
+    target = DEFAULT_TEMPLATE_VERTICES if target_vertices is None else int(target_vertices)
+    mesh, lms, report = prepare_template_mesh(template.mesh, template.landmarks, target_vertices=target)
+    changed = (report["vertices"] != report["input_vertices"] or report.get("holes_filled", 0) > 0)
+    if not changed:
+        return template
+    return Template(mesh=mesh, landmarks=lms, source=template.source, preparation=report)
 
 
 def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.ndarray],
                   options: RegistrationOptions | None = None, *, scan_label: str = "scan",
                   scene: RayScene | None = None) -> RegistrationResult:
-    """TPS from the template's landmarks onto the scan's, then dense correspondence by normal rays."""
-    options = (options or RegistrationOptions()).validate()
+    """TPS from the template's landmarks onto the scan's, dense correspondence by normal rays, then
+    the refinement (options.refine, after resolve())."""
+    options = (options or RegistrationOptions()).resolve(template)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     names, src, dst = match_landmarks(template.landmarks, scan_landmarks, scan_label=scan_label)
     start, prealign, src_on_template = template.mesh.vertices, None, src
-    limbs = options.prealign == "limbs" or (options.prealign == "auto" and options.mode == "robust")
-    if limbs and template.subdivision is None:
+    if options.prealign == "limbs":
         from .articulate import LimbRig
         try:   # the template's rig is built once and shared (LimbRig.from_template)
             posed = LimbRig.from_template(template.mesh.vertices, template.mesh.faces,
@@ -182,7 +239,18 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     if prealign is not None:
         stats["prealign"] = prealign
     vertices = corr.positions
-    if options.refine == "nicp":
+    if options.refine == "smooth":
+        from .refine import LandmarkAnchors, fit_surface, snap_to_surface, surface_fit_options
+        t3 = time.perf_counter()
+        anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, src_on_template, names)
+        fit = fit_surface(scene, warped, template.mesh.faces, anchors, snap_to_surface(scene, dst),
+                          surface_fit_options(threads=options.threads), template_vertices=template.mesh.vertices)
+        vertices = fit.vertices
+        timings["refine_s"] = time.perf_counter() - t3
+        stats["refine"] = {"method": "smooth", "matched_fraction": fit.matched_fraction,
+                           "reverse_matched_fraction": fit.reverse_matched_fraction,
+                           "steps": fit.steps, "seconds": fit.seconds}
+    elif options.refine == "nicp":
         from .refine import DEFAULT_STIFFNESS, LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
         t3 = time.perf_counter()
         anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, src_on_template, names)
@@ -287,6 +355,7 @@ def register_one_file(template: Template, scan_path: Path, out_dir: Path,
     label = str(scan_path)
     timings: dict[str, float] = {}
     try:
+        options = options.resolve(template)   # the report says what was run, not "auto"
         t0 = time.perf_counter()
         lm_path = find_landmark_file(scan_path)
         if lm_path is None:

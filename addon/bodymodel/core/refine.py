@@ -170,3 +170,162 @@ def refine_nicp(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmar
                       iterations=list(d["iterations"]), matched_fraction=float(d["matched_fraction"]),
                       seconds={"match_s": d["seconds_match"], "factorize_s": d["seconds_factorize"],
                                "solve_s": d["seconds_solve"]})
+
+
+# ---------------------------------------------------------------------------------------------
+# Smooth surface fit (native surface_fit.hpp): the default refinement. Its options are the native
+# struct itself (one place for the defaults: the header), built here with keyword overrides.
+# ---------------------------------------------------------------------------------------------
+SURFACE_FIT_FIELDS = ("smoothing", "max_distance", "iterations_per_stage", "max_normal_angle_deg",
+                      "reverse_weight", "reverse_samples", "landmark_weight", "landmark_decay",
+                      "reject_boundary", "threads")
+
+
+# Model-prior rounds start from a model fit that is already close: the surface fit's last four
+# stages (the default schedule's, surface_fit.hpp) refine it.
+PRIOR_SMOOTHING = {"smoothing": (0.025, 0.018, 0.013, 0.009), "max_distance": (0.008, 0.0063, 0.005, 0.004)}
+
+
+def surface_fit_options(**overrides):
+    """The native SurfaceFitOptions with its defaults, and any of SURFACE_FIT_FIELDS overridden."""
+    o = _lib().SurfaceFitOptions()
+    for key, value in overrides.items():
+        if key not in SURFACE_FIT_FIELDS:
+            raise ValueError(f"unknown surface-fit option {key!r}; use one of {', '.join(SURFACE_FIT_FIELDS)}")
+        if key in ("smoothing", "max_distance"):
+            value = [float(v) for v in value]
+        setattr(o, key, value)
+    return o
+
+
+@dataclass
+class SurfaceFitResult:
+    vertices: np.ndarray
+    weights: np.ndarray
+    distance: np.ndarray
+    matched_fraction: float
+    reverse_matched_fraction: float
+    steps: int
+    seconds: dict = field(default_factory=dict)
+
+
+def fit_surface(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmark_targets, options=None, *,
+                template_vertices=None) -> SurfaceFitResult:
+    """Smooth non-rigid fit of `start` (k,3) (template topology `faces`) onto the scan of `scene`:
+    thin-plate regularised displacement, matches in both directions, landmarks annealed
+    (native surface_fit.hpp). options: surface_fit_options(...) or None for the defaults.
+
+    template_vertices (the template's own (k,3), whose faces these are): coarse to fine: the
+    stages smoother than COARSE_SMOOTHING run on a decimated copy of the template (CoarseLevel,
+    built once per template), their displacement is carried to every vertex, and the detailed
+    stages run on the template itself: the same schedule at about half the cost."""
+    o = options if options is not None else surface_fit_options()
+    if template_vertices is not None:
+        coarse_stages = sum(1 for v in o.smoothing if v >= COARSE_SMOOTHING)
+        if 0 < coarse_stages < len(o.smoothing):
+            level = CoarseLevel.of_template(template_vertices, faces)
+            if level is not None:
+                return _fit_coarse_to_fine(level, scene, start, faces, anchors, landmark_targets, o, coarse_stages)
+    return _fit_one_level(scene, start, faces, anchors, landmark_targets, o)
+
+
+def _stages(o, first: int, last: int):
+    """A copy of the options with stages first..last-1 of the schedule."""
+    d = list(o.max_distance)
+    sub = surface_fit_options(**{k: getattr(o, k) for k in SURFACE_FIT_FIELDS if k not in ("smoothing", "max_distance")})
+    sub.smoothing = list(o.smoothing)[first:last]
+    sub.max_distance = d if len(d) == 1 else d[first:last]
+    return sub
+
+
+def _fit_coarse_to_fine(level, scene, start, faces, anchors, landmark_targets, o, coarse_stages) -> SurfaceFitResult:
+    s = _points("start shape", start)
+    coarse_start = level.restrict(s)
+    coarse = _fit_one_level(scene, coarse_start, level.faces, level.anchors(anchors), landmark_targets,
+                            _stages(o, 0, coarse_stages))
+    fine_start = s + level.prolong(coarse.vertices - coarse_start)
+    fine = _fit_one_level(scene, fine_start, faces, anchors, landmark_targets,
+                          _stages(o, coarse_stages, len(o.smoothing)))
+    fine.steps += coarse.steps
+    fine.seconds = {k: fine.seconds[k] + coarse.seconds[k] for k in fine.seconds}
+    fine.seconds["coarse_vertices"] = int(len(coarse_start))
+    return fine
+
+
+def _fit_one_level(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmark_targets, options) -> SurfaceFitResult:
+    s = _points("start shape", start)
+    f = _faces("template faces", faces, s.shape[0])
+    t = _points("landmark targets", landmark_targets, rows=anchors.faces.shape[0], allow_empty=True)
+    native_scene = getattr(scene, "_native", scene)
+    r = _lib().fit_surface(native_scene, s, f, np.ascontiguousarray(anchors.faces, np.int32),
+                           np.ascontiguousarray(anchors.bary, np.float64), t, options)
+    return SurfaceFitResult(vertices=np.asarray(r.vertices), weights=np.asarray(r.weights),
+                            distance=np.asarray(r.distance), matched_fraction=float(r.matched_fraction),
+                            reverse_matched_fraction=float(r.reverse_matched_fraction), steps=int(r.steps),
+                            seconds={"match_s": r.seconds_match, "factorize_s": r.seconds_factorize,
+                                     "solve_s": r.seconds_solve})
+
+
+# Stages at least this smooth (a fraction of the body's diagonal, ~57 mm on a body) run on the
+# coarse level: a template decimated to a quarter of its vertices (edges ~25 mm on a 12.5k-vertex
+# body) still holds every displacement that smooth exactly enough (the fit's floor of two edge
+# lengths stays below it). Measured on the shared population: the same error as one level.
+COARSE_SMOOTHING = 0.03
+COARSE_FRACTION = 0.25
+COARSE_MIN_VERTICES = 1500
+_LEVELS: dict = {}
+_LEVELS_LOCK = __import__("threading").Lock()
+
+
+@dataclass
+class CoarseLevel:
+    """A decimated copy of a template and the two barycentric maps between them."""
+    vertices: np.ndarray        # (c,3) the coarse template
+    faces: np.ndarray           # (m,3)
+    coarse_on_fine: tuple       # (face (c,), bary (c,3)): each coarse vertex on the template
+    fine_on_coarse: tuple       # (face (k,), bary (k,3)): each template vertex on the coarse one
+    template_vertices: np.ndarray
+    template_faces: np.ndarray
+
+    @classmethod
+    def of_template(cls, vertices, faces) -> "CoarseLevel | None":
+        """The template's coarse level (built once, shared by every scan of a run), or None when
+        the template is already too coarse for one."""
+        import hashlib
+        V = np.ascontiguousarray(vertices, np.float64)
+        F = np.ascontiguousarray(faces, np.int32)
+        target = int(len(V) * COARSE_FRACTION)
+        if target < COARSE_MIN_VERTICES:
+            return None
+        key = hashlib.sha1(V.tobytes() + F.tobytes()).hexdigest()
+        with _LEVELS_LOCK:
+            level = _LEVELS.get(key)
+            if level is None:
+                from .evaluate import closest_points_on_mesh
+                d = _lib().decimate(V, F, target)
+                CV, CF = np.ascontiguousarray(d["vertices"], np.float64), np.ascontiguousarray(d["faces"], np.int32)
+                level = _LEVELS[key] = cls(vertices=CV, faces=CF,
+                                           coarse_on_fine=closest_points_on_mesh(CV, V, F)[:2],
+                                           fine_on_coarse=closest_points_on_mesh(V, CV, CF)[:2],
+                                           template_vertices=V, template_faces=F)
+                while len(_LEVELS) > 4:
+                    _LEVELS.pop(next(iter(_LEVELS)))
+        return level
+
+    @staticmethod
+    def _interpolate(values, faces, where):
+        face, bary = where
+        return np.einsum("kc,kcd->kd", bary, np.asarray(values)[np.asarray(faces)[face]])
+
+    def restrict(self, fine_values) -> np.ndarray:
+        """Per-vertex values (k,3) of the template read at the coarse vertices (c,3)."""
+        return np.ascontiguousarray(self._interpolate(fine_values, self.template_faces, self.coarse_on_fine))
+
+    def prolong(self, coarse_values) -> np.ndarray:
+        """Per-vertex values (c,3) of the coarse template read at the template's vertices (k,3)."""
+        return np.ascontiguousarray(self._interpolate(coarse_values, self.faces, self.fine_on_coarse))
+
+    def anchors(self, anchors: LandmarkAnchors) -> LandmarkAnchors:
+        """The template's landmark anchors placed on the coarse template."""
+        points = anchors.positions(self.template_vertices, self.template_faces)
+        return LandmarkAnchors.on_mesh(self.vertices, self.faces, points, anchors.names)

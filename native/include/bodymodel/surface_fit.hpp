@@ -52,14 +52,16 @@ namespace bodymodel {
 
 struct SurfaceFitOptions {
   // Smoothing length per stage, fraction of the start shape's bounding-box diagonal, decreasing.
-  std::vector<double> smoothing = {0.08, 0.05, 0.035, 0.025, 0.018};
+  // Measured on the shared population (bench/ACCURACY.md): five stages down to 0.018 (about 34 mm
+  // on a body) gave 11.87 mm mean error, seven down to 0.009 11.32 mm with the same folds.
+  std::vector<double> smoothing = {0.08, 0.05, 0.035, 0.025, 0.018, 0.013, 0.009};
   // Match distance bound per stage (fraction of the diagonal); one value per stage, or one for all.
-  std::vector<double> max_distance = {0.021, 0.016, 0.0105, 0.008, 0.0063};
+  std::vector<double> max_distance = {0.021, 0.016, 0.0105, 0.008, 0.0063, 0.005, 0.004};
   int iterations_per_stage = 2;       // match -> solve steps per stage (>= 1)
   double max_normal_angle_deg = 60.0;
   double reverse_weight = 1.0;        // w_r: scan -> template term against the template -> scan one
   int reverse_samples = 0;            // scan vertices used for it; 0 = half as many as template vertices
-  double landmark_weight = 1e-2;      // beta at the first stage (internal frame)
+  double landmark_weight = 3e-3;      // beta at the first stage (internal frame; 1e-2: 0.06 mm worse)
   double landmark_decay = 2.0;        // beta_s = landmark_weight * (l_s / l_0)^landmark_decay
   bool reject_boundary = true;        // no matches on faces touching a boundary (holes' rims)
   int threads = 0;                    // 0 = all OpenMP threads
