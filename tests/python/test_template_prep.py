@@ -85,3 +85,18 @@ def test_register_with_a_prepared_template_writes_it_as_used(tmp_path):
         assert r.vertices.shape == t.vertices.shape and np.array_equal(r.faces, t.faces)
     lm = json.loads((out / "template.landmarks.json").read_text())
     assert len(lm["landmarks"]) == 25
+
+
+def test_face_components_without_scipy_label_each_piece():
+    """Blender's Python has no scipy: the pieces are found by numpy alone, faces sharing a vertex
+    (not only an edge) belong together, and the largest piece is kept."""
+    from bodymodel.core.template_prep import face_components, largest_component
+    faces = np.array([[0, 1, 2], [2, 3, 4],            # two triangles touching at vertex 2
+                      [5, 6, 7],                       # an island
+                      [8, 9, 10], [9, 11, 10], [11, 12, 10]])  # a fan of three
+    label = face_components(faces)
+    assert label[0] == label[1] and label[3] == label[4] == label[5]
+    assert len({label[0], label[2], label[3]}) == 3
+    V = np.arange(13 * 3, dtype=np.float64).reshape(13, 3)
+    V2, F2 = largest_component(V, faces)
+    assert len(F2) == 3 and len(V2) == 5 and np.array_equal(V2, V[8:13])

@@ -26,20 +26,48 @@ def _lib():
     return lib
 
 
+def _vertex_adjacency(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSR adjacency (offsets (n+1,), neighbours) of the mesh's vertices, each edge once per direction."""
+    f = np.asarray(faces, np.int64)
+    i = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
+    j = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
+    key = np.unique(i * n + j)
+    i, j = key // n, key % n
+    return np.concatenate([[0], np.cumsum(np.bincount(i, minlength=n))]), j
+
+
+def face_components(faces: np.ndarray) -> np.ndarray:
+    """Connected piece of every face (m,) (faces sharing a vertex are connected), numbered from 0.
+    numpy only (breadth-first fronts over the CSR adjacency), so it runs in Blender's Python,
+    which has no scipy."""
+    f = np.asarray(faces, np.int64)
+    n = int(f.max()) + 1 if f.size else 0
+    offsets, nbr = _vertex_adjacency(f, n)
+    label = -np.ones(n, np.int64)
+    label[np.setdiff1d(np.arange(n), f.ravel())] = -2     # unused vertices belong to no piece
+    piece = 0
+    for seed in range(n):
+        if label[seed] != -1:
+            continue
+        front = np.array([seed])
+        label[seed] = piece
+        while front.size:
+            starts, counts = offsets[front], offsets[front + 1] - offsets[front]
+            idx = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts) + np.arange(counts.sum())
+            cand = np.unique(nbr[idx])
+            front = cand[label[cand] == -1]
+            label[front] = piece
+        piece += 1
+    return label[f[:, 0]]
+
+
 def largest_component(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The largest face-connected piece (by face count), compacted (unused vertices dropped)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     n = len(vertices)
     f = np.asarray(faces, np.int64)
-    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
-    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
-    g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
-    _, label = connected_components(g, directed=False)
-    face_label = label[f[:, 0]]
-    keep_label = np.bincount(face_label).argmax()
-    kf = f[face_label == keep_label]
+    face_label = face_components(f)
+    values, counts = np.unique(face_label, return_counts=True)
+    kf = f[face_label == values[np.argmax(counts)]]
     used = np.unique(kf)
     remap = -np.ones(n, np.int64)
     remap[used] = np.arange(len(used))
@@ -78,24 +106,69 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     return loops
 
 
-def _uniform_laplacian(n: int, faces: np.ndarray):
-    from scipy.sparse import coo_matrix, diags
+def _fair(V: np.ndarray, adjacency, unknown: np.ndarray) -> np.ndarray:
+    """Positions of the `unknown` vertices that make the uniform bi-Laplacian vanish there, every
+    other vertex fixed. Dense and local (the unknowns, their 2-ring and the rows it needs): a
+    closed hole has a few hundred new vertices at most, and numpy alone serves (no scipy)."""
+    n = len(V)
+    offsets, nbr = adjacency
 
-    f = np.asarray(faces, np.int64)
-    i = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
-    j = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
-    a = coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
-    a.data[:] = 1.0  # duplicates summed: back to a 0/1 adjacency
-    deg = np.asarray(a.sum(axis=1)).ravel()
-    return diags(deg) - a
+    def rows_of(vs):   # (row vertex, neighbour) of every edge leaving the vertices vs
+        counts = offsets[vs + 1] - offsets[vs]
+        idx = np.repeat(offsets[vs] - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts) + np.arange(counts.sum())
+        return np.repeat(vs, counts), nbr[idx]
+
+    _, n1 = rows_of(unknown)
+    ring1 = np.unique(np.concatenate([unknown, n1]))
+    ri, rj = rows_of(ring1)
+    ring2 = np.unique(np.concatenate([ring1, rj]))
+    local = -np.ones(n, np.int64)
+    local[ring2] = np.arange(len(ring2))
+    # L restricted to rows ring1 and columns ring2 (exact: a ring-1 vertex's neighbours are in ring 2)
+    L = np.zeros((len(ring2), len(ring2)))
+    L[local[ring1], local[ring1]] = np.diff(offsets)[ring1]
+    L[local[ri], local[rj]] = -1.0
+    L2 = L[local[unknown]][:, :] @ L                  # rows: the unknowns; columns: ring 2
+    u = local[unknown]
+    fixed = np.setdiff1d(np.arange(len(ring2)), u)
+    X = np.linalg.solve(L2[:, u], -(L2[:, fixed] @ V[ring2[fixed]]))
+    out = V.copy()
+    out[unknown] = X
+    return out
+
+
+def _coupled_holes(starts, adjacency) -> list:
+    """The new vertices of the closed holes, grouped so that holes within two rings of each other
+    (their bi-Laplacian rows share unknowns) are faired together, exactly as one joint solve."""
+    offsets, nbr = adjacency
+
+    def grow(vs):
+        counts = offsets[vs + 1] - offsets[vs]
+        idx = np.repeat(offsets[vs] - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts) + np.arange(counts.sum())
+        return np.unique(np.concatenate([vs, nbr[idx]]))
+
+    groups = [np.arange(a, b) for a, b in starts]
+    reach = [grow(grow(grow(grow(g)))) for g in groups]   # 4 rings: rows 2 rings out meet
+    merged = True
+    while merged:
+        merged = False
+        for x in range(len(groups)):
+            for y in range(x + 1, len(groups)):
+                if np.intersect1d(reach[x], groups[y]).size:
+                    groups[x] = np.concatenate([groups[x], groups[y]])
+                    reach[x] = np.union1d(reach[x], reach[y])
+                    del groups[y], reach[y]
+                    merged = True
+                    break
+            if merged:
+                break
+    return groups
 
 
 def fill_holes(vertices: np.ndarray, faces: np.ndarray, *, max_loop_fraction: float = 0.5):
     """Closes every boundary loop (see the module docstring). Loops with more than
     max_loop_fraction of all boundary vertices AND more than half the mesh's extent are kept open
     (that is not a hole but the mesh's own rim). Returns (vertices, faces, n_filled)."""
-    from scipy.sparse.linalg import spsolve
-
     V = np.asarray(vertices, np.float64)
     F = np.asarray(faces, np.int64)
     loops = boundary_loops(F)
@@ -105,11 +178,13 @@ def fill_holes(vertices: np.ndarray, faces: np.ndarray, *, max_loop_fraction: fl
     new_v, new_f = [V], [F]
     n = len(V)
     filled = 0
+    starts = []   # (first, last + 1) new vertex of each closed hole
     for loop in loops:
         p = V[loop]
         c = p.mean(axis=0)
         if np.linalg.norm(p.max(0) - p.min(0)) > 0.5 * extent:
             continue
+        first = n
         m = len(loop)
         edge = float(np.mean(np.linalg.norm(p - np.roll(p, -1, axis=0), axis=1)))
         radius = float(np.mean(np.linalg.norm(p - c, axis=1)))
@@ -128,21 +203,16 @@ def fill_holes(vertices: np.ndarray, faces: np.ndarray, *, max_loop_fraction: fl
         n += 1
         new_v.append(c[None])
         new_f.append(np.stack([np.roll(outer, -1), outer, np.full(m, centre)], axis=1))
+        starts.append((first, n))
         filled += 1
     if not filled:
         return V.copy(), F.astype(np.int32), 0
     V2 = np.concatenate(new_v)
     F2 = np.concatenate(new_f)
-    # fairing: bi-Laplacian of the new vertices, the original ones fixed
-    unknown = np.arange(len(V), len(V2))
-    known = np.arange(len(V))
-    L = _uniform_laplacian(len(V2), F2)
-    L2 = (L @ L).tocsr()
-    A = L2[unknown][:, unknown].tocsc()
-    B = L2[unknown][:, known]
-    rhs = -(B @ V2[known])
-    X = spsolve(A, rhs)
-    V2[unknown] = np.asarray(X).reshape(-1, 3)
+    # fairing: bi-Laplacian of the new vertices, the original ones fixed (hole by hole)
+    adjacency = _vertex_adjacency(F2, len(V2))
+    for unknown in _coupled_holes(starts, adjacency):
+        V2 = _fair(V2, adjacency, unknown)
     return V2, np.ascontiguousarray(F2, dtype=np.int32), filled
 
 
