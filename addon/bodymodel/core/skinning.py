@@ -1,4 +1,4 @@
-"""Skinning weights for the humanoid rig, computed from arrays (bpy-free: numpy only).
+"""Skinning weights for the humanoid rig, computed from arrays (bpy-free: numpy, native when built).
 
 bone_weights(vertices (n,3), faces (m,3), heads (B,3), tails (B,3)) -> (n,B) float32, rows sum to 1.
 
@@ -8,11 +8,18 @@ bone_weights(vertices (n,3), faces (m,3), heads (B,3), tails (B,3)) -> (n,B) flo
    hip vertices); the others take the label of their surface neighbours.
 3. The one-hot labels are diffused over the mesh's edges, so weights blend smoothly across the
    joints over about 4 % of the stature.
-Deterministic; a 50k-vertex mesh with 21 bones takes about a second.
+Deterministic. The distances, edges and graph steps (components, label fill, diffusion) run in
+the native module when it is loaded (skinning.hpp: the same rules), otherwise in numpy: a
+97k-vertex template with 21 bones takes ~0.3 s instead of ~8 s on 2 cores. Labels, components and
+fills are the same integers; the diffused weights agree to float32 rounding (on the benchmark's
+97k-vertex template, bit for bit); tests/python/test_skinning.py holds the two to that.
 """
 from __future__ import annotations
 
 import numpy as np
+
+
+_BLOCK = 8192
 
 
 def segment_distances(P, heads, tails) -> np.ndarray:
@@ -21,20 +28,79 @@ def segment_distances(P, heads, tails) -> np.ndarray:
     H = np.asarray(heads, np.float64)
     T = np.asarray(tails, np.float64)
     out = np.empty((len(P), len(H)))
-    for b in range(len(H)):
-        d = T[b] - H[b]
-        L2 = float(d @ d) or 1e-30
-        t = np.clip((P - H[b]) @ d / L2, 0.0, 1.0)
-        out[:, b] = np.linalg.norm(P - (H[b] + t[:, None] * d), axis=1)
+    # In blocks of rows: per element the same operations as on the whole array (the same bits; the
+    # labels below break near-ties by them), with temporaries that stay in the cache.
+    for r0 in range(0, len(P), _BLOCK):
+        Pb = P[r0:r0 + _BLOCK]
+        ob = out[r0:r0 + _BLOCK]
+        for b in range(len(H)):
+            d = T[b] - H[b]
+            L2 = float(d @ d) or 1e-30
+            t = np.clip((Pb - H[b]) @ d / L2, 0.0, 1.0)
+            ob[:, b] = np.linalg.norm(Pb - (H[b] + t[:, None] * d), axis=1)
     return out
 
 
+def _native():
+    """The compiled module when it has the skinning steps, else None (numpy fallback)."""
+    try:
+        from .native import lib
+    except ImportError:
+        return None
+    return lib if hasattr(lib, "diffuse_labels") else None
+
+
+def _distances_and_labels(V, H, T):
+    """D (n,B) point-to-bone distances, labels (n,) the nearest bone (the first of equals) and
+    margin (n,) the second-nearest distance less the nearest (ones for a single bone).
+
+    Natively, D is rounded a little differently from segment_distances (~1e-13 of the coordinates:
+    numpy's dot product is BLAS's), which only matters where two bones are equally near to that
+    precision: the back of a bent joint, where both segments' nearest point is the joint itself
+    (~1.5 % of a body's vertices). Those rows are recomputed in numpy, so every label is the one
+    segment_distances gives."""
+    n, B = len(V), len(H)
+    lib = _native()
+    if lib is not None:
+        D = lib.segment_distances(*(np.ascontiguousarray(a, np.float64) for a in (V, H, T)))
+    else:
+        D = segment_distances(V, H, T)
+    if B == 1:
+        return D, np.zeros(n, np.int64), np.ones(n)
+
+    def nearest_two(D):
+        labels = np.argmin(D, axis=1)
+        d0 = D[np.arange(len(D)), labels]
+        D2 = D.copy()
+        D2[np.arange(len(D)), labels] = np.inf
+        return labels, d0, D2.min(axis=1)   # the next one (equal to d0 where two bones tie)
+
+    labels, d0, d1 = nearest_two(D)
+    if lib is not None:
+        scale = max(float(np.abs(V).max(initial=0.0)), float(np.abs(H).max()), float(np.abs(T).max()), 1.0)
+        near = np.flatnonzero(d1 - d0 <= 1e-9 * scale)
+        if near.size:
+            D[near] = segment_distances(V[near], H, T)
+            labels[near], d0[near], d1[near] = nearest_two(D[near])
+    return D, labels.astype(np.int64), d1 - d0
+
+
 def mesh_edges(faces, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """The undirected edges (ea < eb), each once, sorted by (ea, eb); int64."""
     F = np.asarray(faces, np.int64).reshape(-1, 3)
+    n = max(int(n_vertices), int(F.max()) + 1) if F.size else int(n_vertices)
+    lib = _native()
+    if lib is not None and F.size and F.min() >= 0:
+        E = lib.mesh_edges(np.ascontiguousarray(F, np.int32), n).astype(np.int64)
+        return E[:, 0], E[:, 1]
     e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     e.sort(axis=1)
-    e = np.unique(e[e[:, 0] != e[:, 1]], axis=0)
-    return e[:, 0], e[:, 1]
+    e = e[e[:, 0] != e[:, 1]]
+    if len(e) == 0:
+        return e[:, 0], e[:, 1]
+    # one int64 key per edge: np.unique on it is the row-wise unique in the same (lexicographic) order
+    key = np.unique(e[:, 0] * n + e[:, 1])
+    return key // n, key % n
 
 
 def _scatter_min(target, idx, vals) -> None:
@@ -46,8 +112,19 @@ def _scatter_min(target, idx, vals) -> None:
     target[uniq] = np.minimum(target[uniq], vals[order][first])
 
 
+def _int32(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.int32)
+
+
 def connected_components(n: int, ea, eb) -> np.ndarray:
     """Component label (the smallest vertex index) of each vertex of the graph (ea, eb)."""
+    lib = _native()
+    if lib is not None:
+        return lib.graph_components(int(n), _int32(ea), _int32(eb)).astype(np.int64)
+    return _connected_components_numpy(n, ea, eb)
+
+
+def _connected_components_numpy(n: int, ea, eb) -> np.ndarray:
     c = np.arange(n)
     if len(ea) == 0:
         return c
@@ -65,7 +142,14 @@ def connected_components(n: int, ea, eb) -> np.ndarray:
 
 
 def _propagate_labels(labels, ea, eb, max_iter=10000):
-    """Fills labels == -1 from labelled neighbours (smallest label wins ties)."""
+    """Fills labels == -1 from labelled neighbours (smallest label wins ties), one layer per sweep."""
+    lib = _native()
+    if lib is not None:
+        return lib.propagate_labels(_int32(labels), _int32(ea), _int32(eb), int(max_iter)).astype(np.int64)
+    return _propagate_labels_numpy(labels, ea, eb, max_iter)
+
+
+def _propagate_labels_numpy(labels, ea, eb, max_iter=10000):
     labels = labels.copy()
     for _ in range(max_iter):
         todo = labels < 0
@@ -91,16 +175,13 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
     n, B = len(V), len(H)
     if n == 0 or B == 0:
         return np.zeros((n, B), np.float32)
-    D = segment_distances(V, H, T)
-    labels = np.argmin(D, axis=1).astype(np.int64)
+    D, labels, margin = _distances_and_labels(V, H, T)
     ea, eb = mesh_edges(faces, n)
 
     # 2. keep, per bone, the patch that holds the vertex nearest the bone's middle
     same = labels[ea] == labels[eb]
     comp = connected_components(n, ea[same], eb[same])
     # the core of a bone: its vertex that is most clearly nearer to it than to any other bone
-    Ds = np.sort(D, axis=1)
-    margin = (Ds[:, 1] - Ds[:, 0]) if B > 1 else np.ones(n)
     keep = np.zeros(n, bool)
     for b in range(B):
         idx = np.flatnonzero(labels == b)
@@ -119,26 +200,41 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
     labels[unfilled] = np.argmin(D[unfilled], axis=1)
 
     # 3. diffuse the one-hot labels over the edges
-    W = np.zeros((n, B), np.float32)
-    W[np.arange(n), labels] = 1.0
     if len(ea):
         lens = np.linalg.norm(V[ea] - V[eb], axis=1)
         mean_edge = float(np.median(lens)) or 1.0
         extent = float(np.ptp(V, axis=0).max()) or 1.0
         iters = int(min(max_iterations, max(2, (blend * extent / mean_edge) ** 2 / 4)))
-        src = np.concatenate([ea, eb])
-        dst = np.concatenate([eb, ea])
-        order = np.argsort(src, kind="stable")
-        src, dst = src[order], dst[order]
-        deg = np.bincount(src, minlength=n).astype(np.float32)
-        starts = np.searchsorted(src, np.arange(n))
-        has = deg > 0
-        inv_deg = (0.5 / np.maximum(deg[has], 1))[:, None]
-        st = starts[has]
-        for _ in range(iters):
-            # only bones present around a vertex matter: diffuse the columns that are in use
-            acc = np.add.reduceat(W[dst], st, axis=0)
-            W[has] = 0.5 * W[has] + acc * inv_deg
+        lib = _native()
+        if lib is not None:
+            # one thread: the steps are memory-bound, and on 2 shared cores a second thread only
+            # adds a barrier wait per step (measured: slower, by wall and by CPU time)
+            W = lib.diffuse_labels(_int32(labels), B, _int32(ea), _int32(eb), iters, 1)
+        else:
+            W = _diffuse_numpy(labels, B, ea, eb, iters)
+    else:
+        W = np.zeros((n, B), np.float32)
+        W[np.arange(n), labels] = 1.0
     W[W < 1e-3] = 0.0
     W /= W.sum(axis=1, keepdims=True)
+    return W
+
+
+def _diffuse_numpy(labels, B: int, ea, eb, iters: int) -> np.ndarray:
+    """The numpy form of native diffuse_labels: W_i <- W_i / 2 + (sum of the neighbours' W) / (2 deg_i)."""
+    n = len(labels)
+    W = np.zeros((n, B), np.float32)
+    W[np.arange(n), labels] = 1.0
+    src = np.concatenate([ea, eb])
+    dst = np.concatenate([eb, ea])
+    order = np.argsort(src, kind="stable")
+    src, dst = src[order], dst[order]
+    deg = np.bincount(src, minlength=n).astype(np.float32)
+    starts = np.searchsorted(src, np.arange(n))
+    has = deg > 0
+    inv_deg = (0.5 / np.maximum(deg[has], 1))[:, None]
+    st = starts[has]
+    for _ in range(iters):
+        acc = np.add.reduceat(W[dst], st, axis=0)
+        W[has] = 0.5 * W[has] + acc * inv_deg
     return W
