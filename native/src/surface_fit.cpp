@@ -169,6 +169,11 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   Eigen::VectorXd minv(k);
   const double area_floor = 1e-6 * area.sum() / static_cast<double>(k);
   for (Eigen::Index i = 0; i < k; ++i) minv[i] = 1.0 / std::max(area[i], area_floor);
+  // The weak pull to the start shape, per vertex: its area, or the mean area for a vertex that no
+  // face uses (it has no other term and must keep its place, not make the system singular).
+  Eigen::VectorXd anchor(k);
+  const double mean_area = area.sum() / static_cast<double>(k);
+  for (Eigen::Index i = 0; i < k; ++i) anchor[i] = kAnchorWeight * (area[i] > 0.0 ? area[i] : mean_area);
   const Sparse K = Sparse(Lc.transpose()) * minv.asDiagonal() * Lc;
   Sparse Z(k, k);  // the 1-ring and the diagonal with zero values: every data term stays inside
   {
@@ -289,9 +294,8 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
       t.reserve(static_cast<size_t>(k + 9 * R));
       Points rhs = alpha * Ks + beta * Btt;
       for (Eigen::Index i = 0; i < k; ++i) {
-        const double wi = w[i] + kAnchorWeight * area[i];
-        t.emplace_back(i, i, wi);
-        rhs.row(i) += kAnchorWeight * area[i] * s.row(i);
+        t.emplace_back(i, i, w[i] + anchor[i]);
+        rhs.row(i) += anchor[i] * s.row(i);
         if (w[i] > 0.0) rhs.row(i) += w[i] * U.row(i);
       }
       Eigen::Index r_matched = 0;

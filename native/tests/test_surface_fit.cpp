@@ -137,3 +137,17 @@ TEST(SurfaceFit, RejectsBadSchedulesAndInputs) {
   badf(0, 0) = static_cast<int>(m.V.rows());
   EXPECT_THROW(fit_surface(scene, m.V, badf, lm.face, lm.bary, lm.target, SurfaceFitOptions()), InvalidInput);
 }
+
+TEST(SurfaceFit, AVertexNoFaceUsesKeepsItsPlace) {
+  // A template with an unreferenced vertex (a face removed, the vertex kept) is still a well-posed
+  // fit: the vertex stays where it starts, the rest fits as before.
+  const auto m = icosphere(100.0, 3);
+  Points V(m.V.rows() + 1, 3);
+  V.topRows(m.V.rows()) = m.V;
+  V.row(m.V.rows()) << 500.0, 0.0, 0.0;
+  RayScene scene(m.V, m.F);
+  const Landmarks lm = vertex_landmarks(m.V, m.F, m.V, 37);
+  const SurfaceFitResult r = run(scene, V, m.F, lm);
+  EXPECT_LT((r.vertices.row(m.V.rows()) - V.row(m.V.rows())).norm(), 1e-6);
+  EXPECT_LT((r.vertices.topRows(m.V.rows()) - m.V).rowwise().norm().maxCoeff(), 1e-3);
+}
