@@ -20,11 +20,6 @@ def version_string() -> str:
     return ".".join(str(v) for v in VERSION)
 
 
-def addon_package() -> str:
-    """The add-on's package name: "bodymodel", or "bl_ext.<repo>.bodymodel" as a 4.2+ extension."""
-    return __package__.rsplit(".", 1)[0]
-
-
 def set_polygons(mesh, n_faces: int, loop_start, loop_total) -> None:
     """Adds n_faces polygons with the given flat int32 loop_start / loop_total arrays."""
     mesh.polygons.add(n_faces)
@@ -73,8 +68,3 @@ def draw_progress(layout, factor: float, text: str, owner=None, prop: str = "") 
 def temp_override(context, **kwargs):
     """context.temp_override (3.2+) as a context manager."""
     return context.temp_override(**kwargs)
-
-
-def install_addon_zip(zip_path: str) -> None:
-    """Installs the zip as a legacy add-on (works on 3.x and, as legacy add-on, on 4.2+)."""
-    bpy.ops.preferences.addon_install(filepath=str(zip_path), overwrite=True)

@@ -51,5 +51,7 @@ def export_gltf(obj, path, *, animations: bool = False) -> Path:
                               export_morph_normal=False, export_animations=animations,
                               export_yup=True)
     out = path.with_suffix(".joints.json")
-    out.write_text(json.dumps(joints_json(obj, arm), indent=1))
+    from ..core.mesh_io import atomic_write
+    with atomic_write(out, "w") as fh:
+        fh.write(json.dumps(joints_json(obj, arm), indent=1))
     return out

@@ -121,8 +121,3 @@ def sync_markers(obj) -> None:
             marker.parent = obj
             marker.matrix_parent_inverse.identity()
         marker.location = co
-
-
-def remove_markers(obj) -> None:
-    for marker in markers(obj).values():
-        bpy.data.objects.remove(marker, do_unlink=True)

@@ -271,7 +271,9 @@ def cmd_demo(args) -> int:
     render_mesh_grid(picture, rows, model.faces, title="bodymodel demo: mean ±3σ along PC1-PC3")
     figures = {"explained_ratio": model.explained_ratio[:5].tolist(), "pc1_stature_corr": corr,
                "scans": stems, "seconds": time.perf_counter() - t0}
-    (out / "demo.json").write_text(json.dumps(figures, indent=1) + "\n")
+    from .mesh_io import atomic_write
+    with atomic_write(out / "demo.json", "w") as fh:
+        fh.write(json.dumps(figures, indent=1) + "\n")
     print(f"picture: {picture}")
     if not args.no_blender:
         blend, render = out / "body_model.blend", out / "body_model.png"

@@ -22,18 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .pca import fit_pca, rigid_transform
+from .pca import fit_pca
 
 __all__ = ["compactness", "generalization", "specificity", "stature_of", "pc_stature_correlation",
            "model_quality", "shape_key_artifacts", "format_shape_key_artifacts"]
-
-
-def _aligned(shapes: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    out = np.empty_like(shapes)
-    for i, s in enumerate(shapes):
-        r, t, _ = rigid_transform(s, reference, False)
-        out[i] = s @ r.T + t
-    return out
 
 
 def compactness(explained_ratio) -> np.ndarray:

@@ -454,21 +454,14 @@ def fit_cage_to_mesh(template: SubdivisionTemplate, vertices, faces, *, iteratio
                "final_max_distance": float(np.nanmax(d))}
 
 
-def _correspond_takes_normals() -> bool:
-    import inspect
-
-    from bodymodel.core.correspondence import correspond
-    return "normals" in inspect.signature(correspond).parameters
-
-
 def register_cage(template: SubdivisionTemplate, warped_cage, scene, *, mode: str = "robust",
                   max_distance: float = 0.0, max_normal_angle_deg: float = 60.0,
                   normal_weighting: str = "mean", threads: int = 0, use_limit_normals: bool = True):
     """One scan with a cage template: the refined warped surface S C_w is matched to the scan
     (bodymodel.core.correspondence.correspond on the refined triangles), then the cage is fitted to
     the matched points, pulled towards C_w by the smoothness term. The rays follow the limit
-    normals of the warped cage when correspond() accepts `normals=` (else the refined mesh's vertex
-    normals, within a few degrees of them; the stats say how far). Returns (cage (C,3), the
+    normals of the warped cage (use_limit_normals; else the refined mesh's vertex normals, within a
+    few degrees of them; the stats say how far). Returns (cage (C,3), the
     correspondence of the refined vertices, stats dict, timings dict)."""
     import time
 
@@ -480,7 +473,7 @@ def register_cage(template: SubdivisionTemplate, warped_cage, scene, *, mode: st
     limit_n = template.surface.limit_normals(Cw)
     t1 = time.perf_counter()
     extra = {}
-    if use_limit_normals and _correspond_takes_normals():
+    if use_limit_normals:
         extra["normals"] = limit_n  # the limit surface's normals drive the rays
     corr = correspond(scene, Xw, template.refined_faces, mode=mode, max_distance=max_distance,
                       max_normal_angle_deg=max_normal_angle_deg, normal_weighting=normal_weighting,
