@@ -100,19 +100,12 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
     if (n.squaredNorm() == 0.0) continue;  // no valid face around it: no normal, no ray
     const Eigen::RowVector3d o = W.row(i);
     if (!robust) {
-      const auto [fwd, bwd] = scene.cast_both(o, n, inf);
-      const LineHit* best = nullptr;
-      double t = kNaN;
-      if (fwd.hit && (!bwd.hit || fwd.t <= bwd.t)) {
-        best = &fwd;
-        t = fwd.t;
-      } else if (bwd.hit) {
-        best = &bwd;
-        t = -bwd.t;
-      }
-      if (!best) continue;
-      const double c = best->normal.dot(n);
-      out.positions.row(i) = best->point;
+      // the nearer hit of the whole line (forward on a tie), t signed
+      const LineHit best = scene.cast_line(o, n, inf);
+      if (!best.hit) continue;
+      const double t = best.t;
+      const double c = best.normal.dot(n);
+      out.positions.row(i) = best.point;
       out.status[i] = kHit;
       out.distance[i] = t;
       out.confidence[i] = clamp01(c) * clamp01(1.0 - (t / D_conf) * (t / D_conf));

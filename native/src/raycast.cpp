@@ -101,7 +101,8 @@ struct FacePlane {
 
 struct RayScene::Impl {
   Points V;
-  Faces F;
+  Faces F;               // also Embree's index buffer (shared, not copied)
+  std::vector<float> Vf; // Embree's vertex buffer (shared): float32 V, plus one float of padding
   Points N;              // unit face normals (zero for degenerate faces)
   std::vector<FacePlane> planes;  // #F, see FacePlane
   double pad = 0.0;      // float32 slack for BVH bounds, in mesh units
@@ -167,15 +168,27 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
   }
   s.V = V;
   s.F = F;
-  s.N.setZero(nf, 3);
-  for (Eigen::Index f = 0; f < nf; ++f) {
-    const Eigen::RowVector3d a = s.V.row(F(f, 0)), b = s.V.row(F(f, 1)), c = s.V.row(F(f, 2));
-    const Eigen::RowVector3d n = (b - a).cross(c - a);
-    const double len = n.norm();
-    if (len > 0.0 && std::isfinite(len)) s.N.row(f) = n / len;
-  }
+  s.N.resize(nf, 3);
   s.planes.resize(static_cast<size_t>(nf));
-  for (Eigen::Index f = 0; f < nf; ++f) s.planes[f] = FacePlane{s.N.row(f), s.V.row(F(f, 0))};
+  s.Vf.resize(static_cast<size_t>(3 * nv + 1));  // Embree reads the last vertex as 16 bytes
+  s.Vf.back() = 0.0f;
+  // Per-face and per-vertex work is independent: spread it over the OpenMP threads (large meshes).
+#pragma omp parallel num_threads(thread_count(0)) if (nf > 65536)
+  {
+#pragma omp for schedule(static) nowait
+    for (Eigen::Index f = 0; f < nf; ++f) {
+      const Eigen::RowVector3d a = s.V.row(s.F(f, 0)), b = s.V.row(s.F(f, 1)), c = s.V.row(s.F(f, 2));
+      const Eigen::RowVector3d n = (b - a).cross(c - a);
+      const double len = n.norm();
+      const Eigen::RowVector3d un = (len > 0.0 && std::isfinite(len)) ? Eigen::RowVector3d(n / len)
+                                                                       : Eigen::RowVector3d::Zero();
+      s.N.row(f) = un;
+      s.planes[static_cast<size_t>(f)] = FacePlane{un, a};
+    }
+#pragma omp for schedule(static)
+    for (Eigen::Index i = 0; i < nv; ++i)
+      for (int k = 0; k < 3; ++k) s.Vf[static_cast<size_t>(3 * i + k)] = static_cast<float>(s.V(i, k));
+  }
   s.diag = (s.V.colwise().maxCoeff() - s.V.colwise().minCoeff()).norm();
   s.pad = 1e-6 * std::max(amax, s.diag) + 1e-30;
 
@@ -190,22 +203,27 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
   s.check("creating the scene");
   // Robust mode: watertight triangle test, so fewer rays slip through shared edges.
   rtcSetSceneFlags(s.scene, RTC_SCENE_FLAG_ROBUST);
-  rtcSetSceneBuildQuality(s.scene, RTC_BUILD_QUALITY_HIGH);
+  // Build quality LOW (Embree's Morton builder, two-level): on a 200k-triangle scan it builds in
+  // ~40 % of the time of the SAH builders (MEDIUM and HIGH cost the same here), ~90 ms less per
+  // scan on this project's 2-core machine, while rays take ~10 % and closest-point queries ~5 %
+  // longer: the scene is built once per scan, so LOW is the cheaper whole unless a scan is queried
+  // with millions of points. The answers do not depend on the BVH (the nearest hit or point is
+  // found whatever the tree; checked bit for bit on a paper-mode correspondence).
+  rtcSetSceneBuildQuality(s.scene, RTC_BUILD_QUALITY_LOW);
   RTCGeometry geom = rtcNewGeometry(s.device, RTC_GEOMETRY_TYPE_TRIANGLE);
   s.check("creating the triangle geometry");
-  auto* vb = static_cast<float*>(
-      rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), nv));
-  auto* ib = static_cast<unsigned*>(
-      rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), nf));
-  if (!vb || !ib) {
+  rtcSetGeometryBuildQuality(geom, RTC_BUILD_QUALITY_LOW);
+  // Shared buffers (no copy): float32 vertices with the padding Embree needs, and F itself (row-major
+  // int32 triples, validated non-negative, i.e. the UINT3 layout).
+  static_assert(sizeof(int) == sizeof(unsigned), "F doubles as Embree's UINT3 index buffer");
+  rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, s.Vf.data(), 0,
+                             3 * sizeof(float), static_cast<size_t>(nv));
+  rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, s.F.data(), 0,
+                             3 * sizeof(int), static_cast<size_t>(nf));
+  if (s.errors.code.load() != RTC_ERROR_NONE) {  // recorded by error_callback
     rtcReleaseGeometry(geom);
-    s.check("allocating the mesh buffers");
-    throw NumericalError("Embree could not allocate the mesh buffers.");
+    s.check("sharing the mesh buffers");
   }
-  for (Eigen::Index i = 0; i < nv; ++i)
-    for (int k = 0; k < 3; ++k) vb[3 * i + k] = static_cast<float>(s.V(i, k));
-  for (Eigen::Index f = 0; f < nf; ++f)
-    for (int k = 0; k < 3; ++k) ib[3 * f + k] = static_cast<unsigned>(s.F(f, k));
   rtcCommitGeometry(geom);
   rtcAttachGeometry(s.scene, geom);
   rtcReleaseGeometry(geom);
@@ -306,6 +324,30 @@ std::array<LineHit, 2> RayScene::cast_both(const Eigen::RowVector3d& o, const Ei
   return {finish(&fwd, o, d, max_distance), finish(&bwd, o, back, max_distance)};
 }
 
+LineHit RayScene::cast_line(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d, double max_distance) const {
+  const Impl& s = *impl_;
+  RTCRayHit fwd, bwd;
+  trace(s.scene, s.pad, o, d, max_distance, fwd);
+  const int ff = hit_face(fwd, s.F.rows());
+  double reach = max_distance;
+  if (ff >= 0) {
+    __builtin_prefetch(&s.planes[static_cast<size_t>(ff)]);
+    // A backward hit can only win if its t (in double) is <= the forward one's. finish() keeps a
+    // t within 1e-3 |t| + 10 pad of Embree's float t, so every such hit lies within this bound.
+    reach = std::min(max_distance, static_cast<double>(fwd.ray.tfar) * (1.0 + 4e-3) + 40.0 * s.pad);
+  }
+  const Eigen::RowVector3d back = -d;
+  trace(s.scene, s.pad, o, back, reach, bwd);
+  LineHit f = finish(&fwd, o, d, max_distance);
+  LineHit b = finish(&bwd, o, back, max_distance);
+  if (f.hit && (!b.hit || f.t <= b.t)) return f;
+  if (b.hit) {
+    b.t = -b.t;
+    return b;
+  }
+  return f;  // no hit
+}
+
 namespace {
 struct PointQueryData {
   const Points* V;
@@ -332,7 +374,9 @@ bool point_query_callback(RTCPointQueryFunctionArguments* args) noexcept {
                            c = q->V->row((*q->F)(f, 2));
   const Eigen::RowVector3d cp = closest_point_on_triangle(q->p, a, b, c);
   const double d2 = (cp - q->p).squaredNorm();
-  if (d2 < q->best_d2) {
+  // An exact tie (the closest point is a vertex or edge several faces share) goes to the smallest
+  // face index, so the answer does not depend on the order the BVH visits the faces in.
+  if (d2 < q->best_d2 || (d2 == q->best_d2 && static_cast<int>(f) < q->best_face)) {
     q->best_d2 = d2;
     q->best_face = static_cast<int>(f);
     q->best_point = cp;
@@ -409,22 +453,13 @@ LineHits RayScene::intersect_lines(const PointsRef& O, const PointsRef& D, doubl
     Eigen::RowVector3d d;
     unit_direction(D.row(i), d);
     const Eigen::RowVector3d o = O.row(i);
-    const auto [fwd, bwd] = cast_both(o, d, max_distance);
-    int f = -1;
-    double t = kNaN;
-    if (fwd.hit && (!bwd.hit || fwd.t <= bwd.t)) {
-      f = fwd.face;
-      t = fwd.t;
-    } else if (bwd.hit) {
-      f = bwd.face;
-      t = -bwd.t;
-    }
-    if (f >= 0) {
+    const LineHit h = cast_line(o, d, max_distance);
+    if (h.hit) {
       out.hit[i] = 1;
-      out.face[i] = f;
-      out.t[i] = t;
-      out.points.row(i) = o + t * d;
-      out.normals.row(i) = N.row(f);
+      out.face[i] = h.face;
+      out.t[i] = h.t;
+      out.points.row(i) = o + h.t * d;
+      out.normals.row(i) = N.row(h.face);
     }
   }
   impl_->check("casting rays");

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <random>
 
 #include "bodymodel/errors.hpp"
@@ -327,5 +328,88 @@ TEST(RayScene, RaysThroughVerticesAndEdgesDoNotSlipThrough) {
   for (Eigen::Index i = 0; i < O.rows(); ++i) {
     ASSERT_TRUE(h.hit[i]) << "ray " << i;
     EXPECT_LE((h.points.row(i) - c).norm(), 123.4 * (1 + 1e-9));
+  }
+}
+
+TEST(RayScene, KeepsItsOwnCopyOfTheMesh) {
+  // Embree shares the scene's own buffers (float32 vertices, the int32 faces): the caller's arrays
+  // may change or go away after construction.
+  auto box = std::make_unique<bodymodel::testing::TestMesh>(box_mesh(2.0));
+  RayScene scene(box->V, box->F);
+  box->V.setZero();
+  box->F.setZero();
+  box.reset();
+  Points O(2, 3), D(2, 3);
+  O << 0.5, 0.25, 0, 0, 0, 1.5;
+  D << 1, 0, 0, 0, 0, 1;
+  const LineHits h = scene.intersect_lines(O, D);
+  ASSERT_TRUE(h.hit[0] && h.hit[1]);
+  EXPECT_NEAR(h.t[0], 1.5, 1e-12);
+  EXPECT_NEAR(h.t[1], 0.5, 1e-12);
+  EXPECT_EQ(scene.vertices().rows(), 8);
+  EXPECT_DOUBLE_EQ(scene.vertices().cwiseAbs().maxCoeff(), 2.0);
+  // the last vertex (whose float triple Embree reads as 16 bytes) is hit like any other
+  Points O2(1, 3), D2(1, 3);
+  O2 << 0, 0, 0;
+  D2 = scene.vertices().row(7);
+  const LineHits c = scene.intersect_lines(O2, D2);
+  ASSERT_TRUE(c.hit[0]);
+  EXPECT_NEAR((c.points.row(0) - scene.vertices().row(7)).norm(), 0.0, 1e-9);
+}
+
+TEST(RayScene, CastLineIsTheNearerOfCastBoth) {
+  // cast_line traces the backward ray only as far as the forward hit; the answer must be exactly
+  // the nearer of cast_both's two (forward on a tie), with t signed.
+  const auto ico = icosphere(50.0, 3);
+  Points V = ico.V;
+  V.rowwise() += Eigen::RowVector3d(300, -20, 1000);  // off the origin: float rounding in play
+  // and a second, smaller sphere inside: lines meet four surfaces
+  const auto inner = icosphere(20.0, 2);
+  Points VV(V.rows() + inner.V.rows(), 3);
+  VV << V, inner.V.rowwise() + Eigen::RowVector3d(310, -20, 1000);
+  Faces FF(ico.F.rows() + inner.F.rows(), 3);
+  FF << ico.F, inner.F.array() + static_cast<int>(V.rows());
+  RayScene scene(VV, FF);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> g(0, 1);
+  int hits = 0, backward = 0;
+  for (int i = 0; i < 4000; ++i) {
+    const Eigen::RowVector3d o = Eigen::RowVector3d(300, -20, 1000) + 30.0 * Eigen::RowVector3d(g(rng), g(rng), g(rng));
+    const Eigen::RowVector3d d = Eigen::RowVector3d(g(rng), g(rng), g(rng)).normalized();
+    for (const double max_distance : {std::numeric_limits<double>::infinity(), 40.0}) {
+      const auto [fwd, bwd] = scene.cast_both(o, d, max_distance);
+      const LineHit h = scene.cast_line(o, d, max_distance);
+      const LineHit* want = nullptr;
+      if (fwd.hit && (!bwd.hit || fwd.t <= bwd.t)) want = &fwd;
+      else if (bwd.hit) want = &bwd;
+      ASSERT_EQ(h.hit, want != nullptr);
+      if (!want) continue;
+      ++hits;
+      backward += want == &bwd;
+      EXPECT_EQ(h.face, want->face);
+      EXPECT_EQ(h.t, want == &bwd ? -bwd.t : fwd.t);
+      EXPECT_EQ(h.point, want->point);
+      EXPECT_EQ(h.normal, want->normal);
+    }
+  }
+  EXPECT_GT(hits, 5000);
+  EXPECT_GT(backward, 1000);
+}
+
+TEST(RayScene, ClosestPointTiesGoToTheSmallestFaceIndex) {
+  // Outside a convex mesh, beyond a vertex, the closest point is that vertex, on every face around
+  // it: the face reported must not depend on the BVH's traversal order.
+  const auto ico = icosphere(10.0, 2);
+  RayScene scene(ico.V, ico.F);
+  Points P(ico.V.rows(), 3);
+  for (Eigen::Index i = 0; i < ico.V.rows(); ++i) P.row(i) = 1.5 * ico.V.row(i);
+  const ClosestHits c = scene.closest_points(P);
+  for (Eigen::Index i = 0; i < ico.V.rows(); ++i) {
+    ASSERT_TRUE(c.found[i]);
+    EXPECT_EQ(c.points.row(i), ico.V.row(i));
+    int first = -1;
+    for (Eigen::Index f = 0; f < ico.F.rows() && first < 0; ++f)
+      if ((ico.F.row(f).array() == static_cast<int>(i)).any()) first = static_cast<int>(f);
+    EXPECT_EQ(c.face[i], first) << "vertex " << i;
   }
 }

@@ -5,7 +5,9 @@
 //   ClosestHits c = scene.closest_points(P, max_distance);    // exact point-triangle distance
 //
 // Embree works in float32: the BVH holds a float copy of V, but every reported quantity (hit point,
-// t, normal, closest point, distance) is recomputed in double from the original mesh.
+// t, normal, closest point, distance) is recomputed in double from the original mesh. The BVH is
+// built for speed (Embree's Morton builder, see raycast.cpp); no answer depends on how it is built
+// (a closest point shared by several faces names the smallest face index).
 // The class owns its RTCDevice/RTCScene (RAII, move-only); queries are const and thread-safe.
 #pragma once
 #include <array>
@@ -85,6 +87,11 @@ class RayScene {
   // is traced while the first hit's face data is fetched.
   std::array<LineHit, 2> cast_both(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d,
                                    double max_distance) const;
+  // The nearer hit of the whole line: cast(o, d, max_distance) or cast(o, -d, max_distance),
+  // whichever is nearer (the forward one on a tie), with t signed (negative = behind o along d) —
+  // the answer intersect_lines gives per line and the paper's correspondence uses. The same answer
+  // as cast_both and that choice, cheaper: the backward ray only looks as far as the forward hit.
+  LineHit cast_line(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d, double max_distance) const;
   // Closest point within max_distance restricted to faces whose unit normal n_f satisfies
   // n_f . normal >= min_cos (pass min_cos = -2 for no restriction). normal must be unit (or ignored
   // when min_cos <= -1).
