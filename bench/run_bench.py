@@ -9,6 +9,8 @@ scaling, and model building. Run by `./bodymodel bench [--quick] [--out bench-ou
                  build its Embree BVH, nothing else, also in 2 processes)
     c. scaling   time against template vertices (5k, 20k, 80k) and scan triangles; log-log exponent
     d. model     build-model on 1000 synthetic shapes x 13380 vertices
+    e. peer      bench_peer.py: trimesh's nricp_sumner and nricp_amberg beside our default register
+                 on every 4th population scan (--quick: 2 scans, sumner only), OUT/peer/peer.json
 
 Every figure is printed and written to OUT/bench.json; all ratios use baselines measured in this run.
 """
@@ -324,7 +326,7 @@ def main(argv=None):
     ap.add_argument("--blender", default=os.environ.get("BLENDER", "blender"))
     ap.add_argument("--reference-scans", type=int, default=0,
                     help="scans the Blender reference registers (default: all; --quick: 3)")
-    ap.add_argument("--skip", default="", help="comma-separated sections to skip: accuracy,speed,scaling,model")
+    ap.add_argument("--skip", default="", help="comma-separated sections to skip: accuracy,speed,scaling,model,peer")
     ap.add_argument("--keep", action="store_true", help="keep the registered outputs under OUT/work")
     ap.add_argument("--floor-worker", nargs="+", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -490,6 +492,16 @@ def main(argv=None):
         n_shapes = 200 if args.quick else 1000
         log(f"build-model on {n_shapes} synthetic shapes ...")
         result["build_model"] = build_model_bench(pop, template_id, work, n_shapes)
+
+    # --- the peer: trimesh's nricp_sumner / nricp_amberg beside our default on the same scans
+    if "peer" not in skip:
+        import bench_peer
+        peer_args = ["--population", str(pop), "--out", str(out / "peer"), "--jobs", str(args.jobs)]
+        if args.quick:
+            peer_args += ["--n", "2", "--skip-amberg"]
+        log("peer: bench_peer.py " + " ".join(peer_args))
+        result["peer_exit"] = bench_peer.main(peer_args)
+        result["peer_json"] = str(out / "peer" / "peer.json")
 
     result["bench_wall_s"] = time.perf_counter() - t_start
     result["machine"]["loadavg_end"] = list(os.getloadavg())

@@ -219,7 +219,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   if (opt.reverse_weight > 0.0) {
     const Points SN = vertex_normals(SV, SF, NormalWeighting::Mean);
     const Eigen::VectorXd sarea = vertex_areas(SV, SF) / (diag * diag);
-    const Eigen::Index want = opt.reverse_samples > 0 ? opt.reverse_samples : (k + 1) / 2;
+    const Eigen::Index want = opt.reverse_samples > 0 ? opt.reverse_samples : (k + 3) / 4;
     const Eigen::Index n = SV.rows();
     const Eigen::Index stride = std::max<Eigen::Index>(1, n / std::max<Eigen::Index>(1, want));
     for (Eigen::Index j = 0; j < n; j += stride)

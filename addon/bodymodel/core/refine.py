@@ -266,11 +266,12 @@ def _fit_one_level(scene: RayScene, start, faces, anchors: LandmarkAnchors, land
                                      "solve_s": r.seconds_solve})
 
 
-# Stages at least this smooth (a fraction of the body's diagonal, ~57 mm on a body) run on the
+# Stages at least this smooth (a fraction of the body's diagonal, ~38 mm on a body) run on the
 # coarse level: a template decimated to a quarter of its vertices (edges ~25 mm on a 12.5k-vertex
-# body) still holds every displacement that smooth exactly enough (the fit's floor of two edge
-# lengths stays below it). Measured on the shared population: the same error as one level.
-COARSE_SMOOTHING = 0.03
+# body) still holds a displacement that smooth (the fit's floor of two edge lengths, ~0.026, is
+# about its finest stage there). Measured on the shared population (bench/ACCURACY.md): one level
+# 11.32 mm, stages >= 0.03 coarse 11.23 mm, >= 0.02 11.24 mm at 0.78x the time, >= 0.015 11.37 mm.
+COARSE_SMOOTHING = 0.02
 COARSE_FRACTION = 0.25
 COARSE_MIN_VERTICES = 1500
 _LEVELS: dict = {}

@@ -60,7 +60,9 @@ struct SurfaceFitOptions {
   int iterations_per_stage = 2;       // match -> solve steps per stage (>= 1)
   double max_normal_angle_deg = 60.0;
   double reverse_weight = 1.0;        // w_r: scan -> template term against the template -> scan one
-  int reverse_samples = 0;            // scan vertices used for it; 0 = half as many as template vertices
+  // scan vertices used for it; 0 = a quarter as many as template vertices (as accurate as one per
+  // template vertex on the shared population, 11.23 vs 11.23 mm, and cheaper)
+  int reverse_samples = 0;
   double landmark_weight = 3e-3;      // beta at the first stage (internal frame; 1e-2: 0.06 mm worse)
   double landmark_decay = 2.0;        // beta_s = landmark_weight * (l_s / l_0)^landmark_decay
   bool reject_boundary = true;        // no matches on faces touching a boundary (holes' rims)
