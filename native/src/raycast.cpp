@@ -172,23 +172,20 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
   s.planes.resize(static_cast<size_t>(nf));
   s.Vf.resize(static_cast<size_t>(3 * nv + 1));  // Embree reads the last vertex as 16 bytes
   s.Vf.back() = 0.0f;
-  // Per-face and per-vertex work is independent: spread it over the OpenMP threads (large meshes).
-#pragma omp parallel num_threads(thread_count(0)) if (nf > 65536)
-  {
-#pragma omp for schedule(static) nowait
-    for (Eigen::Index f = 0; f < nf; ++f) {
-      const Eigen::RowVector3d a = s.V.row(s.F(f, 0)), b = s.V.row(s.F(f, 1)), c = s.V.row(s.F(f, 2));
-      const Eigen::RowVector3d n = (b - a).cross(c - a);
-      const double len = n.norm();
-      const Eigen::RowVector3d un = (len > 0.0 && std::isfinite(len)) ? Eigen::RowVector3d(n / len)
-                                                                       : Eigen::RowVector3d::Zero();
-      s.N.row(f) = un;
-      s.planes[static_cast<size_t>(f)] = FacePlane{un, a};
-    }
-#pragma omp for schedule(static)
-    for (Eigen::Index i = 0; i < nv; ++i)
-      for (int k = 0; k < 3; ++k) s.Vf[static_cast<size_t>(3 * i + k)] = static_cast<float>(s.V(i, k));
+  // One pass on this thread (a few ms for 200k faces). Not an OpenMP region: its worker would
+  // still be spin-waiting (libgomp's default, ~7 ms) while Embree's TBB workers build the BVH
+  // below, and take the core one of them needs (measured: the scene ~45 instead of ~30 ms).
+  for (Eigen::Index f = 0; f < nf; ++f) {
+    const Eigen::RowVector3d a = s.V.row(s.F(f, 0)), b = s.V.row(s.F(f, 1)), c = s.V.row(s.F(f, 2));
+    const Eigen::RowVector3d n = (b - a).cross(c - a);
+    const double len = n.norm();
+    const Eigen::RowVector3d un =
+        (len > 0.0 && std::isfinite(len)) ? Eigen::RowVector3d(n / len) : Eigen::RowVector3d::Zero();
+    s.N.row(f) = un;
+    s.planes[static_cast<size_t>(f)] = FacePlane{un, a};
   }
+  for (Eigen::Index i = 0; i < nv; ++i)
+    for (int k = 0; k < 3; ++k) s.Vf[static_cast<size_t>(3 * i + k)] = static_cast<float>(s.V(i, k));
   s.diag = (s.V.colwise().maxCoeff() - s.V.colwise().minCoeff()).norm();
   s.pad = 1e-6 * std::max(amax, s.diag) + 1e-30;
 
@@ -329,15 +326,30 @@ LineHit RayScene::cast_line(const Eigen::RowVector3d& o, const Eigen::RowVector3
   RTCRayHit fwd, bwd;
   trace(s.scene, s.pad, o, d, max_distance, fwd);
   const int ff = hit_face(fwd, s.F.rows());
+  // finish() moves Embree's float t by at most this (it keeps a double t within 1e-3 |t| + 10 pad)
+  const auto slack = [&](float t) { return 1e-3 * static_cast<double>(t) + 10.0 * s.pad; };
   double reach = max_distance;
   if (ff >= 0) {
     __builtin_prefetch(&s.planes[static_cast<size_t>(ff)]);
-    // A backward hit can only win if its t (in double) is <= the forward one's. finish() keeps a
-    // t within 1e-3 |t| + 10 pad of Embree's float t, so every such hit lies within this bound.
-    reach = std::min(max_distance, static_cast<double>(fwd.ray.tfar) * (1.0 + 4e-3) + 40.0 * s.pad);
+    // A backward hit can only win if its double t is <= the forward one's: within this bound.
+    reach = std::min(max_distance, static_cast<double>(fwd.ray.tfar) + 4.0 * slack(fwd.ray.tfar));
   }
   const Eigen::RowVector3d back = -d;
   trace(s.scene, s.pad, o, back, reach, bwd);
+  const int fb = hit_face(bwd, s.F.rows());
+  if (ff >= 0 && fb >= 0) {
+    // Both hit. Where the float t's are further apart than finish() can move them, the nearer is
+    // known without the other's double t (and if finish() drops the nearer as beyond
+    // max_distance, the farther is beyond it too): one face plane read instead of two.
+    const double tf = fwd.ray.tfar, tb = bwd.ray.tfar;
+    if (tb + slack(bwd.ray.tfar) < tf - slack(fwd.ray.tfar)) {
+      LineHit b = finish(&bwd, o, back, max_distance);
+      b.t = -b.t;
+      return b;
+    }
+    if (tf + slack(fwd.ray.tfar) < tb - slack(bwd.ray.tfar)) return finish(&fwd, o, d, max_distance);
+  }
+  if (fb >= 0) __builtin_prefetch(&s.planes[static_cast<size_t>(fb)]);
   LineHit f = finish(&fwd, o, d, max_distance);
   LineHit b = finish(&bwd, o, back, max_distance);
   if (f.hit && (!b.hit || f.t <= b.t)) return f;
