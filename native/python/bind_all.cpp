@@ -10,6 +10,7 @@ void bind_raycast(pybind11::module_& m);
 void bind_correspondence(pybind11::module_& m);
 void bind_nonrigid_icp(pybind11::module_& m);
 void bind_surface_fit(pybind11::module_& m);
+void bind_skinning(pybind11::module_& m);
 void bind_decimate(pybind11::module_& m);
 void bind_subdivision(pybind11::module_& m);
 
@@ -21,6 +22,7 @@ void bind_all(pybind11::module_& m) {
   bind_correspondence(m);
   bind_nonrigid_icp(m);
   bind_surface_fit(m);
+  bind_skinning(m);
   bind_decimate(m);
   bind_subdivision(m);
 }

@@ -13,7 +13,6 @@ namespace py = pybind11;
 
 namespace bodymodel::python {
 
-void bind_skinning(py::module_& m);  // bind_skinning.cpp (registered below, see there)
 
 namespace {
 py::array_t<bool> to_bool_array(const std::vector<std::uint8_t>& v) {
@@ -99,7 +98,6 @@ void bind_raycast(py::module_& m) {
           "Exact closest surface point of each query point within max_distance.")
       .def_property_readonly("n_vertices", &RayScene::n_vertices)
       .def_property_readonly("n_faces", &RayScene::n_faces);
-  bind_skinning(m);
 }
 
 }  // namespace bodymodel::python

@@ -1,6 +1,5 @@
 // Thin bindings of the skin-weight graph steps (skinning.hpp). Checked and called by
 // bodymodel.core.skinning (which falls back to numpy when a module without them is loaded).
-// Registered from bind_raycast() (bind_raycast.cpp) until bind_all.cpp calls bind_skinning itself.
 #include <pybind11/eigen.h>
 #include <pybind11/pybind11.h>
 
