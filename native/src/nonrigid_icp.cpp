@@ -17,6 +17,7 @@
 
 #include "bodymodel/errors.hpp"
 #include "bodymodel/normals.hpp"
+#include "bodymodel/refinement_inputs.hpp"
 #include "bodymodel/surface_fit.hpp"  // faces_touching_boundary
 
 namespace bodymodel {
@@ -29,16 +30,6 @@ constexpr double kAnchorWeight = 1e-4;  // weak pull to the start shape, against
 using Clock = std::chrono::steady_clock;
 double seconds_since(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
-void check_points(const PointsRef& P, const char* name) {
-  for (Eigen::Index i = 0; i < P.rows(); ++i) {
-    if (!P.row(i).allFinite()) {
-      std::ostringstream os;
-      os << name << " row " << i << " has a non-finite coordinate; fix or remove it.";
-      throw InvalidInput(os.str());
-    }
-  }
 }
 
 }  // namespace
@@ -86,31 +77,12 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const P
                                const PointsRef& init_targets, const Eigen::VectorXd& init_weights,
                                const NonrigidIcpOptions& opt) {
   const Eigen::Index k = S.rows();
-  if (k < 3) throw InvalidInput("The template needs at least 3 vertices for non-rigid ICP.");
-  if (F.rows() == 0) throw InvalidInput("The template has no faces; non-rigid ICP needs its edges.");
-  check_points(S, "start shape");
+  check_template_and_landmarks(S, F, lm_face, lm_bary, lm_target, "non-rigid ICP");
   if (Rest.rows() != 0 && Rest.rows() != k)
     throw InvalidInput("The rest shape must be empty or have one row per start-shape vertex.");
   const bool have_rest = Rest.rows() == k;
-  if (have_rest) check_points(Rest, "rest shape");
-  for (Eigen::Index f = 0; f < F.rows(); ++f)
-    for (int c = 0; c < 3; ++c)
-      if (F(f, c) < 0 || F(f, c) >= k) {
-        std::ostringstream os;
-        os << "Template face " << f << " refers to vertex " << F(f, c) << " but the start shape has " << k
-           << " vertices; they must come from the same template.";
-        throw InvalidInput(os.str());
-      }
+  if (have_rest) check_finite_rows(Rest, "rest shape");
   const Eigen::Index L = lm_face.size();
-  if (lm_bary.rows() != L || lm_target.rows() != L)
-    throw InvalidInput("landmark_faces, landmark_bary and landmark_targets must have the same number of rows.");
-  check_points(lm_target, "landmark target");
-  for (Eigen::Index l = 0; l < L; ++l)
-    if (lm_face[l] < 0 || lm_face[l] >= F.rows()) {
-      std::ostringstream os;
-      os << "Landmark " << l << " lies on face " << lm_face[l] << ", outside the template's " << F.rows() << " faces.";
-      throw InvalidInput(os.str());
-    }
   if (prior_weights.size() != 0 && prior_weights.size() != k)
     throw InvalidInput("prior_weights must be empty or hold one weight per template vertex.");
   if (prior_weights.size() && !(prior_weights.array() >= 0.0).all())
@@ -118,7 +90,7 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const P
   const bool have_init = init_targets.rows() > 0;
   if (have_init && (init_targets.rows() != k || init_weights.size() != k))
     throw InvalidInput("initial_targets must be #k by 3 and initial_weights #k (one per template vertex), or both empty.");
-  if (have_init) check_points(init_targets, "initial target");
+  if (have_init) check_finite_rows(init_targets, "initial target");
   if (opt.stiffness.empty()) throw InvalidInput("The stiffness schedule is empty; give at least one value.");
   for (double a : opt.stiffness)
     if (!(a > 0.0) || !std::isfinite(a)) throw InvalidInput("Every stiffness value must be a finite number > 0.");

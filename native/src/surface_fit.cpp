@@ -16,6 +16,7 @@
 
 #include "bodymodel/errors.hpp"
 #include "bodymodel/normals.hpp"
+#include "bodymodel/refinement_inputs.hpp"
 
 namespace bodymodel {
 namespace {
@@ -73,15 +74,6 @@ Eigen::RowVector3d barycentric(const Eigen::RowVector3d& q, const Eigen::RowVect
   return Eigen::RowVector3d(1.0 - v - w, v, w);
 }
 
-void check_finite(const PointsRef& P, const char* name) {
-  for (Eigen::Index i = 0; i < P.rows(); ++i)
-    if (!P.row(i).allFinite()) {
-      std::ostringstream os;
-      os << name << " row " << i << " has a non-finite coordinate; fix or remove it.";
-      throw InvalidInput(os.str());
-    }
-}
-
 }  // namespace
 
 std::vector<std::uint8_t> faces_touching_boundary(const Faces& F) {
@@ -114,29 +106,8 @@ std::vector<std::uint8_t> faces_touching_boundary(const Faces& F) {
 SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const FacesRef& F, const Eigen::VectorXi& lm_face,
                              const PointsRef& lm_bary, const PointsRef& lm_target, const SurfaceFitOptions& opt) {
   // ---- input checks (the Python layer checks shapes and dtypes; these guard the native entry point)
-  const Eigen::Index k = S.rows();
-  if (k < 3) throw InvalidInput("The template needs at least 3 vertices for the surface fit.");
-  if (F.rows() == 0) throw InvalidInput("The template has no faces; the surface fit needs its triangles.");
-  check_finite(S, "start shape");
-  for (Eigen::Index f = 0; f < F.rows(); ++f)
-    for (int c = 0; c < 3; ++c)
-      if (F(f, c) < 0 || F(f, c) >= k) {
-        std::ostringstream os;
-        os << "Template face " << f << " refers to vertex " << F(f, c) << " but the start shape has " << k
-           << " vertices; they must come from the same template.";
-        throw InvalidInput(os.str());
-      }
-  const Eigen::Index L = lm_face.size();
-  if (lm_bary.rows() != L || lm_target.rows() != L)
-    throw InvalidInput("landmark_faces, landmark_bary and landmark_targets must have the same number of rows.");
-  check_finite(lm_target, "landmark target");
-  check_finite(lm_bary, "landmark barycentric");
-  for (Eigen::Index l = 0; l < L; ++l)
-    if (lm_face[l] < 0 || lm_face[l] >= F.rows()) {
-      std::ostringstream os;
-      os << "Landmark " << l << " lies on face " << lm_face[l] << ", outside the template's " << F.rows() << " faces.";
-      throw InvalidInput(os.str());
-    }
+  check_template_and_landmarks(S, F, lm_face, lm_bary, lm_target, "the surface fit");
+  const Eigen::Index k = S.rows(), L = lm_face.size();
   const size_t stages = opt.smoothing.size();
   if (stages == 0) throw InvalidInput("The smoothing schedule is empty; give at least one length.");
   for (size_t s = 0; s < stages; ++s) {
