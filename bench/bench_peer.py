@@ -196,7 +196,10 @@ def figures(name: str, template_v, template_f, template_lms, shapes: dict, pop: 
     tfaces = np.load(pop / "truth" / "faces.npy")
     truth0 = np.load(pop / "truth" / f"{tid}.npy").astype(np.float64)
     face, bary = ev.carry_template_to_truth(template_v, truth0, tfaces)[:2]
-    labels = ev.region_labels(template_v, template_lms)
+    # regions need the whole landmark set: a landmark a run left out (--ours-args --ignore-landmarks)
+    # is taken from the template subject's own landmark file, so every method has the same regions
+    raw = read_landmarks(pop / "scans" / f"{tid}.landmarks.json")
+    labels = ev.region_labels(template_v, {**{k: v for k, v in raw.items() if k not in template_lms}, **template_lms})
     stems = sorted(shapes)
     E = np.stack([ev.correspondence_errors(shapes[s], np.load(pop / "truth" / f"{s}.npy").astype(np.float64),
                                            tfaces, face, bary) for s in stems])

@@ -87,3 +87,18 @@ def test_paper_mode_keeps_the_template_as_it_is(holed_sample, tmp_path):
     assert boundary_loops(read_mesh(tmp_path / "p" / "template.ply").faces)
     rep = json.loads(next((tmp_path / "p" / "registered").glob("*.json")).read_text())
     assert rep["options"]["refine"] == "none" and "refine" not in rep
+
+
+def test_ignored_landmarks_are_left_out_and_a_wrong_name_is_one_sentence(holed_sample, tmp_path):
+    d, template = holed_sample
+    out = tmp_path / "ign"
+    run_cli("register", "--template", d / template, "--scans", d, "--out", out,
+            "--ignore-landmarks", "pronasale,femoral_lateral_epicondyle_l")
+    used = json.loads((out / "template.landmarks.json").read_text())["landmarks"]
+    assert "pronasale" not in used and "femoral_lateral_epicondyle_l" not in used and "sellion" in used
+    rep = json.loads(next((out / "registered").glob("*.json")).read_text())
+    assert "pronasale" not in rep["landmarks_used"]
+    assert rep["prealign"]["applied"] is False and "femoral_lateral_epicondyle_l" in rep["prealign"]["reason"]
+    bad = run_cli("register", "--template", d / template, "--scans", d, "--out", tmp_path / "x",
+                  "--ignore-landmarks", "kneecap", check=False)
+    assert bad.returncode != 0 and "no landmark named kneecap" in bad.stderr and "Traceback" not in bad.stderr

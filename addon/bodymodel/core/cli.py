@@ -67,11 +67,12 @@ def _stiffness_arg(text: str) -> tuple:
 
 
 def _run_registration(template_path, template_landmarks, scans, out, options, jobs, quiet=False,
-                      subdiv_level=0, cage_mu=1e-2, prepare=None, template_vertices=None):
+                      subdiv_level=0, cage_mu=1e-2, prepare=None, template_vertices=None, ignore_landmarks=()):
     from .pipeline import load_template, register_directory
 
     template = load_template(template_path, template_landmarks, subdiv_level=subdiv_level,
-                             cage_mu=cage_mu, prepare=prepare, target_vertices=template_vertices)
+                             cage_mu=cage_mu, prepare=prepare, target_vertices=template_vertices,
+                             ignore_landmarks=ignore_landmarks)
     rep = template.preparation
     if rep and not quiet:
         print(f"template prepared: {rep['input_vertices']} -> {rep['vertices']} vertices, "
@@ -120,7 +121,8 @@ def cmd_register(args) -> int:
                                 _registration_options(args), args.jobs,
                                 subdiv_level=args.template_subdiv, cage_mu=args.cage_mu,
                                 prepare=_prepare_choice(args),
-                                template_vertices=getattr(args, "template_vertices", None))
+                                template_vertices=getattr(args, "template_vertices", None),
+                                ignore_landmarks=getattr(args, "ignore_landmarks", None) or ())
     failed = bool(summary.failed)
     if rounds > 1:
         failed = _run_prior_rounds(args.out, rounds, args.prior_components, args.jobs,
@@ -345,6 +347,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="prepare the template (default, except in --mode paper): keep its largest piece, close its holes (crown, "
                         "armpits, soles), decimate it to --template-vertices, re-snap its landmarks; "
                         "OUT/template.ply is the prepared template. --no-prepare-template uses it as it is")
+    r.add_argument("--ignore-landmarks", type=lambda t: tuple(x.strip() for x in t.split(",") if x.strip()),
+                   default=(), metavar="NAME,..",
+                   help="leave these landmarks out of the registration (the template's set without them), "
+                        "e.g. ones placed inconsistently; a limb landmark left out turns the limb "
+                        "pre-alignment off (each scan's report says so)")
     r.add_argument("--template-vertices", type=int, default=None,
                    help="vertices of the prepared template (default 12500; a smaller template is kept)")
     r.add_argument("--prior-components", type=int, default=10,

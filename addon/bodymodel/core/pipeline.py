@@ -135,14 +135,16 @@ class RegistrationResult:
 
 def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLike | None = None, *,
                   subdiv_level: int = 0, cage_mu: float = 1e-2, prepare: bool | None = None,
-                  target_vertices: int | None = None) -> Template:
+                  target_vertices: int | None = None, ignore_landmarks=()) -> Template:
     """Reads a template mesh and its landmarks (beside it unless given).
 
     subdiv_level 1-3: the mesh is a polygon cage (quads kept), refined by Catmull-Clark to that
     level for the correspondence; its operators and the cage fit (smoothness cage_mu) are built
     here, once.
     prepare: None (default) = True for a triangle template (prepare_template() makes it fit for a
-    model; a clean template comes out as it went in), False for a cage; False = as it is."""
+    model; a clean template comes out as it went in), False for a cage; False = as it is.
+    ignore_landmarks: names left out of the template's set, so no scan's landmark of that name
+    is used (a landmark a scanner or a population places inconsistently)."""
     mesh_path = Path(mesh_path)
     subdivision = None
     if subdiv_level:
@@ -158,6 +160,11 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
                 f"template {mesh_path}: no landmark file beside it ({mesh_path.stem}.landmarks.json "
                 "or .pp); pass --template-landmarks")
     landmarks = read_landmarks(landmarks_path)
+    unknown = [n for n in ignore_landmarks if n not in landmarks]
+    if unknown:
+        raise LandmarkError(f"template landmarks {landmarks_path}: no landmark named {', '.join(unknown)} to "
+                            f"ignore; the template has {', '.join(landmarks)}")
+    landmarks = {n: p for n, p in landmarks.items() if n not in set(ignore_landmarks)}
     if len(landmarks) < 5:
         raise LandmarkError(f"template landmarks {landmarks_path}: {len(landmarks)} landmarks; "
                             "the TPS needs at least 5 (the standard set has 25)")
