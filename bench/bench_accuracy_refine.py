@@ -32,15 +32,9 @@ try:
 except ImportError:  # pragma: no cover
     sys.exit("bench_accuracy_refine needs bodymodel.core.evaluate (the bench branch); merge main first")
 
+from population import default_population  # noqa: E402  (bench/ is the script's folder)
+
 HERE = Path(__file__).resolve().parent
-
-
-def default_population() -> Path:
-    for base in [HERE.parent, *HERE.parents]:
-        for p in (base.parent / "shared" / "bodies" / "population", base / "shared" / "bodies" / "population"):
-            if p.is_dir():
-                return p
-    return Path("../shared/bodies/population")
 
 
 def parse_floats(text: str) -> tuple:

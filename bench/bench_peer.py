@@ -46,20 +46,14 @@ from bodymodel.core.landmarks import read_landmarks
 from bodymodel.core.mesh_io import read_mesh, write_mesh
 from bodymodel.core.model_quality import shape_key_artifacts
 
+from population import default_population  # noqa: E402  (bench/ is the script's folder)
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 PREPARE_ABOVE = 20000
 PEER_TEMPLATE_VERTICES = 12500
 PEER_PACKAGES = ["trimesh==5.*", "rtree"]
 METHODS = ("ours default", "ours paper", "sumner", "amberg")
-
-
-def default_population() -> Path:
-    for base in [HERE.parent, *HERE.parents]:
-        for p in (base.parent / "shared" / "bodies" / "population", base / "shared" / "bodies" / "population"):
-            if p.is_dir():
-                return p
-    return Path("../shared/bodies/population")
 
 
 def children_cpu() -> float:
