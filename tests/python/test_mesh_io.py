@@ -504,3 +504,52 @@ def test_real_population_scan(shared_bodies):
     assert m.faces.shape == (int(row["scan_faces"]), 3)
     assert m.faces.min() >= 0 and m.faces.max() < m.n_vertices
     print(f"\nread {path.name}: {m.n_vertices} vertices, {m.n_faces} faces in {dt * 1e3:.1f} ms")
+
+
+# ----------------------------------------------------------------------------- polygons kept
+
+def mixed_polygons():
+    """A triangle, a quad and a pentagon sharing vertices, in a deliberately mixed order."""
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0], [2, 1, 0], [3, 0.5, 0],
+                  [1.5, 2, 0]], dtype=np.float64) + 1e-9 * np.e
+    corners = np.array([0, 1, 2, 3,  1, 4, 6, 5, 2,  2, 5, 7], dtype=np.int32)
+    counts = np.array([4, 5, 3], dtype=np.int32)
+    return V, corners, counts
+
+
+@pytest.mark.parametrize("suffix,kw", [(".ply", {}), (".ply", {"binary": False}), (".obj", {})])
+def test_polygons_round_trip_keeps_each_polygon(tmp_path, suffix, kw):
+    from bodymodel.core.mesh_io import read_polygons, write_polygons
+
+    V, corners, counts = mixed_polygons()
+    p = tmp_path / f"poly{suffix}"
+    write_polygons(p, V, corners, counts, **kw)
+    back = read_polygons(p)
+    np.testing.assert_array_equal(back.vertices, V)
+    np.testing.assert_array_equal(back.counts, counts)
+    np.testing.assert_array_equal(back.corners, corners)
+    # read_mesh gives the same polygons, fan-triangulated in polygon order
+    tri = read_mesh(p).faces
+    np.testing.assert_array_equal(tri, [[0, 1, 2], [0, 2, 3], [1, 4, 6], [1, 6, 5], [1, 5, 2], [2, 5, 7]])
+    np.testing.assert_array_equal(tri, back.triangles())
+
+
+def test_polygons_with_fewer_than_three_corners_are_dropped(tmp_path):
+    from bodymodel.core.mesh_io import read_polygons
+
+    p = tmp_path / "edge.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2\nf 1 2 3 4\n")
+    back = read_polygons(p)
+    np.testing.assert_array_equal(back.counts, [4])
+    np.testing.assert_array_equal(back.corners, [0, 1, 2, 3])
+
+
+def test_write_polygons_refuses_inconsistent_counts(tmp_path):
+    from bodymodel.core.mesh_io import write_polygons
+
+    V, corners, counts = mixed_polygons()
+    with pytest.raises(ValueError, match="add up to 11 but 12"):
+        write_polygons(tmp_path / "bad.ply", V, corners, [4, 4, 3])
+    with pytest.raises(ValueError, match="3 to 255 corners"):
+        write_polygons(tmp_path / "bad.ply", V, corners[:2], [2])
+    assert not (tmp_path / "bad.ply").exists()

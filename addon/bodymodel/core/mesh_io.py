@@ -1,7 +1,9 @@
-"""Triangle-mesh file I/O without bpy: PLY (binary LE/BE, ascii), OBJ and STL.
+"""Mesh file I/O without bpy: PLY (binary LE/BE, ascii), OBJ and STL. The one reader and writer.
 
     mesh = read_mesh("scan.ply")          # Mesh(vertices (n,3) float64, faces (m,3) int32)
     write_mesh("out.ply", V, F)           # atomic; binary little-endian PLY, doubles
+    poly = read_polygons("cage.obj")      # PolygonMesh: polygons kept as stored (quads stay quads)
+    write_polygons("cage.ply", V, corners, counts)
 
 Vertex order is always kept as in the file (STL has no shared vertices: exactly equal
 corners are merged, in first-seen order). Polygons are fan-triangulated
@@ -23,9 +25,13 @@ import numpy as np
 
 __all__ = [
     "Mesh",
+    "PolygonMesh",
     "MeshFormatError",
     "read_mesh",
+    "read_polygons",
     "write_mesh",
+    "write_polygons",
+    "fan_triangulate",
     "atomic_write",
     "SUPPORTED_SUFFIXES",
 ]
@@ -75,6 +81,32 @@ class Mesh:
     @property
     def n_faces(self) -> int:
         return int(self.faces.shape[0])
+
+
+@dataclass
+class PolygonMesh:
+    """A polygon mesh as a file stores it: polygon p = corners[offsets[p]:offsets[p+1]].
+
+    vertices      (n,3) float64
+    corners       (sum of counts,) int32, the polygons' vertex indices, concatenated
+    counts        (P,) int32, corners per polygon, each >= 3 (smaller ones are dropped on reading)
+    vertex_colors (n,3|4) uint8 or None
+    """
+
+    vertices: np.ndarray
+    corners: np.ndarray
+    counts: np.ndarray
+    vertex_colors: Optional[np.ndarray] = None
+
+    @property
+    def offsets(self) -> np.ndarray:
+        o = np.zeros(self.counts.size + 1, dtype=np.int64)
+        np.cumsum(self.counts, out=o[1:])
+        return o
+
+    def triangles(self) -> np.ndarray:
+        """(T,3) int32 fan triangulation: (v0 v1 v2 v3) -> (v0 v1 v2), (v0 v2 v3)."""
+        return np.ascontiguousarray(fan_triangulate(self.corners, self.counts), dtype=np.int32)
 
 
 # --------------------------------------------------------------------------- atomic write
@@ -146,7 +178,7 @@ def _err(path: Path, problem: str) -> MeshFormatError:
     return MeshFormatError(f"{path}: {problem}")
 
 
-def _fan_triangulate(flat: np.ndarray, counts) -> np.ndarray:
+def fan_triangulate(flat: np.ndarray, counts) -> np.ndarray:
     """Polygons -> (T,3) triangles, in polygon order; polygons with < 3 corners give none.
 
     Either `flat` is (P,c) with every polygon of `c` = `counts` (an int) corners, or `flat` is
@@ -203,16 +235,27 @@ def _check_vertices(path: Path, vertices: np.ndarray) -> None:
 
 
 def _finish(path: Path, vertices: np.ndarray, flat: np.ndarray, counts,
-            colors: Optional[np.ndarray] = None) -> Mesh:
-    """Check and assemble; `flat`/`counts` as in _fan_triangulate (counts None = triangles)."""
+            colors: Optional[np.ndarray] = None) -> PolygonMesh:
+    """Check and assemble; `flat`/`counts` as in fan_triangulate (counts None = triangles).
+    Polygons with fewer than 3 corners are dropped."""
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     _check_vertices(path, vertices)
     flat = np.asarray(flat)
     if flat.dtype.kind in "iu" and flat.dtype.itemsize <= 4 and flat.dtype != np.uint32:
         flat = np.ascontiguousarray(flat, dtype=np.int32)  # lossless; the check runs on contiguous data
     _check_indices(path, flat, vertices.shape[0])
-    faces = _fan_triangulate(flat, 3 if counts is None else counts)
-    return Mesh(vertices, np.ascontiguousarray(faces, dtype=np.int32), colors)
+    flat = flat.reshape(-1)
+    if counts is None or isinstance(counts, (int, np.integer)):
+        c = 3 if counts is None else int(counts)
+        n_poly = flat.size // c if c > 0 else 0
+        counts = np.full(n_poly, c, dtype=np.int32)
+    counts = np.asarray(counts, dtype=np.int64)
+    small = counts < 3
+    if small.any():
+        row = np.repeat(np.arange(counts.size), counts)
+        flat, counts = flat[~small[row]], counts[~small]
+    return PolygonMesh(vertices, np.ascontiguousarray(flat, dtype=np.int32),
+                       counts.astype(np.int32), colors)
 
 
 # --------------------------------------------------------------------------- PLY
@@ -531,7 +574,7 @@ def _read_ascii_elements(path: Path, data: bytes, offset: int, elements: list) -
     return result
 
 
-def _read_ply(path: Path) -> Mesh:
+def _read_ply(path: Path) -> PolygonMesh:
     data = path.read_bytes()
     fmt, elements, offset = _parse_ply_header(path, data)
     vertex_el = next((e for e in elements if e.name == "vertex"), None)
@@ -595,7 +638,7 @@ def _read_ply(path: Path) -> Mesh:
 
 # --------------------------------------------------------------------------- OBJ
 
-def _read_obj(path: Path) -> Mesh:
+def _read_obj(path: Path) -> PolygonMesh:
     text = path.read_bytes().decode("utf-8", errors="replace")
     vert_tokens: list = []
     flat: list = []
@@ -649,8 +692,8 @@ def _read_obj(path: Path) -> Mesh:
 _STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
 
 
-def _merge_corners(path: Path, corners: np.ndarray) -> Mesh:
-    """(3T,3) triangle corners -> Mesh with exactly equal corners merged, first-seen order."""
+def _merge_corners(path: Path, corners: np.ndarray) -> PolygonMesh:
+    """(3T,3) triangle corners -> triangles with exactly equal corners merged, first-seen order."""
     corners = np.asarray(corners, dtype=np.float64)
     if corners.shape[0] == 0:
         raise _err(path, "empty mesh: the file contains no triangles")
@@ -669,8 +712,8 @@ def _merge_corners(path: Path, corners: np.ndarray) -> Mesh:
     inv = np.empty(corners.shape[0], dtype=np.int64)
     inv[o] = group
     vertices = corners[first[perm]]
-    faces = rank[inv].reshape(-1, 3)
-    return Mesh(vertices, faces.astype(np.int32))
+    faces = rank[inv].astype(np.int32)
+    return PolygonMesh(vertices, faces, np.full(faces.size // 3, 3, dtype=np.int32))
 
 
 def _check_finite_corners(path: Path, corners: np.ndarray) -> None:
@@ -680,7 +723,7 @@ def _check_finite_corners(path: Path, corners: np.ndarray) -> None:
         raise _err(path, f"non-finite coordinate in triangle {i // 3} ({', '.join(str(float(c)) for c in corners[i])})")
 
 
-def _read_stl(path: Path) -> Mesh:
+def _read_stl(path: Path) -> PolygonMesh:
     data = path.read_bytes()
     if len(data) >= 84:
         n = int(np.frombuffer(data, "<u4", 1, 80)[0])
@@ -695,7 +738,7 @@ def _read_stl(path: Path) -> Mesh:
                      f"({84 + 50 * n} bytes) but the file has {len(data)} bytes")
 
 
-def _read_stl_ascii(path: Path, data: bytes) -> Mesh:
+def _read_stl_ascii(path: Path, data: bytes) -> PolygonMesh:
     tokens = data.lower().split()
     idx = [i for i, t in enumerate(tokens) if t == b"vertex"]
     if not idx:
@@ -718,8 +761,8 @@ def _read_stl_ascii(path: Path, data: bytes) -> Mesh:
 
 # --------------------------------------------------------------------------- public read
 
-def read_mesh(path: PathLike) -> Mesh:
-    """Read a .ply, .obj or .stl triangle mesh (polygons fan-triangulated, vertex order kept).
+def read_polygons(path: PathLike) -> PolygonMesh:
+    """Read a .ply, .obj or .stl mesh keeping its polygons as stored (vertex order kept).
 
     Raises FileNotFoundError for a missing file and MeshFormatError (ValueError) for an
     unsupported, damaged, empty or inconsistent one.
@@ -738,26 +781,24 @@ def read_mesh(path: PathLike) -> Mesh:
     return _read_stl(path)
 
 
+def read_mesh(path: PathLike) -> Mesh:
+    """Read a .ply, .obj or .stl triangle mesh (polygons fan-triangulated, vertex order kept).
+
+    Raises FileNotFoundError for a missing file and MeshFormatError (ValueError) for an
+    unsupported, damaged, empty or inconsistent one.
+    """
+    poly = read_polygons(path)
+    return Mesh(poly.vertices, poly.triangles(), poly.vertex_colors)
+
+
 # --------------------------------------------------------------------------- write
 
-def _prepare(vertices, faces, vertex_colors):
+def _prepare(vertices, vertex_colors):
     V = np.asarray(vertices, dtype=np.float64)
     if V.ndim != 2 or V.shape[1] != 3:
         raise ValueError(f"vertices must have shape (n, 3), got {V.shape}")
     if not np.isfinite(V).all():
         raise ValueError("vertices contain a non-finite coordinate (NaN or inf); the file would be unreadable")
-    F = np.asarray(faces)
-    if F.size == 0:
-        F = F.reshape(0, 3)
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise ValueError(f"faces must have shape (m, 3), got {F.shape}")
-    if F.size and F.dtype.kind not in "iu":
-        if not np.all(F == np.round(F)):
-            raise ValueError("faces must contain integer vertex indices")
-    F = F.astype(np.int64)
-    if F.size and (F.min() < 0 or F.max() >= V.shape[0]):
-        bad = F[(F < 0) | (F >= V.shape[0])][0]
-        raise ValueError(f"face index {int(bad)} out of range for {V.shape[0]} vertices")
     C = None
     if vertex_colors is not None:
         C = np.asarray(vertex_colors)
@@ -775,7 +816,29 @@ def _prepare(vertices, faces, vertex_colors):
             C = C.astype(np.uint8)
         else:
             raise ValueError(f"vertex_colors must be uint8 or float 0..1, got dtype {C.dtype}")
-    return V, F, C
+    return V, C
+
+
+def _check_corner_indices(corners: np.ndarray, n_vertices: int) -> np.ndarray:
+    if corners.size and corners.dtype.kind not in "iu":
+        if not np.all(corners == np.round(corners)):
+            raise ValueError("faces must contain integer vertex indices")
+    corners = corners.astype(np.int64)
+    if corners.size and (corners.min() < 0 or corners.max() >= n_vertices):
+        bad = corners[(corners < 0) | (corners >= n_vertices)][0]
+        raise ValueError(f"face index {int(bad)} out of range for {n_vertices} vertices")
+    return corners
+
+
+def _target(path: PathLike, allowed) -> tuple:
+    path = Path(path)
+    if not path.suffix:
+        path = path.with_suffix(".ply")
+    suffix = path.suffix.lower()
+    if suffix not in allowed:
+        raise ValueError(f"cannot write {path}: unsupported mesh format {path.suffix!r}; "
+                         f"use one of {', '.join(allowed)}")
+    return path, suffix
 
 
 def write_mesh(path: PathLike, vertices, faces, *, vertex_colors=None, binary: bool = True,
@@ -787,27 +850,54 @@ def write_mesh(path: PathLike, vertices, faces, *, vertex_colors=None, binary: b
     precision: "double" (PLY float64, text with 17 significant digits: exact round trip) or
     "float" (PLY float32, text with 9 digits). STL always stores float32.
     """
-    path = Path(path)
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
-    suffix = path.suffix.lower() or ".ply"
-    if not path.suffix:
-        path = path.with_suffix(".ply")
-    if suffix not in SUPPORTED_SUFFIXES:
-        raise ValueError(f"cannot write {path}: unsupported mesh format {path.suffix!r}; "
-                         f"use one of {', '.join(SUPPORTED_SUFFIXES)}")
-    V, F, C = _prepare(vertices, faces, vertex_colors)
-    if suffix == ".ply":
-        _write_ply(path, V, F, C, binary, precision)
-    elif suffix == ".obj":
-        _write_obj(path, V, F, C, precision)
-    else:
+    path, suffix = _target(path, SUPPORTED_SUFFIXES)
+    V, C = _prepare(vertices, vertex_colors)
+    F = np.asarray(faces)
+    if F.size == 0:
+        F = F.reshape(0, 3)
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise ValueError(f"faces must have shape (m, 3), got {F.shape}")
+    F = _check_corner_indices(F, V.shape[0])
+    if suffix == ".stl":
         if C is not None:
             raise ValueError(f"cannot write {path}: STL cannot store vertex colours; use .ply or .obj")
         _write_stl(path, V, F, binary)
+        return
+    counts = np.full(F.shape[0], 3, dtype=np.int64)
+    (_write_ply if suffix == ".ply" else _write_obj)(path, V, F.reshape(-1), counts, C, binary, precision)
 
 
-def _write_ply(path, V, F, C, binary, precision):
+def write_polygons(path: PathLike, vertices, corners, counts, *, vertex_colors=None,
+                   binary: bool = True, precision: str = "double") -> None:
+    """Write a polygon mesh atomically, polygons kept (.ply default, .obj): polygon p is
+    corners[sum(counts[:p]) : sum(counts[:p+1])]. Options as in write_mesh."""
+    if precision not in ("double", "float"):
+        raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
+    path, suffix = _target(path, (".ply", ".obj"))
+    V, C = _prepare(vertices, vertex_colors)
+    corners = _check_corner_indices(np.asarray(corners).reshape(-1), V.shape[0])
+    counts = np.asarray(counts, dtype=np.int64).reshape(-1)
+    if counts.size and (counts.min() < 3 or counts.max() > 255):
+        raise ValueError("every polygon needs 3 to 255 corners")
+    if int(counts.sum()) != corners.size:
+        raise ValueError(f"the polygons' corner counts add up to {int(counts.sum())} but "
+                         f"{corners.size} corner indices were given")
+    (_write_ply if suffix == ".ply" else _write_obj)(path, V, corners, counts, C, binary, precision)
+
+
+def _polygon_rows(corners: np.ndarray, counts: np.ndarray):
+    """Yields (corner count, (P_c, c) index rows, polygon positions) per distinct count."""
+    offsets = np.zeros(counts.size + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    for c in np.unique(counts):
+        which = np.flatnonzero(counts == c)
+        rows = corners[offsets[which][:, None] + np.arange(c)]
+        yield int(c), rows, which
+
+
+def _write_ply(path, V, corners, counts, C, binary, precision):
     ftype = "double" if precision == "double" else "float"
     fcode = "f8" if precision == "double" else "f4"
     fmt = "binary_little_endian" if binary else "ascii"
@@ -817,7 +907,7 @@ def _write_ply(path, V, F, C, binary, precision):
     chans = ("red", "green", "blue", "alpha")
     if C is not None:
         lines += [f"property uchar {c}" for c in chans[:C.shape[1]]]
-    lines += [f"element face {F.shape[0]}", "property list uchar int vertex_indices", "end_header"]
+    lines += [f"element face {counts.size}", "property list uchar int vertex_indices", "end_header"]
     header = ("\n".join(lines) + "\n").encode("ascii")
     with atomic_write(path, "wb") as f:
         f.write(header)
@@ -831,10 +921,24 @@ def _write_ply(path, V, F, C, binary, precision):
                 for i, c in enumerate(chans[:C.shape[1]]):
                     varr[c] = C[:, i]
             f.write(varr.tobytes())
-            farr = np.empty(F.shape[0], dtype=np.dtype([("n", "u1"), ("i", "<i4", (3,))]))
-            farr["n"] = 3
-            farr["i"] = F
-            f.write(farr.tobytes())
+            # each polygon: one count byte, then its corners as little-endian int32
+            if counts.size and np.all(counts == counts[0]):  # all triangles, all quads, ...
+                c = int(counts[0])
+                farr = np.empty(counts.size, dtype=np.dtype([("n", "u1"), ("i", "<i4", (c,))]))
+                farr["n"] = c
+                farr["i"] = corners.reshape(-1, c)
+                f.write(farr.tobytes())
+                return
+            first = np.zeros(counts.size, dtype=np.int64)       # first corner of each polygon
+            if counts.size:
+                np.cumsum(counts[:-1], out=first[1:])
+            starts = np.arange(counts.size, dtype=np.int64) + 4 * first   # its count byte
+            out = np.empty(counts.size + 4 * corners.size, dtype=np.uint8)
+            out[starts] = counts
+            row = np.repeat(np.arange(counts.size), counts)
+            pos = starts[row] + 1 + 4 * (np.arange(corners.size, dtype=np.int64) - first[row])
+            out[pos[:, None] + np.arange(4)] = corners.astype("<i4").view(np.uint8).reshape(-1, 4)
+            f.write(out.tobytes())
         else:
             num = "%.17g" if precision == "double" else "%.9g"
             if precision == "float":
@@ -845,11 +949,16 @@ def _write_ply(path, V, F, C, binary, precision):
                 else:
                     cols = np.hstack([V, C.astype(np.float64)])
                     np.savetxt(f, cols, fmt=[num] * 3 + ["%d"] * C.shape[1])
-            if F.shape[0]:
-                np.savetxt(f, np.hstack([np.full((F.shape[0], 1), 3), F]), fmt="%d")
+            text = [""] * counts.size
+            for c, rows, which in _polygon_rows(corners, counts):
+                for i, r in zip(which, rows):
+                    text[i] = f"{c} " + " ".join(map(str, r))
+            if text:
+                f.write(("\n".join(text) + "\n").encode("ascii"))
 
 
-def _write_obj(path, V, F, C, precision):
+def _write_obj(path, V, corners, counts, C, binary, precision):
+    del binary  # OBJ is always text
     num = "%.17g" if precision == "double" else "%.9g"
     if precision == "float":
         V = V.astype(np.float32).astype(np.float64)
@@ -861,8 +970,15 @@ def _write_obj(path, V, F, C, precision):
             else:
                 rgb = C[:, :3].astype(np.float64) / 255.0
                 np.savetxt(f, np.hstack([V, rgb]), fmt="v " + " ".join([num] * 3 + ["%.6g"] * 3))
-        if F.shape[0]:
-            np.savetxt(f, F + 1, fmt="f %d %d %d")
+        if np.all(counts == 3):
+            if counts.size:
+                np.savetxt(f, corners.reshape(-1, 3) + 1, fmt="f %d %d %d")
+        else:
+            text = [""] * counts.size
+            for c, rows, which in _polygon_rows(corners, counts):
+                for i, r in zip(which, rows + 1):
+                    text[i] = "f " + " ".join(map(str, r))
+            f.write(("\n".join(text) + "\n").encode("ascii"))
 
 
 def _write_stl(path, V, F, binary):

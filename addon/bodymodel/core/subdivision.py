@@ -93,12 +93,8 @@ class Cage:
 
     def triangles(self) -> np.ndarray:
         """(T,3) int32 fan triangulation (a b c d) -> (a b c) (a c d), as mesh_io reads polygons."""
-        o = self.offsets
-        tris = []
-        for f in range(self.n_faces):
-            p = self.face_vertices[o[f]:o[f + 1]]
-            tris.extend((p[0], p[j], p[j + 1]) for j in range(1, len(p) - 1))
-        return np.ascontiguousarray(np.array(tris, dtype=np.int32).reshape(-1, 3))
+        from bodymodel.core.mesh_io import fan_triangulate
+        return np.ascontiguousarray(fan_triangulate(self.face_vertices, self.face_counts), dtype=np.int32)
 
     def with_vertices(self, vertices) -> "Cage":
         return Cage(vertices, self.face_vertices, self.face_counts)
@@ -248,159 +244,25 @@ class CageFit:
 # --------------------------------------------------------------------------- cage files
 
 def read_cage(path) -> Cage:
-    """Reads a polygon mesh keeping its polygons: .obj (v / f, any f a/b/c form) or .ply
-    (ascii or binary; vertex x y z, face list vertex_indices or vertex_index)."""
+    """Reads a polygon mesh keeping its polygons (.obj, .ply or .stl, through mesh_io)."""
+    from bodymodel.core.mesh_io import read_polygons
+
     path = Path(path)
-    suffix = path.suffix.lower()
     if not path.is_file():
         raise ValueError(f"cage file {path} does not exist.")
-    if suffix == ".obj":
-        verts, polys = [], []
-        for ln, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
-            tok = line.split()
-            if not tok:
-                continue
-            if tok[0] == "v":
-                verts.append([float(t) for t in tok[1:4]])
-            elif tok[0] == "f":
-                idx = []
-                for t in tok[1:]:
-                    i = int(t.split("/")[0])
-                    idx.append(i - 1 if i > 0 else len(verts) + i)
-                polys.append(idx)
-        if not verts:
-            raise ValueError(f"cage file {path} holds no vertices ('v' lines).")
-        try:
-            return Cage.from_polygons(np.array(verts, dtype=np.float64), polys)
-        except ValueError as exc:
-            raise ValueError(f"cage file {path}: {exc}") from None
-    if suffix == ".ply":
-        try:
-            return _read_ply_polygons(path)
-        except ValueError as exc:
-            raise ValueError(f"cage file {path}: {exc}") from None
-    raise ValueError(f"cage file {path}: unsupported format {path.suffix!r}; use .obj or .ply.")
-
-
-_PLY = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
-        "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-        "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
-
-
-def _read_ply_polygons(path: Path) -> Cage:
-    data = path.read_bytes()
-    end = data.find(b"end_header")
-    if not data.startswith(b"ply") or end < 0:
-        raise ValueError("not a PLY file (no 'ply' magic or no end_header)")
-    header = data[:end].decode("ascii", errors="replace").splitlines()
-    body = end + len(b"end_header")
-    body += 2 if data[body:body + 2] == b"\r\n" else 1
-    fmt, elements = None, []
-    for line in header:
-        tok = line.split()
-        if not tok:
-            continue
-        if tok[0] == "format":
-            fmt = tok[1]
-        elif tok[0] == "element":
-            elements.append((tok[1], int(tok[2]), []))
-        elif tok[0] == "property" and elements:
-            if tok[1] == "list":
-                elements[-1][2].append((tok[4], _PLY[tok[3]], _PLY[tok[2]]))  # (name, item, count)
-            else:
-                elements[-1][2].append((tok[2], _PLY[tok[1]], None))
-    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
-        raise ValueError(f"unsupported PLY format {fmt!r}")
-    verts = polys = None
-    if fmt == "ascii":
-        tokens = data[body:].split()
-        pos = 0
-        for name, count, props in elements:
-            rows = []
-            for _ in range(count):
-                row = []
-                for pname, dt, cdt in props:
-                    if cdt is None:
-                        row.append(float(tokens[pos])); pos += 1
-                    else:
-                        n = int(tokens[pos]); pos += 1
-                        row.append([int(t) for t in tokens[pos:pos + n]]); pos += n
-                rows.append(row)
-            if name == "vertex":
-                names = [p[0] for p in props]
-                verts = np.array([[r[names.index(c)] for c in "xyz"] for r in rows], dtype=np.float64)
-            elif name == "face":
-                li = next(i for i, p in enumerate(props) if p[2] is not None)
-                polys = [r[li] for r in rows]
-    else:
-        e = "<" if fmt == "binary_little_endian" else ">"
-        pos = body
-        for name, count, props in elements:
-            if all(p[2] is None for p in props):
-                dt = np.dtype([(p[0], e + p[1]) for p in props])
-                arr = np.frombuffer(data, dtype=dt, count=count, offset=pos)
-                pos += dt.itemsize * count
-                if name == "vertex":
-                    verts = np.stack([arr[c].astype(np.float64) for c in "xyz"], axis=1)
-                continue
-            out = []
-            for _ in range(count):
-                row = None
-                for pname, dt, cdt in props:
-                    if cdt is None:
-                        pos += np.dtype(dt).itemsize
-                        continue
-                    n = int(np.frombuffer(data, dtype=e + cdt, count=1, offset=pos)[0])
-                    pos += np.dtype(cdt).itemsize
-                    row = np.frombuffer(data, dtype=e + dt, count=n, offset=pos).tolist()
-                    pos += np.dtype(dt).itemsize * n
-                out.append(row)
-            if name == "face":
-                polys = out
-    if verts is None:
-        raise ValueError("the PLY file has no vertex element")
-    if not polys:
-        raise ValueError("the PLY file has no faces")
-    return Cage.from_polygons(verts, polys)
+    try:
+        poly = read_polygons(path)
+        return Cage(poly.vertices, poly.corners, poly.counts)
+    except ValueError as exc:
+        raise ValueError(f"cage file {path}: {exc}") from None
 
 
 def write_cage(path, cage: Cage, vertices=None, *, vertex_colors=None) -> None:
     """Writes the cage's polygons (quads stay quads) atomically: .ply (binary, float64) or .obj."""
-    from bodymodel.core.mesh_io import atomic_write
+    from bodymodel.core.mesh_io import write_polygons
 
-    path = Path(path)
     V = cage.vertices if vertices is None else cage.with_vertices(vertices).vertices
-    o = cage.offsets
-    if path.suffix.lower() == ".obj":
-        with atomic_write(path, "w") as fh:
-            fh.write("# bodymodel cage\n")
-            np.savetxt(fh, V, fmt="v %.17g %.17g %.17g")
-            for f in range(cage.n_faces):
-                fh.write("f " + " ".join(str(i + 1) for i in cage.face_vertices[o[f]:o[f + 1]]) + "\n")
-        return
-    if path.suffix.lower() != ".ply":
-        raise ValueError(f"cannot write cage {path}: use .ply or .obj.")
-    C = None if vertex_colors is None else np.ascontiguousarray(vertex_colors, dtype=np.uint8)
-    lines = ["ply", "format binary_little_endian 1.0", "comment bodymodel cage (polygons kept)",
-             f"element vertex {V.shape[0]}", "property double x", "property double y", "property double z"]
-    if C is not None:
-        lines += [f"property uchar {c}" for c in ("red", "green", "blue")]
-    lines += [f"element face {cage.n_faces}", "property list uchar int vertex_indices", "end_header"]
-    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")] + ([(c, "u1") for c in ("red", "green", "blue")]
-                                                         if C is not None else [])
-    varr = np.empty(V.shape[0], dtype=np.dtype(fields))
-    varr["x"], varr["y"], varr["z"] = V[:, 0], V[:, 1], V[:, 2]
-    if C is not None:
-        for i, c in enumerate(("red", "green", "blue")):
-            varr[c] = C[:, i]
-    parts = []
-    for f in range(cage.n_faces):
-        parts.append(np.array([cage.face_counts[f]], dtype="u1").tobytes())
-        parts.append(cage.face_vertices[o[f]:o[f + 1]].astype("<i4").tobytes())
-    with atomic_write(path, "wb") as fh:
-        fh.write(("\n".join(lines) + "\n").encode("ascii"))
-        fh.write(varr.tobytes())
-        fh.write(b"".join(parts))
+    write_polygons(path, V, cage.face_vertices, cage.face_counts, vertex_colors=vertex_colors)
 
 
 # --------------------------------------------------------------------------- templates
