@@ -45,6 +45,7 @@ from bodymodel.core import evaluate as ev
 from bodymodel.core.landmarks import read_landmarks
 from bodymodel.core.mesh_io import read_mesh, write_mesh
 from bodymodel.core.model_quality import shape_key_artifacts
+from bodymodel.core.surface_points import closest_surface_points
 
 from population import default_population  # noqa: E402  (bench/ is the script's folder)
 
@@ -160,8 +161,8 @@ def run_peer(method: str, py: Path, template_npz: Path, pop: Path, stems: list[s
 def peer_template_with_landmarks(V, F, lms: dict, tnames: list[str]):
     """The worker's template archive: vertices, faces, landmarks as (face, barycentric)."""
     pts = np.array([lms[n] for n in tnames], np.float64)
-    face, bary, dist = ev.closest_points_on_mesh(pts, V, F)
-    return {"vertices": V, "faces": F, "lm_faces": face.astype(np.int64), "lm_barys": bary}, float(dist.max())
+    where, dist = closest_surface_points(pts, V, F)
+    return {"vertices": V, "faces": F, "lm_faces": where.face, "lm_barys": where.bary}, float(dist.max())
 
 
 def template_for_peer(ours_out: Path, out: Path):

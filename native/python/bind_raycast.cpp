@@ -92,10 +92,12 @@ void bind_raycast(py::module_& m) {
             d["face"] = std::move(h.face);
             d["distance"] = std::move(h.distance);
             d["normals"] = std::move(h.normals);
+            d["bary"] = std::move(h.bary);
             return d;
           },
           py::arg("points").noconvert(), py::arg("max_distance") = inf, py::arg("threads") = 0,
-          "Exact closest surface point of each query point within max_distance.")
+          "Exact closest surface point of each query point within max_distance, with its face and "
+          "barycentric coordinates in that face (NaN / -1 where none lies within max_distance).")
       .def_property_readonly("n_vertices", &RayScene::n_vertices)
       .def_property_readonly("n_faces", &RayScene::n_faces);
 }

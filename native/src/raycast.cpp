@@ -68,28 +68,37 @@ bool unit_direction(const Eigen::RowVector3d& d, Eigen::RowVector3d& out) {
 
 }  // namespace
 
-Eigen::RowVector3d closest_point_on_triangle(const Eigen::RowVector3d& p, const Eigen::RowVector3d& a,
-                                             const Eigen::RowVector3d& b, const Eigen::RowVector3d& c) {
-  const Eigen::RowVector3d ab = b - a, ac = c - a, ap = p - a;
+TrianglePoint closest_on_triangle(const Eigen::RowVector3d& p, const Eigen::RowVector3d& a,
+                                  const Eigen::RowVector3d& b, const Eigen::RowVector3d& c) {
+  using R = Eigen::RowVector3d;
+  const R ab = b - a, ac = c - a, ap = p - a;
   const double d1 = ab.dot(ap), d2 = ac.dot(ap);
-  if (d1 <= 0.0 && d2 <= 0.0) return a;
-  const Eigen::RowVector3d bp = p - b;
+  if (d1 <= 0.0 && d2 <= 0.0) return {a, R(1, 0, 0)};
+  const R bp = p - b;
   const double d3 = ab.dot(bp), d4 = ac.dot(bp);
-  if (d3 >= 0.0 && d4 <= d3) return b;
+  if (d3 >= 0.0 && d4 <= d3) return {b, R(0, 1, 0)};
   const double vc = d1 * d4 - d3 * d2;
-  if (vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0) return a + (d1 / (d1 - d3)) * ab;
-  const Eigen::RowVector3d cp = p - c;
+  if (vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0) {
+    const double t = d1 / (d1 - d3);
+    return {a + t * ab, R(1 - t, t, 0)};
+  }
+  const R cp = p - c;
   const double d5 = ab.dot(cp), d6 = ac.dot(cp);
-  if (d6 >= 0.0 && d5 <= d6) return c;
+  if (d6 >= 0.0 && d5 <= d6) return {c, R(0, 0, 1)};
   const double vb = d5 * d2 - d1 * d6;
-  if (vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0) return a + (d2 / (d2 - d6)) * ac;
+  if (vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0) {
+    const double t = d2 / (d2 - d6);
+    return {a + t * ac, R(1 - t, 0, t)};
+  }
   const double va = d3 * d6 - d5 * d4;
-  if (va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0)
-    return b + ((d4 - d3) / ((d4 - d3) + (d5 - d6))) * (c - b);
+  if (va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0) {
+    const double t = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+    return {b + t * (c - b), R(0, 1 - t, t)};
+  }
   const double denom = va + vb + vc;
-  if (!(std::abs(denom) > 0.0)) return a;  // degenerate triangle (callers skip these)
+  if (!(std::abs(denom) > 0.0)) return {a, R(1, 0, 0)};  // degenerate triangle (callers skip these)
   const double v = vb / denom, w = vc / denom;
-  return a + v * ab + w * ac;
+  return {a + v * ab + w * ac, R(1 - v - w, v, w)};
 }
 
 // What cast() needs of a hit face, side by side: the face is a random access per ray, and
@@ -372,6 +381,7 @@ struct PointQueryData {
   double best_d2;
   int best_face;
   Eigen::RowVector3d best_point;
+  Eigen::RowVector3d best_bary;
 };
 
 // Embree point-query callback: exact point-triangle distance in double. Never throws.
@@ -384,7 +394,8 @@ bool point_query_callback(RTCPointQueryFunctionArguments* args) noexcept {
   if (q->min_cos > -1.0 && n.dot(q->normal) < q->min_cos) return false;
   const Eigen::RowVector3d a = q->V->row((*q->F)(f, 0)), b = q->V->row((*q->F)(f, 1)),
                            c = q->V->row((*q->F)(f, 2));
-  const Eigen::RowVector3d cp = closest_point_on_triangle(q->p, a, b, c);
+  const TrianglePoint tp = closest_on_triangle(q->p, a, b, c);
+  const Eigen::RowVector3d& cp = tp.point;
   const double d2 = (cp - q->p).squaredNorm();
   // An exact tie (the closest point is a vertex or edge several faces share) goes to the smallest
   // face index, so the answer does not depend on the order the BVH visits the faces in.
@@ -392,6 +403,7 @@ bool point_query_callback(RTCPointQueryFunctionArguments* args) noexcept {
     q->best_d2 = d2;
     q->best_face = static_cast<int>(f);
     q->best_point = cp;
+    q->best_bary = tp.bary;
     const float r = static_cast<float>(std::sqrt(d2) + q->pad);
     if (r < args->query->radius) {
       args->query->radius = r;
@@ -405,7 +417,8 @@ bool point_query_callback(RTCPointQueryFunctionArguments* args) noexcept {
 ClosestPoint RayScene::closest_point(const Eigen::RowVector3d& p, double max_distance,
                                      const Eigen::RowVector3d& normal, double min_cos) const {
   const Impl& s = *impl_;
-  PointQueryData q{&s.V, &s.F, &s.N, p, normal, min_cos, s.pad, kInf, -1, Eigen::RowVector3d::Zero()};
+  PointQueryData q{&s.V, &s.F, &s.N, p, normal, min_cos, s.pad, kInf, -1, Eigen::RowVector3d::Zero(),
+                   Eigen::RowVector3d::Zero()};
   RTCPointQuery query;
   query.x = static_cast<float>(p[0]);
   query.y = static_cast<float>(p[1]);
@@ -424,6 +437,7 @@ ClosestPoint RayScene::closest_point(const Eigen::RowVector3d& p, double max_dis
       out.face = q.best_face;
       out.distance = d;
       out.point = q.best_point;
+      out.bary = q.best_bary;
     }
   }
   return out;
@@ -495,6 +509,7 @@ ClosestHits RayScene::closest_points(const PointsRef& P, double max_distance, in
   out.face = Eigen::VectorXi::Constant(k, -1);
   out.distance = Eigen::VectorXd::Constant(k, kNaN);
   out.normals = Points::Constant(k, 3, kNaN);
+  out.bary = Points::Constant(k, 3, kNaN);
   const Points& N = impl_->N;
   const Eigen::RowVector3d none = Eigen::RowVector3d::Zero();
 #pragma omp parallel for num_threads(thread_count(threads)) schedule(dynamic, 256)
@@ -506,6 +521,7 @@ ClosestHits RayScene::closest_points(const PointsRef& P, double max_distance, in
       out.face[i] = c.face;
       out.distance[i] = c.distance;
       out.normals.row(i) = N.row(c.face);
+      out.bary.row(i) = c.bary;
     }
   }
   impl_->check("querying closest points");

@@ -7,6 +7,7 @@
 #include <utility>
 #include <vector>
 
+#include "bodymodel/raycast.hpp"
 #include "bodymodel/types.hpp"
 
 namespace bodymodel::testing {
@@ -101,6 +102,16 @@ inline Faces flipped(const Faces& F) {
   G.col(1) = F.col(2);
   G.col(2) = F.col(1);
   return G;
+}
+
+// Surface points (face, barycentric) of the closest points of P on (V, F), as the product makes
+// landmark anchors: through RayScene::closest_points.
+inline void surface_points(const Points& V, const Faces& F, const Points& P, Eigen::VectorXi& face,
+                           Points& bary) {
+  const RayScene scene(V, F);
+  ClosestHits h = scene.closest_points(P);
+  face = h.face;
+  bary = h.bary;
 }
 
 }  // namespace bodymodel::testing

@@ -35,7 +35,7 @@ struct Landmarks {
 Landmarks vertex_landmarks(const Points& V, const Faces& F, const Points& target, int count) {
   Landmarks lm;
   Points P = V.topRows(count);
-  closest_barycentric(V, F, P, lm.face, lm.bary);
+  bodymodel::testing::surface_points(V, F, P, lm.face, lm.bary);
   lm.target = target.topRows(count);
   return lm;
 }

@@ -413,3 +413,34 @@ TEST(RayScene, ClosestPointTiesGoToTheSmallestFaceIndex) {
     EXPECT_EQ(c.face[i], first) << "vertex " << i;
   }
 }
+
+// The surface point (face, barycentric) that closest_points returns names the closest point:
+// the barycentric combination of the face's corners is that point, inside the face, for query
+// points off the surface, past its edges and at its corners.
+TEST(RayScene, ClosestPointsReturnTheirBarycentricCoordinates) {
+  const auto s = icosphere(1.0, 2);
+  RayScene scene(s.V, s.F);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1.6, 1.6);
+  Points P(400, 3);
+  for (Eigen::Index i = 0; i < P.rows(); ++i) P.row(i) << u(rng), u(rng), u(rng);
+  P.topRows(12) = s.V.topRows(12) * 1.3;  // straight out of a vertex: the corner itself is closest
+  const ClosestHits h = scene.closest_points(P);
+  for (Eigen::Index i = 0; i < P.rows(); ++i) {
+    ASSERT_TRUE(h.found[i]);
+    const Eigen::RowVector3d b = h.bary.row(i);
+    EXPECT_NEAR(b.sum(), 1.0, 1e-12);
+    EXPECT_GE(b.minCoeff(), -1e-12);
+    const int f = h.face[i];
+    const Eigen::RowVector3d q = b[0] * s.V.row(s.F(f, 0)) + b[1] * s.V.row(s.F(f, 1)) + b[2] * s.V.row(s.F(f, 2));
+    EXPECT_LT((q - h.points.row(i)).norm(), 1e-12);
+    Eigen::RowVector3d ref;
+    EXPECT_NEAR(brute_closest(s.V, s.F, P.row(i), &ref), h.distance[i], 1e-12);
+  }
+  for (Eigen::Index i = 0; i < 12; ++i) EXPECT_NEAR(h.bary.row(i).maxCoeff(), 1.0, 1e-12);
+  // nothing within max_distance: NaN coordinates, face -1
+  const ClosestHits none = scene.closest_points(Points::Constant(1, 3, 5.0), 0.5);
+  EXPECT_FALSE(none.found[0]);
+  EXPECT_EQ(none.face[0], -1);
+  EXPECT_TRUE(std::isnan(none.bary(0, 0)));
+}

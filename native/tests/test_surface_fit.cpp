@@ -6,7 +6,6 @@
 #include <random>
 
 #include "bodymodel/errors.hpp"
-#include "bodymodel/nonrigid_icp.hpp"  // closest_barycentric
 #include "bodymodel/surface_fit.hpp"
 #include "mesh_fixtures.hpp"
 
@@ -29,7 +28,7 @@ Landmarks vertex_landmarks(const Points& V, const Faces& F, const Points& target
     P.row(i) = V.row(i * step);
     T.row(i) = target.row(i * step);
   }
-  closest_barycentric(V, F, P, lm.face, lm.bary);
+  bodymodel::testing::surface_points(V, F, P, lm.face, lm.bary);
   lm.target = T;
   return lm;
 }

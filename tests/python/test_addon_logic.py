@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from bodymodel.core import placing, rig_layout, skinning
+from bodymodel.core.surface_points import closest_surface_points
 
 
 def _box():
@@ -57,9 +58,9 @@ def test_mirror_across_the_landmark_plane():
 def test_embed_and_evaluate_follow_the_surface():
     V, F = _box()
     P = np.array([[0.25, 0.5, 1.2], [1.3, 0.5, 0.5]])
-    f, b = placing.embed_points(P, V, F)
-    assert np.allclose(placing.evaluate_embedded(V, F, f, b), [[0.25, 0.5, 1.0], [1.0, 0.5, 0.5]])
-    assert np.allclose(placing.evaluate_embedded(V * 2, F, f, b), [[0.5, 1.0, 2.0], [2.0, 1.0, 1.0]])
+    where, _ = closest_surface_points(P, V, F)
+    assert np.allclose(where.positions(V, F), [[0.25, 0.5, 1.0], [1.0, 0.5, 0.5]])
+    assert np.allclose(where.positions(V * 2, F), [[0.5, 1.0, 2.0], [2.0, 1.0, 1.0]])
 
 
 def _landmarks(height=1700.0):

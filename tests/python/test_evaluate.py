@@ -28,16 +28,15 @@ def _samples(V, F, k=300, seed=0, offset=0.0):
     return P
 
 
-@pytest.mark.parametrize("backend", ["numpy", "auto"])
-def test_identical_meshes_give_zero_error(backend):
+def test_identical_meshes_give_zero_error():
     V, F = _grid_mesh()
     P = _samples(V, F)
-    face, bary, dist = ev.carry_template_to_truth(P, V, F, backend=backend)
+    face, bary, dist = ev.carry_template_to_truth(P, V, F)
     assert dist.max() < 1e-9
     err = ev.correspondence_errors(P, V, F, face, bary)
     assert err.max() < 1e-9
     # template vertices that ARE truth vertices carry exactly onto them
-    face, bary, dist = ev.carry_template_to_truth(V, V, F, backend=backend)
+    face, bary, dist = ev.carry_template_to_truth(V, V, F)
     assert np.abs(ev.carried_positions(V, F, face, bary) - V).max() < 1e-9
 
 
@@ -45,15 +44,14 @@ def test_barycentrics_sum_to_one_and_are_inside():
     V, F = _grid_mesh()
     P = _samples(V, F, k=500, seed=1, offset=5.0)
     P = np.vstack([P, [[-20.0, -20.0, 3.0], [130.0, 50.0, -9.0], [50.0, 50.0, 40.0]]])  # off the edge
-    face, bary, dist = ev.carry_template_to_truth(P, V, F, backend="numpy")
+    face, bary, dist = ev.carry_template_to_truth(P, V, F)
     assert np.abs(bary.sum(axis=1) - 1.0).max() < 1e-12
     assert bary.min() >= -1e-12 and bary.max() <= 1 + 1e-12
-    # distances agree with brute force over every triangle
-    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    # no point of the surface is nearer: dense samples of every triangle are at least that far
+    w = np.array([(i, j, 20 - i - j) for i in range(21) for j in range(21 - i)], float) / 20.0
+    S = np.einsum("sc,fcd->fsd", w, V[F]).reshape(-1, 3)
     for i in range(0, P.shape[0], 37):
-        p = np.repeat(P[i][None], F.shape[0], axis=0)
-        _, d2 = ev._closest_on_triangles(p, A, B, C)
-        assert abs(np.sqrt(d2.min()) - dist[i]) < 1e-9
+        assert np.linalg.norm(S - P[i], axis=1).min() >= dist[i] - 1e-9
     # the carried point is at that distance
     Q = ev.carried_positions(V, F, face, bary)
     assert np.allclose(np.linalg.norm(P - Q, axis=1), dist, atol=1e-9)
@@ -62,7 +60,7 @@ def test_barycentrics_sum_to_one_and_are_inside():
 def test_translated_subject_gives_exactly_the_translation():
     V, F = _grid_mesh()
     P = _samples(V, F, seed=2)
-    face, bary, _ = ev.carry_template_to_truth(P, V, F, backend="numpy")
+    face, bary, _ = ev.carry_template_to_truth(P, V, F)
     shift = np.array([3.0, -4.0, 12.0])  # |shift| = 13
     # registration that did nothing: the subject moved by `shift`, the registered points did not
     err = ev.correspondence_errors(P, V + shift, F, face, bary)
@@ -76,7 +74,7 @@ def test_error_components_split_normal_and_tangential():
     V = np.array([[0, 0, 0], [100, 0, 0], [100, 100, 0], [0, 100, 0]], float)
     F = np.array([[0, 1, 2], [0, 2, 3]], np.int32)
     P = np.array([[20.0, 30.0, 0.0], [70.0, 10.0, 0.0]])
-    face, bary, _ = ev.carry_template_to_truth(P, V, F, backend="numpy")
+    face, bary, _ = ev.carry_template_to_truth(P, V, F)
     n, t = ev.correspondence_error_components(P + [3.0, 4.0, 12.0], V, F, face, bary)
     assert np.allclose(n, 12.0) and np.allclose(t, 5.0)
 
@@ -84,7 +82,7 @@ def test_error_components_split_normal_and_tangential():
 def test_affine_subject_carries_affinely():
     V, F = _grid_mesh()
     P = _samples(V, F, seed=3)
-    face, bary, _ = ev.carry_template_to_truth(P, V, F, backend="numpy")
+    face, bary, _ = ev.carry_template_to_truth(P, V, F)
     M = np.array([[1.1, 0.2, 0.0], [0.0, 0.9, 0.1], [0.05, 0.0, 1.3]])
     t = np.array([10.0, 0.0, -5.0])
     # barycentric points commute with affine maps
@@ -149,12 +147,15 @@ def test_region_labels_from_landmark_geometry():
     assert np.array_equal(lab, lab2)
 
 
-def test_without_scipy_the_brute_force_search_agrees(monkeypatch):
-    import sys
-    V, F = _grid_mesh(n=8)
-    P = _samples(V, F, k=120, seed=5, offset=6.0)
-    face, bary, dist = ev.carry_template_to_truth(P, V, F, backend="numpy")
-    monkeypatch.setitem(sys.modules, "scipy.spatial", None)  # import fails -> brute force
-    face2, bary2, dist2 = ev.carry_template_to_truth(P, V, F, backend="numpy")
-    assert np.allclose(dist, dist2, atol=1e-9)
-    assert np.allclose(ev.carried_positions(V, F, face, bary), ev.carried_positions(V, F, face2, bary2), atol=1e-9)
+def test_surface_points_refuse_what_they_cannot_mean():
+    from bodymodel.core.surface_points import SurfacePoints, closest_surface_points
+
+    V, F = _grid_mesh(n=4)
+    with pytest.raises(ValueError, match="one of each"):
+        SurfacePoints(np.zeros(3, int), np.zeros((2, 3)))
+    where, _ = closest_surface_points(V[:5], V, F)
+    with pytest.raises(ValueError, match="topology they were made on"):
+        where.positions(V, F[:1])
+    flat = np.zeros((3, 3))  # one zero-area triangle: nowhere to put a point
+    with pytest.raises(ValueError, match="non-zero area"):
+        closest_surface_points(V[:2], flat, np.array([[0, 1, 2]]))

@@ -16,7 +16,8 @@ import math
 import bpy
 import numpy as np
 
-from ..core import placing, rig_layout, skinning
+from ..core import rig_layout, skinning
+from ..core.surface_points import SurfacePoints, closest_surface_points
 from . import compat, live_joints, meshdata
 
 MODEL_NAME = "BodyModel"
@@ -199,13 +200,13 @@ def model_landmarks_on_mean(model, mean, faces, template_vertices=None) -> dict[
         if idx.min() >= 0 and idx.max() < len(mean):
             return {n: mean[idx[i]].copy() for i, n in enumerate(names)}
     if "landmark_faces" in extras and "landmark_barycentric" in extras:
-        f, bary = np.asarray(extras["landmark_faces"], np.int64), np.asarray(extras["landmark_barycentric"])
+        where = SurfacePoints(extras["landmark_faces"], extras["landmark_barycentric"])
     else:
         # The template landmarks sit on the template surface; the mean lies near it. Embed them in
         # the nearest template-topology face of the mean and read them back from the mean.
         on = mean if template_vertices is None else template_vertices
-        f, bary = placing.embed_points(P, on, faces)
-    Q = placing.evaluate_embedded(mean, faces, f, bary)
+        where, _ = closest_surface_points(P, on, faces)
+    Q = where.positions(mean, faces)
     return {n: Q[i] for i, n in enumerate(names)}
 
 

@@ -90,7 +90,8 @@ class RayScene:
 
     def closest_points(self, points, max_distance: float = math.inf, threads: int = 0) -> dict:
         """Exact closest surface point within max_distance. Returns dict found (k,) bool, points (k,3),
-        face (k,) int32, distance (k,), normals (k,3)."""
+        face (k,) int32, bary (k,3) its barycentric coordinates in that face, distance (k,), normals (k,3)
+        (NaN / -1 where not found). For surface points use surface_points.closest_surface_points."""
         p = _points("points", points, allow_empty=True)
         return self._native.closest_points(p, _max_distance(max_distance, allow_inf=True), int(threads))
 

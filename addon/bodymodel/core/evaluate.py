@@ -9,191 +9,23 @@ whose ground-truth body T0 (a fixed-topology mesh, e.g. MakeHuman's 13380 vertic
    the same barycentric point on T_i:  c_ij = sum_k b_jk * T_i[faces[f_j, k]].
 3. ``correspondence_errors``: e_ij = |registered_ij - c_ij| (in the units of the data, mm).
 
-Closest points are exact point-triangle distances. The native ``RayScene.closest_points`` is used
-when the compiled module provides it; otherwise a kd-tree (scipy, imported lazily) picks candidate
-triangles and the projection is done exactly in numpy. Without scipy a brute-force numpy search is
-used (fine for small meshes, slow for large ones).
+Closest points are exact point-triangle distances (``surface_points.closest_surface_points``,
+the native RayScene query that every surface point of the project comes from).
 
 Regions (``region_labels``) are defined from landmark geometry only, so they work on any template
 with the 25 landmarks; see the docstring there for the exact definitions.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from .surface_points import SurfacePoints, closest_surface_points
+
 __all__ = [
-    "CarriedPoints", "closest_points_on_mesh", "carry_template_to_truth", "carried_positions",
+    "carry_template_to_truth", "carried_positions",
     "correspondence_errors", "correspondence_error_components", "summary", "REGION_NAMES", "region_labels", "per_region_summary",
     "body_frame",
 ]
-
-
-# ----------------------------------------------------------------------------------------------
-# exact point-triangle projection (vectorised; Ericson, Real-Time Collision Detection, 5.1.5)
-# ----------------------------------------------------------------------------------------------
-def _closest_on_triangles(p, a, b, c):
-    """Closest points of p (k,3) on triangles (a,b,c) (k,3 each): returns (bary (k,3), dist2 (k,))."""
-    ab = b - a
-    ac = c - a
-    ap = p - a
-    d1 = np.einsum("ij,ij->i", ab, ap)
-    d2 = np.einsum("ij,ij->i", ac, ap)
-    bp = p - b
-    d3 = np.einsum("ij,ij->i", ab, bp)
-    d4 = np.einsum("ij,ij->i", ac, bp)
-    cp = p - c
-    d5 = np.einsum("ij,ij->i", ab, cp)
-    d6 = np.einsum("ij,ij->i", ac, cp)
-    k = p.shape[0]
-    bary = np.empty((k, 3))
-    done = np.zeros(k, bool)
-
-    def put(mask, u, v, w):
-        m = mask & ~done
-        bary[m, 0] = u[m] if np.ndim(u) else u
-        bary[m, 1] = v[m] if np.ndim(v) else v
-        bary[m, 2] = w[m] if np.ndim(w) else w
-        done[m] = True
-
-    with np.errstate(divide="ignore", invalid="ignore"):
-        put((d1 <= 0) & (d2 <= 0), 1.0, 0.0, 0.0)                      # vertex a
-        put((d3 >= 0) & (d4 <= d3), 0.0, 1.0, 0.0)                     # vertex b
-        vc = d1 * d4 - d3 * d2
-        t = d1 / (d1 - d3)
-        put((vc <= 0) & (d1 >= 0) & (d3 <= 0), 1 - t, t, 0.0)          # edge ab
-        put((d6 >= 0) & (d5 <= d6), 0.0, 0.0, 1.0)                     # vertex c
-        vb = d5 * d2 - d1 * d6
-        t = d2 / (d2 - d6)
-        put((vb <= 0) & (d2 >= 0) & (d6 <= 0), 1 - t, 0.0, t)          # edge ac
-        va = d3 * d6 - d5 * d4
-        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        put((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), 0.0, 1 - t, t)  # edge bc
-        den = va + vb + vc
-        v = vb / den
-        w = vc / den
-        put(np.ones(k, bool), 1 - v - w, v, w)                          # face interior
-    # degenerate triangles can give NaN: fall back to the nearest vertex
-    bad = ~np.all(np.isfinite(bary), axis=1)
-    if bad.any():
-        dv = np.stack([np.sum((p[bad] - x[bad]) ** 2, axis=1) for x in (a, b, c)], axis=1)
-        bary[bad] = np.eye(3)[np.argmin(dv, axis=1)]
-    q = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c
-    return bary, np.sum((p - q) ** 2, axis=1)
-
-
-def _barycentric_of_points_on_faces(q, V, F, face):
-    """Barycentrics of points q (k,3) lying on triangles F[face] (exact projection, clamped)."""
-    tri = F[face]
-    bary, _ = _closest_on_triangles(q, V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]])
-    return bary
-
-
-def _closest_numpy(points, V, F, chunk=20000):
-    """Exact closest points with a kd-tree over triangle centroids (scipy) or brute force.
-
-    Exactness: d0 = distance to the nearest mesh vertex bounds the true distance; any triangle
-    with a point within d0 has its centroid within d0 + R (R = largest centroid-to-corner distance),
-    so testing every triangle whose centroid lies in that ball is exact (R is taken per size group).
-    """
-    k = points.shape[0]
-    face = np.empty(k, np.int64)
-    bary = np.empty((k, 3))
-    dist2 = np.empty(k)
-    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    cen = (A + B + C) / 3.0
-    try:
-        from scipy.spatial import cKDTree  # optional, imported lazily
-    except ImportError:  # pragma: no cover - brute force for scipy-less installs
-        cKDTree = None
-    if cKDTree is None:
-        step = max(1, int(2e7 // max(1, F.shape[0])))
-        for s in range(0, k, step):
-            p = points[s:s + step]
-            n = p.shape[0]
-            pp = np.repeat(p, F.shape[0], axis=0)
-            b, d2 = _closest_on_triangles(pp, np.tile(A, (n, 1)), np.tile(B, (n, 1)), np.tile(C, (n, 1)))
-            d2 = d2.reshape(n, -1)
-            best = np.argmin(d2, axis=1)
-            face[s:s + n] = best
-            bary[s:s + n] = b.reshape(n, -1, 3)[np.arange(n), best]
-            dist2[s:s + n] = d2[np.arange(n), best]
-        return face, bary, np.sqrt(dist2)
-    vtree = cKDTree(V[np.unique(F)])  # only vertices that belong to a triangle
-    # triangles in size groups, each with its own bound R_g: a few big triangles then do not
-    # widen the search for all the others (still exact: every triangle is tested with its group's R)
-    r = np.sqrt(np.maximum.reduce([np.sum((X - cen) ** 2, 1) for X in (A, B, C)]))
-    cuts = np.unique(np.quantile(r, [0.5, 0.9, 0.99, 1.0]))
-    groups = []
-    lo = -1.0
-    for c in cuts:
-        ids = np.nonzero((r > lo) & (r <= c))[0]
-        lo = c
-        if ids.size:
-            groups.append((ids, cKDTree(cen[ids]), float(r[ids].max())))
-    for s in range(0, k, chunk):
-        p = points[s:s + chunk]
-        n = p.shape[0]
-        d0, _ = vtree.query(p)
-        owners, idxs = [], []
-        for ids, tree, Rg in groups:
-            cand = tree.query_ball_point(p, d0 + Rg + 1e-9)
-            lens = np.fromiter((len(c) for c in cand), np.int64, count=n)
-            if lens.sum():
-                owners.append(np.repeat(np.arange(n), lens))
-                idxs.append(ids[np.concatenate([np.asarray(c, np.int64) for c in cand])])
-        owner = np.concatenate(owners)
-        idx = np.concatenate(idxs)
-        b, d2 = _closest_on_triangles(p[owner], A[idx], B[idx], C[idx])
-        # per owner: the smallest d2 (sort by owner, then d2; take each owner's first)
-        order = np.lexsort((d2, owner))
-        counts = np.bincount(owner, minlength=n)
-        pick = order[np.r_[0, np.cumsum(counts)[:-1]]]
-        face[s:s + n] = idx[pick]
-        bary[s:s + n] = b[pick]
-        dist2[s:s + n] = d2[pick]
-    return face, bary, np.sqrt(dist2)
-
-
-def _native_scene(V, F):
-    try:
-        from bodymodel.core import correspondence as corr  # noqa: F401
-        scene = corr.RayScene(V, F)
-        if hasattr(scene, "closest_points"):
-            return scene
-    except Exception:  # native core not built / wrapper not there yet: use numpy
-        return None
-    return None
-
-
-def closest_points_on_mesh(points, vertices, faces, backend: str = "auto"):
-    """Exact closest points of ``points`` (k,3) on the triangle mesh (vertices (n,3), faces (m,3)).
-
-    Returns (face (k,) int64, barycentrics (k,3) summing to 1, distance (k,)).
-    backend: "auto" (native RayScene.closest_points if available, else numpy/scipy), "native", "numpy".
-    """
-    P = _as_points(points, "points")
-    V = _as_points(vertices, "vertices")
-    F = np.ascontiguousarray(faces, dtype=np.int32)
-    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] == 0:
-        raise ValueError(f"faces must be a non-empty (m, 3) integer array; got shape {F.shape}")
-    if F.min() < 0 or F.max() >= V.shape[0]:
-        raise ValueError(f"faces index vertices 0..{V.shape[0] - 1}, but contain {F.min()}..{F.max()}")
-    if backend not in ("auto", "native", "numpy"):
-        raise ValueError(f"backend must be 'auto', 'native' or 'numpy', not {backend!r}")
-    scene = _native_scene(V, F) if backend in ("auto", "native") else None
-    if backend == "native" and scene is None:
-        raise ValueError("the native RayScene.closest_points is not available (build the native core)")
-    if scene is not None:
-        res = scene.closest_points(P)
-        res = res if isinstance(res, dict) else vars(res)
-        face = np.asarray(res["face"], np.int64)
-        q = np.asarray(res["points"], np.float64)
-        if np.all(face >= 0):
-            bary = _barycentric_of_points_on_faces(q, V, F, face)
-            return face, bary, np.linalg.norm(P - q, axis=1)
-    return _closest_numpy(P, V, F)
 
 
 def _as_points(x, name):
@@ -208,34 +40,25 @@ def _as_points(x, name):
 # ----------------------------------------------------------------------------------------------
 # carrying and error
 # ----------------------------------------------------------------------------------------------
-@dataclass
-class CarriedPoints:
-    """Template vertices as barycentric points of the truth topology."""
-    face: np.ndarray          # (k,) int64, index into truth faces
-    bary: np.ndarray          # (k,3) float64, rows sum to 1
-    distance: np.ndarray      # (k,) distance of each template vertex to the template truth surface
-
-
-def carry_template_to_truth(template_vertices, template_truth_vertices, truth_faces, backend="auto"):
+def carry_template_to_truth(template_vertices, template_truth_vertices, truth_faces):
     """Closest point of every template vertex on the template subject's truth mesh.
 
     template_vertices (k,3): the template as used by the registration.
     template_truth_vertices (n,3), truth_faces (m,3): the template subject's ground truth.
-    Returns (face (k,), barycentrics (k,3), distance (k,)) — also usable as ``CarriedPoints(*...)``.
+    Returns (face (k,), barycentrics (k,3), distance (k,)).
     """
-    return closest_points_on_mesh(template_vertices, template_truth_vertices, truth_faces, backend)
+    points, distance = closest_surface_points(template_vertices, template_truth_vertices, truth_faces)
+    return points.face, points.bary, distance
 
 
 def carried_positions(subject_truth, truth_faces, face, bary):
     """Positions (k,3) of the barycentric points (face, bary) on a subject's truth mesh."""
     T = _as_points(subject_truth, "subject_truth")
-    F = np.asarray(truth_faces)
     face = np.asarray(face, np.int64)
     bary = np.asarray(bary, np.float64)
     if bary.shape != (face.shape[0], 3):
         raise ValueError(f"barycentrics must be ({face.shape[0]}, 3); got {bary.shape}")
-    tri = F[face]
-    return np.einsum("ij,ijk->ik", bary, T[tri])
+    return SurfacePoints(face, bary).positions(T, truth_faces)
 
 
 def correspondence_errors(registered, subject_truth, faces, face_idx, bary):

@@ -149,18 +149,3 @@ def mirror_partner_position(name: str, landmarks: Mapping[str, object],
     q = mirror_point(landmarks[name], c, n)
     surface = V if isinstance(V, Surface) else Surface(V, F)
     return partner, surface.closest_point(q).point
-
-
-def embed_points(points, V, F) -> tuple[np.ndarray, np.ndarray]:
-    """Surface coordinates of points: (face (n,) int, barycentric (n,3)) of their closest points."""
-    from .evaluate import _barycentric_of_points_on_faces
-    V = np.asarray(V, np.float64)
-    F = np.asarray(F, np.int64)
-    q, faces, _ = Surface(V, F).closest_points(points)
-    return faces, _barycentric_of_points_on_faces(q, V, F, faces)
-
-
-def evaluate_embedded(V, F, faces, bary) -> np.ndarray:
-    """Positions (n,3) of embedded points on a mesh of the same topology with vertices V."""
-    tri = np.asarray(V, float)[np.asarray(F, np.int64)[faces]]  # (n,3,3)
-    return np.einsum("nk,nkd->nd", bary, tri)

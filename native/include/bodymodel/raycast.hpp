@@ -36,6 +36,8 @@ struct ClosestHits {
   Eigen::VectorXi face;             // #k triangle containing it (-1 where not found)
   Eigen::VectorXd distance;         // #k Euclidean distance (NaN where not found)
   Points normals;                   // #k by 3 unit geometric normal of that triangle (NaN where not found)
+  Points bary;                      // #k by 3 barycentric coordinates of the point in that triangle
+                                    // (rows sum to 1; NaN where not found): the surface point (face, bary)
 };
 
 // One closest-point result (used by correspondence's filtered fallback).
@@ -44,6 +46,7 @@ struct ClosestPoint {
   int face = -1;
   double distance = std::numeric_limits<double>::quiet_NaN();
   Eigen::RowVector3d point;
+  Eigen::RowVector3d bary;  // barycentric coordinates of point in face (sum to 1)
 };
 
 // One line-intersection result (used by correspondence).
@@ -113,8 +116,17 @@ class RayScene {
   std::unique_ptr<Impl> impl_;
 };
 
-// Exact closest point on triangle (a,b,c) to p (Ericson, Real-Time Collision Detection 5.1.5).
-Eigen::RowVector3d closest_point_on_triangle(const Eigen::RowVector3d& p, const Eigen::RowVector3d& a,
-                                             const Eigen::RowVector3d& b, const Eigen::RowVector3d& c);
+// Exact closest point on triangle (a,b,c) to p (Ericson, Real-Time Collision Detection 5.1.5),
+// with its barycentric coordinates (u, v, w): point = u a + v b + w c, u + v + w = 1, all >= 0.
+struct TrianglePoint {
+  Eigen::RowVector3d point;
+  Eigen::RowVector3d bary;
+};
+TrianglePoint closest_on_triangle(const Eigen::RowVector3d& p, const Eigen::RowVector3d& a,
+                                  const Eigen::RowVector3d& b, const Eigen::RowVector3d& c);
+inline Eigen::RowVector3d closest_point_on_triangle(const Eigen::RowVector3d& p, const Eigen::RowVector3d& a,
+                                                    const Eigen::RowVector3d& b, const Eigen::RowVector3d& c) {
+  return closest_on_triangle(p, a, b, c).point;
+}
 
 }  // namespace bodymodel
