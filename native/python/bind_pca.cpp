@@ -2,7 +2,9 @@
 #include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
 
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -52,6 +54,19 @@ void bind_pca(py::module_& m) {
       py::arg("mean").noconvert(), py::arg("components").noconvert(), py::arg("B").noconvert(),
       py::call_guard<py::gil_scoped_release>(), "mean + B @ components -> (M,D)");
 
+  m.def(
+      "procrustes_align",
+      [](const PointsRef& source, const PointsRef& target, std::optional<Eigen::VectorXd> weights,
+         bool with_scale) {
+        Eigen::Matrix3d R;
+        Eigen::RowVector3d t;
+        double s = 1.0;
+        procrustes_align(source, target, with_scale, R, t, s, weights.value_or(Eigen::VectorXd()));
+        return py::make_tuple(R, t, s);
+      },
+      py::arg("source").noconvert(), py::arg("target").noconvert(), py::arg("weights") = py::none(),
+      py::arg("with_scale") = false,
+      "(R (3,3), t (3,), s): target ~ s * source @ R.T + t, weighted least squares, det R = +1.");
   m.def(
       "generalized_procrustes",
       [](Array3 shapes, const std::string& mode, int max_iterations, double tolerance) {

@@ -34,41 +34,22 @@ double seconds_since(Clock::time_point t0) {
 
 }  // namespace
 
-void closest_barycentric(const PointsRef& V, const FacesRef& F, const PointsRef& P, Eigen::VectorXi& face,
-                         Points& bary) {
-  if (F.rows() == 0) throw InvalidInput("The template has no faces; landmarks cannot be placed on it.");
-  face.resize(P.rows());
-  bary.resize(P.rows(), 3);
-  for (Eigen::Index l = 0; l < P.rows(); ++l) {
-    const Eigen::RowVector3d p = P.row(l);
-    double best = std::numeric_limits<double>::infinity();
-    int bf = -1;
-    Eigen::RowVector3d bq;
-    for (Eigen::Index f = 0; f < F.rows(); ++f) {
-      const Eigen::RowVector3d a = V.row(F(f, 0)), b = V.row(F(f, 1)), c = V.row(F(f, 2));
-      // cheap reject by the distance to the first corner minus the longest edge
-      const double lower = (p - a).norm() - std::max({(b - a).norm(), (c - a).norm()});
-      if (lower > 0.0 && lower * lower > best) continue;
-      const Eigen::RowVector3d q = closest_point_on_triangle(p, a, b, c);
-      const double d2 = (q - p).squaredNorm();
-      if (d2 < best) {
-        best = d2;
-        bf = static_cast<int>(f);
-        bq = q;
-      }
-    }
-    face[l] = bf;
-    const Eigen::RowVector3d a = V.row(F(bf, 0)), b = V.row(F(bf, 1)), c = V.row(F(bf, 2));
-    const Eigen::RowVector3d e0 = b - a, e1 = c - a, e2 = bq - a;
-    const double d00 = e0.dot(e0), d01 = e0.dot(e1), d11 = e1.dot(e1), d20 = e2.dot(e0), d21 = e2.dot(e1);
-    const double den = d00 * d11 - d01 * d01;
-    double v = 0.0, w = 0.0;
-    if (den > 1e-300) {
-      v = (d11 * d20 - d01 * d21) / den;
-      w = (d00 * d21 - d01 * d20) / den;
-    }
-    bary.row(l) << 1.0 - v - w, v, w;
-  }
+void check_options(const NonrigidIcpOptions& opt) {
+  if (opt.stiffness.empty()) throw InvalidInput("The stiffness schedule is empty; give at least one value.");
+  for (double a : opt.stiffness)
+    if (!(a > 0.0) || !std::isfinite(a)) throw InvalidInput("Every stiffness value must be a finite number > 0.");
+  for (std::size_t s = 1; s < opt.stiffness.size(); ++s)
+    if (opt.stiffness[s] > opt.stiffness[s - 1])
+      throw InvalidInput("The stiffness schedule goes from stiff to soft: each value at most the one before.");
+  if (opt.iterations_per_stage < 1) throw InvalidInput("iterations_per_stage must be at least 1.");
+  if (!(opt.landmark_weight >= 0.0) || !(opt.gamma > 0.0) || !std::isfinite(opt.landmark_decay))
+    throw InvalidInput("landmark_weight must be >= 0, gamma > 0 and landmark_decay finite.");
+  if (!(opt.max_distance >= 0.0) || !(opt.cone_min_distance >= 0.0))
+    throw InvalidInput("max_distance and cone_min_distance must be >= 0 (0 = automatic).");
+  if (!(opt.max_normal_angle_deg > 0.0 && opt.max_normal_angle_deg <= 180.0) ||
+      !(opt.cone_deg > 0.0 && opt.cone_deg <= 180.0))
+    throw InvalidInput("max_normal_angle_deg and cone_deg must lie in (0, 180].");
+  if (opt.initial_target_stages < 0) throw InvalidInput("initial_target_stages must be >= 0.");
 }
 
 NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const PointsRef& Rest, const FacesRef& F,
@@ -91,12 +72,7 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const P
   if (have_init && (init_targets.rows() != k || init_weights.size() != k))
     throw InvalidInput("initial_targets must be #k by 3 and initial_weights #k (one per template vertex), or both empty.");
   if (have_init) check_finite_rows(init_targets, "initial target");
-  if (opt.stiffness.empty()) throw InvalidInput("The stiffness schedule is empty; give at least one value.");
-  for (double a : opt.stiffness)
-    if (!(a > 0.0) || !std::isfinite(a)) throw InvalidInput("Every stiffness value must be a finite number > 0.");
-  if (opt.iterations_per_stage < 1) throw InvalidInput("iterations_per_stage must be at least 1.");
-  if (!(opt.landmark_weight >= 0.0) || !(opt.gamma > 0.0))
-    throw InvalidInput("landmark_weight must be >= 0 and gamma > 0.");
+  check_options(opt);
 
   // ---- internal frame: centred, unit diagonal
   // (the frame of the start shape: it is in the scan's units and place, as the targets)

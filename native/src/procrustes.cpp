@@ -25,13 +25,23 @@ void rotation_from_covariance(const Eigen::Matrix3d& Sigma, double var, bool wit
 }  // namespace
 
 void procrustes_align(PointsRef source, PointsRef target, bool with_scale, Eigen::Matrix3d& R,
-                      Eigen::RowVector3d& t, double& s) {
+                      Eigen::RowVector3d& t, double& s, const Eigen::VectorXd& weights) {
   if (source.rows() != target.rows() || source.rows() < 1)
     throw InvalidInput("Procrustes alignment needs the same number of corresponding points in both shapes, got " +
                        std::to_string(source.rows()) + " and " + std::to_string(target.rows()) + ".");
-  const Eigen::RowVector3d ms = source.colwise().mean(), mt = target.colwise().mean();
+  if (!source.allFinite() || !target.allFinite())
+    throw InvalidInput("Procrustes alignment needs finite points; a coordinate is NaN or infinite.");
+  Eigen::VectorXd w = weights.size() ? weights : Eigen::VectorXd::Ones(source.rows());
+  if (w.size() != source.rows())
+    throw InvalidInput("Procrustes alignment needs one weight per point, got " + std::to_string(w.size()) +
+                       " weights for " + std::to_string(source.rows()) + " points.");
+  if (!w.allFinite() || w.minCoeff() < 0.0 || !(w.sum() > 0.0))
+    throw InvalidInput("Procrustes weights must be finite and >= 0, with at least one positive.");
+  w /= w.sum();
+  const Eigen::RowVector3d ms = w.transpose() * source, mt = w.transpose() * target;
   const Points Xs = source.rowwise() - ms, Xt = target.rowwise() - mt;
-  rotation_from_covariance(Xt.transpose() * Xs, Xs.squaredNorm(), with_scale, R, s);
+  const Points WXs = Xs.array().colwise() * w.array();
+  rotation_from_covariance(Xt.transpose() * WXs, (WXs.array() * Xs.array()).sum(), with_scale, R, s);
   t = mt - s * ms * R.transpose();
 }
 

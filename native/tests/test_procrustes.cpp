@@ -54,6 +54,32 @@ TEST(Procrustes, PairwiseRecoversKnownSimilarity) {
   EXPECT_NEAR(R.determinant(), 1.0, 1e-12);
 }
 
+// Weights decide which points the fit follows: with the outliers weighted 0 the transform of the
+// inliers is recovered exactly; with equal weights it is not.
+TEST(Procrustes, WeightedPairwiseIgnoresZeroWeightPoints) {
+  std::mt19937 rng(2);
+  const Points X = random_shape(30, rng);
+  const Eigen::Matrix3d R0 = random_rotation(rng);
+  const Eigen::RowVector3d t0(-5, 4, 12);
+  Points Y = transform(X, R0, 1.0, t0);
+  Eigen::VectorXd w = Eigen::VectorXd::Constant(30, 2.5);
+  for (int i = 0; i < 5; ++i) {
+    Y.row(i) += Eigen::RowVector3d(40.0, -30.0, 25.0);
+    w[i] = 0.0;
+  }
+  Eigen::Matrix3d R;
+  Eigen::RowVector3d t;
+  double s;
+  procrustes_align(X, Y, false, R, t, s, w);
+  EXPECT_LT((R - R0).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT((t - t0).cwiseAbs().maxCoeff(), 1e-9);
+  EXPECT_EQ(s, 1.0);
+  procrustes_align(X, Y, false, R, t, s);
+  EXPECT_GT((t - t0).cwiseAbs().maxCoeff(), 1.0);
+  EXPECT_THROW(procrustes_align(X, Y, false, R, t, s, Eigen::VectorXd::Zero(30)), InvalidInput);
+  EXPECT_THROW(procrustes_align(X, Y, false, R, t, s, Eigen::VectorXd::Ones(29)), InvalidInput);
+}
+
 TEST(Procrustes, GeneralizedRecoversTransformsAndKeepsUnits) {
   std::mt19937 rng(3);
   const Points X = random_shape(40, rng);

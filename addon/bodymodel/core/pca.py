@@ -59,18 +59,19 @@ def generalized_procrustes(shapes, mode: str = "rigid", max_iterations: int = 50
     return lib.generalized_procrustes(arr, mode, int(max_iterations), float(tolerance))
 
 
-def rigid_transform(source: np.ndarray, target: np.ndarray, with_scale: bool = False):
-    """Least-squares (R, t, s) with target ≈ s * source @ R.T + t (Kabsch/Umeyama, no reflection)."""
-    ms, mt = source.mean(axis=0), target.mean(axis=0)
-    xs, xt = source - ms, target - mt
-    U, S, Vt = np.linalg.svd(xt.T @ xs)
-    d = np.ones(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        d[2] = -1.0
-    R = (U * d) @ Vt
-    s = float((S * d).sum() / (xs * xs).sum()) if with_scale else 1.0
-    t = mt - s * ms @ R.T
-    return R, t, s
+def rigid_transform(source, target, with_scale: bool = False, weights=None):
+    """Least-squares (R, t, s) with target ≈ s * source @ R.T + t (Kabsch/Umeyama, det R = +1).
+
+    weights (k,) >= 0 weigh the points (None: equal). The project's one rigid/similarity fit: the
+    native procrustes_align, which the generalized Procrustes alignment uses too."""
+    src = np.ascontiguousarray(source, dtype=np.float64)
+    dst = np.ascontiguousarray(target, dtype=np.float64)
+    if src.ndim != 2 or src.shape[1] != 3 or dst.shape != src.shape:
+        raise ValueError(f"a rigid fit needs two (k, 3) arrays of corresponding points; got {src.shape} "
+                         f"and {dst.shape}")
+    w = None if weights is None else np.ascontiguousarray(weights, dtype=np.float64).reshape(-1)
+    R, t, s = lib.procrustes_align(src, dst, w, bool(with_scale))
+    return np.asarray(R), np.asarray(t).reshape(3), float(s)
 
 
 @dataclass

@@ -19,7 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ModelFit", "fit_shape", "fit_landmarks", "coefficients_from_stature", "rigid_weighted"]
+from .pca import rigid_transform
+
+__all__ = ["ModelFit", "fit_shape", "fit_landmarks", "coefficients_from_stature"]
 
 
 @dataclass
@@ -29,21 +31,6 @@ class ModelFit:
     translation: np.ndarray  # (3,)
     vertices: np.ndarray     # (k,3) the fitted shape in the target frame
     residual_rms: float      # weighted RMS distance to the targets (target units)
-
-
-def rigid_weighted(source: np.ndarray, target: np.ndarray, weights: np.ndarray | None = None):
-    """Weighted least-squares rotation R and translation t with target ≈ source @ R.T + t."""
-    w = np.ones(len(source)) if weights is None else np.asarray(weights, dtype=np.float64)
-    ws = w.sum()
-    if not ws > 0:
-        raise ValueError("a rigid fit needs at least one point with a positive weight")
-    cs = (w[:, None] * source).sum(0) / ws
-    ct = (w[:, None] * target).sum(0) / ws
-    h = ((source - cs) * w[:, None]).T @ (target - ct)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    return r, ct - cs @ r.T
 
 
 def _check_model(mean, components, variances, n_components):
@@ -86,11 +73,11 @@ def fit_shape(mean, components, variances, target, weights=None, *, n_components
     b = np.zeros(P.shape[0])
     x = mean.copy()
     for _ in range(max(1, int(iterations))):
-        r, t = rigid_weighted(x, y, w)
+        r, t, _ = rigid_transform(x, y, weights=w)
         y_model = (y - t) @ r          # targets in the model frame (R orthonormal: inverse = R^T)
         b = _solve_b(P, var, y_model - mean, w, regularization)
         x = mean + np.einsum("i,ikd->kd", b, P)
-    r, t = rigid_weighted(x, y, w)
+    r, t, _ = rigid_transform(x, y, weights=w)
     v = x @ r.T + t
     rms = float(np.sqrt((w * np.sum((v - y) ** 2, axis=1)).sum() / max(w.sum(), 1e-300)))
     return ModelFit(b=b, rotation=r, translation=t, vertices=v, residual_rms=rms)
@@ -114,10 +101,10 @@ def fit_landmarks(mean, components, variances, anchor_faces, anchor_bary, faces,
     b = np.zeros(P.shape[0])
     x_l = m_l.copy()
     for _ in range(max(1, int(iterations))):
-        r, t = rigid_weighted(x_l, y, w)
+        r, t, _ = rigid_transform(x_l, y, weights=w)
         b = _solve_b(P_l, var, (y - t) @ r - m_l, w, regularization)
         x_l = m_l + np.einsum("i,ild->ld", b, P_l)
-    r, t = rigid_weighted(x_l, y, w)
+    r, t, _ = rigid_transform(x_l, y, weights=w)
     x = mean + np.einsum("i,ikd->kd", b, P)
     v = x @ r.T + t
     rms = float(np.sqrt(np.mean(np.sum((x_l @ r.T + t - y) ** 2, axis=1))))

@@ -54,7 +54,7 @@ constexpr double kNicpAutoDistanceFraction = 0.008;
 
 struct NonrigidIcpOptions {
   // Stiffness schedule alpha (decreasing), in the normalised frame (diagonal of S = 1).
-  std::vector<double> stiffness = {30.0, 10.0, 5.0, 3.0, 2.0};  // the Python default (core/refine.py)
+  std::vector<double> stiffness = {30.0, 10.0, 5.0, 3.0, 2.0};  // why these: core/refine.py
   int iterations_per_stage = 1;       // >= 1: match/solve steps per stiffness at most
   double tolerance = 2e-4;            // stop a stage when the mean vertex motion < tolerance x diag(S)
   double gamma = 1.0;                 // weight of the translation part in the stiffness term
@@ -69,6 +69,9 @@ struct NonrigidIcpOptions {
   int initial_target_stages = 0;      // stages that use the given initial targets instead of matching
   int threads = 0;                    // 0 = all OpenMP threads
 };
+
+// Throws InvalidInput naming the first option that cannot work (nonrigid_icp calls it too).
+void check_options(const NonrigidIcpOptions& options);
 
 struct NonrigidIcpResult {
   Points vertices;                    // #k by 3 deformed template
@@ -91,10 +94,5 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const P
                                const PointsRef& initial_targets, const Eigen::VectorXd& initial_weights,
                                const NonrigidIcpOptions& options = {});
 
-// Barycentric location of each point P (#L by 3) at its closest point on the mesh (V, F):
-// face index (#L) and barycentric coordinates (#L by 3). Brute force over the faces (for a few
-// dozen landmarks).
-void closest_barycentric(const PointsRef& V, const FacesRef& F, const PointsRef& P,
-                         Eigen::VectorXi& face, Points& bary);
 
 }  // namespace bodymodel

@@ -37,10 +37,11 @@ struct ProcrustesResult {
   }
 };
 
-// One similarity / rigid transform taking `source` onto `target` (least squares):
-// target ~ s * source R^T + t.
+// One similarity / rigid transform taking `source` onto `target` (weighted least squares,
+// Kabsch / Umeyama, det R = +1): target ~ s * source R^T + t. weights: one per point, >= 0 with a
+// positive sum, or empty for equal weights.
 void procrustes_align(PointsRef source, PointsRef target, bool with_scale, Eigen::Matrix3d& R,
-                      Eigen::RowVector3d& t, double& s);
+                      Eigen::RowVector3d& t, double& s, const Eigen::VectorXd& weights = Eigen::VectorXd());
 
 // stacked: N shapes of k points each, stacked as N*k by 3 (shape i = rows [i*k, (i+1)*k)), which
 // is numpy's (N,k,3) C-contiguous buffer, taken without a copy. k >= 3; every shape finite and
