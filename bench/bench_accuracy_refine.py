@@ -24,7 +24,7 @@ import numpy as np
 from bodymodel.core.correspondence import RayScene, correspond
 from bodymodel.core.landmarks import match_landmarks, read_landmarks
 from bodymodel.core.mesh_io import Mesh, read_mesh
-from bodymodel.core.refine import LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
+from bodymodel.core.refine import NICP_FIELDS, LandmarkAnchors, nicp_options, refine_nicp, snap_to_surface
 from bodymodel.core.tps import ThinPlateSpline
 
 try:
@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     labels = ev.region_labels(tmesh.vertices, tl)
     names_all = list(tl)
     anchors = LandmarkAnchors.on_mesh(tmesh.vertices, tmesh.faces, np.array([tl[n] for n in names_all]), names_all)
-    opts = NicpOptions(threads=a.threads)
+    opts = nicp_options(threads=a.threads)
     if a.stiffness:
         opts.stiffness = a.stiffness
     if a.iterations:
@@ -100,7 +100,7 @@ def main(argv=None) -> int:
               f"(factorize {res.seconds['factorize_s']:.2f} s)", flush=True)
     report = {"population": str(pop), "template": a.template, "template_vertices": int(tmesh.vertices.shape[0]),
               "n_scans": len(subjects), "threads": a.threads,
-              "nicp_options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(opts).items()},
+              "nicp_options": {k: getattr(opts, k) for k in NICP_FIELDS},
               "results": {}}
     for key, e in errs.items():
         E = np.stack(e)

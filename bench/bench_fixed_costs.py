@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "bench"))
 import meshgen  # noqa: E402
 
 from bodymodel.core import skinning  # noqa: E402

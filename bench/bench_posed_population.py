@@ -36,7 +36,6 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path[:0] = [str(HERE.parent / "addon")]
 
 from bodymodel.core.articulate import LimbRig, axis_rotation  # noqa: E402
 

@@ -30,12 +30,8 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
-for p in (REPO / "addon", Path(os.environ.get("BODYMODEL_BUILD_DIR", REPO / "build")) / "python"):
-    if str(p) not in sys.path:
-        sys.path.append(str(p))
 
 from bodymodel.core import evaluate as ev  # noqa: E402
-from bodymodel.core.correspondence import RayScene  # noqa: E402
 from bodymodel.core.landmarks import read_landmarks  # noqa: E402
 from bodymodel.core.mesh_io import read_mesh  # noqa: E402
 from bodymodel.core.pipeline import RegistrationOptions, load_template, register_scan  # noqa: E402

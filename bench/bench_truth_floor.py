@@ -39,13 +39,12 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path[:0] = [str(HERE.parent / "addon"), str(HERE.parent / os.environ.get("BODYMODEL_BUILD_DIR", "build") / "python")]
 
 from bodymodel.core import evaluate as ev  # noqa: E402
 from bodymodel.core.correspondence import RayScene  # noqa: E402
 from bodymodel.core.landmarks import read_landmarks  # noqa: E402
 from bodymodel.core.mesh_io import read_mesh  # noqa: E402
-from bodymodel.core.refine import LandmarkAnchors, NicpOptions, refine_nicp  # noqa: E402
+from bodymodel.core.refine import LandmarkAnchors, nicp_options, refine_nicp  # noqa: E402
 from bodymodel.core.tps import ThinPlateSpline  # noqa: E402
 
 METHODS = ("tps_closest", "nicp")
@@ -108,7 +107,7 @@ def main(argv=None) -> int:
         scene = RayScene(truth, faces)
         tps = ThinPlateSpline().fit(truth0[lm_idx], truth[lm_idx])
         closest = scene._native.closest_points(tps.apply(points0), float("inf"), 0)["points"]
-        nicp = refine_nicp(scene, tps.apply(truth0), faces, anchors, truth[lm_idx], NicpOptions(threads=threads))
+        nicp = refine_nicp(scene, tps.apply(truth0), faces, anchors, truth[lm_idx], nicp_options(threads=threads))
         registered = {"tps_closest": closest, "nicp": ev.carried_positions(nicp.vertices, faces, face, bary)}
         true_points = ev.carried_positions(truth, faces, face, bary)
         lms = {n: truth[i] for n, i in lmv.items()}

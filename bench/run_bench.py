@@ -23,7 +23,6 @@ import platform
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -31,10 +30,6 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
-sys.path.insert(0, str(HERE))
-for _p in (REPO / "addon", Path(os.environ.get("BODYMODEL_BUILD_DIR", REPO / "build")) / "python"):
-    if str(_p) not in sys.path:
-        sys.path.append(str(_p))
 
 import meshgen  # noqa: E402
 

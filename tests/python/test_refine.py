@@ -5,7 +5,7 @@ import pytest
 from bodymodel.core.correspondence import RayScene
 from bodymodel.core.mesh_io import Mesh
 from bodymodel.core.pipeline import RegistrationOptions, Template, register_scan
-from bodymodel.core.refine import LandmarkAnchors, NicpOptions, refine_nicp
+from bodymodel.core.refine import LandmarkAnchors, nicp_options, refine_nicp
 
 
 def icosphere(levels=3):
@@ -44,7 +44,7 @@ def test_refine_recovers_an_affine_deformation():
     scene = RayScene(target, f)
     anchors = LandmarkAnchors.on_mesh(v, f, v[:12])
     np.testing.assert_allclose(anchors.positions(v, f), v[:12], atol=1e-9)
-    res = refine_nicp(scene, v, f, anchors, target[:12], NicpOptions(max_distance=1.0, iterations_per_stage=10))
+    res = refine_nicp(scene, v, f, anchors, target[:12], nicp_options(max_distance=1.0, iterations_per_stage=10))
     assert np.linalg.norm(res.vertices - target, axis=1).max() < 2e-3
     assert res.matched_fraction > 0.99
     assert set(res.seconds) == {"match_s", "factorize_s", "solve_s"}
@@ -57,7 +57,7 @@ def test_refine_checks_its_input():
     with pytest.raises(ValueError, match="landmark targets"):
         refine_nicp(scene, v, f, anchors, v[:5])
     with pytest.raises(ValueError, match="stiffness"):
-        refine_nicp(scene, v, f, anchors, v[:6], NicpOptions(stiffness=()))
+        refine_nicp(scene, v, f, anchors, v[:6], nicp_options(stiffness=()))
     with pytest.raises(ValueError, match="rest shape"):
         refine_nicp(scene, v, f, anchors, v[:6], rest=v[:-1])
 
@@ -81,8 +81,8 @@ def test_pipeline_refine_option():
 def test_stiffness_schedules_parse_and_must_go_from_stiff_to_soft():
     from bodymodel.core.refine import DEFAULT_STIFFNESS, PRIOR_STIFFNESS, parse_stiffness
     assert parse_stiffness("30, 10,5,2") == (30.0, 10.0, 5.0, 2.0)
-    assert NicpOptions().stiffness == DEFAULT_STIFFNESS and len(PRIOR_STIFFNESS) >= 1
-    for bad, msg in (("5,10", "stiff to soft"), ("", "one or more"), ("3,x", "commas"), ("3,0", "> 0")):
+    assert tuple(nicp_options().stiffness) == DEFAULT_STIFFNESS and len(PRIOR_STIFFNESS) >= 1
+    for bad, msg in (("5,10", "stiff to soft"), ("", "at least one"), ("3,x", "commas"), ("3,0", "> 0")):
         with pytest.raises(ValueError, match=msg):
             parse_stiffness(bad)
 
@@ -98,4 +98,4 @@ def test_nicp_round_one_takes_the_shorter_schedule_only_when_model_prior_rounds_
     assert _round_one_stiffness(SimpleNamespace(nicp_stiffness=(8.0, 2.0), rounds=3, **nicp)) == (8.0, 2.0)
     # the default refinement (the smooth fit) has no stiffness schedule to shorten
     assert _round_one_stiffness(SimpleNamespace(nicp_stiffness=None, rounds=3, refine=None)) == ()
-    assert len(ROUND_ONE_STIFFNESS) < len(NicpOptions().stiffness)
+    assert len(ROUND_ONE_STIFFNESS) < len(nicp_options().stiffness)

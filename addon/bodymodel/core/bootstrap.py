@@ -31,7 +31,7 @@ from .mesh_io import atomic_write, read_mesh, write_mesh
 from .pca import fit_pca, generalized_procrustes
 from .pipeline import load_registered, run_per_scan
 from .prior import fit_shape
-from .refine import (PRIOR_SMOOTHING, PRIOR_STIFFNESS, LandmarkAnchors, NicpOptions, fit_surface, refine_nicp,
+from .refine import (PRIOR_SMOOTHING, PRIOR_STIFFNESS, LandmarkAnchors, nicp_options, fit_surface, refine_nicp,
                      snap_to_surface, surface_fit_options)
 
 
@@ -61,7 +61,7 @@ class PriorOptions:
             raise ValueError(f"regularization must be >= 0, got {self.regularization}")
         if self.refine not in ("smooth", "nicp"):
             raise ValueError(f"the rounds refine with 'smooth' or 'nicp', got {self.refine!r}")
-        NicpOptions(stiffness=self.stiffness).validate()
+        nicp_options(stiffness=self.stiffness)
         return self
 
 
@@ -176,7 +176,7 @@ def prior_round_shapes(shapes, faces, template_vertices, template_landmarks: dic
     loo = (_LeaveOneOut(model_shapes, options.components)
            if options.leave_one_out and options.shared_alignment else None)
     threads = options.threads or max(1, (os.cpu_count() or 1) // max(1, jobs))
-    nicp_opts = NicpOptions(stiffness=tuple(options.stiffness), threads=threads)
+    nicp_opts = nicp_options(stiffness=tuple(options.stiffness), threads=threads)
     smooth_opts = surface_fit_options(threads=threads, **PRIOR_SMOOTHING)
 
     def work(i: int):

@@ -54,7 +54,7 @@ def model_anchors(model, names):
         if np.all(face_of[verts] >= 0):
             bary = np.zeros((len(verts), 3))
             bary[np.arange(len(verts)), corner_of[verts]] = 1.0
-            return LandmarkAnchors(names=list(names), faces=face_of[verts].astype(np.int32), bary=bary)
+            return LandmarkAnchors(face_of[verts], bary, tuple(names))
     return LandmarkAnchors.on_mesh(model.mean, model.faces, model.template_landmarks[idx], names)
 
 
@@ -69,7 +69,7 @@ def _common(model, landmarks: dict):
 def fit_landmarks_only(model, landmarks: dict, *, n_components=None, regularization: float = 1.0) -> FitResult:
     names, targets = _common(model, landmarks)
     anchors = model_anchors(model, names)
-    fit = fit_landmarks(model.mean, model.components, model.variances, anchors.faces, anchors.bary,
+    fit = fit_landmarks(model.mean, model.components, model.variances, anchors.face, anchors.bary,
                         model.faces, targets, n_components=n_components, regularization=regularization)
     return FitResult(fit=fit, refined=None, residual={"landmark_rms": fit.residual_rms})
 
@@ -99,16 +99,16 @@ def _model_icp(model, scene, anchors, targets, limbs, n_components, regularizati
     """Landmark fit, then model ICP (see the module docstring); rigid pose, or with `limbs` =
     (rig, ScanPose) the limbs posed like the scan and the shape fitted unposed."""
     if limbs is None:
-        fit = fit_landmarks(model.mean, model.components, model.variances, anchors.faces, anchors.bary,
+        fit = fit_landmarks(model.mean, model.components, model.variances, anchors.face, anchors.bary,
                             model.faces, targets, n_components=n_components, regularization=regularization)
         posed = lambda f: f.vertices      # noqa: E731
         unposed = lambda y: y             # noqa: E731
     else:
         rig, pose = limbs
         # the landmarks unposed (each with the skin weights of its anchor) give the first b and pose
-        tri = np.asarray(model.faces)[anchors.faces]
+        tri = np.asarray(model.faces)[anchors.face]
         w_lm = np.einsum("lc,lcb->lb", anchors.bary, rig.weights[tri])
-        fit = fit_landmarks(model.mean, model.components, model.variances, anchors.faces, anchors.bary,
+        fit = fit_landmarks(model.mean, model.components, model.variances, anchors.face, anchors.bary,
                             model.faces, rig.unpose(targets, pose, weights=w_lm), n_components=n_components,
                             regularization=regularization)
         posed = lambda f: rig.repose(f.vertices, pose)   # noqa: E731
@@ -159,10 +159,10 @@ def fit_scan(model, scan, landmarks: dict, *, n_components=None, regularization:
     fit = candidates[kind]
     refined = None
     if refine:
-        from .refine import NicpOptions, refine_nicp
+        from .refine import nicp_options, refine_nicp
 
         res = refine_nicp(scene, fit.vertices, model.faces, anchors, targets,
-                          NicpOptions(stiffness=(10.0, 5.0, 3.0, 2.0)), rest=fit.vertices)
+                          nicp_options(stiffness=(10.0, 5.0, 3.0, 2.0)), rest=fit.vertices)
         refined = res.vertices
     residual = dict(scored[kind])
     residual["articulation"] = kind

@@ -282,7 +282,7 @@ def evaluate_model(model_path, registered=None, truth=None, out_dir=None, *, max
     import json
     from pathlib import Path
 
-    from .mesh_io import atomic_write, read_mesh
+    from .mesh_io import atomic_write
     from .model_file import load_model
 
     model = load_model(model_path)

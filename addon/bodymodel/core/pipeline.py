@@ -81,8 +81,8 @@ class RegistrationOptions:
         if self.refine not in REFINEMENTS:
             raise ValueError(f"unknown refinement {self.refine!r}; use one of {', '.join(REFINEMENTS)}")
         if self.nicp_stiffness:
-            from .refine import NicpOptions
-            self.nicp_stiffness = NicpOptions(stiffness=self.nicp_stiffness).validate().stiffness
+            from .refine import nicp_options
+            self.nicp_stiffness = tuple(nicp_options(stiffness=self.nicp_stiffness).stiffness)
         if self.refine not in ("auto", "none") and self.mode == "paper":
             raise ValueError(f"--refine {self.refine} goes beyond the paper's chain; use it with --mode robust "
                              "(--mode paper reproduces the paper exactly, without refinement)")
@@ -258,12 +258,12 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
                            "reverse_matched_fraction": fit.reverse_matched_fraction,
                            "steps": fit.steps, "seconds": fit.seconds}
     elif options.refine == "nicp":
-        from .refine import DEFAULT_STIFFNESS, LandmarkAnchors, NicpOptions, refine_nicp, snap_to_surface
+        from .refine import DEFAULT_STIFFNESS, LandmarkAnchors, nicp_options, refine_nicp, snap_to_surface
         t3 = time.perf_counter()
         anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, src_on_template, names)
         matched = (corr.status == 0) | (corr.status == 1)   # ray hits and closest-point fallbacks
         nicp = refine_nicp(scene, warped, template.mesh.faces, anchors, snap_to_surface(scene, dst),
-                           NicpOptions(threads=options.threads, stiffness=options.nicp_stiffness or DEFAULT_STIFFNESS),
+                           nicp_options(threads=options.threads, stiffness=options.nicp_stiffness or DEFAULT_STIFFNESS),
                            initial_targets=corr.positions, initial_weights=matched.astype(np.float64))
         vertices = nicp.vertices
         timings["refine_s"] = time.perf_counter() - t3

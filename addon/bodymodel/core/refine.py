@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .correspondence import RayScene, _faces, _points
+from .surface_points import SurfacePoints, closest_surface_points
 
 
 def _lib():
@@ -32,7 +33,7 @@ def _lib():
 #   (30,10,5,2) + prior (5,2): 10.38 mm, 1.50 s per scan; one stage per prior round: 10.6 mm.
 # So a single pass keeps the five stages, and when model-prior rounds follow (they make up for
 # most of the difference) round 1 and the rounds take the shorter schedules.
-DEFAULT_STIFFNESS = (30.0, 10.0, 5.0, 3.0, 2.0)
+DEFAULT_STIFFNESS = tuple(_lib().NonrigidIcpOptions().stiffness)   # (30, 10, 5, 3, 2): nonrigid_icp.hpp
 ROUND_ONE_STIFFNESS = (30.0, 10.0, 5.0, 2.0)
 PRIOR_STIFFNESS = (5.0, 2.0)
 
@@ -43,71 +44,52 @@ def parse_stiffness(text: str) -> tuple:
         values = tuple(float(x) for x in str(text).split(",") if x.strip())
     except ValueError:
         raise ValueError(f"a stiffness schedule is numbers separated by commas, e.g. 30,10,5,2; got {text!r}") from None
-    NicpOptions(stiffness=values).validate()
+    nicp_options(stiffness=values)
     return values
 
 
-@dataclass
-class NicpOptions:
-    # stiffness alpha per stage, decreasing, in a frame where the start shape's diagonal is 1
-    stiffness: tuple = DEFAULT_STIFFNESS
-    iterations_per_stage: int = 1
-    tolerance: float = 2e-4          # stage ends when the mean vertex motion < tolerance x diagonal
-    gamma: float = 1.0               # weight of the translation part in the stiffness term
-    landmark_weight: float = 10.0    # beta at the first stage
-    landmark_decay: float = 0.5      # beta_s = landmark_weight * (alpha_s / alpha_0) ** decay
-    max_distance: float = 0.0        # scan units; 0 = 0.8% of the start shape's diagonal (~15 mm)
-    max_normal_angle_deg: float = 30.0
-    reject_boundary: bool = True     # no matches on faces touching a hole's rim
-    cone_deg: float = 45.0
-    cone_min_distance: float = 0.0   # scan units; 0 = 0.2% of the diagonal
-    initial_target_stages: int = 0   # stages that use the given initial targets (e.g. the ray hits)
-    threads: int = 0
-
-    def validate(self) -> "NicpOptions":
-        s = tuple(float(a) for a in self.stiffness)
-        if not s or not all(np.isfinite(a) and a > 0 for a in s):
-            raise ValueError(f"the stiffness schedule must be one or more numbers > 0, got {self.stiffness!r}")
-        if any(b > a for a, b in zip(s, s[1:])):
-            raise ValueError(f"the stiffness schedule goes from stiff to soft: each value at most the one "
-                             f"before, got {self.stiffness!r}")
-        if self.iterations_per_stage < 1:
-            raise ValueError(f"iterations per stage must be at least 1, got {self.iterations_per_stage}")
-        if not (self.landmark_weight >= 0):
-            raise ValueError(f"the landmark weight must be >= 0, got {self.landmark_weight}")
-        if not (self.max_distance >= 0):
-            raise ValueError(f"max distance must be >= 0 (0 = automatic), got {self.max_distance}")
-        self.stiffness = s
-        return self
+NICP_FIELDS = ("stiffness", "iterations_per_stage", "tolerance", "gamma", "landmark_weight", "landmark_decay",
+               "max_distance", "max_normal_angle_deg", "reject_boundary", "cone_deg", "cone_min_distance",
+               "initial_target_stages", "threads")
 
 
-@dataclass
-class LandmarkAnchors:
-    """Template landmarks as barycentric points of the template's faces."""
-    names: list
-    faces: np.ndarray        # (L,) int32 face index
-    bary: np.ndarray         # (L,3) float64
+def nicp_options(**overrides):
+    """The native NonrigidIcpOptions with its defaults (nonrigid_icp.hpp), any of NICP_FIELDS
+    overridden, checked: a ValueError names the first option that cannot work."""
+    o = _lib().NonrigidIcpOptions()
+    for key, value in overrides.items():
+        if key not in NICP_FIELDS:
+            raise ValueError(f"unknown non-rigid ICP option {key!r}; use one of {', '.join(NICP_FIELDS)}")
+        if key == "stiffness":
+            value = [float(v) for v in value]
+        setattr(o, key, value)
+    o.check()
+    return o
+
+
+@dataclass(frozen=True)
+class LandmarkAnchors(SurfacePoints):
+    """Template landmarks as named surface points (face, barycentric) of the template's faces."""
+    names: tuple = ()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        names = tuple(str(n) for n in self.names) if len(self.names) else tuple(str(i) for i in range(len(self)))
+        if len(names) != len(self):
+            raise ValueError(f"{len(names)} landmark names for {len(self)} anchors; give one name each.")
+        object.__setattr__(self, "names", names)
 
     @classmethod
     def on_mesh(cls, vertices, faces, points, names=None) -> "LandmarkAnchors":
         v = _points("template vertices", vertices)
         f = _faces("template faces", faces, v.shape[0])
         p = _points("template landmarks", points, allow_empty=True)
-        if p.shape[0] == 0:
-            return cls(names=list(names or []), faces=np.zeros(0, np.int32), bary=np.zeros((0, 3)))
-        face, bary = _lib().closest_barycentric(v, f, p)
-        return cls(names=list(names) if names is not None else [str(i) for i in range(p.shape[0])],
-                   faces=np.asarray(face, np.int32), bary=np.ascontiguousarray(bary))
-
-    def positions(self, vertices, faces) -> np.ndarray:
-        """The anchors' positions (L,3) on a mesh of the template's topology."""
-        tri = np.asarray(faces)[self.faces]
-        v = np.asarray(vertices)
-        return np.einsum("lc,lcd->ld", self.bary, v[tri])
+        where, _ = closest_surface_points(p, v, f)
+        return cls(where.face, where.bary, tuple(names) if names is not None else ())
 
     def subset(self, names) -> "LandmarkAnchors":
         idx = [self.names.index(n) for n in names]
-        return LandmarkAnchors(names=list(names), faces=self.faces[idx], bary=self.bary[idx])
+        return LandmarkAnchors(self.face[idx], self.bary[idx], tuple(names))
 
 
 def snap_to_surface(scene: RayScene, points) -> np.ndarray:
@@ -134,18 +116,18 @@ class NicpResult:
 
 
 def refine_nicp(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmark_targets,
-                options: NicpOptions | None = None, *, rest=None, prior_weights=None, initial_targets=None,
+                options=None, *, rest=None, prior_weights=None, initial_targets=None,
                 initial_weights=None) -> NicpResult:
     """Non-rigid ICP of `start` (k,3) (template topology `faces`) onto the scan of `scene`.
 
     rest: the shape the stiffness is measured against (None: start itself); pass the template's
     own vertices so that the TPS's distortion is not taken as free (Amberg's formulation).
     """
-    options = (options or NicpOptions()).validate()
+    options = nicp_options() if options is None else options
     s = _points("start shape", start)
     k = s.shape[0]
     f = _faces("template faces", faces, k)
-    t = _points("landmark targets", landmark_targets, rows=anchors.faces.shape[0], allow_empty=True)
+    t = _points("landmark targets", landmark_targets, rows=len(anchors), allow_empty=True)
     r = np.zeros((0, 3)) if rest is None else _points("rest shape", rest, rows=k)
     pw = np.zeros(0) if prior_weights is None else np.ascontiguousarray(prior_weights, dtype=np.float64)
     if pw.size not in (0, k):
@@ -158,14 +140,8 @@ def refine_nicp(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmar
         if iw.shape != (k,):
             raise ValueError(f"initial weights: shape {iw.shape}, expected ({k},)")
     native_scene = getattr(scene, "_native", scene)
-    o = options
-    d = _lib().nonrigid_icp(native_scene, s, r, f, np.ascontiguousarray(anchors.faces, np.int32),
-                            np.ascontiguousarray(anchors.bary, np.float64), t, pw, it, iw,
-                            list(o.stiffness), int(o.iterations_per_stage), float(o.tolerance),
-                            float(o.gamma), float(o.landmark_weight), float(o.landmark_decay),
-                            float(o.max_distance), float(o.max_normal_angle_deg), bool(o.reject_boundary),
-                            float(o.cone_deg), float(o.cone_min_distance), int(o.initial_target_stages),
-                            int(o.threads))
+    d = _lib().nonrigid_icp(native_scene, s, r, f, np.ascontiguousarray(anchors.face, np.int32),
+                            np.ascontiguousarray(anchors.bary, np.float64), t, pw, it, iw, options)
     return NicpResult(vertices=d["vertices"], weights=d["weights"], distance=d["distance"],
                       iterations=list(d["iterations"]), matched_fraction=float(d["matched_fraction"]),
                       seconds={"match_s": d["seconds_match"], "factorize_s": d["seconds_factorize"],
@@ -255,9 +231,9 @@ def _fit_coarse_to_fine(level, scene, start, faces, anchors, landmark_targets, o
 def _fit_one_level(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmark_targets, options) -> SurfaceFitResult:
     s = _points("start shape", start)
     f = _faces("template faces", faces, s.shape[0])
-    t = _points("landmark targets", landmark_targets, rows=anchors.faces.shape[0], allow_empty=True)
+    t = _points("landmark targets", landmark_targets, rows=len(anchors), allow_empty=True)
     native_scene = getattr(scene, "_native", scene)
-    r = _lib().fit_surface(native_scene, s, f, np.ascontiguousarray(anchors.faces, np.int32),
+    r = _lib().fit_surface(native_scene, s, f, np.ascontiguousarray(anchors.face, np.int32),
                            np.ascontiguousarray(anchors.bary, np.float64), t, options)
     return SurfaceFitResult(vertices=np.asarray(r.vertices), weights=np.asarray(r.weights),
                             distance=np.asarray(r.distance), matched_fraction=float(r.matched_fraction),
@@ -283,8 +259,8 @@ class CoarseLevel:
     """A decimated copy of a template and the two barycentric maps between them."""
     vertices: np.ndarray        # (c,3) the coarse template
     faces: np.ndarray           # (m,3)
-    coarse_on_fine: tuple       # (face (c,), bary (c,3)): each coarse vertex on the template
-    fine_on_coarse: tuple       # (face (k,), bary (k,3)): each template vertex on the coarse one
+    coarse_on_fine: SurfacePoints   # each coarse vertex on the template
+    fine_on_coarse: SurfacePoints   # each template vertex on the coarse one
     template_vertices: np.ndarray
     template_faces: np.ndarray
 
@@ -302,29 +278,23 @@ class CoarseLevel:
         with _LEVELS_LOCK:
             level = _LEVELS.get(key)
             if level is None:
-                from .evaluate import closest_points_on_mesh
                 d = _lib().decimate(V, F, target)
                 CV, CF = np.ascontiguousarray(d["vertices"], np.float64), np.ascontiguousarray(d["faces"], np.int32)
                 level = _LEVELS[key] = cls(vertices=CV, faces=CF,
-                                           coarse_on_fine=closest_points_on_mesh(CV, V, F)[:2],
-                                           fine_on_coarse=closest_points_on_mesh(V, CV, CF)[:2],
+                                           coarse_on_fine=closest_surface_points(CV, V, F)[0],
+                                           fine_on_coarse=closest_surface_points(V, CV, CF)[0],
                                            template_vertices=V, template_faces=F)
                 while len(_LEVELS) > 4:
                     _LEVELS.pop(next(iter(_LEVELS)))
         return level
 
-    @staticmethod
-    def _interpolate(values, faces, where):
-        face, bary = where
-        return np.einsum("kc,kcd->kd", bary, np.asarray(values)[np.asarray(faces)[face]])
-
     def restrict(self, fine_values) -> np.ndarray:
         """Per-vertex values (k,3) of the template read at the coarse vertices (c,3)."""
-        return np.ascontiguousarray(self._interpolate(fine_values, self.template_faces, self.coarse_on_fine))
+        return np.ascontiguousarray(self.coarse_on_fine.positions(fine_values, self.template_faces))
 
     def prolong(self, coarse_values) -> np.ndarray:
         """Per-vertex values (c,3) of the coarse template read at the template's vertices (k,3)."""
-        return np.ascontiguousarray(self._interpolate(coarse_values, self.faces, self.fine_on_coarse))
+        return np.ascontiguousarray(self.fine_on_coarse.positions(coarse_values, self.faces))
 
     def anchors(self, anchors: LandmarkAnchors) -> LandmarkAnchors:
         """The template's landmark anchors placed on the coarse template."""

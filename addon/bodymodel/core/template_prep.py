@@ -37,28 +37,18 @@ def _vertex_adjacency(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray
 
 
 def face_components(faces: np.ndarray) -> np.ndarray:
-    """Connected piece of every face (m,) (faces sharing a vertex are connected), numbered from 0.
-    numpy only (breadth-first fronts over the CSR adjacency), so it runs in Blender's Python,
-    which has no scipy."""
-    f = np.asarray(faces, np.int64)
-    n = int(f.max()) + 1 if f.size else 0
-    offsets, nbr = _vertex_adjacency(f, n)
-    label = -np.ones(n, np.int64)
-    label[np.setdiff1d(np.arange(n), f.ravel())] = -2     # unused vertices belong to no piece
-    piece = 0
-    for seed in range(n):
-        if label[seed] != -1:
-            continue
-        front = np.array([seed])
-        label[seed] = piece
-        while front.size:
-            starts, counts = offsets[front], offsets[front + 1] - offsets[front]
-            idx = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts) + np.arange(counts.sum())
-            cand = np.unique(nbr[idx])
-            front = cand[label[cand] == -1]
-            label[front] = piece
-        piece += 1
-    return label[f[:, 0]]
+    """Connected piece of every face (m,) (faces sharing a vertex are connected), numbered from 0
+    in the order of each piece's smallest vertex index (the native graph_components)."""
+    from .native import lib
+
+    f = np.ascontiguousarray(faces, np.int32)
+    if f.size == 0:
+        return np.zeros(0, np.int64)
+    n = int(f.max()) + 1
+    edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    root = np.asarray(lib.graph_components(n, np.ascontiguousarray(edges[:, 0]),
+                                           np.ascontiguousarray(edges[:, 1])), np.int64)
+    return np.unique(root[f[:, 0]], return_inverse=True)[1].reshape(-1)
 
 
 def largest_component(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
