@@ -94,7 +94,7 @@ def test_register_with_model_prior_rounds(tmp_path):
                    "--refine", "nicp", "--rounds", "2", "--prior-components", "3", "--jobs", "2",
                    "--nicp-stiffness", "30,10,3", "--prior-stiffness", "4,2")
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "round 2: 5 of 5" in proc.stdout
+    assert "round 2: 5 scans refitted with the model prior" in proc.stdout
     template = read_mesh(out / "template.ply")
     for s in scans[:5]:
         reg = read_mesh(out / "registered" / f"{s.stem}.ply")
@@ -110,6 +110,20 @@ def test_register_with_model_prior_rounds(tmp_path):
         assert rep["prior_options"]["stiffness"] == [4.0, 2.0] and len(rep["refine"]["iterations"]) == 2
         # still on the scan: the refinement is pulled to the surface
         assert rep["refine"]["matched_fraction"] > 0.8
+        assert reg.vertex_colors is not None          # the confidence colours survive the round
+    # more rounds in memory: every scan file is read once for all of them, the files written once
+    from bodymodel.core import bootstrap
+    reads = []
+    real_read = bootstrap.read_mesh
+    bootstrap.read_mesh = lambda path: reads.append(str(path)) or real_read(path)
+    try:
+        outcomes = bootstrap.prior_rounds(out, [3, 4], bootstrap.PriorOptions(components=3), jobs=2)
+    finally:
+        bootstrap.read_mesh = real_read
+    assert sorted(outcomes) == [3, 4] and all(o.ok for r in outcomes.values() for o in r)
+    assert sorted(reads) == sorted(str(d / s.name) for s in scans[:5])
+    for s in scans[:5]:
+        assert json.loads((out / "registered" / f"{s.stem}.json").read_text())["round"] == 4
     bad = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", tmp_path / "o2",
                   "--rounds", "2", "--refine", "none")
     assert bad.returncode == 2 and "--refine none" in bad.stderr

@@ -8,10 +8,10 @@
         ridge on b / sigma^2), which keeps only what the population's shape space explains;
         bounded free refinement: non-rigid ICP onto the scan starting from, and regularised
         against, that model fit, with a stiff schedule (it cannot slide far from the fit);
-    and the registered files are replaced by the round's result (their .json says which round).
+    and the registered files are replaced by the last round's result (their .json says which round).
 
-The scan and landmark files are the ones named in each registered/<stem>.json, so a round needs
-only the output folder of `register`. bpy-free; the heavy parts are native (rays, NICP, PCA).
+The scan and landmark files are the ones named in each registered/<stem>.json, so the rounds need
+only the output folder of `register`; prior_rounds reads it once and works in memory. bpy-free; the heavy parts are native (rays, NICP, PCA).
 """
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ from .correspondence import RayScene
 from .landmarks import match_landmarks, read_landmarks
 from .mesh_io import atomic_write, read_mesh, write_mesh
 from .pca import fit_pca, generalized_procrustes
-from .pipeline import load_registered, run_per_scan
+from .pipeline import confidence_colors, load_registered, run_per_scan
 from .prior import fit_shape
 from .refine import (PRIOR_SMOOTHING, PRIOR_STIFFNESS, LandmarkAnchors, nicp_options, fit_surface, refine_nicp,
                      snap_to_surface, surface_fit_options)
@@ -151,7 +151,8 @@ def prior_round_shapes(shapes, faces, template_vertices, template_landmarks: dic
 
     shapes (n,k,3) the current registrations (template topology `faces`, each in its scan's frame);
     scan_landmarks[i] the landmarks of scan i; load_scan(i) -> its Mesh (called on the worker, once).
-    Returns per scan: (vertices (k,3), stats) for its new registration, RoundOutcome(ok=False)
+    Returns per scan: (vertices (k,3), stats, confidence (k,) in 0..1: the refinement's match weight)
+    for its new registration, RoundOutcome(ok=False)
     for a failure (keep the previous registration), or None where `cancel` stopped the round
     before that scan. Every scan is refitted against the same (previous) shapes.
     """
@@ -215,7 +216,7 @@ def prior_round_shapes(shapes, faces, template_vertices, template_landmarks: dic
                                                      "b": [float(x) for x in fit.b]},
                      "refine": refined,
                      "seconds_round": {"read_s": t1 - t0, "prior_fit_s": t2 - t1, "refine_s": t3 - t2}}
-            return res.vertices, stats, labels[i]
+            return res.vertices, stats, labels[i], np.clip(np.asarray(res.weights, np.float64), 0.0, 1.0)
         except Exception as exc:  # keep the previous registration of this scan, report, go on
             return RoundOutcome(stem=labels[i], ok=False, error=f"{labels[i]}: {type(exc).__name__}: {exc}")
 
@@ -225,14 +226,22 @@ def prior_round_shapes(shapes, faces, template_vertices, template_landmarks: dic
                      else RoundOutcome(stem=result[2], ok=True, stats=result[1]))
 
     results = run_per_scan(work, n, jobs=jobs, progress=report_progress, cancel=cancel)
-    return [r if (r is None or isinstance(r, RoundOutcome)) else (r[0], r[1]) for r in results]
+    return [r if (r is None or isinstance(r, RoundOutcome)) else (r[0], r[1], r[3]) for r in results]
 
 
-def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOptions | None = None, *,
-                jobs: int = 1, progress: Callable[[int, int, RoundOutcome], None] | None = None,
-                cancel: threading.Event | None = None) -> list[RoundOutcome]:
-    """One model-prior round over a `register` output folder (replaces its registered shapes)."""
+def prior_rounds(out_dir: str | os.PathLike, rounds, options: PriorOptions | None = None, *,
+                 jobs: int = 1, progress: Callable[[int, int, int, RoundOutcome], None] | None = None,
+                 cancel: threading.Event | None = None) -> dict[int, list[RoundOutcome]]:
+    """Model-prior rounds (e.g. range(2, 4)) over a `register` output folder, in memory.
+
+    The registrations, reports, landmarks and scans are read once; every round refits all scans
+    against the previous round's shapes; the files are written once at the end (each registered
+    PLY with its confidence colours, each report with the last round it took part in). A scan a
+    round fails on keeps its previous registration. progress(round, done, total, outcome).
+    Returns {round: [RoundOutcome per scan]}.
+    """
     options = (options or PriorOptions()).validate()
+    rounds = [int(r) for r in rounds]
     out_dir = Path(out_dir)
     reg_dir = out_dir / "registered"
     stems, shapes, faces, info = load_registered(out_dir)
@@ -245,24 +254,56 @@ def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOpti
     if template_v is None or not template_lms:
         raise ValueError(f"{out_dir} lacks template.ply / template.landmarks.json written by 'register'")
     scan_lms = [read_landmarks(rep["landmarks"]) for rep in reports]
-    results = prior_round_shapes(shapes, faces, template_v, template_lms, scan_lms,
-                                 lambda i: read_mesh(reports[i]["scan"]), round_index, options,
-                                 labels=[rep["scan"] for rep in reports], jobs=jobs, progress=progress,
-                                 cancel=cancel)
-    outcomes = []
-    for i, r in enumerate(results):  # write only after every scan used the same (previous) shapes
-        if r is None:
-            continue
-        if isinstance(r, RoundOutcome):
-            outcomes.append(RoundOutcome(stem=stems[i], ok=False, error=r.error))
-            continue
-        vertices, stats = r
-        write_mesh(reg_dir / f"{stems[i]}.ply", vertices, faces)
+    scans: dict[int, object] = {}
+    scans_lock = threading.Lock()
+
+    def load_scan(i: int):
+        """Each scan file is read once for all rounds (on the worker that first needs it)."""
+        with scans_lock:
+            mesh = scans.get(i)
+        if mesh is None:
+            mesh = read_mesh(reports[i]["scan"])
+            with scans_lock:
+                scans[i] = mesh
+        return mesh
+
+    shapes = shapes.copy()
+    latest: dict[int, tuple] = {}            # scan -> (stats, confidence) of its last new registration
+    outcomes: dict[int, list[RoundOutcome]] = {}
+    for r in rounds:
+        if cancel is not None and cancel.is_set():
+            break
+        step = None if progress is None else (lambda done, total, o, r=r: progress(r, done, total, o))
+        results = prior_round_shapes(shapes, faces, template_v, template_lms, scan_lms, load_scan, r, options,
+                                     labels=[rep["scan"] for rep in reports], jobs=jobs, progress=step,
+                                     cancel=cancel)
+        outcomes[r] = []
+        for i, res in enumerate(results):   # applied only after every scan used the same (previous) shapes
+            if res is None:
+                continue
+            if isinstance(res, RoundOutcome):
+                outcomes[r].append(RoundOutcome(stem=stems[i], ok=False, error=res.error))
+                continue
+            vertices, stats, confidence = res
+            shapes[i] = vertices
+            latest[i] = (stats, confidence)
+            outcomes[r].append(RoundOutcome(stem=stems[i], ok=True, stats=stats))
+    prior_options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
+    for i, (stats, confidence) in latest.items():
+        write_mesh(reg_dir / f"{stems[i]}.ply", shapes[i], faces, vertex_colors=confidence_colors(confidence))
         report = dict(reports[i])
         report.update(stats)
-        report["prior_options"] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
+        report["prior_options"] = prior_options
         with atomic_write(reg_dir / f"{stems[i]}.json", "w") as fh:
             json.dump(report, fh, indent=1)
             fh.write("\n")
-        outcomes.append(RoundOutcome(stem=stems[i], ok=True, stats=stats))
     return outcomes
+
+
+def prior_round(out_dir: str | os.PathLike, round_index: int, options: PriorOptions | None = None, *,
+                jobs: int = 1, progress: Callable[[int, int, RoundOutcome], None] | None = None,
+                cancel: threading.Event | None = None) -> list[RoundOutcome]:
+    """One model-prior round over a `register` output folder (replaces its registered shapes)."""
+    step = None if progress is None else (lambda r, done, total, o: progress(done, total, o))
+    return prior_rounds(out_dir, [round_index], options, jobs=jobs, progress=step,
+                        cancel=cancel).get(round_index, [])

@@ -132,25 +132,29 @@ def cmd_register(args) -> int:
 
 
 def _run_prior_rounds(out, rounds, components, jobs, stiffness=None, refine="smooth") -> bool:
-    """Model-prior rounds 2..rounds over a register output (core/bootstrap.py); True if a scan failed."""
-    from .bootstrap import PriorOptions, prior_round
+    """Model-prior rounds 2..rounds over a register output (core/bootstrap.py, in memory, the files
+    written once at the end); True if a scan failed."""
+    from .bootstrap import PriorOptions, prior_rounds
     from .refine import PRIOR_STIFFNESS
 
+    clock = {"t0": time.perf_counter()}
+
+    def progress(r, done, total, outcome):
+        if not outcome.ok:
+            _eprint(f"[round {r} {done}/{total}] error: {outcome.error}")
+        if done == total:
+            print(f"round {r}: {total} scans refitted with the model prior ({components} components, "
+                  f"leave-one-out) in {time.perf_counter() - clock['t0']:.1f} s", flush=True)
+            clock["t0"] = time.perf_counter()
+
+    opts = PriorOptions(components=components, refine=refine, stiffness=stiffness or PRIOR_STIFFNESS)
+    outcomes = prior_rounds(out, range(2, rounds + 1), opts, jobs=jobs, progress=progress)
     failed = False
-    for r in range(2, rounds + 1):
-        t0 = time.perf_counter()
-
-        def progress(done, total, outcome, r=r):
-            if not outcome.ok:
-                _eprint(f"[round {r} {done}/{total}] error: {outcome.error}")
-
-        opts = PriorOptions(components=components, refine=refine, stiffness=stiffness or PRIOR_STIFFNESS)
-        outcomes = prior_round(out, r, opts, jobs=jobs, progress=progress)
-        bad = [o for o in outcomes if not o.ok]
+    for r, done in outcomes.items():
+        bad = [o for o in done if not o.ok]
         failed = failed or bool(bad)
-        print(f"round {r}: {len(outcomes) - len(bad)} of {len(outcomes)} scans re-registered with the "
-              f"model prior ({components} components, leave-one-out) in {time.perf_counter() - t0:.1f} s",
-              flush=True)
+        if bad:
+            print(f"round {r}: {len(bad)} of {len(done)} scans kept their previous registration", flush=True)
     return failed
 
 

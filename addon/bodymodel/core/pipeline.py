@@ -22,10 +22,10 @@ import numpy as np
 
 from .correspondence import STATUS_HIT, CorrespondenceResult, RayScene, correspond
 from .landmarks import LandmarkError, find_landmark_file, match_landmarks, read_landmarks, write_landmarks
-from .mesh_io import Mesh, MeshFormatError, atomic_write, read_mesh, write_mesh
+from .mesh_io import Mesh, MeshFormatError, atomic_write, read_mesh, read_polygons, write_mesh
 from .model_file import FORMAT_VERSION, BodyModelData, save_model
 from .pca import fit_pca, rigid_transform
-from .subdivision import SubdivisionTemplate, read_cage, register_cage, write_cage
+from .subdivision import Cage, SubdivisionTemplate, read_cage, register_cage, write_cage
 from .tps import ThinPlateSpline
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
@@ -477,9 +477,10 @@ def load_registered(registered: str | os.PathLike) -> tuple[list[str], np.ndarra
     if not paths:
         raise RegistrationError(f"{folder} holds no registered .ply shapes; run 'register' first")
     template_path = folder.parent / "template.ply"
-    reference_faces = None
+    reference_faces = template = None
     if template_path.is_file():
-        reference_faces = read_mesh(template_path).faces
+        template = read_polygons(template_path)      # read once: vertices, triangles, and the cage
+        reference_faces = template.triangles()
     shapes, stems = [], []
     for p in paths:
         mesh = read_mesh(p)
@@ -501,12 +502,12 @@ def load_registered(registered: str | os.PathLike) -> tuple[list[str], np.ndarra
     first_report = folder / f"{stems[0]}.json"
     if first_report.is_file():
         info["options"] = json.loads(first_report.read_text()).get("options", {})
-    if template_path.is_file():
-        info["template_vertices"] = read_mesh(template_path).vertices
+    if template is not None:
+        info["template_vertices"] = template.vertices
     subdiv_path = folder.parent / "template.subdivision.json"
-    if subdiv_path.is_file() and template_path.is_file():
+    if subdiv_path.is_file() and template is not None:
         info["subdivision"] = json.loads(subdiv_path.read_text())
-        info["cage"] = read_cage(template_path)
+        info["cage"] = Cage(template.vertices, template.corners, template.counts)
     return stems, np.stack(shapes), np.ascontiguousarray(reference_faces, dtype=np.int32), info
 
 
