@@ -102,3 +102,12 @@ def test_ignored_landmarks_are_left_out_and_a_wrong_name_is_one_sentence(holed_s
     bad = run_cli("register", "--template", d / template, "--scans", d, "--out", tmp_path / "x",
                   "--ignore-landmarks", "kneecap", check=False)
     assert bad.returncode != 0 and "no landmark named kneecap" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_an_option_the_template_cannot_run_is_refused_once_before_any_scan(tmp_path):
+    cage = SAMPLES.parent / "cages" / "mq000_cage.obj"
+    out = tmp_path / "never"
+    bad = run_cli("register", "--template", cage, "--template-subdiv", "2", "--refine", "nicp",
+                  "--scans", SAMPLES / "scans", "--out", out, check=False)
+    assert bad.returncode == 2 and bad.stderr.count("--refine nicp works on a triangle template") == 1
+    assert "Traceback" not in bad.stderr and not out.exists()   # nothing written, no scan tried

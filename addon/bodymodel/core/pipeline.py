@@ -437,7 +437,8 @@ def register_directory(template: Template, scans: Iterable[Path] | str | os.Path
     `jobs` scans run at once on threads (the native calls release the GIL); each gets
     cores/jobs native threads. `cancel` stops before the next scan and keeps what is finished.
     """
-    options = (options or RegistrationOptions()).validate()
+    # decided (and refused, for a combination the template cannot run) once, before any scan
+    options = (options or RegistrationOptions()).validate().resolve(template)
     out_dir = Path(out_dir)
     scan_paths = find_scans(scans) if isinstance(scans, (str, os.PathLike)) else list(scans)
     if jobs < 1:
