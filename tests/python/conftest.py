@@ -7,6 +7,9 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
+# What the launcher names for the CLI (core/cli.py), for the CLI runs of the tests.
+os.environ.setdefault("BODYMODEL_TO_BLEND", str(REPO / "addon" / "to_blend.py"))
+os.environ.setdefault("BODYMODEL_SAMPLES", str(REPO / "blend-samples" / "mannequins"))
 
 
 def _find_shared_bodies() -> Path:

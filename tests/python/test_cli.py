@@ -131,3 +131,11 @@ def test_a_scan_missing_a_limb_landmark_is_registered_without_pre_alignment_and_
     assert rep["prealign"]["applied"] is False
     others = [p for p in (out / "registered").glob("*.json") if p.stem != victim.stem]
     assert all(json.loads(p.read_text())["prealign"]["applied"] is True for p in others)
+
+
+def test_the_cli_knows_no_source_tree_only_what_the_launcher_names(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "BODYMODEL_SAMPLES"}
+    proc = subprocess.run([sys.executable, "-m", "bodymodel.core.cli", "demo", "--out", str(tmp_path / "d"),
+                           "--no-blender"], capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 2 and "run it through ./bodymodel, which sets $BODYMODEL_SAMPLES" in proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "d").exists()

@@ -1,20 +1,32 @@
 """Command-line interface (bpy-free): `python -m bodymodel.core.cli COMMAND ...`.
 
 The launcher `./bodymodel` builds the native module and calls this with Debian's CPython 3.11.
+It also names the files of the source tree the CLI uses (the package knows no repository layout):
+$BODYMODEL_TO_BLEND (addon/to_blend.py, run in headless Blender) and $BODYMODEL_SAMPLES (the
+bundled sample population of `demo`).
 """
 from __future__ import annotations
 
 import argparse
 import csv
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[3]
-SAMPLES = REPO / "blend-samples" / "mannequins"
+def _launcher_path(variable: str, what: str) -> Path:
+    """A source-tree file the launcher names in $variable (one sentence if it is not set or gone)."""
+    value = os.environ.get(variable)
+    if not value:
+        raise ValueError(f"{what} is not known to the CLI: run it through ./bodymodel, which sets "
+                         f"${variable}, or set ${variable} yourself")
+    path = Path(value)
+    if not path.exists():
+        raise ValueError(f"{what} {path} (from ${variable}) does not exist")
+    return path
 
 
 def _eprint(*args) -> None:
@@ -247,7 +259,7 @@ def cmd_demo(args) -> int:
     from .pipeline import RegistrationOptions, build_model, find_scans
     from .render import render_mesh_grid
 
-    samples = Path(args.samples)
+    samples = Path(args.samples) if args.samples else _launcher_path("BODYMODEL_SAMPLES", "the sample population")
     scans = find_scans(samples / "scans")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -308,7 +320,8 @@ def run_to_blend(to_blend_args: list[str]) -> int:
         _eprint("Blender was not found (install Debian's 'blender' or set $BLENDER)")
         return 1
     cmd = [blender, "-b", "--factory-startup", "--python-exit-code", "1",
-           "--python", str(REPO / "addon" / "to_blend.py"), "--", *to_blend_args]
+           "--python", str(_launcher_path("BODYMODEL_TO_BLEND", "the Blender script to_blend.py")), "--",
+           *to_blend_args]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         _eprint(proc.stdout[-3000:] + proc.stderr[-3000:])
@@ -408,7 +421,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_build_model)
 
     d = sub.add_parser("demo", help="the main job on the bundled mannequin sample")
-    d.add_argument("--samples", default=str(SAMPLES), help="sample population folder")
+    d.add_argument("--samples", default=None,
+                   help="sample population folder (default: the bundled one, $BODYMODEL_SAMPLES)")
     d.add_argument("--out", default="demo-output", help="output folder")
     d.add_argument("--components", type=int, default=10)
     d.add_argument("--jobs", type=int, default=2)
