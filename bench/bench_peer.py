@@ -25,7 +25,7 @@ bench_accuracy_refine.py (bodymodel.core.evaluate: the method's template carried
 truth, then per-vertex error against each subject's truth; regions from evaluate.region_labels on
 the method's template), seconds per scan, and the shape-key artifacts
 (model_quality.shape_key_artifacts) of a rigidly aligned 5-component PCA model of the method's
-registrations (pipeline.model_from_shapes, the build-model path). Everything goes to OUT/peer.json.
+registrations (model_building.model_from_shapes, the build-model path). Everything goes to OUT/peer.json.
 """
 from __future__ import annotations
 
@@ -186,7 +186,7 @@ def template_for_peer(ours_out: Path, out: Path):
 # ---------------------------------------------------------------------------------- figures
 def figures(name: str, template_v, template_f, template_lms, shapes: dict, pop: Path, tid: str,
             timing: dict, n_scans: int) -> dict:
-    from bodymodel.core.pipeline import model_from_shapes
+    from bodymodel.core.model_building import model_from_shapes
 
     tfaces = np.load(pop / "truth" / "faces.npy")
     truth0 = np.load(pop / "truth" / f"{tid}.npy").astype(np.float64)

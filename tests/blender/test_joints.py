@@ -20,12 +20,12 @@ N_SCANS, N_COMPONENTS = 6, 5
 
 @pytest.fixture(scope="module")
 def model_path(tmp_path_factory, sample_scans):
-    from bodymodel.core import pipeline
+    from bodymodel.core import model_building, pipeline
     scans = sorted(sample_scans.glob("*.ply"))[:N_SCANS]
     out = tmp_path_factory.mktemp("joints")
     template = pipeline.load_template(scans[0])
     pipeline.register_directory(template, scans, out / "registered")
-    pipeline.build_model(out / "registered", out / "model.npz", components=N_COMPONENTS)
+    model_building.build_model(out / "registered", out / "model.npz", components=N_COMPONENTS)
     return out / "model.npz"
 
 

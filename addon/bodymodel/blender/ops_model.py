@@ -26,7 +26,7 @@ def build_model_data(context, *, skip_outliers: bool = True):
     if len(regs) < 2:
         raise UserError(f"Building a model needs at least 2 registered scans in the template's topology; "
                         f"there are {len(regs)} (register the scans first)")
-    from ..core.pipeline import model_from_shapes
+    from ..core.model_building import model_from_shapes
     shapes = np.stack([scans.object_mesh_arrays(o)[0] for o in regs])
     template_vertices, faces = scans.object_mesh_arrays(template)
     order = landmark_data.landmark_order(context.scene)

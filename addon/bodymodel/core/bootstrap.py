@@ -29,7 +29,9 @@ from .correspondence import RayScene
 from .landmarks import match_landmarks, read_landmarks
 from .mesh_io import atomic_write, read_mesh, write_mesh
 from .pca import fit_pca, generalized_procrustes
-from .pipeline import confidence_colors, load_registered, run_per_scan
+from .jobs import run_per_scan
+from .model_building import load_registered
+from .pipeline import confidence_colors
 from .prior import fit_shape
 from .refine import (PRIOR_SMOOTHING, PRIOR_STIFFNESS, LandmarkAnchors, nicp_options, fit_surface, refine_nicp,
                      snap_to_surface, surface_fit_options)

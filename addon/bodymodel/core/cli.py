@@ -229,7 +229,7 @@ def cmd_fit(args) -> int:
 
 
 def cmd_build_model(args) -> int:
-    from .pipeline import build_model
+    from .model_building import build_model
 
     t0 = time.perf_counter()
     model, _, stems = build_model(args.registered, args.out, components=args.components,
@@ -256,7 +256,8 @@ def read_statures(subjects_csv: Path) -> dict[str, float]:
 def cmd_demo(args) -> int:
     """The main job on the bundled mannequins: register, build the model, report, picture."""
     from .model_file import load_model
-    from .pipeline import RegistrationOptions, build_model, find_scans
+    from .model_building import build_model
+    from .pipeline import RegistrationOptions, find_scans
     from .render import render_mesh_grid
 
     samples = Path(args.samples) if args.samples else _launcher_path("BODYMODEL_SAMPLES", "the sample population")

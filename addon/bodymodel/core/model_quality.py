@@ -292,7 +292,7 @@ def evaluate_model(model_path, registered=None, truth=None, out_dir=None, *, max
     out = Path(out_dir) if out_dir else Path(model_path).with_suffix("")
     out.mkdir(parents=True, exist_ok=True)
     if registered is not None:
-        from .pipeline import load_registered
+        from .model_building import load_registered
 
         stems, shapes, faces, info = load_registered(registered)
         report.update(model_quality(shapes, max_components, specificity_samples))

@@ -1,7 +1,10 @@
-"""The paper's chain, end to end, on arrays and files (bpy-free).
+"""Registration, end to end, on arrays and files (bpy-free): the template onto every scan.
 
     template mesh + landmarks --TPS--> warped template --normal rays--> registered scan
-    registered scans --(Procrustes)--> PCA --> model file
+    (+ the limb pre-alignment and the smooth surface fit or NICP by default: RegistrationOptions)
+
+Model building from the registered shapes is core/model_building.py; the per-scan thread pool
+is core/jobs.py.
 
 Every registered shape has exactly the template's vertex count, order and faces, and lies in
 the scan's frame and units. The heavy lifting is native (bodymodel.core.tps / correspondence /
@@ -13,7 +16,6 @@ import json
 import os
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
@@ -22,10 +24,9 @@ import numpy as np
 
 from .correspondence import STATUS_HIT, CorrespondenceResult, RayScene, correspond
 from .landmarks import LandmarkError, find_landmark_file, match_landmarks, read_landmarks, write_landmarks
-from .mesh_io import Mesh, MeshFormatError, atomic_write, read_mesh, read_polygons, write_mesh
-from .model_file import FORMAT_VERSION, BodyModelData, save_model
-from .pca import fit_pca, rigid_transform
-from .subdivision import Cage, SubdivisionTemplate, read_cage, register_cage, write_cage
+from .mesh_io import Mesh, MeshFormatError, atomic_write, read_mesh, write_mesh
+from .subdivision import SubdivisionTemplate, read_cage, register_cage, write_cage
+from .jobs import run_per_scan
 from .tps import ThinPlateSpline
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
@@ -33,7 +34,6 @@ KERNELS = ("r2logr2", "r")
 MODES = ("paper", "robust")
 REFINEMENTS = ("auto", "none", "smooth", "nicp")
 PREALIGNMENTS = ("auto", "none", "limbs")
-ALIGNMENTS = ("none", "rigid", "similarity")
 # A scan used as template is prepared (holes closed, largest piece, decimated to this many
 # vertices, landmarks re-snapped: core/template_prep.py) unless the user asks for it as it is.
 DEFAULT_TEMPLATE_VERTICES = 12500
@@ -399,35 +399,6 @@ def register_one_file(template: Template, scan_path: Path, out_dir: Path,
                            timings=timings)
 
 
-def run_per_scan(work: Callable[[int], object], n: int, *, jobs: int = 1,
-                 progress: Callable[[int, int, object], None] | None = None,
-                 cancel: threading.Event | None = None) -> list:
-    """Runs work(i) for i in 0..n-1 on `jobs` threads (the native calls release the GIL) and
-    returns the outcomes in scan order, None for scans skipped after `cancel` was set.
-    progress(done, n, outcome) is called once per finished scan, from one thread at a time."""
-    outcomes: list = [None] * n
-    done = 0
-    lock = threading.Lock()
-
-    def one(i: int) -> None:
-        nonlocal done
-        if cancel is not None and cancel.is_set():
-            return
-        outcomes[i] = work(i)
-        with lock:
-            done += 1
-            if progress is not None:
-                progress(done, n, outcomes[i])
-
-    if jobs <= 1:
-        for i in range(n):
-            one(i)
-    else:
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
-            list(pool.map(one, range(n)))
-    return outcomes
-
-
 def register_directory(template: Template, scans: Iterable[Path] | str | os.PathLike, out_dir,
                        options: RegistrationOptions | None = None, *, jobs: int = 1,
                        progress: Callable[[int, int, ScanOutcome], None] | None = None,
@@ -456,141 +427,3 @@ def register_directory(template: Template, scans: Iterable[Path] | str | os.Path
     finished = [o for o in outcomes if o is not None]
     return RegistrationSummary(outcomes=finished, out_dir=out_dir,
                                cancelled=len(finished) < len(scan_paths))
-
-
-# --------------------------------------------------------------------------- model building
-
-def _registered_folder(path: Path) -> Path:
-    return path / "registered" if (path / "registered").is_dir() else path
-
-
-def load_registered(registered: str | os.PathLike) -> tuple[list[str], np.ndarray, np.ndarray, dict]:
-    """Reads every registered shape of a `register` output; all must share the template topology.
-
-    Returns (stems, shapes (N,k,3), faces (m,3), info) where info has the template landmarks
-    and the registration options read from the per-scan reports.
-    """
-    root = Path(registered)
-    folder = _registered_folder(root)
-    if not folder.is_dir():
-        raise RegistrationError(f"registered folder {root} does not exist")
-    paths = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".ply")
-    if not paths:
-        raise RegistrationError(f"{folder} holds no registered .ply shapes; run 'register' first")
-    template_path = folder.parent / "template.ply"
-    reference_faces = template = None
-    if template_path.is_file():
-        template = read_polygons(template_path)      # read once: vertices, triangles, and the cage
-        reference_faces = template.triangles()
-    shapes, stems = [], []
-    for p in paths:
-        mesh = read_mesh(p)
-        if reference_faces is None:
-            reference_faces = mesh.faces
-        if mesh.faces.shape != reference_faces.shape or not np.array_equal(mesh.faces, reference_faces):
-            raise RegistrationError(
-                f"{p} does not have the template's faces ({reference_faces.shape[0]} triangles); "
-                "every registered shape must come from the same template")
-        if shapes and mesh.vertices.shape != shapes[0].shape:
-            raise RegistrationError(f"{p} has {mesh.vertices.shape[0]} vertices, the others "
-                                    f"{shapes[0].shape[0]}")
-        shapes.append(mesh.vertices)
-        stems.append(p.stem)
-    info: dict = {"template_landmarks": {}, "options": {}}
-    lm_path = folder.parent / "template.landmarks.json"
-    if lm_path.is_file():
-        info["template_landmarks"] = read_landmarks(lm_path)
-    first_report = folder / f"{stems[0]}.json"
-    if first_report.is_file():
-        info["options"] = json.loads(first_report.read_text()).get("options", {})
-    if template is not None:
-        info["template_vertices"] = template.vertices
-    subdiv_path = folder.parent / "template.subdivision.json"
-    if subdiv_path.is_file() and template is not None:
-        info["subdivision"] = json.loads(subdiv_path.read_text())
-        info["cage"] = Cage(template.vertices, template.corners, template.counts)
-    return stems, np.stack(shapes), np.ascontiguousarray(reference_faces, dtype=np.int32), info
-
-
-def nearest_vertices(vertices: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Index of the nearest vertex to each point (brute force; a few dozen points)."""
-    d = ((vertices[None, :, :] - points[:, None, :]) ** 2).sum(axis=2)
-    return np.argmin(d, axis=1).astype(np.int32)
-
-
-def model_from_shapes(shapes: np.ndarray, faces: np.ndarray, *, components: int, align: str = "rigid",
-                      template_vertices: np.ndarray | None = None,
-                      template_landmarks: dict[str, np.ndarray] | None = None,
-                      metadata: dict | None = None, extras: dict | None = None):
-    """PCA of registered shapes (N,k,3) in one topology → (BodyModelData, PcaResult).
-
-    With alignment, the shapes are Procrustes-aligned first and the model is then rigidly placed
-    on `template_vertices` (when given), so the mean stands where the template stood. Used by
-    `build-model` and by the add-on's Build Model alike.
-    """
-    if align not in ALIGNMENTS:
-        raise ValueError(f"unknown alignment {align!r}; use one of {', '.join(ALIGNMENTS)}")
-    if components < 1:
-        raise ValueError(f"the number of components must be at least 1, got {components}")
-    if shapes.shape[0] < 2:
-        raise RegistrationError(f"a model needs at least 2 registered shapes, got {shapes.shape[0]}")
-    pca = fit_pca(shapes, min(components, shapes.shape[0] - 1), align=align)
-    mean, comps = pca.mean, pca.components
-    if align != "none" and template_vertices is not None:
-        r, t, _ = rigid_transform(mean, template_vertices)
-        mean = mean @ r.T + t
-        comps = comps @ r.T
-    template_landmarks = template_landmarks or {}
-    names = list(template_landmarks.keys())
-    template_lms = (np.array([template_landmarks[n] for n in names], dtype=np.float64)
-                    if names else np.zeros((0, 3)))
-    extras = dict(extras or {})
-    if names:
-        base = template_vertices if template_vertices is not None else mean
-        extras["landmark_vertices"] = nearest_vertices(base, template_lms)
-    meta = {"format_version": FORMAT_VERSION, "alignment": align, "variance_normalisation": "1/N",
-            "n_scans": int(shapes.shape[0]), "total_variance": float(pca.total_variance),
-            **(metadata or {})}
-    model = BodyModelData(
-        mean=np.ascontiguousarray(mean), components=np.ascontiguousarray(comps),
-        variances=np.asarray(pca.variances, dtype=np.float64),
-        explained_ratio=np.asarray(pca.explained_ratio, dtype=np.float64),
-        faces=np.ascontiguousarray(faces, dtype=np.int32), landmark_names=names,
-        template_landmarks=template_lms, metadata=meta, extras=extras)
-    if "cage_face_vertices" not in extras:
-        # the joint regressor of the landmark-placed humanoid rig: J(b) = J_mean + Q b
-        from .joints import regressor_from_landmark_rig
-        try:
-            reg = regressor_from_landmark_rig(model)
-        except ValueError:
-            reg = None
-        if reg is not None:
-            model.extras.update(reg.to_extras())
-    return model, pca
-
-
-def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
-                components: int = 20, align: str = "rigid") -> tuple[BodyModelData, np.ndarray, list[str]]:
-    """PCA of a `register` output folder → model file. Returns (model, coefficients (N,t), stems)."""
-    stems, shapes, faces, info = load_registered(registered)
-    opts = info.get("options", {})
-    metadata = {"kernel": opts.get("kernel"), "mode": opts.get("mode"), "scans": stems,
-                "created_by": "bodymodel build-model"}
-    extras = {}
-    if "subdivision" in info:  # a cage model: shape keys live on the cage, shown through Subsurf at level L
-        metadata["subdivision"] = info["subdivision"]
-        extras["subdivision_level"] = np.array(int(info["subdivision"]["level"]), dtype=np.int64)
-        extras["cage_face_vertices"] = info["cage"].face_vertices
-        extras["cage_face_counts"] = info["cage"].face_counts
-    model, pca = model_from_shapes(shapes, faces, components=components, align=align,
-                                   template_vertices=info.get("template_vertices"),
-                                   template_landmarks=info["template_landmarks"],
-                                   metadata=metadata, extras=extras)
-    save_model(out_path, model)
-    return model, coefficients_of(pca, shapes), stems
-
-
-def coefficients_of(pca, shapes: np.ndarray) -> np.ndarray:
-    """Shape coefficients b (N,t) of the training shapes, in the PCA's own (aligned) frame."""
-    aligned = pca.alignment["aligned"] if pca.alignment is not None else shapes
-    return pca.project(np.asarray(aligned).reshape(shapes.shape))
