@@ -112,14 +112,14 @@ def test_register_with_model_prior_rounds(tmp_path):
         assert rep["refine"]["matched_fraction"] > 0.8
         assert reg.vertex_colors is not None          # the confidence colours survive the round
     # more rounds in memory: every scan file is read once for all of them, the files written once
-    from bodymodel.core import bootstrap
+    from bodymodel.core import prior_rounds as rounds_mod
     reads = []
-    real_read = bootstrap.read_mesh
-    bootstrap.read_mesh = lambda path: reads.append(str(path)) or real_read(path)
+    real_read = rounds_mod.read_mesh
+    rounds_mod.read_mesh = lambda path: reads.append(str(path)) or real_read(path)
     try:
-        outcomes = bootstrap.prior_rounds(out, [3, 4], bootstrap.PriorOptions(components=3), jobs=2)
+        outcomes = rounds_mod.prior_rounds(out, [3, 4], rounds_mod.PriorOptions(components=3), jobs=2)
     finally:
-        bootstrap.read_mesh = real_read
+        rounds_mod.read_mesh = real_read
     assert sorted(outcomes) == [3, 4] and all(o.ok for r in outcomes.values() for o in r)
     assert sorted(reads) == sorted(str(d / s.name) for s in scans[:5])
     for s in scans[:5]:
@@ -137,7 +137,7 @@ def test_register_with_model_prior_rounds(tmp_path):
 
 
 def test_leave_one_out_models_equal_a_pca_of_the_others():
-    from bodymodel.core.bootstrap import _LeaveOneOut
+    from bodymodel.core.prior_rounds import _LeaveOneOut
     from bodymodel.core.pca import fit_pca, generalized_procrustes
 
     rng = np.random.default_rng(0)

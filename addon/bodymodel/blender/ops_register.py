@@ -357,7 +357,7 @@ class BODYMODEL_OT_prior_rounds(BodyModelOperator, bpy.types.Operator):
         if len(regs) < 3:
             raise UserError(f"Model-prior rounds need at least 3 scans registered to '{template.name}' "
                             f"({len(regs)} found); register the scans first")
-        from ..core.bootstrap import PriorOptions, RoundOutcome, prior_round_shapes
+        from ..core.prior_rounds import PriorOptions, RoundOutcome, prior_round_shapes
         from ..core.mesh_io import Mesh
         from . import meshdata
         meshes, lms = [], []

@@ -144,9 +144,9 @@ def cmd_register(args) -> int:
 
 
 def _run_prior_rounds(out, rounds, components, jobs, stiffness=None, refine="smooth") -> bool:
-    """Model-prior rounds 2..rounds over a register output (core/bootstrap.py, in memory, the files
+    """Model-prior rounds 2..rounds over a register output (core/prior_rounds.py, in memory, the files
     written once at the end); True if a scan failed."""
-    from .bootstrap import PriorOptions, prior_rounds
+    from .prior_rounds import PriorOptions, prior_rounds
     from .refine import PRIOR_STIFFNESS
 
     clock = {"t0": time.perf_counter()}
