@@ -174,7 +174,7 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_fit(args) -> int:
-    from .fit import fit_landmarks_only, fit_scan, fit_stature
+    from .fit import fit_landmarks_only, fit_measurements, fit_scan
     from .landmarks import find_landmark_file, read_landmarks
     from .mesh_io import atomic_write, read_mesh, write_mesh
     from .model_file import load_model
@@ -192,11 +192,13 @@ def cmd_fit(args) -> int:
     elif lm_path is not None:
         res = fit_landmarks_only(model, read_landmarks(lm_path), n_components=args.components)
         kind = "landmarks"
-    elif args.stature is not None:
-        res = fit_stature(model, args.stature)
-        kind = "stature"
+    elif args.stature is not None or args.measurements is not None:
+        asked = _asked_measurements(args)
+        res = fit_measurements(model, asked)
+        kind = "stature" if list(asked) == ["stature"] else "measurements"
+        _print_measurement_fit(res.residual)
     else:
-        raise ValueError("give --scan (with landmarks), --landmarks, or --stature")
+        raise ValueError("give --scan (with landmarks), --landmarks, --measurements or --stature")
     out = Path(args.out)
     vertices = res.refined if res.refined is not None else res.fit.vertices
     write_mesh(out, vertices, model.faces)
@@ -210,6 +212,37 @@ def cmd_fit(args) -> int:
           + f"; residual {json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in res.residual.items()})}"
           + f"; wrote {out} and {out.with_suffix('.json')}")
     return 0
+
+
+def _asked_measurements(args) -> dict:
+    """--measurements name=value,... with --stature MM as its shorthand (stature=MM)."""
+    from .measurements import parse_measurements
+    asked = parse_measurements(args.measurements) if args.measurements is not None else {}
+    if args.stature is not None:
+        if "stature" in asked:
+            raise ValueError("the stature is given twice (--stature and in --measurements); give it once")
+        asked = {"stature": float(args.stature), **asked}
+    return asked
+
+
+def _print_measurement_fit(res: dict) -> None:
+    from .measurements import MEASUREMENTS, unit_of
+    print(f"measurements (asked / measured on the fitted mesh; free ones: population conditional / "
+          f"measured), {res['iterations']} correction step(s), Gaussian from the {res['source']}:")
+    for n in MEASUREMENTS:
+        if n not in res["measured"]:
+            continue
+        u, got = unit_of(n), res["measured"][n]
+        nd = 1 if u == "kg" else 0
+        if n in res["asked"]:
+            print(f"  {n:17s} asked {res['asked'][n]:8.{nd}f} {u:2s}  measured {got:8.{nd}f}  "
+                  f"({100 * res['relative_error'][n]:+.2f} %)" + ("  outside the population's range"
+                                                                  if n in res["out_of_range"] else ""))
+        else:
+            print(f"  {n:17s} free  {res['conditional'].get(n, float('nan')):8.{nd}f} {u:2s}  measured {got:8.{nd}f}"
+                  + ("  outside the population's range" if n in res["free_out_of_range"] else ""))
+    if not res["converged"]:
+        _eprint("the asked measurements were not all met within 0.2 %; they may not go together in this model")
 
 
 def cmd_build_model(args) -> int:
@@ -386,7 +419,11 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--model", required=True, help="model file (.npz)")
     ft.add_argument("--scan", default=None, help="scan mesh (with --landmarks, or its <stem>.landmarks.json)")
     ft.add_argument("--landmarks", default=None, help="landmark file (.landmarks.json or .pp)")
-    ft.add_argument("--stature", type=float, default=None, help="stature (model units, mm): shape from stature alone")
+    ft.add_argument("--measurements", default=None, metavar="NAME=VALUE,..",
+                    help="shape from measurements (mm, weight in kg): stature, weight, chest, waist, hip, "
+                         "inseam, arm_length, shoulder_breadth, e.g. stature=1800,waist=900; the others "
+                         "follow the population (core/measurements.py defines them)")
+    ft.add_argument("--stature", type=float, default=None, help="stature (mm): the same as --measurements stature=MM")
     ft.add_argument("--components", type=int, default=None, help="use only the first N components")
     ft.add_argument("--refine", action="store_true", help="also a bounded non-rigid refinement onto the scan")
     ft.add_argument("--articulation", choices=["auto", "rigid", "limbs"], default="auto",

@@ -3,14 +3,16 @@
     model = load_model("model.npz")
     res = fit_scan(model, scan_mesh, scan_landmarks)          # b, pose, fitted mesh, residual
     res = fit_landmarks_only(model, scan_landmarks)
+    res = fit_measurements(model, {"stature": 1800.0, "waist": 900.0})
     res = fit_stature(model, 1750.0)
 
 fit_scan: landmark fit (prior.fit_landmarks) for the pose and a first b, then model ICP: the
 closest compatible scan point of every model vertex (normal within 45 deg, within a distance bound
 that shrinks from 40 to 10 mm) and a weighted dense fit of b and pose (prior.fit_shape), repeated.
 Optionally a bounded non-rigid ICP from the model fit ("refined", the person's own detail).
-fit_stature: the expected b given the stature under the model's Gaussian prior, with the stature
-linearised as the extent along +Z between the mean's highest and lowest vertices.
+fit_measurements: the body with given measurements (stature, waist, weight, ...: core/measurements.py),
+from the population's conditional Gaussian, corrected on the mesh until the asked values are met;
+fit_stature is fit_measurements with the stature alone.
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ from .correspondence import RayScene
 from .prior import ModelFit, fit_landmarks, fit_shape
 from .tps import vertex_normals
 
-__all__ = ["FitResult", "fit_scan", "fit_landmarks_only", "fit_stature", "model_anchors"]
+__all__ = ["FitResult", "fit_scan", "fit_landmarks_only", "fit_stature", "fit_measurements", "model_anchors"]
 
 
 @dataclass
@@ -173,17 +175,74 @@ def fit_scan(model, scan, landmarks: dict, *, n_components=None, regularization:
     return FitResult(fit=fit, refined=refined, residual=residual)
 
 
+def fit_measurements(model, asked: dict, *, tolerance: float = 0.002, max_iterations: int = 12,
+                     mmodel=None) -> FitResult:
+    """The body with the asked measurements (core/measurements.py names: mm, weight in kg).
+
+    1. b from the population's conditional Gaussian given the asked values (the free measurements
+       filled by their conditional expectation: core/measurements.MeasurementModel.conditional);
+    2. corrected on the mesh: measured, and b moved by the smallest step in the prior's metric
+       (dB = V J^T (J V J^T)^-1 r, V = diag(variances)) that meets the asked values to first order,
+       J = d(asked)/db from the population's slopes, updated by Broyden's rule after each step,
+       until every asked value is met within `tolerance` (relative) or max_iterations.
+    residual: "asked", "measured" (all measurements on the result), "conditional" (the free ones'
+    conditional expectation), "relative_error" (asked), "iterations", "converged", "out_of_range"
+    (asked values outside the population's range: extrapolation), "source" of the Gaussian.
+    """
+    from .measurements import MEASUREMENTS, ModelBodyMeasurer, measurement_model, unit_of
+
+    if not asked:
+        raise ValueError("give at least one measurement, e.g. stature=1800")
+    unknown = [n for n in asked if n not in MEASUREMENTS]
+    if unknown:
+        raise ValueError(f"unknown measurement {unknown[0]!r}; the measurements are {', '.join(MEASUREMENTS)}")
+    measurer = ModelBodyMeasurer(model)
+    mm = mmodel if mmodel is not None else measurement_model(model)
+    names = list(asked)
+    target = np.array([float(asked[n]) for n in names])
+    b, conditional = mm.conditional(asked)
+    t = len(mm.variances)
+    var = np.asarray(mm.variances, np.float64)
+    J = mm.slopes()[[mm.index(n) for n in names]]
+    if not np.any(np.abs(J) > 0):
+        raise ValueError("the model's components do not change " + ", ".join(names) + "; it cannot be fitted to them")
+    got = measurer(b, names)
+    r = target - np.array([got[n] for n in names])
+    it, converged = 0, False
+    for it in range(1, max_iterations + 1):
+        if np.all(np.abs(r) <= tolerance * np.abs(target)):
+            converged = True
+            it -= 1
+            break
+        S = (J * var) @ J.T
+        step = (var[:, None] * J.T) @ np.linalg.lstsq(S, r, rcond=1e-10)[0]
+        b_new = b + step
+        got = measurer(b_new, names)
+        r_new = target - np.array([got[n] for n in names])
+        dm = r - r_new                                            # the change the step made
+        J = J + np.outer(dm - J @ step, step) / max(float(step @ step), 1e-300)   # Broyden
+        b, r = b_new, r_new
+    else:
+        converged = bool(np.all(np.abs(r) <= tolerance * np.abs(target)))
+    x = measurer.vertices(b)
+    measured = measurer.measure_vertices(x)
+    fit = ModelFit(b=np.asarray(b[:t]), rotation=np.eye(3), translation=np.zeros(3), vertices=x, residual_rms=0.0)
+    residual = {
+        "asked": {n: float(asked[n]) for n in names},
+        "measured": measured,
+        "relative_error": {n: float(measured[n] / asked[n] - 1.0) for n in names},
+        "conditional": conditional,
+        "iterations": int(it), "converged": bool(converged),
+        "out_of_range": [n for n in names if not mm.in_range(n, asked[n])],
+        "free_out_of_range": [n for n in measured if n not in asked and np.isfinite(measured[n])
+                              and not mm.in_range(n, measured[n])],
+        "units": {n: unit_of(n) for n in measured}, "source": mm.source,
+    }
+    if "stature" in measured:
+        residual["stature_mm"] = measured["stature"]
+    return FitResult(fit=fit, refined=None, residual=residual)
+
+
 def fit_stature(model, stature: float) -> FitResult:
-    """Expected shape for a stature (mm) under the model's Gaussian prior (pose = the model's frame)."""
-    top, bottom = int(np.argmax(model.mean[:, 2])), int(np.argmin(model.mean[:, 2]))
-    h0 = float(model.mean[top, 2] - model.mean[bottom, 2])
-    g = model.components[:, top, 2] - model.components[:, bottom, 2]       # d stature / d b
-    var = np.asarray(model.variances, dtype=np.float64)
-    denom = float(g @ (var * g))
-    if not denom > 0:
-        raise ValueError("the model's components do not change the stature; it cannot be fitted from stature")
-    b = var * g * (float(stature) - h0) / denom
-    x = model.mean + np.einsum("i,ikd->kd", b, model.components)
-    fit = ModelFit(b=b, rotation=np.eye(3), translation=np.zeros(3), vertices=x, residual_rms=0.0)
-    return FitResult(fit=fit, refined=None,
-                     residual={"stature_mm": float(x[:, 2].max() - x[:, 2].min())})
+    """The body of a stature (mm): fit_measurements(model, {"stature": stature})."""
+    return fit_measurements(model, {"stature": float(stature)})

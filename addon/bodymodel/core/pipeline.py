@@ -564,6 +564,12 @@ def model_from_shapes(shapes: np.ndarray, faces: np.ndarray, *, components: int,
             reg = None
         if reg is not None:
             model.extras.update(reg.to_extras())
+        # measurements -> shape: the population's joint Gaussian of measurements and b (core/measurements.py)
+        from .measurements import population_measurement_model
+        try:
+            model.extras.update(population_measurement_model(model, coefficients_of(pca, shapes)).to_extras())
+        except ValueError:   # the template lacks a landmark the measurements need: no measurement model
+            pass
     return model, pca
 
 
