@@ -106,6 +106,8 @@ def _run(a, bpy, t0) -> int:
             obj = model_object.create_body_model(model, matrix_world=Matrix.Diagonal((s, s, s, 1.0)),
                                                  weights=a.weights)
         obj.bodymodel.source_path = str(a.model.resolve())
+        from bodymodel.blender import measure
+        measure.store_measurement_model(obj, model)   # the measurement sliders (issue 15)
         if a.pose:
             _demo_pose(obj)
         a.out.parent.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 
-from . import landmark_data, model_object, scans
+from . import landmark_data, measure, model_object, scans
 from .common import BodyModelOperator, UserError, find_model
 
 
@@ -56,6 +56,7 @@ class BODYMODEL_OT_build_model(BodyModelOperator, bpy.types.Operator):
         model = build_model_data(context, skip_outliers=self.skip_outliers)
         template = context.scene.bodymodel.template
         obj = model_object.create_body_model(model, template_obj=template, weights=self.weights)
+        measure.store_measurement_model(obj, model)
         _select(context, obj)
         self.report({"INFO"}, f"BodyModel: {model.n_components} components from "
                     f"{model.metadata['n_scans']} scans, {100 * float(np.sum(model.explained_ratio)):.1f} % "
@@ -81,6 +82,7 @@ def load_model_file(context, path, *, template_obj=None, weights="core", scale=N
         mw = Matrix.Diagonal((s, s, s, 1.0))
     obj = model_object.create_body_model(model, template_obj=template_obj, matrix_world=mw,
                                          weights=weights)
+    measure.store_measurement_model(obj, model)
     obj.bodymodel.source_path = str(path)
     return obj
 
@@ -126,7 +128,9 @@ class BODYMODEL_OT_save_model(BodyModelOperator, ExportHelper, bpy.types.Operato
         path = bpy.path.abspath(self.filepath)
         if not path.lower().endswith(".npz"):
             path += ".npz"
-        save_model(path, model_object.model_from_object(obj))
+        model = model_object.model_from_object(obj)
+        model.extras.update(measure.stored_extras(obj, model.landmark_names))
+        save_model(path, model)
         self.report({"INFO"}, f"Saved {obj.name} to {path}")
         return {"FINISHED"}
 

@@ -34,6 +34,23 @@ class BODYMODEL_PG_component(bpy.types.PropertyGroup):
                              subtype="FACTOR", min=0.0, max=1.0)
 
 
+def _measurement_changed(self, context):
+    from . import measure
+    measure.on_value_changed(self, context)
+
+
+class BODYMODEL_PG_measurement(bpy.types.PropertyGroup):
+    """One body measurement of BodyModel (name = core/measurements.py name); setting it fits the PC keys."""
+    length: FloatProperty(name="Value", subtype="DISTANCE", unit="LENGTH", min=0.0, precision=3,
+                          update=_measurement_changed,
+                          description="Set it to fit the body to it (the locked measurements held, the others "
+                                      "following the population); shows the value measured on the current body")
+    mass: FloatProperty(name="Value", unit="MASS", min=0.0, precision=1, update=_measurement_changed,
+                        description="Weight (volume x density); set it to fit the body to it")
+    locked: BoolProperty(name="Hold", default=False,
+                         description="Hold this measurement while another one is set")
+
+
 class BODYMODEL_PG_object(bpy.types.PropertyGroup):
     role: EnumProperty(name="Role", items=ROLES, default="NONE")
     source_path: StringProperty(name="Source", subtype="FILE_PATH")
@@ -47,6 +64,7 @@ class BODYMODEL_PG_object(bpy.types.PropertyGroup):
     scan: PointerProperty(name="Scan", type=bpy.types.Object,
                           description="For a registered mesh: the scan it came from")
     components: CollectionProperty(type=BODYMODEL_PG_component)
+    measurements: CollectionProperty(type=BODYMODEL_PG_measurement)
     total_variance: FloatProperty(name="Total variance")
 
 
@@ -101,7 +119,7 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
 
 
 CLASSES = (BODYMODEL_PG_landmark_def, BODYMODEL_PG_landmark, BODYMODEL_PG_component,
-           BODYMODEL_PG_object, BODYMODEL_PG_scene)
+           BODYMODEL_PG_measurement, BODYMODEL_PG_object, BODYMODEL_PG_scene)
 
 
 def register_properties():

@@ -167,14 +167,64 @@ class BODYMODEL_PT_model(_Panel, bpy.types.Panel):
             layout.label(text=f"{len(model.bodymodel.components)} components, "
                          f"{100 * sum(c.explained for c in model.bodymodel.components):.1f}% of the variance")
         keys = model.data.shape_keys.key_blocks
+        from . import measure
+        top = measure.component_labels(model)
         col = layout.column(align=True)
         for comp in model.bodymodel.components:
             kb = keys.get(comp.name)
             if kb is None:
                 continue
-            split = col.split(factor=0.74, align=True)
+            split = col.split(factor=0.55, align=True)
             split.prop(kb, "value", text=comp.name, slider=True)
-            split.label(text=f"{100 * comp.explained:.1f}%")
+            split.label(text=f"{100 * comp.explained:.0f}% {top.get(comp.name, '')}".rstrip())
+        draw_measurements(layout, context, model)
+
+
+def _format_value(context, name, value_mm_or_kg, obj):
+    from ..core.measurements import unit_of
+    from . import measure
+    if unit_of(name) == "kg":
+        return f"{value_mm_or_kg:.1f} kg"
+    us = context.scene.unit_settings
+    v = measure.to_display(obj, name, value_mm_or_kg) * (us.scale_length or 1.0)
+    try:
+        return bpy.utils.units.to_string(us.system, "LENGTH", v, precision=3,
+                                         split_unit=False, compatible_unit=False)
+    except Exception:   # a unit system the call does not take: model units
+        return f"{value_mm_or_kg:.0f} mm"
+
+
+def draw_measurements(layout, context, model):
+    """Measurement fields (set one: the body follows, the held ones kept) and what the current body measures."""
+    from ..core.measurements import LABELS, unit_of
+    from . import measure
+    if not measure.has_measurements(model):
+        note = model.get(measure.NOTE, "")
+        if note:
+            layout.label(text="No measurements: " + note[:60], icon="INFO")
+        return
+    box = layout.box()
+    box.label(text="Measurements (set one; held ones stay)", icon="DRIVER_DISTANCE")
+    try:
+        now = measure.current_measurements(model)
+    except ValueError as exc:
+        box.label(text=str(exc)[:60], icon="ERROR")
+        return
+    col = box.column(align=True)
+    for item in model.bodymodel.measurements:
+        row = col.row(align=True)
+        row.prop(item, "locked", text="", icon="LOCKED" if item.locked else "UNLOCKED", emboss=False)
+        kg = unit_of(item.name) == "kg"
+        row.prop(item, "mass" if kg else "length", text=LABELS.get(item.name, item.name))
+        shown = item.mass if kg else measure.from_display(model, item.name, item.length)
+        v = now.get(item.name)
+        if v is not None and shown > 0 and abs(v / shown - 1) > 0.005:   # the keys moved since: say what it is now
+            sub = col.row()
+            sub.alignment = "RIGHT"
+            sub.label(text="now " + _format_value(context, item.name, v, model))
+    note = model.get(measure.NOTE, "")
+    if note:
+        box.label(text=note[:70], icon="ERROR")
 
 
 CLASSES = (BODYMODEL_UL_scans, BODYMODEL_UL_landmark_defs, BODYMODEL_PT_main, BODYMODEL_PT_scans,

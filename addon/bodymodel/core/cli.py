@@ -169,6 +169,11 @@ def cmd_evaluate(args) -> int:
         print(f"correspondence vs truth: mean {a['mean']:.2f}  median {a['median']:.2f}  p95 {a['p95']:.2f}  "
               f"max {a['max']:.1f} mm")
     print("\n".join(format_shape_key_artifacts(rep["shape_key_artifacts"])))
+    if "measurements" in rep:
+        from .evaluate import format_measurement_table
+        print("\n".join(format_measurement_table(rep["measurements"])))
+    elif "measurements_unavailable" in rep:
+        print(f"measurements: not taken ({rep['measurements_unavailable']})")
     print(f"figures in {rep['out_dir']}/evaluation.json")
     return 0
 

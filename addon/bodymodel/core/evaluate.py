@@ -26,7 +26,7 @@ import numpy as np
 __all__ = [
     "CarriedPoints", "closest_points_on_mesh", "carry_template_to_truth", "carried_positions",
     "correspondence_errors", "correspondence_error_components", "summary", "REGION_NAMES", "region_labels", "per_region_summary",
-    "body_frame",
+    "body_frame", "measurements_of_registered", "format_measurement_table",
 ]
 
 
@@ -415,3 +415,118 @@ def per_region_summary(errors, labels) -> dict:
         out[name] = summary(e[..., m]) | {"vertices": int(m.sum())}
     out["all"] = summary(e) | {"vertices": int(lab.shape[0])}
     return out
+
+
+# ----------------------------------------------------------------------------------------------
+# body measurements of the registered shapes beside the scans' own
+# ----------------------------------------------------------------------------------------------
+def _recorded_values(scans_dir) -> dict:
+    """{stem: {measurement: value}} from a subjects.csv beside the scans folder (the population's
+    record: stature_mm or height_mm; any column named like a measurement with _mm or _kg)."""
+    import csv
+    from pathlib import Path
+
+    from .measurements import MEASUREMENTS
+    if scans_dir is None:
+        return {}
+    for csv_path in (Path(scans_dir) / "subjects.csv", Path(scans_dir).parent / "subjects.csv"):
+        if csv_path.is_file():
+            break
+    else:
+        return {}
+    out = {}
+    with open(csv_path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            rec = {}
+            for name in MEASUREMENTS:
+                for col in (f"{name}_mm", f"{name}_kg") + (("height_mm",) if name == "stature" else ()):
+                    try:
+                        rec[name] = float(row[col])
+                        break
+                    except (KeyError, TypeError, ValueError):
+                        continue
+            if rec and row.get("id"):
+                out[row["id"]] = rec
+    return out
+
+
+def measurements_of_registered(stems, shapes, faces, info, registered_dir, *, measure_scans: bool = True) -> dict:
+    """Measurements (core/measurements.py) of every registered shape, of its scan (the scan mesh
+    with its own landmarks, as the per-scan report names them) and the recorded values of a
+    subjects.csv beside the scans. Returns {"per_scan": {stem: {"registered", "scan",
+    "scan_closed", "recorded"}}, "difference": {name: mean and max |registered - scan|}}."""
+    import json
+    from pathlib import Path
+
+    from .landmarks import read_landmarks
+    from .measurements import MEASUREMENTS, boundary_edge_count, measure_body
+    from .mesh_io import read_mesh
+
+    lms = info.get("template_landmarks") or {}
+    tv = info.get("template_vertices")
+    if not lms or tv is None:
+        raise ValueError(f"{registered_dir}: measurements need the template's landmarks and template.ply "
+                         "beside the registered shapes")
+    names = list(lms)
+    pts = np.array([lms[n] for n in names])
+    idx = np.argmin(((np.asarray(tv)[None] - pts[:, None]) ** 2).sum(axis=2), axis=1)
+    folder = Path(registered_dir)
+    folder = folder / "registered" if (folder / "registered").is_dir() else folder
+    per_scan, scans_dir = {}, None
+    for stem, shape in zip(stems, shapes):
+        entry = {"registered": measure_body(shape, faces, dict(zip(names, shape[idx])))}
+        report = folder / f"{stem}.json"
+        scan_path = lm_path = None
+        if report.is_file():
+            rep = json.loads(report.read_text())
+            scan_path, lm_path = rep.get("scan"), rep.get("landmarks")
+        if measure_scans and scan_path and lm_path and Path(scan_path).is_file() and Path(lm_path).is_file():
+            scans_dir = Path(scan_path).parent
+            scan = read_mesh(scan_path)
+            try:
+                entry["scan"] = measure_body(scan.vertices, scan.faces, read_landmarks(lm_path))
+                entry["scan_closed"] = boundary_edge_count(scan.faces) == 0
+            except ValueError as exc:
+                entry["scan_error"] = str(exc)
+        per_scan[stem] = entry
+    recorded = _recorded_values(scans_dir)
+    for stem, entry in per_scan.items():
+        if stem in recorded:
+            entry["recorded"] = recorded[stem]
+    diff = {}
+    for n in MEASUREMENTS:
+        d = [abs(e["registered"][n] - e["scan"][n]) for e in per_scan.values()
+             if "scan" in e and np.isfinite(e["registered"][n]) and np.isfinite(e["scan"][n])
+             and (n != "weight" or e.get("scan_closed"))]
+        if d:
+            diff[n] = {"mean": float(np.mean(d)), "max": float(np.max(d)), "n": len(d)}
+    return {"per_scan": per_scan, "difference_registered_vs_scan": diff}
+
+
+def format_measurement_table(meas: dict) -> list[str]:
+    """Printable rows: per scan, each measurement registered (scan) [recorded]."""
+    from .measurements import DENSITY_KG_PER_M3, MEASUREMENTS, unit_of
+    short = {"stature": "stature", "weight": "weight", "chest": "chest", "waist": "waist", "hip": "hip",
+             "inseam": "inseam", "arm_length": "arm", "shoulder_breadth": "shoulder"}
+    head = "  scan      " + " ".join(f"{short[n] + ' (' + unit_of(n) + ')':>22s}" for n in MEASUREMENTS)
+    lines = ["measurements: registered (scan) [recorded]; weight at "
+             f"{DENSITY_KG_PER_M3:g} kg/m³, "
+             "the scan's only where it is closed", head]
+    for stem, e in meas["per_scan"].items():
+        cells = []
+        for n in MEASUREMENTS:
+            nd = 1 if unit_of(n) == "kg" else 0
+            c = f"{e['registered'][n]:.{nd}f}"
+            s = e.get("scan", {}).get(n)
+            if s is not None and np.isfinite(s) and (n != "weight" or e.get("scan_closed")):
+                c += f" ({s:.{nd}f})"
+            r = e.get("recorded", {}).get(n)
+            if r is not None:
+                c += f" [{r:.{nd}f}]"
+            cells.append(f"{c:>22s}")
+        lines.append(f"  {stem:9s} " + " ".join(cells))
+    d = meas.get("difference_registered_vs_scan") or {}
+    if d:
+        lines.append("  |registered - scan|: " + ", ".join(
+            f"{n} mean {v['mean']:.1f} max {v['max']:.1f} {unit_of(n)}" for n, v in d.items()))
+    return lines

@@ -16,7 +16,9 @@ those landmarks, in any placement. Lengths are in the mesh's units (mm); weight 
                     its centre is nearer the arm's landmark polyline acromion-olecranon-radial
                     styloid-dactylion than the trunk's axis). With s = suprasternale height and
                     a = the mean anterior superior iliac spine (ASIS) height:
-                      chest at s - CHEST_DROP (s - a), waist at s - WAIST_DROP (s - a);
+                      chest at s - CHEST_DROP (s - a), or CHEST_BELOW_AXILLA (s - a) below the
+                      armpits where they are lower (the highest section in which both arms are
+                      pieces apart from the trunk), waist at s - WAIST_DROP (s - a);
                     with t = the mean trochanterion height: hip at t - HIP_DROP (a - t).
   inseam            crotch height above the floor: the lowest point of the mesh above the knees on
                     the vertical line through the middle of the trochanterions.
@@ -44,6 +46,7 @@ DENSITY_KG_PER_M3 = 1010.0          # whole body, lungs at residual volume (~1.0
 MM3_PER_M3 = 1e9
 
 # heights of the girths, as fractions between landmark heights (see the module docstring)
+CHEST_DROP = 0.30
 CHEST_BELOW_AXILLA = 0.05
 WAIST_DROP = 0.65
 HIP_DROP = 0.40
@@ -193,7 +196,10 @@ def body_heights(geo: BodyGeometry) -> dict:
     s, a, t = geo.height("suprasternale"), geo.mean_height("asis"), geo.mean_height("trochanterion")
     waist = s - WAIST_DROP * (s - a)
     axilla = axilla_height(geo, waist)
-    return {"axilla": axilla, "chest": axilla - CHEST_BELOW_AXILLA * (s - a), "waist": waist,
+    chest = s - CHEST_DROP * (s - a)
+    if np.isfinite(axilla):   # a low armpit: the tape goes under it
+        chest = min(chest, axilla - CHEST_BELOW_AXILLA * (s - a))
+    return {"axilla": axilla, "chest": chest, "waist": waist,
             "hip": t - HIP_DROP * (a - t)}
 
 
@@ -260,12 +266,12 @@ def crotch_height(geo: BodyGeometry) -> float:
     with np.errstate(divide="ignore", invalid="ignore"):
         u = ((b[:, 0]) * (c[:, 1]) - (c[:, 0]) * (b[:, 1])) / det        # weight of a at the origin
         v = ((c[:, 0]) * (a[:, 1]) - (a[:, 0]) * (c[:, 1])) / det
-    w = 1.0 - u - v
-    inside = ok & (u >= 0) & (v >= 0) & (w >= 0)
-    hh = geo.h[geo.F]
-    hit = u * hh[:, 0] + v * hh[:, 1] + w * hh[:, 2]
+        w = 1.0 - u - v
+        inside = ok & (u >= 0) & (v >= 0) & (w >= 0)
+    hh = geo.h[geo.F][inside]
+    hit = u[inside] * hh[:, 0] + v[inside] * hh[:, 1] + w[inside] * hh[:, 2]
     knee = geo.mean_height("femoral_lateral_epicondyle")
-    hit = hit[inside & (hit > knee)]
+    hit = hit[hit > knee]
     if not len(hit):
         return float("nan")
     return float(hit.min() - geo.h.min())
@@ -361,12 +367,13 @@ def parse_measurements(text: str) -> dict:
 class ModelBodyMeasurer:
     """Measures bodies x = mean + P b of a model: measurer(b) -> {name: value}."""
 
-    def __init__(self, model):
+    def __init__(self, model, indices: dict | None = None):
+        """indices: {landmark: vertex} (default: landmark_vertex_indices(model))."""
         if "cage_face_vertices" in (model.extras or {}):
             raise ValueError("measurements are defined on triangle models; this model's shape keys "
                              "live on a subdivision cage")
         self.model = model
-        self.indices = landmark_vertex_indices(model)
+        self.indices = dict(indices) if indices is not None else landmark_vertex_indices(model)
         missing = [n for n in REQUIRED_LANDMARKS if n not in self.indices]
         if missing:
             raise ValueError("the model lacks the landmarks " + ", ".join(missing)

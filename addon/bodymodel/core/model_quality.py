@@ -300,6 +300,11 @@ def evaluate_model(model_path, registered=None, truth=None, out_dir=None, *, max
         if len(gen) >= 10:
             report["generalization_mm_at_10"] = gen[9]
         _plot_curves(out / "model_curves.png", report)
+        from .evaluate import measurements_of_registered
+        try:
+            report["measurements"] = measurements_of_registered(stems, shapes, faces, info, registered)
+        except ValueError as exc:   # e.g. a template without the measurements' landmarks
+            report["measurements_unavailable"] = str(exc)
         if truth is not None:
             report["correspondence"] = correspondence_against_truth(
                 stems, shapes, faces, info, Path(truth), out, template_truth=template_truth)
