@@ -81,11 +81,21 @@ def test_pc_labels_name_their_measurement_and_the_model_saves_with_it(scene, tmp
     np.testing.assert_allclose(back.extras["measurement_mean"], model.extras["measurement_mean"])
 
 
-def test_a_model_without_stored_measurements_gets_the_linearised_prior(scene, humanoid_model):
+def test_a_model_without_stored_measurements_gets_the_linearised_prior(scene):
+    """A model file written before measurements (no measurement_* extras) still gets sliders."""
     from bodymodel.blender import measure
-    obj = _body(scene, humanoid_model)
+    model = _population_model()
+    model.extras = {k: v for k, v in model.extras.items() if not k.startswith("measurement_")}
+    obj = _body(scene, model)
     assert measure.has_measurements(obj)
     assert "linearised" in obj[measure.PROP]
-    now = measure.current_measurements(obj)
-    _item(obj, "hip").length = now["hip"] * 0.97 * 0.001
-    assert measure.current_measurements(obj)["hip"] == pytest.approx(now["hip"] * 0.97, rel=0.01)
+    # a value the keys reach: the body at PC01 = +1 sd, in the measurement PC01 changes most
+    keys = obj.data.shape_keys.key_blocks
+    m0 = measure.current_measurements(obj)
+    keys["PC01"].value = 1.0
+    m1 = measure.current_measurements(obj)
+    keys["PC01"].value = 0.0
+    name = max((n for n in m0 if n != "weight"), key=lambda n: abs(m1[n] / m0[n] - 1))
+    assert abs(m1[name] / m0[name] - 1) > 0.005, (m0, m1)
+    _item(obj, name).length = m1[name] * 0.001
+    assert measure.current_measurements(obj)[name] == pytest.approx(m1[name], rel=0.01)

@@ -40,6 +40,11 @@ class BodyModelOperator:
             if problem:
                 self.report({"ERROR"}, problem)
                 return {"CANCELLED"}
+        sp = getattr(context.scene, "bodymodel", None)
+        if sp is not None and not getattr(self, "keeps_status", False):
+            from .ops_register import job_running
+            if not job_running():
+                sp.job_status = ""      # a finished job's line does not outlive the next action
         try:
             return self.run(context)
         except (ValueError, OSError, ImportError, RuntimeError, KeyError, IndexError) as exc:
@@ -50,6 +55,10 @@ class BodyModelOperator:
                 traceback.print_exc()
             self.report({"ERROR"}, f"Body Model hit an internal error ({type(exc).__name__}: {sentence(exc)})")
             return {"CANCELLED"}
+        finally:
+            if sp is not None:
+                from .scans import keep_scan_row
+                keep_scan_row(context.scene)   # objects added (Build Model, Register): the row stays put
 
 
 def active_mesh(context, what: str = "this"):

@@ -18,14 +18,26 @@ def build_model_data(context, *, skip_outliers: bool = True):
     template = sp.template
     if template is None or template.type != "MESH":
         raise UserError("Choose a template mesh first; the model is built in its topology")
-    regs = scans.registered_objects()
-    if skip_outliers:
-        regs = [o for o in regs if not o.bodymodel.outlier]
     k = len(template.data.vertices)
-    regs = [o for o in regs if len(o.data.vertices) == k]
+    regs, left_out, other = [], [], []
+    for o in scans.registered_objects():
+        if len(o.data.vertices) != k:
+            other.append(o)
+        elif skip_outliers and o.bodymodel.outlier:
+            left_out.append(f"{o.name} (outlier: {100 * o.bodymodel.qa_hit:.0f}% hit)")
+        else:
+            regs.append(o)
     if len(regs) < 2:
+        why = []
+        if other:
+            why.append(f"{len(other)} registered to another template ({', '.join(o.name for o in other[:4])}"
+                       f"{', ...' if len(other) > 4 else ''}: {len(other[0].data.vertices)} vertices, the template "
+                       f"'{template.name}' has {k}), so register them again with this one")
+        if left_out:
+            why.append(f"{len(left_out)} left out as outliers ({', '.join(left_out[:4])})")
         raise UserError(f"Building a model needs at least 2 registered scans in the template's topology; "
-                        f"there are {len(regs)} (register the scans first)")
+                        f"there are {len(regs)}" + ("; " + "; ".join(why) if why else " (register the scans first)"))
+    left_out += [f"{o.name} (another template's topology)" for o in other]
     from ..core.pipeline import model_from_shapes
     shapes = np.stack([scans.object_mesh_arrays(o)[0] for o in regs])
     template_vertices, faces = scans.object_mesh_arrays(template)
@@ -35,7 +47,7 @@ def build_model_data(context, *, skip_outliers: bool = True):
     model, _ = model_from_shapes(
         shapes, faces, components=sp.n_components, align=sp.align,
         template_vertices=template_vertices, template_landmarks={n: t_lms[n] for n in names},
-        metadata={"scans": [o.name for o in regs], "template": template.name,
+        metadata={"scans": [o.name for o in regs], "template": template.name, "left_out": left_out,
                   "created_by": "bodymodel Blender add-on"})
     return model
 
@@ -58,9 +70,10 @@ class BODYMODEL_OT_build_model(BodyModelOperator, bpy.types.Operator):
         obj = model_object.create_body_model(model, template_obj=template, weights=self.weights)
         measure.store_measurement_model(obj, model)
         _select(context, obj)
-        self.report({"INFO"}, f"BodyModel: {model.n_components} components from "
+        left = model.metadata.get("left_out") or []
+        self.report({"WARNING"} if left else {"INFO"}, f"BodyModel: {model.n_components} components from "
                     f"{model.metadata['n_scans']} scans, {100 * float(np.sum(model.explained_ratio)):.1f} % "
-                    "of the variance")
+                    "of the variance" + (f"; left out: {', '.join(left)}" if left else ""))
         return {"FINISHED"}
 
 

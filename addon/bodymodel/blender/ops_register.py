@@ -103,6 +103,7 @@ class RegistrationJob:
         self._cancel = threading.Event()
         self._thread = threading.Thread(target=self._work, name="bodymodel-register", daemon=True)
         self.received = 0
+        self.worked = 0        # scans the worker has finished (ahead of `received` while results wait to be stored)
         self.finished = False
 
     def _work(self):
@@ -118,6 +119,7 @@ class RegistrationJob:
             if self._cancel.is_set():
                 break
             self._results.put(item)
+            self.worked += 1
         self._results.put(None)
 
     def start(self):
@@ -153,6 +155,14 @@ class RegistrationJob:
     def join(self, timeout=None):
         self._thread.join(timeout)
 
+    def progress(self) -> tuple[float, str]:
+        """(fraction, status line) from the worker's count, not from the results stored so far."""
+        n = max(self.worked, self.received)
+        nxt = self.names[n] if n < self.total else ""
+        stored = f", {self.received} stored" if self.received < n else ""
+        return n / self.total, (f"registering {nxt} ({n + 1}/{self.total}{stored})" if nxt
+                                else f"storing the results ({self.received}/{self.total})")
+
 
 class RunningJob:
     """The main thread's side of a RegistrationJob: stores results into Blender data, one per
@@ -182,10 +192,7 @@ class RunningJob:
                         self.done += 1
                 except (ValueError, RuntimeError, TypeError, KeyError) as e:
                     self.failed.append(f"{name}: {sentence(e)}")
-            job = self.job
-            sp.job_progress = job.received / job.total
-            nxt = job.names[job.received] if job.received < job.total else ""
-            sp.job_status = (f"registering {nxt} ({job.received + 1}/{job.total})" if nxt else "finishing")
+            sp.job_progress, sp.job_status = self.job.progress()
 
     def tick(self, context) -> bool:
         """One timer tick: at most one finished result stored. True when the job has ended."""
@@ -286,7 +293,8 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         finished = running.tick(context)
-        context.window_manager.progress_update(running.job.received)
+        context.window_manager.progress_update(max(running.job.worked, running.job.received))
+        context.scene.bodymodel.job_progress, context.scene.bodymodel.job_status = running.job.progress()
         redraw_ui(context)
         if finished:
             return self._end(context, cancelled=False)

@@ -68,6 +68,11 @@ class BODYMODEL_PG_object(bpy.types.PropertyGroup):
     total_variance: FloatProperty(name="Total variance")
 
 
+def _scan_row_clicked(self, context):
+    from . import scans
+    scans.on_scan_row_clicked(self, context)
+
+
 def _poll_mesh(self, obj):
     return obj.type == "MESH"
 
@@ -77,14 +82,19 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
     landmark_defs_index: IntProperty(name="Landmark", default=0)
     current_landmark: StringProperty(name="Current landmark",
                                      description="The landmark the placing tool places next")
-    scans_index: IntProperty(default=0)
+    scans_index: IntProperty(name="Scan", default=0, update=_scan_row_clicked,
+                             description="Click a scan to select it (and make it the active object)")
+    scans_active: StringProperty(name="Scan shown", options={"HIDDEN"},
+                                 description="The scan the list's highlighted row stands for (kept when "
+                                             "objects are added)")
     template: PointerProperty(name="Template", type=bpy.types.Object, poll=_poll_mesh,
                               description="The mesh whose topology all scans are registered to")
     import_scale: FloatProperty(name="Scale", default=0.001, min=1e-6, soft_max=1.0, precision=4,
                                 description="Object scale for imported scans (0.001: files in mm, scene in m)")
     kernel: EnumProperty(name="TPS kernel", default="r2logr2", items=[
-        ("r2logr2", "r² log r² (paper)", "The paper's kernel"),
-        ("r", "r (3D biharmonic)", "Bookstein's 3D kernel")])
+        ("r2logr2", "r² log r² (paper)", "Thin-plate spline of the classic 2D form: bends the template "
+                                         "smoothly between the landmarks (the method's default)"),
+        ("r", "r (3D biharmonic)", "The 3D thin-plate spline: a little stiffer far from the landmarks")])
     mode: EnumProperty(name="Correspondence", default="robust", items=[
         ("robust", "Robust", "Bounded, normal-checked rays, closest-point fallback, filling"),
         ("paper", "Paper", "Plain normal rays as in the paper")])
@@ -103,12 +113,14 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
                                  "directions so armpits and crotch fill (robust correspondence only; the default)"),
         ("nicp", "Non-rigid ICP", "Deform the template onto the scan with one affine map per vertex, from stiff "
                                   "to soft (robust correspondence only)"),
-        ("none", "None", "Keep where the normal rays land on the scan, as in the paper: no deformation "
-                         "afterwards")])
+        ("none", "None", "Keep each template point where the line along its normal meets the scan; "
+                         "no smoothing afterwards")])
     n_components: IntProperty(name="Components", default=10, min=1, max=200)
     align: EnumProperty(name="Align", default="rigid", items=[
-        ("none", "None", ""), ("rigid", "Rigid", "Procrustes (rotation + translation)"),
-        ("similarity", "Similarity", "Procrustes with scale")])
+        ("none", "None", "Use the registered meshes where they stand"),
+        ("rigid", "Rigid", "Move and turn every registered mesh onto the others before the model is built "
+                           "(size kept, so the model has stature)"),
+        ("similarity", "Similarity", "Also scale every mesh to the same size (the model then has no stature)")])
     random_sigma: FloatProperty(name="Spread", default=1.0, min=0.0, max=3.0,
                                 description="Standard deviations of the random body's coefficients")
     random_seed: IntProperty(name="Seed", default=0, min=0)

@@ -145,3 +145,33 @@ def update_outliers(outlier_threshold: float = 0.8) -> list:
             pg.scan.bodymodel.outlier = pg.outlier
             pg.scan.bodymodel.status = pg.status
     return [o for o, flag in zip(regs, flags) if flag]
+
+
+# ---------------------------------------------------------------------------- the scan list
+def on_scan_row_clicked(sp, context) -> None:
+    """The scan list's row changed (a click): select that scan and make it active."""
+    objs = bpy.data.objects
+    if not 0 <= sp.scans_index < len(objs):
+        return
+    obj = objs[sp.scans_index]
+    if sp.scans_active != obj.name:
+        sp.scans_active = obj.name
+    view_layer = context.view_layer if context is not None else None
+    if view_layer is None or obj.name not in view_layer.objects:
+        return
+    for o in view_layer.objects:
+        if o.select_get() and o != obj:
+            o.select_set(False)
+    obj.select_set(True)
+    view_layer.objects.active = obj
+
+
+def keep_scan_row(scene) -> None:
+    """Objects were added or removed (bpy.data.objects is sorted by name): put the highlighted row
+    back on the scan it stood for."""
+    sp = scene.bodymodel
+    if not sp.scans_active:
+        return
+    idx = bpy.data.objects.find(sp.scans_active)
+    if idx >= 0 and idx != sp.scans_index:
+        sp["scans_index"] = idx          # the raw value: no click, so the selection is left alone

@@ -21,16 +21,37 @@ class BODYMODEL_UL_scans(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
         pg = item.bodymodel
         n_defs = len(context.scene.bodymodel.landmark_defs) or 25
-        have = len(pg.landmarks)
         missing = len(landmark_data.missing_landmarks(context.scene, item))
-        split = layout.split(factor=0.4)
+        row = layout.row()
+        split = row.split(factor=SCAN_COLUMNS[0])
         split.label(text=item.name, icon="ERROR" if pg.outlier else "MESH_DATA")
-        split = split.split(factor=0.45)
-        split.label(text=f"{have}/{n_defs}" + (f" -{missing}" if missing else ""))
-        status = pg.status
-        if pg.status in {"registered", "outlier"}:
-            status = f"{100 * pg.qa_hit:.0f}% hit" + (" !" if pg.outlier else "")
-        split.label(text=status)
+        split = split.split(factor=SCAN_COLUMNS[1])
+        split.label(text=landmark_cell(n_defs, missing))
+        split.label(text=status_cell(pg))
+
+
+SCAN_COLUMNS = (0.4, 0.42)   # split factors: name | landmarks | registration (the header uses the same)
+
+
+def landmark_cell(n_defs: int, missing: int) -> str:
+    """'all 25', or '24 of 25' when some of the set are not placed."""
+    return f"all {n_defs}" if not missing else f"{n_defs - missing} of {n_defs}"
+
+
+def status_cell(pg) -> str:
+    """'imported', or the registration's hit fraction ('93% hit'), 'outlier' when flagged."""
+    if pg.status in {"registered", "outlier"}:
+        return f"{100 * pg.qa_hit:.0f}% hit" + (", outlier" if pg.outlier else "")
+    return pg.status
+
+
+def draw_scan_list_header(layout):
+    row = layout.row()
+    split = row.split(factor=SCAN_COLUMNS[0])
+    split.label(text="Scan")
+    split = split.split(factor=SCAN_COLUMNS[1])
+    split.label(text="Landmarks")
+    split.label(text="Registration")
 
 
 class BODYMODEL_UL_landmark_defs(bpy.types.UIList):
@@ -79,9 +100,11 @@ class BODYMODEL_PT_scans(_Panel, bpy.types.Panel):
         sp = context.scene.bodymodel
         row = layout.row(align=True)
         op = row.operator("bodymodel.import_scans", text="Import Files", icon="IMPORT")
+        op.folder = False
         op = row.operator("bodymodel.import_scans", text="Import Folder", icon="FILE_FOLDER")
         op.folder = True
         layout.prop(sp, "import_scale")
+        draw_scan_list_header(layout)
         layout.template_list("BODYMODEL_UL_scans", "", bpy.data, "objects", sp, "scans_index", rows=4)
 
 
@@ -122,7 +145,7 @@ class BODYMODEL_PT_register(_Panel, bpy.types.Panel):
         sp = context.scene.bodymodel
         row = layout.row(align=True)
         row.prop(sp, "template", text="")
-        row.operator("bodymodel.set_template", text="", icon="EYEDROPPER")
+        row.operator("bodymodel.set_template", text="Use Active", icon="RESTRICT_SELECT_OFF")
         layout.prop(sp, "kernel")
         layout.prop(sp, "mode")
         layout.prop(sp, "smoothing")

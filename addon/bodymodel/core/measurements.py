@@ -381,7 +381,10 @@ class ModelBodyMeasurer:
         self.faces = np.asarray(model.faces, np.int64)
 
     def vertices(self, b) -> np.ndarray:
-        return self.model.reconstruct(np.asarray(b, np.float64))
+        """mean + sum_j b_j P_j (any model with mean and components: a BodyModelData or alike)."""
+        b = np.asarray(b, np.float64).reshape(-1)
+        return np.asarray(self.model.mean, np.float64) + np.tensordot(
+            b, np.asarray(self.model.components, np.float64)[: b.size], axes=1)
 
     def measure_vertices(self, vertices, which=MEASUREMENTS) -> dict:
         return measure_body(vertices, self.faces, model_body_landmarks(self.indices, vertices), which=which)
