@@ -213,9 +213,10 @@ def cmd_fit(args) -> int:
     with atomic_write(out.with_suffix(".json"), "w") as fh:
         json.dump(report, fh, indent=1)
         fh.write("\n")
+    shown = "" if kind in ("stature", "measurements") else (   # the measurements were listed above
+        f"; residual {json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in res.residual.items()})}")
     print(f"fitted from {kind}: b[:5] = " + " ".join(f"{x:+.1f}" for x in res.fit.b[:5])
-          + f"; residual {json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in res.residual.items()})}"
-          + f"; wrote {out} and {out.with_suffix('.json')}")
+          + shown + f"; wrote {out} and {out.with_suffix('.json')}")
     return 0
 
 
@@ -311,6 +312,7 @@ def cmd_demo(args) -> int:
     render_mesh_grid(picture, rows, model.faces, title="bodymodel demo: mean ±3σ along PC1-PC3")
     figures = {"explained_ratio": model.explained_ratio[:5].tolist(), "pc1_stature_corr": corr,
                "scans": stems, "seconds": time.perf_counter() - t0}
+    figures["measurements"] = demo_measurements(model, out / "by_measurements.png")
     from .mesh_io import atomic_write
     with atomic_write(out / "demo.json", "w") as fh:
         fh.write(json.dumps(figures, indent=1) + "\n")
@@ -329,6 +331,38 @@ def cmd_demo(args) -> int:
               f"(PC1 -3/0/+3, one pose): {joints_png}; glTF: {glb} (+ {glb.with_suffix('.joints.json').name})")
     print(f"demo finished in {time.perf_counter() - t0:.1f} s; outputs in {out}/")
     return 0
+
+
+DEMO_BODIES = ({"stature": 1600.0, "waist": 650.0}, {"stature": 1750.0, "waist": 800.0},
+               {"stature": 1900.0, "waist": 1000.0})
+
+
+def demo_measurements(model, picture) -> dict:
+    """The demo model's measurements (its mean, the population's range) and three bodies made by
+    measurement (DEMO_BODIES, fit_measurements), drawn side by side into `picture`."""
+    from .fit import fit_measurements
+    from .measurements import MEASUREMENTS, ModelBodyMeasurer, format_measurements, measurement_model
+    from .render import render_mesh_grid
+
+    mm = measurement_model(model)
+    mean = ModelBodyMeasurer(model)(np.zeros(model.n_components))
+    print(f"  measurements of the mean body: {format_measurements(mean)} (weight at {mm.density:g} kg/m³)")
+    print("  the population's range: " + ", ".join(
+        f"{n} {lo:.{1 if n == 'weight' else 0}f}-{hi:.{1 if n == 'weight' else 0}f}"
+        for n, lo, hi in zip(mm.names, mm.low, mm.high)))
+    panels, bodies = [], []
+    for asked in DEMO_BODIES:
+        res = fit_measurements(model, asked, mmodel=mm)
+        got = res.residual["measured"]
+        print("  by measurement " + ", ".join(f"{n}={v:g}" for n, v in asked.items()) + ": "
+              + format_measurements(got))
+        panels.append((", ".join(f"{n} {v:g}" for n, v in asked.items()), res.fit.vertices))
+        bodies.append({"asked": asked, "measured": got})
+    render_mesh_grid(picture, [("by measurement", panels)], model.faces,
+                     title="bodies made by measurement (mm): stature and waist asked, the rest from the population")
+    print(f"  picture: {picture}")
+    return {"mean": mean, "range": {n: [float(lo), float(hi)] for n, lo, hi in zip(mm.names, mm.low, mm.high)},
+            "density_kg_m3": mm.density, "bodies": bodies, "order": list(MEASUREMENTS)}
 
 
 def run_to_blend(to_blend_args: list[str]) -> int:

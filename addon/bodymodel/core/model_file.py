@@ -14,6 +14,14 @@ Archive members (all plain arrays; read with np.load(allow_pickle=False)):
     template_landmarks   (n,3) float64            their positions on the template
     metadata_json        () unicode               JSON object (units, subjects, options, ...)
     extra.<name>         any non-object array     optional extras, e.g. extra.joint_regressor
+Extras build-model writes (a file without them still loads; readers fall back, see each module):
+    extra.landmark_vertices      (n,) int        the template's vertex nearest each landmark
+    extra.measurement_names      (m,) unicode    core/measurements.py: the joint Gaussian of the
+    extra.measurement_mean       (m,)            population's measurements and coefficients b
+    extra.measurement_cov        (m,m)           (b: mean 0, covariance diag(variances));
+    extra.measurement_cross_cov  (m,t)           Cov(measurements, b); range = population min/max;
+    extra.measurement_range      (2,m)           density = kg/m³ of the weight. Without them,
+    extra.measurement_density    ()              measurement_model() linearises the model's prior.
 numpy + stdlib only.
 """
 from __future__ import annotations
