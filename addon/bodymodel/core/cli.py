@@ -358,8 +358,8 @@ def demo_measurements(model, picture) -> dict:
               + format_measurements(got))
         panels.append((", ".join(f"{n} {v:g}" for n, v in asked.items()), res.fit.vertices))
         bodies.append({"asked": asked, "measured": got})
-    render_mesh_grid(picture, [("by measurement", panels)], model.faces,
-                     title="bodies made by measurement (mm): stature and waist asked, the rest from the population")
+    render_mesh_grid(picture, [("asked (mm)", panels)], model.faces, panel_px=(400, 230),
+                     title="bodies made by measurement (the rest from the population)")
     print(f"  picture: {picture}")
     return {"mean": mean, "range": {n: [float(lo), float(hi)] for n, lo, hi in zip(mm.names, mm.low, mm.high)},
             "density_kg_m3": mm.density, "bodies": bodies, "order": list(MEASUREMENTS)}
