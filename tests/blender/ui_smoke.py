@@ -51,6 +51,9 @@ if not SCANS:
         mesh_io.write_mesh(os.path.join(SCANS, f"u{i}.ply"), V, F)
         landmarks.write_landmarks(os.path.join(SCANS, f"u{i}.landmarks.json"), L)
 CANCEL = os.environ.get("CANCEL") == "1"
+SHOT = os.environ.get("BODYMODEL_UI_SCREENSHOT")   # a PNG of the window once the panels are drawn
+if SHOT:
+    SHOT = SHOT.replace(".png", f"-{int(CANCEL)}.png")
 state = {"t0": time.time(), "step": 0}
 
 
@@ -69,10 +72,18 @@ def step():
         with bpy.context.temp_override(window=win, area=area, region=region):
             if s == 0:
                 area.spaces[0].show_region_ui = True
-                assert bpy.ops.bodymodel.import_scans(directory=SCANS, folder=True) == {"FINISHED"}
-                sp.template = sorted((o for o in bpy.data.objects if o.bodymodel.role == "SCAN"),
-                                     key=lambda o: o.name)[0]
+                # as the file browser runs it: one scan per timer tick, progress in the panel
+                r = bpy.ops.bodymodel.import_scans(directory=SCANS, folder=True, interactive=True)
+                assert r == {"RUNNING_MODAL"}, r
             elif s == 1:
+                scans = sorted((o for o in bpy.data.objects if o.bodymodel.role == "SCAN"), key=lambda o: o.name)
+                if len(scans) < 4 or sp.job_status.startswith("importing"):
+                    return 0.1 if time.time() - state["t0"] < 120 else _fail("the modal import never ended")
+                print(f"UI: imported {len(scans)} scans one per tick")
+                sp.template = scans[0]
+                state["step"] += 1
+                return 0.2
+            elif s == 2:
                 # the placing tool: look at the chest from the front, click in the middle
                 obj = sp.template
                 for o in bpy.context.view_layer.objects:
@@ -96,7 +107,7 @@ def step():
                 win.event_simulate(type="LEFTMOUSE", value="RELEASE", x=x, y=y)
                 win.event_simulate(type="ESC", value="PRESS", x=x, y=y)
                 win.event_simulate(type="ESC", value="RELEASE", x=x, y=y)
-            elif s == 2:
+            elif s == 3:
                 obj = sp.template
                 lm = obj.bodymodel.landmarks.get("suprasternale")
                 assert lm is not None, "the placing tool did not place the landmark"
@@ -104,12 +115,13 @@ def step():
                       f"next: {sp.current_landmark}")
                 want = state["lm_before"][2] - 150.0  # the view centre: 0.15 m below the old position
                 assert abs(lm.co[2] - want) < 5.0 and lm.co[1] < state["lm_before"][1] + 30.0, tuple(lm.co)
+                state["t0"] = time.time()   # the job's own 120 s from here
                 r = bpy.ops.bodymodel.register_scans("INVOKE_DEFAULT")
                 assert r == {"RUNNING_MODAL"}, r
                 if CANCEL:
                     win.event_simulate(type="ESC", value="PRESS")
                     win.event_simulate(type="ESC", value="RELEASE")
-            elif s == 3:
+            elif s == 4:
                 from bodymodel.blender.ops_register import job_running
                 if job_running():
                     return 0.1 if time.time() - state["t0"] < 120 else _fail("the job never ended")
@@ -121,8 +133,12 @@ def step():
                     assert n == 4, n
                     assert bpy.ops.bodymodel.build_model() == {"FINISHED"}
                     assert bpy.ops.bodymodel.random_body() == {"FINISHED"}
-            elif s == 4:
+            elif s == 5:
                 area.tag_redraw()  # draw the panels once more with BodyModel present
+            elif s == 6 and SHOT:
+                # the sidebar at Blender's default width, for a person to look at
+                bpy.ops.screen.screenshot(filepath=SHOT)
+                print(f"UI: screenshot {SHOT}")
             else:
                 _result("OK")
                 bpy.ops.wm.quit_blender()

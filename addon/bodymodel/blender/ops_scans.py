@@ -67,6 +67,9 @@ class BODYMODEL_OT_import_scans(BodyModelOperator, ImportHelper, bpy.types.Opera
                          description="Import every PLY/OBJ/STL file of the folder")
     scale: FloatProperty(name="Scale", default=-1.0,
                          description="Object scale (0.001: files in mm, scene in m); -1: the scene setting")
+    interactive: BoolProperty(default=False, options={"HIDDEN", "SKIP_SAVE"},
+                              description="Import one scan per timer tick with progress and ESC (set when "
+                                          "the file browser runs it; a script's call imports at once)")
 
     _queue = None
     _timer = None
@@ -85,11 +88,15 @@ class BODYMODEL_OT_import_scans(BodyModelOperator, ImportHelper, bpy.types.Opera
             return [Path(bpy.path.abspath(self.filepath))]
         raise UserError("No scan file given; choose one or more PLY, OBJ or STL files")
 
+    def invoke(self, context, event):
+        self.interactive = True
+        return ImportHelper.invoke(self, context, event)
+
     def run(self, context):
         landmark_data.ensure_landmark_defs(context.scene)
         scale = self.scale if self.scale > 0 else context.scene.bodymodel.import_scale
         self._queue = ImportQueue(self._paths(), scale)
-        if self._queue.total > 1 and context.window is not None and not bpy.app.background:
+        if self.interactive and self._queue.total > 1 and context.window is not None and not bpy.app.background:
             sp = context.scene.bodymodel
             sp.job_progress, sp.job_status = 0.0, self._queue.status()
             wm = context.window_manager

@@ -30,7 +30,7 @@ class BODYMODEL_UL_scans(bpy.types.UIList):
         split.label(text=status_cell(pg))
 
 
-SCAN_COLUMNS = (0.4, 0.42)   # split factors: name | landmarks | registration (the header uses the same)
+SCAN_COLUMNS = (0.36, 0.42)   # split factors: name | landmarks | registration (the header uses the same)
 
 
 def landmark_cell(n_defs: int, missing: int) -> str:
@@ -50,8 +50,8 @@ def draw_scan_list_header(layout):
     split = row.split(factor=SCAN_COLUMNS[0])
     split.label(text="Scan")
     split = split.split(factor=SCAN_COLUMNS[1])
-    split.label(text="Landmarks")
-    split.label(text="Registration")
+    split.label(text="Marks")
+    split.label(text="Result")
 
 
 class BODYMODEL_UL_landmark_defs(bpy.types.UIList):
@@ -99,9 +99,9 @@ class BODYMODEL_PT_scans(_Panel, bpy.types.Panel):
         layout = self.layout
         sp = context.scene.bodymodel
         row = layout.row(align=True)
-        op = row.operator("bodymodel.import_scans", text="Import Files", icon="IMPORT")
+        op = row.operator("bodymodel.import_scans", text="Files", icon="IMPORT")
         op.folder = False
-        op = row.operator("bodymodel.import_scans", text="Import Folder", icon="FILE_FOLDER")
+        op = row.operator("bodymodel.import_scans", text="Folder", icon="FILE_FOLDER")
         op.folder = True
         layout.prop(sp, "import_scale")
         draw_scan_list_header(layout)
@@ -129,8 +129,8 @@ class BODYMODEL_PT_landmarks(_Panel, bpy.types.Panel):
         layout.label(text=f"Current: {sp.current_landmark or '-'}")
         layout.operator("bodymodel.landmark_tool", icon="RESTRICT_SELECT_OFF")
         row = layout.row(align=True)
-        row.operator("bodymodel.landmark_mirror", icon="MOD_MIRROR")
-        row.operator("bodymodel.landmark_delete", icon="X")
+        row.operator("bodymodel.landmark_mirror", text="Mirror", icon="MOD_MIRROR")
+        row.operator("bodymodel.landmark_delete", text="Delete", icon="X")
         row = layout.row(align=True)
         row.operator("bodymodel.landmarks_import", text="Import", icon="IMPORT")
         row.operator("bodymodel.landmarks_export", text="Export", icon="EXPORT")
@@ -152,13 +152,13 @@ class BODYMODEL_PT_register(_Panel, bpy.types.Panel):
         layout.prop(sp, "smoothing", text="Smoothing")
         col = layout.column()
         col.enabled = sp.mode == "robust"
-        col.prop(sp, "prealign", text="Pre-align")
+        col.prop(sp, "prealign", text="Pose")
         col.prop(sp, "refine", text="Refine")
         layout.prop(sp, "outlier_threshold", text="Outlier < hit")
         layout.operator("bodymodel.register_scans", icon="PLAY")
         row = layout.row(align=True)
         row.prop(sp, "prior_rounds")
-        row.operator("bodymodel.prior_rounds", text="Model-Prior Rounds", icon="FILE_REFRESH")
+        row.operator("bodymodel.prior_rounds", text="Prior", icon="FILE_REFRESH")
 
 
 class BODYMODEL_PT_model(_Panel, bpy.types.Panel):
@@ -182,35 +182,47 @@ class BODYMODEL_PT_model(_Panel, bpy.types.Panel):
         if model is None or model.data.shape_keys is None:
             return
         row = layout.row(align=True)
-        row.operator("bodymodel.random_body", icon="MOD_NOISE")
-        row.operator("bodymodel.reset_body", icon="LOOP_BACK")
-        row = layout.row(align=True)
-        row.prop(sp, "random_sigma", text="Spread")
-        row.prop(sp, "random_seed", text="Seed")
+        row.operator("bodymodel.random_body", text="Random", icon="MOD_NOISE")
+        row.operator("bodymodel.reset_body", text="Reset", icon="LOOP_BACK")
+        col = layout.column(align=True)
+        col.prop(sp, "random_sigma", text="Spread")
+        col.prop(sp, "random_seed", text="Seed")
         if model.bodymodel.total_variance > 0:
-            layout.label(text=f"{len(model.bodymodel.components)} components, "
+            layout.label(text=f"{len(model.bodymodel.components)} PCs: "
                          f"{100 * sum(c.explained for c in model.bodymodel.components):.1f}% of the variance")
         keys = model.data.shape_keys.key_blocks
         from . import measure
         top = measure.component_labels(model)
+        wide = context.region is not None and context.region.width > 330 * context.preferences.system.ui_scale
         col = layout.column(align=True)
         for comp in model.bodymodel.components:
             kb = keys.get(comp.name)
             if kb is None:
                 continue
-            split = col.split(factor=0.55, align=True)
+            split = col.split(factor=0.64, align=True)
             split.prop(kb, "value", text=comp.name, slider=True)
-            split.label(text=f"{100 * comp.explained:.0f}% {top.get(comp.name, '')}".rstrip())
+            what = top.get(comp.name, "")
+            if not wide:           # the default width: the measurement's name, its r where there is room
+                what = what.rsplit(" ", 1)[0]
+            split.label(text=f"{100 * comp.explained:.0f}% {what}".rstrip())
         draw_measurements(layout, context, model)
 
 
+_LENGTH_UNITS = {"KILOMETERS": (1e-3, "km"), "METERS": (1.0, "m"), "CENTIMETERS": (100.0, "cm"),
+                 "MILLIMETERS": (1000.0, "mm"), "MICROMETERS": (1e6, "µm")}
+
+
 def _format_value(context, name, value_mm_or_kg, obj):
+    """A measurement as the fields show it: the scene's length unit (or Blender's adaptive choice)."""
     from ..core.measurements import unit_of
     from . import measure
     if unit_of(name) == "kg":
         return f"{value_mm_or_kg:.1f} kg"
     us = context.scene.unit_settings
     v = measure.to_display(obj, name, value_mm_or_kg) * (us.scale_length or 1.0)
+    if us.system == "METRIC" and us.length_unit in _LENGTH_UNITS:
+        f, abbr = _LENGTH_UNITS[us.length_unit]
+        return f"{v * f:.4g} {abbr}"
     try:
         return bpy.utils.units.to_string(us.system, "LENGTH", v, precision=3,
                                          split_unit=False, compatible_unit=False)
@@ -228,7 +240,7 @@ def draw_measurements(layout, context, model):
             layout.label(text="No measurements: " + note[:60], icon="INFO")
         return
     box = layout.box()
-    box.label(text="Measurements (set one; held ones stay)", icon="DRIVER_DISTANCE")
+    box.label(text="Measurements", icon="DRIVER_DISTANCE")
     try:
         now = measure.current_measurements(model)
     except ValueError as exc:

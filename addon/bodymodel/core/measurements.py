@@ -41,7 +41,7 @@ __all__ = ["MEASUREMENTS", "UNITS", "DENSITY_KG_PER_M3", "REQUIRED_LANDMARKS", "
 MEASUREMENTS = ("stature", "weight", "chest", "waist", "hip", "inseam", "arm_length", "shoulder_breadth")
 UNITS = {"weight": "kg"}            # every other measurement: the mesh's length unit (mm)
 LABELS = {"stature": "Stature", "weight": "Weight", "chest": "Chest", "waist": "Waist", "hip": "Hip",
-          "inseam": "Inseam", "arm_length": "Arm length", "shoulder_breadth": "Shoulder breadth"}
+          "inseam": "Inseam", "arm_length": "Arm length", "shoulder_breadth": "Shoulders"}
 DENSITY_KG_PER_M3 = 1010.0          # whole body, lungs at residual volume (~1.01 kg/L)
 MM3_PER_M3 = 1e9
 
