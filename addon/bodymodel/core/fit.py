@@ -207,6 +207,10 @@ def fit_measurements(model, asked: dict, *, tolerance: float = 0.002, max_iterat
     if not np.any(np.abs(J) > 0):
         raise ValueError("the model's components do not change " + ", ".join(names) + "; it cannot be fitted to them")
     got = measurer(b, names)
+    lost = [n for n in names if not np.isfinite(got[n])]
+    if lost:
+        raise ValueError("the model's body has no " + ", ".join(lost) + " to measure (its section or crotch "
+                         "line misses the mesh); leave it out of the asked measurements")
     r = target - np.array([got[n] for n in names])
     it, converged = 0, False
     for it in range(1, max_iterations + 1):
