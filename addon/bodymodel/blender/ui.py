@@ -21,16 +21,37 @@ class BODYMODEL_UL_scans(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index):
         pg = item.bodymodel
         n_defs = len(context.scene.bodymodel.landmark_defs) or 25
-        have = len(pg.landmarks)
         missing = len(landmark_data.missing_landmarks(context.scene, item))
-        split = layout.split(factor=0.4)
+        row = layout.row()
+        split = row.split(factor=SCAN_COLUMNS[0])
         split.label(text=item.name, icon="ERROR" if pg.outlier else "MESH_DATA")
-        split = split.split(factor=0.45)
-        split.label(text=f"{have}/{n_defs}" + (f" -{missing}" if missing else ""))
-        status = pg.status
-        if pg.status in {"registered", "outlier"}:
-            status = f"{100 * pg.qa_hit:.0f}% hit" + (" !" if pg.outlier else "")
-        split.label(text=status)
+        split = split.split(factor=SCAN_COLUMNS[1])
+        split.label(text=landmark_cell(n_defs, missing))
+        split.label(text=status_cell(pg))
+
+
+SCAN_COLUMNS = (0.36, 0.42)   # split factors: name | landmarks | registration (the header uses the same)
+
+
+def landmark_cell(n_defs: int, missing: int) -> str:
+    """'all 25', or '24 of 25' when some of the set are not placed."""
+    return f"all {n_defs}" if not missing else f"{n_defs - missing} of {n_defs}"
+
+
+def status_cell(pg) -> str:
+    """'imported', or the registration's hit fraction ('93% hit'), 'outlier' when flagged."""
+    if pg.status in {"registered", "outlier"}:
+        return f"{100 * pg.qa_hit:.0f}% hit" + (", outlier" if pg.outlier else "")
+    return pg.status
+
+
+def draw_scan_list_header(layout):
+    row = layout.row()
+    split = row.split(factor=SCAN_COLUMNS[0])
+    split.label(text="Scan")
+    split = split.split(factor=SCAN_COLUMNS[1])
+    split.label(text="Marks")
+    split.label(text="Result")
 
 
 class BODYMODEL_UL_landmark_defs(bpy.types.UIList):
@@ -78,10 +99,12 @@ class BODYMODEL_PT_scans(_Panel, bpy.types.Panel):
         layout = self.layout
         sp = context.scene.bodymodel
         row = layout.row(align=True)
-        op = row.operator("bodymodel.import_scans", text="Import Files", icon="IMPORT")
-        op = row.operator("bodymodel.import_scans", text="Import Folder", icon="FILE_FOLDER")
+        op = row.operator("bodymodel.import_scans", text="Files", icon="IMPORT")
+        op.folder = False
+        op = row.operator("bodymodel.import_scans", text="Folder", icon="FILE_FOLDER")
         op.folder = True
         layout.prop(sp, "import_scale")
+        draw_scan_list_header(layout)
         layout.template_list("BODYMODEL_UL_scans", "", bpy.data, "objects", sp, "scans_index", rows=4)
 
 
@@ -106,8 +129,8 @@ class BODYMODEL_PT_landmarks(_Panel, bpy.types.Panel):
         layout.label(text=f"Current: {sp.current_landmark or '-'}")
         layout.operator("bodymodel.landmark_tool", icon="RESTRICT_SELECT_OFF")
         row = layout.row(align=True)
-        row.operator("bodymodel.landmark_mirror", icon="MOD_MIRROR")
-        row.operator("bodymodel.landmark_delete", icon="X")
+        row.operator("bodymodel.landmark_mirror", text="Mirror", icon="MOD_MIRROR")
+        row.operator("bodymodel.landmark_delete", text="Delete", icon="X")
         row = layout.row(align=True)
         row.operator("bodymodel.landmarks_import", text="Import", icon="IMPORT")
         row.operator("bodymodel.landmarks_export", text="Export", icon="EXPORT")
@@ -122,19 +145,20 @@ class BODYMODEL_PT_register(_Panel, bpy.types.Panel):
         sp = context.scene.bodymodel
         row = layout.row(align=True)
         row.prop(sp, "template", text="")
-        row.operator("bodymodel.set_template", text="", icon="EYEDROPPER")
-        layout.prop(sp, "kernel")
-        layout.prop(sp, "mode")
-        layout.prop(sp, "smoothing")
+        row.operator("bodymodel.set_template", text="Use Active", icon="RESTRICT_SELECT_OFF")
+        # short labels: they read whole at Blender's default sidebar width (the tooltips say more)
+        layout.prop(sp, "kernel", text="Kernel")
+        layout.prop(sp, "mode", text="Rays")
+        layout.prop(sp, "smoothing", text="Smoothing")
         col = layout.column()
         col.enabled = sp.mode == "robust"
-        col.prop(sp, "prealign")
-        col.prop(sp, "refine")
-        layout.prop(sp, "outlier_threshold")
+        col.prop(sp, "prealign", text="Pose")
+        col.prop(sp, "refine", text="Refine")
+        layout.prop(sp, "outlier_threshold", text="Outlier < hit")
         layout.operator("bodymodel.register_scans", icon="PLAY")
         row = layout.row(align=True)
         row.prop(sp, "prior_rounds")
-        row.operator("bodymodel.prior_rounds", text="Model-Prior Rounds", icon="FILE_REFRESH")
+        row.operator("bodymodel.prior_rounds", text="Prior", icon="FILE_REFRESH")
 
 
 class BODYMODEL_PT_model(_Panel, bpy.types.Panel):
@@ -158,23 +182,85 @@ class BODYMODEL_PT_model(_Panel, bpy.types.Panel):
         if model is None or model.data.shape_keys is None:
             return
         row = layout.row(align=True)
-        row.operator("bodymodel.random_body", icon="MOD_NOISE")
-        row.operator("bodymodel.reset_body", icon="LOOP_BACK")
-        row = layout.row(align=True)
-        row.prop(sp, "random_sigma", text="Spread")
-        row.prop(sp, "random_seed", text="Seed")
+        row.operator("bodymodel.random_body", text="Random", icon="MOD_NOISE")
+        row.operator("bodymodel.reset_body", text="Reset", icon="LOOP_BACK")
+        col = layout.column(align=True)
+        col.prop(sp, "random_sigma", text="Spread")
+        col.prop(sp, "random_seed", text="Seed")
         if model.bodymodel.total_variance > 0:
-            layout.label(text=f"{len(model.bodymodel.components)} components, "
+            layout.label(text=f"{len(model.bodymodel.components)} PCs: "
                          f"{100 * sum(c.explained for c in model.bodymodel.components):.1f}% of the variance")
         keys = model.data.shape_keys.key_blocks
+        from . import measure
+        top = measure.component_labels(model)
+        wide = context.region is not None and context.region.width > 330 * context.preferences.system.ui_scale
         col = layout.column(align=True)
         for comp in model.bodymodel.components:
             kb = keys.get(comp.name)
             if kb is None:
                 continue
-            split = col.split(factor=0.74, align=True)
+            split = col.split(factor=0.64, align=True)
             split.prop(kb, "value", text=comp.name, slider=True)
-            split.label(text=f"{100 * comp.explained:.1f}%")
+            what = top.get(comp.name, "")
+            if not wide:           # the default width: the measurement's name, its r where there is room
+                what = what.rsplit(" ", 1)[0]
+            split.label(text=f"{100 * comp.explained:.0f}% {what}".rstrip())
+        draw_measurements(layout, context, model)
+
+
+_LENGTH_UNITS = {"KILOMETERS": (1e-3, "km"), "METERS": (1.0, "m"), "CENTIMETERS": (100.0, "cm"),
+                 "MILLIMETERS": (1000.0, "mm"), "MICROMETERS": (1e6, "µm")}
+
+
+def _format_value(context, name, value_mm_or_kg, obj):
+    """A measurement as the fields show it: the scene's length unit (or Blender's adaptive choice)."""
+    from ..core.measurements import unit_of
+    from . import measure
+    if unit_of(name) == "kg":
+        return f"{value_mm_or_kg:.1f} kg"
+    us = context.scene.unit_settings
+    v = measure.to_display(obj, name, value_mm_or_kg) * (us.scale_length or 1.0)
+    if us.system == "METRIC" and us.length_unit in _LENGTH_UNITS:
+        f, abbr = _LENGTH_UNITS[us.length_unit]
+        return f"{v * f:.4g} {abbr}"
+    try:
+        return bpy.utils.units.to_string(us.system, "LENGTH", v, precision=3,
+                                         split_unit=False, compatible_unit=False)
+    except Exception:   # a unit system the call does not take: model units
+        return f"{value_mm_or_kg:.0f} mm"
+
+
+def draw_measurements(layout, context, model):
+    """Measurement fields (set one: the body follows, the held ones kept) and what the current body measures."""
+    from ..core.measurements import LABELS, unit_of
+    from . import measure
+    if not measure.has_measurements(model):
+        note = model.get(measure.NOTE, "")
+        if note:
+            layout.label(text="No measurements: " + note[:60], icon="INFO")
+        return
+    box = layout.box()
+    box.label(text="Measurements", icon="DRIVER_DISTANCE")
+    try:
+        now = measure.current_measurements(model)
+    except ValueError as exc:
+        box.label(text=str(exc)[:60], icon="ERROR")
+        return
+    col = box.column(align=True)
+    for item in model.bodymodel.measurements:
+        row = col.row(align=True)
+        row.prop(item, "locked", text="", icon="LOCKED" if item.locked else "UNLOCKED", emboss=False)
+        kg = unit_of(item.name) == "kg"
+        row.prop(item, "mass" if kg else "length", text=LABELS.get(item.name, item.name))
+        shown = item.mass if kg else measure.from_display(model, item.name, item.length)
+        v = now.get(item.name)
+        if v is not None and shown > 0 and abs(v / shown - 1) > 0.005:   # the keys moved since: say what it is now
+            sub = col.row()
+            sub.alignment = "RIGHT"
+            sub.label(text="now " + _format_value(context, item.name, v, model))
+    note = model.get(measure.NOTE, "")
+    if note:
+        box.label(text=note[:70], icon="ERROR")
 
 
 CLASSES = (BODYMODEL_UL_scans, BODYMODEL_UL_landmark_defs, BODYMODEL_PT_main, BODYMODEL_PT_scans,

@@ -185,12 +185,17 @@ def cmd_evaluate(args) -> int:
         print(f"correspondence vs truth: mean {a['mean']:.2f}  median {a['median']:.2f}  p95 {a['p95']:.2f}  "
               f"max {a['max']:.1f} mm")
     print("\n".join(format_shape_key_artifacts(rep["shape_key_artifacts"])))
+    if "measurements" in rep:
+        from .evaluate import format_measurement_table
+        print("\n".join(format_measurement_table(rep["measurements"])))
+    elif "measurements_unavailable" in rep:
+        print(f"measurements: not taken ({rep['measurements_unavailable']})")
     print(f"figures in {rep['out_dir']}/evaluation.json")
     return 0
 
 
 def cmd_fit(args) -> int:
-    from .fit import fit_landmarks_only, fit_scan, fit_stature
+    from .fit import fit_landmarks_only, fit_measurements, fit_scan
     from .landmarks import find_landmark_file, read_landmarks
     from .mesh_io import atomic_write, read_mesh, write_mesh
     from .model_file import load_model
@@ -208,11 +213,13 @@ def cmd_fit(args) -> int:
     elif lm_path is not None:
         res = fit_landmarks_only(model, read_landmarks(lm_path), n_components=args.components)
         kind = "landmarks"
-    elif args.stature is not None:
-        res = fit_stature(model, args.stature)
-        kind = "stature"
+    elif args.stature is not None or args.measurements is not None:
+        asked = _asked_measurements(args)
+        res = fit_measurements(model, asked)
+        kind = "stature" if list(asked) == ["stature"] else "measurements"
+        _print_measurement_fit(res.residual)
     else:
-        raise ValueError("give --scan (with landmarks), --landmarks, or --stature")
+        raise ValueError("give --scan (with landmarks), --landmarks, --measurements or --stature")
     out = Path(args.out)
     vertices = res.refined if res.refined is not None else res.fit.vertices
     write_mesh(out, vertices, model.faces)
@@ -222,10 +229,42 @@ def cmd_fit(args) -> int:
     with atomic_write(out.with_suffix(".json"), "w") as fh:
         json.dump(report, fh, indent=1)
         fh.write("\n")
+    shown = "" if kind in ("stature", "measurements") else (   # the measurements were listed above
+        f"; residual {json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in res.residual.items()})}")
     print(f"fitted from {kind}: b[:5] = " + " ".join(f"{x:+.1f}" for x in res.fit.b[:5])
-          + f"; residual {json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in res.residual.items()})}"
-          + f"; wrote {out} and {out.with_suffix('.json')}")
+          + shown + f"; wrote {out} and {out.with_suffix('.json')}")
     return 0
+
+
+def _asked_measurements(args) -> dict:
+    """--measurements name=value,... with --stature MM as its shorthand (stature=MM)."""
+    from .measurements import parse_measurements
+    asked = parse_measurements(args.measurements) if args.measurements is not None else {}
+    if args.stature is not None:
+        if "stature" in asked:
+            raise ValueError("the stature is given twice (--stature and in --measurements); give it once")
+        asked = {"stature": float(args.stature), **asked}
+    return asked
+
+
+def _print_measurement_fit(res: dict) -> None:
+    from .measurements import MEASUREMENTS, unit_of
+    print(f"measurements (asked / measured on the fitted mesh; free ones: population conditional / "
+          f"measured), {res['iterations']} correction step(s), Gaussian from the {res['source']}:")
+    for n in MEASUREMENTS:
+        if n not in res["measured"]:
+            continue
+        u, got = unit_of(n), res["measured"][n]
+        nd = 1 if u == "kg" else 0
+        if n in res["asked"]:
+            print(f"  {n:17s} asked {res['asked'][n]:8.{nd}f} {u:2s}  measured {got:8.{nd}f}  "
+                  f"({100 * res['relative_error'][n]:+.2f} %)" + ("  outside the population's range"
+                                                                  if n in res["out_of_range"] else ""))
+        else:
+            print(f"  {n:17s} free  {res['conditional'].get(n, float('nan')):8.{nd}f} {u:2s}  measured {got:8.{nd}f}"
+                  + ("  outside the population's range" if n in res["free_out_of_range"] else ""))
+    if not res["converged"]:
+        _eprint("the asked measurements were not all met within 0.2 %; they may not go together in this model")
 
 
 def cmd_build_model(args) -> int:
@@ -290,6 +329,7 @@ def cmd_demo(args) -> int:
     render_mesh_grid(picture, rows, model.faces, title="bodymodel demo: mean ±3σ along PC1-PC3")
     figures = {"explained_ratio": model.explained_ratio[:5].tolist(), "pc1_stature_corr": corr,
                "scans": stems, "seconds": time.perf_counter() - t0}
+    figures["measurements"] = demo_measurements(model, out / "by_measurements.png")
     from .mesh_io import atomic_write
     with atomic_write(out / "demo.json", "w") as fh:
         fh.write(json.dumps(figures, indent=1) + "\n")
@@ -308,6 +348,38 @@ def cmd_demo(args) -> int:
               f"(PC1 -3/0/+3, one pose): {joints_png}; glTF: {glb} (+ {glb.with_suffix('.joints.json').name})")
     print(f"demo finished in {time.perf_counter() - t0:.1f} s; outputs in {out}/")
     return 0
+
+
+DEMO_BODIES = ({"stature": 1600.0, "waist": 650.0}, {"stature": 1750.0, "waist": 800.0},
+               {"stature": 1900.0, "waist": 1000.0})
+
+
+def demo_measurements(model, picture) -> dict:
+    """The demo model's measurements (its mean, the population's range) and three bodies made by
+    measurement (DEMO_BODIES, fit_measurements), drawn side by side into `picture`."""
+    from .fit import fit_measurements
+    from .measurements import MEASUREMENTS, ModelBodyMeasurer, format_measurements, measurement_model
+    from .render import render_mesh_grid
+
+    mm = measurement_model(model)
+    mean = ModelBodyMeasurer(model)(np.zeros(model.n_components))
+    print(f"  measurements of the mean body: {format_measurements(mean)} (weight at {mm.density:g} kg/m³)")
+    print("  the population's range: " + ", ".join(
+        f"{n} {lo:.{1 if n == 'weight' else 0}f}-{hi:.{1 if n == 'weight' else 0}f}"
+        for n, lo, hi in zip(mm.names, mm.low, mm.high)))
+    panels, bodies = [], []
+    for asked in DEMO_BODIES:
+        res = fit_measurements(model, asked, mmodel=mm)
+        got = res.residual["measured"]
+        print("  by measurement " + ", ".join(f"{n}={v:g}" for n, v in asked.items()) + ": "
+              + format_measurements(got))
+        panels.append((", ".join(f"{n} {v:g}" for n, v in asked.items()), res.fit.vertices))
+        bodies.append({"asked": asked, "measured": got})
+    render_mesh_grid(picture, [("asked (mm)", panels)], model.faces, panel_px=(400, 230),
+                     title="bodies made by measurement (the rest from the population)")
+    print(f"  picture: {picture}")
+    return {"mean": mean, "range": {n: [float(lo), float(hi)] for n, lo, hi in zip(mm.names, mm.low, mm.high)},
+            "density_kg_m3": mm.density, "bodies": bodies, "order": list(MEASUREMENTS)}
 
 
 def run_to_blend(to_blend_args: list[str]) -> int:
@@ -404,7 +476,11 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--model", required=True, help="model file (.npz)")
     ft.add_argument("--scan", default=None, help="scan mesh (with --landmarks, or its <stem>.landmarks.json)")
     ft.add_argument("--landmarks", default=None, help="landmark file (.landmarks.json or .pp)")
-    ft.add_argument("--stature", type=float, default=None, help="stature (model units, mm): shape from stature alone")
+    ft.add_argument("--measurements", default=None, metavar="NAME=VALUE,..",
+                    help="shape from measurements (mm, weight in kg): stature, weight, chest, waist, hip, "
+                         "inseam, arm_length, shoulder_breadth, e.g. stature=1800,waist=900; the others "
+                         "follow the population (core/measurements.py defines them)")
+    ft.add_argument("--stature", type=float, default=None, help="stature (mm): the same as --measurements stature=MM")
     ft.add_argument("--components", type=int, default=None, help="use only the first N components")
     ft.add_argument("--refine", action="store_true", help="also a bounded non-rigid refinement onto the scan")
     ft.add_argument("--articulation", choices=["auto", "rigid", "limbs"], default="auto",
