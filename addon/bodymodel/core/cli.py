@@ -90,6 +90,8 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
             print(f"[{done}/{total}] {Path(outcome.scan).name}: hit {f['hit']:.1%}, "
                   f"fallback {f['fallback']:.1%}, filled {f['filled']:.1%}, "
                   f"{outcome.timings.get('total_s', 0):.2f} s{note}", flush=True)
+        elif outcome.qa_failed:
+            _eprint(f"[{done}/{total}] failed QA: {outcome.error}")
         else:
             _eprint(f"[{done}/{total}] error: {outcome.error}")
 

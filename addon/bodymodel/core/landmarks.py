@@ -34,6 +34,7 @@ __all__ = [
     "DEFAULT_LANDMARKS",
     "DEFAULT_LANDMARK_NAMES",
     "read_landmarks",
+    "read_landmark_units",
     "write_landmarks",
     "read_landmark_definitions",
     "validate_landmark_names",
@@ -323,6 +324,20 @@ def read_landmarks(path: PathLike) -> Landmarks:
     if suffix == ".pp":
         return _read_pp(path)
     raise LandmarkError(f"{path}: unsupported landmark format {path.suffix!r}; use .landmarks.json or .pp")
+
+
+def read_landmark_units(path: PathLike) -> Optional[str]:
+    """The units a landmark file declares ("mm" when a .landmarks.json leaves them out), or None
+    when the format has none (MeshLab .pp) or the file cannot say (read_landmarks reports why)."""
+    path = Path(path)
+    if path.suffix.lower() != ".json":
+        return None
+    try:
+        data = _load_json(path)
+    except (OSError, LandmarkError):
+        return None
+    units = data.get("units", "mm") if isinstance(data, dict) else None
+    return units if isinstance(units, str) else None
 
 
 # --------------------------------------------------------------------------- writing

@@ -21,12 +21,14 @@ from typing import Callable, Iterable
 import numpy as np
 
 from .correspondence import STATUS_HIT, CorrespondenceResult, RayScene, correspond
-from .landmarks import LandmarkError, find_landmark_file, match_landmarks, read_landmarks, write_landmarks
+from .landmarks import (LandmarkError, find_landmark_file, match_landmarks, read_landmark_units, read_landmarks,
+                        write_landmarks)
 from .mesh_io import Mesh, MeshFormatError, atomic_write, read_mesh, write_mesh
 from .model_file import FORMAT_VERSION, BodyModelData, save_model
 from .pca import fit_pca, rigid_transform
 from .subdivision import SubdivisionTemplate, read_cage, register_cage, write_cage
 from .tps import ThinPlateSpline
+from . import qa, validate
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
 KERNELS = ("r2logr2", "r")
@@ -165,6 +167,9 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
         raise LandmarkError(f"template landmarks {landmarks_path}: no landmark named {', '.join(unknown)} to "
                             f"ignore; the template has {', '.join(landmarks)}")
     landmarks = {n: p for n, p in landmarks.items() if n not in set(ignore_landmarks)}
+    check_template(mesh, landmarks, mesh_label=f"template {mesh_path}",
+                   landmarks_label=f"template landmarks {landmarks_path}",
+                   units=read_landmark_units(landmarks_path))
     if len(landmarks) < 5:
         raise LandmarkError(f"template landmarks {landmarks_path}: {len(landmarks)} landmarks; "
                             "the TPS needs at least 5 (the standard set has 25)")
@@ -180,6 +185,28 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
         raise ValueError("--template-vertices sets the prepared template's size; it cannot go with "
                          "--no-prepare-template")
     return template
+
+
+def check_template(mesh: Mesh, landmarks: dict, *, mesh_label: str, landmarks_label: str | None = None,
+                   units: str | None = None) -> validate.MeshFacts:
+    """The template's mesh and landmarks checked up front (core/validate.py); raises InputError
+    naming the file (or object) and the landmark."""
+    facts = validate.check_mesh(mesh.vertices, mesh.faces, label=mesh_label, role="template", units=units)
+    scene = RayScene(mesh.vertices, mesh.faces)
+    validate.check_landmarks(landmarks, facts, label=landmarks_label or mesh_label, role="template",
+                             closest=scene.closest_points)
+    return facts
+
+
+def check_scan(scan: Mesh, landmarks: dict, *, scan_label: str, landmarks_label: str | None = None,
+               units: str | None = None, scene: RayScene | None = None) -> tuple[validate.MeshFacts, RayScene]:
+    """A scan's mesh and landmarks checked up front (core/validate.py) -> (facts, its RayScene)."""
+    facts = validate.check_mesh(scan.vertices, scan.faces, label=scan_label, role="scan", units=units)
+    if scene is None:
+        scene = RayScene(scan.vertices, scan.faces)
+    validate.check_landmarks(landmarks, facts, label=landmarks_label or scan_label, role="scan",
+                             closest=scene.closest_points)
+    return facts, scene
 
 
 def prepare_template(template: Template, *, target_vertices: int | None = None) -> Template:
@@ -199,11 +226,18 @@ def prepare_template(template: Template, *, target_vertices: int | None = None) 
 
 def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.ndarray],
                   options: RegistrationOptions | None = None, *, scan_label: str = "scan",
-                  scene: RayScene | None = None) -> RegistrationResult:
+                  scene: RayScene | None = None, landmarks_label: str | None = None,
+                  units: str | None = None) -> RegistrationResult:
     """TPS from the template's landmarks onto the scan's, dense correspondence by normal rays, then
-    the refinement (options.refine, after resolve())."""
+    the refinement (options.refine, after resolve()). The scan and its landmarks are checked first
+    (check_scan; units: the landmark file's, when known); stats["qa"] holds the QA gate's verdict
+    (core/qa.py: registration_verdict), which the caller acts on."""
     options = (options or RegistrationOptions()).resolve(template)
     timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    facts, scene = check_scan(scan, scan_landmarks, scan_label=scan_label, landmarks_label=landmarks_label,
+                              units=units, scene=scene)
+    t_scene = time.perf_counter() - t0
     t0 = time.perf_counter()
     names, src, dst = match_landmarks(template.landmarks, scan_landmarks, scan_label=scan_label)
     start, prealign, src_on_template = template.mesh.vertices, None, src
@@ -223,10 +257,8 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     warped = tps.apply(start)
     t1 = time.perf_counter()
     timings["tps_s"] = t1 - t0
-    if scene is None:
-        scene = RayScene(scan.vertices, scan.faces)
     t2 = time.perf_counter()
-    timings["scene_s"] = t2 - t1
+    timings["scene_s"] = t_scene   # the scene and the input checks
     if template.subdivision is not None:
         cage, corr, sub_stats, sub_t = register_cage(
             template.subdivision, warped, scene, mode=options.mode, max_distance=options.max_distance,
@@ -235,6 +267,8 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
         timings.update(sub_t)
         stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
         stats["subdivision"] = sub_stats
+        stats["body_height"] = facts.height
+        stats["qa"] = qa.registration_verdict(stats).to_dict()
         return RegistrationResult(vertices=cage, correspondence=corr, landmark_names=names,
                                   stats=stats, timings=timings)
     corr = correspond(scene, warped, template.mesh.faces, mode=options.mode,
@@ -269,6 +303,9 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
         timings["refine_s"] = time.perf_counter() - t3
         stats["refine"] = {"method": "nicp", "matched_fraction": nicp.matched_fraction,
                            "iterations": nicp.iterations, "seconds": nicp.seconds}
+    stats["body_height"] = facts.height
+    stats.update(landmark_errors(template, vertices, src_on_template, dst))
+    stats["qa"] = qa.registration_verdict(stats).to_dict()
     return RegistrationResult(vertices=vertices, correspondence=corr, landmark_names=names,
                               stats=stats, timings=timings)
 
@@ -289,6 +326,16 @@ def registration_stats(corr: CorrespondenceResult, names, template: Template, sc
         "landmarks_missing": [n for n in template.landmarks if n not in scan_landmarks],
         "landmark_residual_max": float(landmark_residual.max()),
     }
+
+
+def landmark_errors(template: Template, vertices: np.ndarray, template_points: np.ndarray,
+                    scan_points: np.ndarray) -> dict:
+    """How far the registered shape's landmarks (the template's, carried barycentrically) are from
+    the scan's: the landmark residual after the whole registration (median and max, scan units)."""
+    from .refine import LandmarkAnchors
+    anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, template_points)
+    err = np.linalg.norm(anchors.positions(vertices, template.mesh.faces) - scan_points, axis=1)
+    return {"landmark_error_median": float(np.median(err)), "landmark_error_max": float(err.max())}
 
 
 def confidence_colors(confidence: np.ndarray) -> np.ndarray:
@@ -320,6 +367,7 @@ class ScanOutcome:
     scan: str
     ok: bool
     error: str | None = None
+    qa_failed: bool = False          # registered, but the QA gate judged it garbage (not written as registered)
     stats: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
 
@@ -358,9 +406,15 @@ def write_template(template: Template, out_dir: Path) -> None:
 
 def register_one_file(template: Template, scan_path: Path, out_dir: Path,
                       options: RegistrationOptions) -> ScanOutcome:
-    """Registers one scan file and writes registered/<stem>.ply and .json; errors become an outcome."""
+    """Registers one scan file and writes registered/<stem>.ply and .json; errors become an outcome.
+
+    A registration the QA gate fails (core/qa.py) is not written as registered: its shape and
+    report go to rejected/<stem>.ply and .json (to look at), and the outcome is a failure whose
+    error names the file and the reasons. Whatever fails, an earlier run's registered/<stem>.*
+    is removed, so a later build-model cannot take a stale shape for this scan."""
     label = str(scan_path)
     timings: dict[str, float] = {}
+    reg_dir, rej_dir = out_dir / "registered", out_dir / "rejected"
     try:
         options = options.resolve(template)   # the report says what was run, not "auto"
         t0 = time.perf_counter()
@@ -371,16 +425,19 @@ def register_one_file(template: Template, scan_path: Path, out_dir: Path,
         scan = read_mesh(scan_path)
         scan_landmarks = read_landmarks(lm_path)
         timings["read_s"] = time.perf_counter() - t0
-        result = register_scan(template, scan, scan_landmarks, options, scan_label=label)
+        result = register_scan(template, scan, scan_landmarks, options, scan_label=label,
+                               landmarks_label=str(lm_path), units=read_landmark_units(lm_path))
         timings.update(result.timings)
+        verdict = qa.QaVerdict.from_stats(result.stats)
         t1 = time.perf_counter()
-        reg_dir = out_dir / "registered"
+        dest = reg_dir if verdict.passed else rej_dir
+        dest.mkdir(parents=True, exist_ok=True)
         colors = confidence_colors(result.correspondence.confidence)
         if template.subdivision is not None:  # the cage; refined vertex i < #C is cage vertex i's child
-            write_cage(reg_dir / f"{scan_path.stem}.ply", template.subdivision.cage, result.vertices,
+            write_cage(dest / f"{scan_path.stem}.ply", template.subdivision.cage, result.vertices,
                        vertex_colors=colors[: template.vertex_count])
         else:
-            write_mesh(reg_dir / f"{scan_path.stem}.ply", result.vertices, template.mesh.faces,
+            write_mesh(dest / f"{scan_path.stem}.ply", result.vertices, template.mesh.faces,
                        vertex_colors=colors)
         timings["write_s"] = time.perf_counter() - t1
         timings["total_s"] = time.perf_counter() - t0
@@ -390,13 +447,36 @@ def register_one_file(template: Template, scan_path: Path, out_dir: Path,
             "template_vertices": template.vertex_count,
             "options": asdict(options), **result.stats, "seconds": timings,
         }
-        _write_json(reg_dir / f"{scan_path.stem}.json", report)
+        _write_json(dest / f"{scan_path.stem}.json", report)
+        if not verdict.passed:
+            _remove_outputs(reg_dir, scan_path.stem)
+            return ScanOutcome(scan=label, ok=False, qa_failed=True, stats=result.stats, timings=timings,
+                               error=f"{scan_path}: the registration failed QA ({verdict.summary()}), so it was "
+                                     f"not written as registered (it is in {rej_dir / scan_path.stem}.ply to look "
+                                     "at); check the scan's landmarks")
+        _remove_outputs(rej_dir, scan_path.stem)
         return ScanOutcome(scan=label, ok=True, stats=result.stats, timings=timings)
     except (MeshFormatError, LandmarkError, RegistrationError, ValueError, OSError) as exc:
-        return ScanOutcome(scan=label, ok=False, error=str(exc), timings=timings)
+        _remove_outputs(reg_dir, scan_path.stem)
+        return ScanOutcome(scan=label, ok=False, error=_naming(label, str(exc)), timings=timings)
     except Exception as exc:  # a native failure: report it for this scan, keep going with the others
+        _remove_outputs(reg_dir, scan_path.stem)
         return ScanOutcome(scan=label, ok=False, error=f"{label}: {type(exc).__name__}: {exc}",
                            timings=timings)
+
+
+def _naming(label: str, message: str) -> str:
+    """The message as it is when it names the scan (or its landmark file), else prefixed with it."""
+    stem = Path(label).stem
+    return message if (label in message or stem in message) else f"{label}: {message}"
+
+
+def _remove_outputs(folder: Path, stem: str) -> None:
+    for suffix in (".ply", ".json"):
+        try:
+            (folder / f"{stem}{suffix}").unlink()
+        except FileNotFoundError:
+            pass
 
 
 def run_per_scan(work: Callable[[int], object], n: int, *, jobs: int = 1,
