@@ -167,9 +167,11 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
         raise LandmarkError(f"template landmarks {landmarks_path}: no landmark named {', '.join(unknown)} to "
                             f"ignore; the template has {', '.join(landmarks)}")
     landmarks = {n: p for n, p in landmarks.items() if n not in set(ignore_landmarks)}
+    # a cage is a coarse stand-in for the body: its landmarks are the TPS's control points and
+    # need not lie on it (the bundled cage's hand landmarks are 7-21 cm off its subdivided surface)
     check_template(mesh, landmarks, mesh_label=f"template {mesh_path}",
                    landmarks_label=f"template landmarks {landmarks_path}",
-                   units=read_landmark_units(landmarks_path))
+                   units=read_landmark_units(landmarks_path), on_surface=subdivision is None)
     if len(landmarks) < 5:
         raise LandmarkError(f"template landmarks {landmarks_path}: {len(landmarks)} landmarks; "
                             "the TPS needs at least 5 (the standard set has 25)")
@@ -188,13 +190,13 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
 
 
 def check_template(mesh: Mesh, landmarks: dict, *, mesh_label: str, landmarks_label: str | None = None,
-                   units: str | None = None) -> validate.MeshFacts:
+                   units: str | None = None, on_surface: bool = True) -> validate.MeshFacts:
     """The template's mesh and landmarks checked up front (core/validate.py); raises InputError
-    naming the file (or object) and the landmark."""
+    naming the file (or object) and the landmark. on_surface: whether the landmarks must lie on it."""
     facts = validate.check_mesh(mesh.vertices, mesh.faces, label=mesh_label, role="template", units=units)
-    scene = RayScene(mesh.vertices, mesh.faces)
+    closest = RayScene(mesh.vertices, mesh.faces).closest_points if on_surface else None
     validate.check_landmarks(landmarks, facts, label=landmarks_label or mesh_label, role="template",
-                             closest=scene.closest_points)
+                             closest=closest)
     return facts
 
 

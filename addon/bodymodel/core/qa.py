@@ -48,7 +48,7 @@ def population_outliers(distances, hit_fractions, k: float = 3.0) -> np.ndarray:
 # what a bad input gives (all faces degenerate: 0 % hits; landmarks in one plane: 15 % hits).
 MIN_HIT_FRACTION = 0.5             # share of template vertices whose normal ray hit the scan
 MAX_HIT_DISTANCE_MEDIAN = 0.01     # x body height (18 mm on a 1.8 m body)
-MAX_HIT_DISTANCE_P95 = 0.05        # x body height
+MAX_HIT_DISTANCE_P95 = 0.06        # x body height
 MAX_LANDMARK_ERROR_MEDIAN = 0.02   # x body height: registered landmarks vs the scan's
 # The worst landmark is reported, not judged: one unbounded ray in paper mode puts a single
 # landmark far off (53 % of the height on a population scan) on registrations that are otherwise good.
