@@ -3,7 +3,9 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <cmath>
 #include <limits>
+#include <stdexcept>
 #include <vector>
 
 #include "bindings.hpp"
@@ -52,6 +54,11 @@ void bind_raycast(py::module_& m) {
       .def(
           "cast_rays",
           [](const RayScene& s, const PointsRef& O, const PointsRef& D, double max_distance) {
+            if (O.rows() != D.rows())   // D.row(i) below must exist for every origin
+              throw std::invalid_argument("origins and directions must have the same number of rows; give one "
+                                          "direction per origin.");
+            if (std::isnan(max_distance) || max_distance < 0.0)
+              throw std::invalid_argument("max_distance must be a non-negative number (use infinity for no bound).");
             const Eigen::Index k = O.rows();
             std::vector<std::uint8_t> hit(static_cast<size_t>(k), 0);
             Eigen::VectorXd t = Eigen::VectorXd::Constant(k, std::numeric_limits<double>::quiet_NaN());

@@ -37,6 +37,12 @@ double seconds_since(Clock::time_point t0) {
 void closest_barycentric(const PointsRef& V, const FacesRef& F, const PointsRef& P, Eigen::VectorXi& face,
                          Points& bary) {
   if (F.rows() == 0) throw InvalidInput("The template has no faces; landmarks cannot be placed on it.");
+  // found by the fuzz test (tests/python/test_native_fuzz.py): a face index out of range or a NaN
+  // point read outside the arrays and crashed
+  const Eigen::VectorXi no_faces(0);
+  const Points no_points(0, 3);
+  check_template_and_landmarks(V, F, no_faces, no_points, no_points, "placing landmarks on it");
+  check_finite_rows(P, "landmark");
   face.resize(P.rows());
   bary.resize(P.rows(), 3);
   for (Eigen::Index l = 0; l < P.rows(); ++l) {
@@ -56,6 +62,11 @@ void closest_barycentric(const PointsRef& V, const FacesRef& F, const PointsRef&
         bf = static_cast<int>(f);
         bq = q;
       }
+    }
+    if (bf < 0) {
+      std::ostringstream os;
+      os << "Landmark " << l << " is so far from the template that its distance overflows; check its units.";
+      throw InvalidInput(os.str());
     }
     face[l] = bf;
     const Eigen::RowVector3d a = V.row(F(bf, 0)), b = V.row(F(bf, 1)), c = V.row(F(bf, 2));

@@ -263,6 +263,12 @@ void trace(RTCScene scene, double pad, const Eigen::RowVector3d& o, const Eigen:
   rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
   rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
   rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+  // A ray Embree cannot take (a coordinate beyond float range, a NaN or zero direction) trips an
+  // assertion inside Embree that aborts the process (and Blender with it): it misses instead.
+  const float comps[6] = {rh.ray.org_x, rh.ray.org_y, rh.ray.org_z, rh.ray.dir_x, rh.ray.dir_y, rh.ray.dir_z};
+  for (float c : comps)
+    if (!std::isfinite(c)) return;
+  if (rh.ray.dir_x == 0.0f && rh.ray.dir_y == 0.0f && rh.ray.dir_z == 0.0f) return;
   rtcIntersect1(scene, &ctx, &rh);
 }
 
@@ -415,7 +421,9 @@ ClosestPoint RayScene::closest_point(const Eigen::RowVector3d& p, double max_dis
                                              : std::numeric_limits<float>::infinity();
   RTCPointQueryContext ctx;
   rtcInitPointQueryContext(&ctx);
-  rtcPointQuery(s.scene, &query, &ctx, point_query_callback, &q);
+  // a query point beyond float range finds nothing (Embree would assert on it)
+  if (std::isfinite(query.x) && std::isfinite(query.y) && std::isfinite(query.z))
+    rtcPointQuery(s.scene, &query, &ctx, point_query_callback, &q);
   ClosestPoint out;
   if (q.best_face >= 0) {
     const double d = std::sqrt(q.best_d2);

@@ -4,6 +4,7 @@
 #include <Eigen/Dense>
 #include <cmath>
 #include <iostream>
+#include <limits>
 
 #include "bodymodel/errors.hpp"
 #include "bodymodel/nonrigid_icp.hpp"
@@ -168,4 +169,23 @@ TEST(NonrigidIcp, BadInputIsReported) {
   Points nan = m.V;
   nan(2, 0) = std::nan("");
   EXPECT_THROW(run(scene, nan, m.F, lm, o), InvalidInput);
+}
+
+// Found by the fuzz test (tests/python/test_native_fuzz.py): a face index out of range or a NaN
+// landmark read outside the arrays and crashed; each is InvalidInput now.
+TEST(ClosestBarycentric, BrokenInputIsInvalidInputNotACrash) {
+  const auto s = icosphere(1.0, 1);
+  Eigen::VectorXi face;
+  Points bary;
+  Points P(1, 3);
+  P << 0.0, 0.0, 2.0;
+  closest_barycentric(s.V, s.F, P, face, bary);
+  EXPECT_EQ(face.size(), 1);
+  Faces bad = s.F;
+  bad(0, 1) = static_cast<int>(s.V.rows()) + 3;
+  EXPECT_THROW(closest_barycentric(s.V, bad, P, face, bary), InvalidInput);
+  bad(0, 1) = -1;
+  EXPECT_THROW(closest_barycentric(s.V, bad, P, face, bary), InvalidInput);
+  P(0, 1) = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THROW(closest_barycentric(s.V, s.F, P, face, bary), InvalidInput);
 }

@@ -413,3 +413,19 @@ TEST(RayScene, ClosestPointTiesGoToTheSmallestFaceIndex) {
     EXPECT_EQ(c.face[i], first) << "vertex " << i;
   }
 }
+
+// Found by the fuzz test (tests/python/test_native_fuzz.py): a ray or query point that float32
+// cannot hold (beyond float range, NaN, a zero direction) made Embree assert and abort the
+// process. They miss instead.
+TEST(RayScene, RaysAndQueriesFloatCannotHoldMissInsteadOfAborting) {
+  const auto box = box_mesh(1.0);
+  RayScene scene(box.V, box.F);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const Eigen::RowVector3d far(1e39, 0.0, 0.0), inside(0.1, 0.2, 0.3), x(1.0, 0.0, 0.0);
+  EXPECT_FALSE(scene.cast(far, x, std::numeric_limits<double>::infinity()).hit);
+  EXPECT_FALSE(scene.cast(inside, Eigen::RowVector3d(nan, 0.0, 0.0), 10.0).hit);
+  EXPECT_FALSE(scene.cast(inside, Eigen::RowVector3d::Zero(), 10.0).hit);
+  EXPECT_FALSE(scene.cast_line(far, x, std::numeric_limits<double>::infinity()).hit);
+  EXPECT_FALSE(scene.closest_point(far, std::numeric_limits<double>::infinity(), Eigen::RowVector3d::Zero(), -2.0).found);
+  EXPECT_TRUE(scene.cast(inside, x, 10.0).hit);   // and an ordinary ray still hits
+}
