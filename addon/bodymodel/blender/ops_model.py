@@ -12,20 +12,49 @@ from . import landmark_data, model_object, scans
 from .common import BodyModelOperator, UserError, find_model
 
 
-def build_model_data(context, *, skip_outliers: bool = True):
-    """PCA over the registered meshes -> BodyModelData (template topology)."""
+def models_scans(context, *, skip_outliers: bool = True):
+    """(registered meshes for the model, [(name, why left out)]): a mesh registered to another
+    template (another topology) is always left out; a flagged one (failed QA or outlier) unless
+    the artist ticked "Include anyway" on it (or skip_outliers is off)."""
+    template = context.scene.bodymodel.template
+    key = scans.template_key(template)
+    k = len(template.data.vertices)
+    kept, left_out = [], []
+    for o in scans.registered_objects():
+        pg = o.bodymodel
+        other = pg.template_key.split("|")[0] if pg.template_key else "another template"
+        if len(o.data.vertices) != k or (pg.template_key and not scans.same_template(pg.template_key, key)):
+            left_out.append((o.name, f"registered to '{other}', not to the template '{template.name}'"))
+        elif skip_outliers and (pg.outlier or pg.qa_failed) and not scans.include_flagged(o):
+            left_out.append((o.name, scans.flagged_reason(o)))
+        else:
+            kept.append(o)
+    return kept, left_out
+
+
+def left_out_sentence(left_out) -> str:
+    """The scans Build Model left out and why, for its report ('' when none)."""
+    if not left_out:
+        return ""
+    shown = "; ".join(f"{n}: {why}" for n, why in left_out[:6]) + ("; ..." if len(left_out) > 6 else "")
+    return (f"left out {len(left_out)} scan(s) ({shown}); tick 'Include anyway' on a flagged scan to take "
+            "it in, or register the others to this template")
+
+
+def build_model_data(context, *, skip_outliers: bool = True, left_out: list | None = None):
+    """PCA over the registered meshes -> BodyModelData (template topology). `left_out`, when
+    given, receives [(name, why)] of the registered meshes that were not used."""
     sp = context.scene.bodymodel
     template = sp.template
     if template is None or template.type != "MESH":
         raise UserError("Choose a template mesh first; the model is built in its topology")
-    regs = scans.registered_objects()
-    if skip_outliers:
-        regs = [o for o in regs if not o.bodymodel.outlier]
-    k = len(template.data.vertices)
-    regs = [o for o in regs if len(o.data.vertices) == k]
+    regs, skipped = models_scans(context, skip_outliers=skip_outliers)
+    if left_out is not None:
+        left_out.extend(skipped)
     if len(regs) < 2:
+        extra = f"; {left_out_sentence(skipped)}" if skipped else " (register the scans first)"
         raise UserError(f"Building a model needs at least 2 registered scans in the template's topology; "
-                        f"there are {len(regs)} (register the scans first)")
+                        f"there are {len(regs)}{extra}")
     from ..core.pipeline import model_from_shapes
     shapes = np.stack([scans.object_mesh_arrays(o)[0] for o in regs])
     template_vertices, faces = scans.object_mesh_arrays(template)
@@ -53,13 +82,17 @@ class BODYMODEL_OT_build_model(BodyModelOperator, bpy.types.Operator):
         ("auto", "Automatic", "Blender's bone heat (falls back when it fails)")])
 
     def run(self, context):
-        model = build_model_data(context, skip_outliers=self.skip_outliers)
+        left_out = []
+        model = build_model_data(context, skip_outliers=self.skip_outliers, left_out=left_out)
         template = context.scene.bodymodel.template
         obj = model_object.create_body_model(model, template_obj=template, weights=self.weights)
         _select(context, obj)
-        self.report({"INFO"}, f"BodyModel: {model.n_components} components from "
-                    f"{model.metadata['n_scans']} scans, {100 * float(np.sum(model.explained_ratio)):.1f} % "
-                    "of the variance")
+        text = (f"BodyModel: {model.n_components} components from {model.metadata['n_scans']} scans, "
+                f"{100 * float(np.sum(model.explained_ratio)):.1f} % of the variance")
+        if left_out:
+            self.report({"WARNING"}, f"{text}; {left_out_sentence(left_out)}")
+        else:
+            self.report({"INFO"}, text)
         return {"FINISHED"}
 
 
@@ -70,9 +103,18 @@ def _select(context, obj):
     context.view_layer.objects.active = obj
 
 
-def load_model_file(context, path, *, template_obj=None, weights="core", scale=None):
+def load_model_file(context, path, *, template_obj=None, weights="core", scale=None, notes=None):
+    """The model file as BodyModel, rigged from template_obj when given. A template whose vertex
+    count is not the model's cannot lend its rig: the model then gets its own (a sentence saying
+    so goes into `notes`, a list, when given)."""
     from ..core.model_file import load_model
     model = load_model(path)
+    if template_obj is not None and len(template_obj.data.vertices) != model.mean.shape[0]:
+        if notes is not None:
+            notes.append(f"{Path(path).name} has {model.mean.shape[0]} vertices but the rigged template "
+                         f"'{template_obj.name}' has {len(template_obj.data.vertices)}, so the model got its own "
+                         "rig instead of the template's")
+        template_obj = None
     mw = None
     if template_obj is None:
         units = str((model.metadata or {}).get("units", "mm")).lower()
@@ -98,10 +140,12 @@ class BODYMODEL_OT_load_model(BodyModelOperator, ImportHelper, bpy.types.Operato
         if not self.filepath:
             raise UserError("Choose a model file (.npz)")
         template = context.scene.bodymodel.template
+        notes = []
         obj = load_model_file(context, bpy.path.abspath(self.filepath),
-                              template_obj=template if model_object.is_rigged(template) else None)
+                              template_obj=template if model_object.is_rigged(template) else None, notes=notes)
         _select(context, obj)
-        self.report({"INFO"}, f"Loaded {Path(self.filepath).name} as {obj.name}")
+        self.report({"WARNING"} if notes else {"INFO"},
+                    f"Loaded {Path(self.filepath).name} as {obj.name}" + "".join(f"; {n}" for n in notes))
         return {"FINISHED"}
 
 

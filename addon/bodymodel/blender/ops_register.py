@@ -57,7 +57,12 @@ def prepare(context, only_selected: bool):
         raise UserError(f"These scans share fewer than {MIN_LANDMARKS} landmarks with the template: "
                         + ", ".join(bad) + "; place their landmarks first")
     from ..core import mesh_io, pipeline
+    check_template_object(context, template)
     V, F = scans.object_mesh_arrays(template)
+    try:   # the core's checks (core/validate.py): degenerate, point cloud, landmarks flat, swapped, off it
+        pipeline.check_template(mesh_io.Mesh(vertices=V, faces=F), t_lms, mesh_label=f"The template '{template.name}'")
+    except ValueError as exc:
+        raise UserError(sentence(exc)) from None
     core_template = pipeline.Template(mesh=mesh_io.Mesh(vertices=V, faces=F), landmarks=t_lms,
                                       source=template.name)
     options = pipeline.RegistrationOptions(kernel=sp.kernel, mode=sp.mode, smoothing=sp.smoothing,
@@ -67,13 +72,61 @@ def prepare(context, only_selected: bool):
     for o in objs:
         sv, sf = scans.object_mesh_arrays(o)
         jobs.append((o.name, mesh_io.Mesh(vertices=sv, faces=sf), landmark_data.get_landmarks(o)))
+        _JOB_IDS[o.name] = _object_id(o)
     return template, core_template, F, jobs, options
+
+
+def check_template_object(context, template) -> None:
+    """Blender-side checks of the template object: its modifiers must not change its mesh (the
+    registration uses the mesh without them), and it must have polygons (not only vertices)."""
+    me = template.data
+    if len(me.polygons) == 0:
+        raise UserError(f"The template '{template.name}' has no faces ({len(me.vertices)} vertices): it is a "
+                        "point cloud; mesh it first or choose another template")
+    active = [m for m in template.modifiers if m.show_viewport and m.type != "ARMATURE"]
+    if active:
+        deps = context.evaluated_depsgraph_get()
+        ev = template.evaluated_get(deps)
+        n = len(ev.data.vertices) if ev.type == "MESH" else -1
+        if n != len(me.vertices):
+            names = ", ".join(f"{m.name} ({m.type.title()})" for m in active)
+            raise UserError(f"The template '{template.name}' has modifiers that change its mesh ({names}); the "
+                            "registration uses the mesh without them: apply them (Ctrl+A) or remove them")
+
+
+# Scan name -> the tag its object got when the job was prepared, so a scan renamed while the job
+# runs still gets its result (and a deleted one is reported as deleted). The tag is an ID property
+# (it survives renaming and undo; Blender 3.4 has no session_uid in Python).
+_JOB_IDS: dict = {}
+_TAG = "bodymodel_job_tag"
+
+
+def _object_id(obj):
+    """The object's job tag, given once (a fresh one for an object copied with its properties)."""
+    tag = obj.get(_TAG)
+    if tag is None or sum(1 for o in bpy.data.objects if o.get(_TAG) == tag) > 1:
+        import uuid
+        tag = obj[_TAG] = uuid.uuid4().hex
+    return tag
+
+
+def _by_tag(tag):
+    return next((o for o in bpy.data.objects if o.get(_TAG) == tag), None)
+
+
+def find_scan(name: str):
+    """The scan object a job was prepared for: by its tag (it may have been renamed since), else
+    by name; None when it was deleted."""
+    tag = _JOB_IDS.get(name)
+    if tag is not None:
+        return _by_tag(tag)
+    return bpy.data.objects.get(name)
 
 
 def store_result(context, template, faces, scan_name, result):
     """The registered object of one core RegistrationResult (its QA from result.stats)."""
-    scan_obj = bpy.data.objects.get(scan_name)
-    if scan_obj is None:  # deleted while the job ran
+    scan_obj = find_scan(scan_name)
+    if scan_obj is None or scan_obj.bodymodel.role != "SCAN":  # deleted while the job ran
         return None
     return scans.create_registered(scan_obj, template, result.vertices, faces,
                                    result.correspondence.confidence, result.stats,
@@ -161,13 +214,16 @@ class RunningJob:
     def __init__(self, job: RegistrationJob, template_name: str, faces):
         self.job = job
         self.template_name = template_name
+        t = bpy.data.objects.get(template_name)
+        self._template_id = _object_id(t) if t is not None else None
         self.faces = faces
         self.done = 0
         self.failed: list[str] = []
 
     def _store(self, context, items):
         sp = context.scene.bodymodel
-        template = bpy.data.objects.get(self.template_name)
+        template = _by_tag(self._template_id) if self._template_id is not None else \
+            bpy.data.objects.get(self.template_name)
         for name, result, exc, _secs in items:
             if exc is not None:
                 self.failed.append(f"{name}: {sentence(exc)}")
@@ -198,15 +254,22 @@ class RunningJob:
         self._store(context, self.job.poll(float("inf")))
 
 
-def summary(done: int, total: int, failed: list, cancelled: bool) -> tuple[str, str]:
-    """(report level, sentence) at the end of a job."""
+def summary(done: int, total: int, failed: list, cancelled: bool, flagged: list = ()) -> tuple[str, str]:
+    """(report level, sentence) at the end of a job. flagged: [(scan, reason)] of the registrations
+    kept but flagged (failed QA, outliers), which Build Model leaves out unless included."""
     word = "cancelled" if cancelled else "done"
     status = f"{word}: {done} of {total} registered" + (f", {len(failed)} failed" if failed else "")
+    note = ""
+    if flagged:
+        note = (f"; {len(flagged)} flagged, which Build Model leaves out unless you tick 'Include anyway': "
+                + "; ".join(f"{n}: {why}" for n, why in flagged[:6]) + ("; ..." if len(flagged) > 6 else ""))
     if done == 0 and not cancelled:
         return "ERROR", ("No scan was registered: " + "; ".join(failed)) if failed else \
             "No scan was registered."
     if failed:
-        return "WARNING", status + ": " + "; ".join(failed)
+        return "WARNING", status + ": " + "; ".join(failed) + note
+    if flagged:
+        return "WARNING", status + note
     return "INFO", status
 
 
@@ -243,7 +306,7 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
                 done += 1
             except Exception as exc:  # one bad scan (incl. the native module's NativeError) is reported, the rest go on
                 failed.append(f"{name}: {sentence(exc)}")
-                scan_obj = bpy.data.objects.get(name)
+                scan_obj = find_scan(name)
                 if scan_obj is not None:
                     scan_obj.bodymodel.status = "failed"
             sp.job_progress = (i + 1) / len(jobs)
@@ -251,11 +314,15 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
 
     def _finish(self, context, done, total, failed, cancelled):
         sp = context.scene.bodymodel
+        flagged = []
         if done:
             scans.update_outliers(sp.outlier_threshold)  # the population changed: judge it again
+            flagged = [(o.bodymodel.scan.name if o.bodymodel.scan else o.name, scans.flagged_reason(o))
+                       for o in scans.registered_objects() if o.bodymodel.outlier and not scans.include_flagged(o)]
         word = "cancelled" if cancelled else "done"
-        sp.job_status = f"{word}: {done} of {total} registered" + (f", {len(failed)} failed" if failed else "")
-        level, text = summary(done, total, failed, cancelled)
+        sp.job_status = f"{word}: {done} of {total} registered" + (f", {len(failed)} failed" if failed else "") \
+            + (f", {len(flagged)} flagged" if flagged else "")
+        level, text = summary(done, total, failed, cancelled, flagged)
         self.report({level}, text)
         if level == "ERROR" or cancelled:
             return {"CANCELLED"}

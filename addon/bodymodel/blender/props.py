@@ -44,6 +44,13 @@ class BODYMODEL_PG_object(bpy.types.PropertyGroup):
     qa_confidence: FloatProperty(name="Mean confidence", subtype="FACTOR", min=0.0, max=1.0)
     qa_distance: FloatProperty(name="Median distance")
     outlier: BoolProperty(name="Outlier")
+    qa_failed: BoolProperty(name="Failed QA", description="The registration's own figures say it is garbage "
+                                                          "(bodymodel.core.qa: registration_verdict)")
+    qa_reason: StringProperty(name="QA", description="Why the scan is flagged (failed QA or outlier)")
+    include_in_model: BoolProperty(name="Include anyway", default=False,
+                                   description="Build Model takes this flagged scan in all the same")
+    template_key: StringProperty(name="Template", description="For a registered mesh: the template (name and "
+                                                              "topology) it was registered to")
     scan: PointerProperty(name="Scan", type=bpy.types.Object,
                           description="For a registered mesh: the scan it came from")
     components: CollectionProperty(type=BODYMODEL_PG_component)

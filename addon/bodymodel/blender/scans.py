@@ -78,9 +78,26 @@ def object_mesh_arrays(obj):
     return meshdata.get_vertices(obj.data), meshdata.get_triangles(obj.data)
 
 
+def template_key(template_obj, faces=None) -> str:
+    """"name|topology" of a template: registered meshes whose topology part differs from the
+    current template's were registered to another template and cannot go into one model."""
+    import zlib
+    if faces is None:
+        faces = meshdata.get_triangles(template_obj.data)
+    f = np.ascontiguousarray(faces, dtype=np.int32)
+    return f"{template_obj.name}|{len(template_obj.data.vertices)}v{zlib.crc32(f.tobytes()):08x}"
+
+
+def same_template(key_a: str, key_b: str) -> bool:
+    """Whether two template_key()s name the same topology (the name may have changed since)."""
+    return bool(key_a) and bool(key_b) and key_a.split("|")[-1] == key_b.split("|")[-1]
+
+
 def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, stats=None,
                       outlier_threshold: float = 0.8):
-    """A registered mesh (template topology) in "Registered", with a "confidence" attribute."""
+    """A registered mesh (template topology) in "Registered", with a "confidence" attribute.
+    A registration the QA gate fails (stats["qa"], bodymodel.core.qa) is kept to look at, flagged
+    (qa_failed, the reason in qa_reason) and left out of Build Model unless the artist includes it."""
     coll = meshdata.ensure_collection(REGISTERED_COLLECTION)
     name = f"{scan_obj.name}.reg"
     old = bpy.data.objects.get(name)
@@ -117,13 +134,41 @@ def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, 
     dist = stats.get("hit_distance_median")
     if dist is not None:
         pg.qa_distance = float(dist)
-    pg.outlier = hit is not None and float(hit) < outlier_threshold
-    pg.status = "outlier" if pg.outlier else "registered"
-    spg = scan_obj.bodymodel
-    spg.qa_hit, spg.qa_confidence, spg.qa_distance = pg.qa_hit, pg.qa_confidence, pg.qa_distance
-    spg.outlier = pg.outlier
-    spg.status = pg.status
+    from ..core.qa import QaVerdict
+    verdict = QaVerdict.from_stats(stats)
+    pg.template_key = template_key(template_obj, faces) if template_obj is not None else ""
+    pg.qa_failed = not verdict.passed
+    low_hit = hit is not None and float(hit) < outlier_threshold
+    pg.outlier = pg.qa_failed or low_hit
+    pg.qa_reason = (f"failed QA: {verdict.summary()}" if pg.qa_failed else
+                    f"only {100 * float(hit):.0f} % hit (below {100 * outlier_threshold:.0f} %)" if low_hit else "")
+    pg.status = _status(pg)
+    _copy_flags(pg, scan_obj.bodymodel)
     return obj
+
+
+def _status(pg) -> str:
+    return "failed QA" if pg.qa_failed else "outlier" if pg.outlier else "registered"
+
+
+def _copy_flags(reg_pg, scan_pg) -> None:
+    """The registered mesh's QA onto its scan (the scan list shows the scans)."""
+    scan_pg.qa_hit, scan_pg.qa_confidence, scan_pg.qa_distance = reg_pg.qa_hit, reg_pg.qa_confidence, reg_pg.qa_distance
+    scan_pg.outlier, scan_pg.qa_failed, scan_pg.qa_reason = reg_pg.outlier, reg_pg.qa_failed, reg_pg.qa_reason
+    scan_pg.status = reg_pg.status
+
+
+def flagged_reason(obj) -> str:
+    """Why a registered mesh (or its scan) is flagged, '' when it is not."""
+    pg = obj.bodymodel
+    return (pg.qa_reason or "an outlier of its population") if (pg.outlier or pg.qa_failed) else ""
+
+
+def include_flagged(reg_obj) -> bool:
+    """Whether the artist takes this flagged registration into the model all the same (the tick
+    is on the registered mesh or on its scan)."""
+    pg = reg_obj.bodymodel
+    return pg.include_in_model or (pg.scan is not None and pg.scan.bodymodel.include_in_model)
 
 
 def update_outliers(outlier_threshold: float = 0.8) -> list:
@@ -136,12 +181,18 @@ def update_outliers(outlier_threshold: float = 0.8) -> list:
         return []
     d = np.array([o.bodymodel.qa_distance for o in regs], np.float64)
     h = np.array([o.bodymodel.qa_hit for o in regs], np.float64)
-    flags = population_outliers(d, h) | (h < outlier_threshold)
-    for o, flag in zip(regs, flags):
+    population = population_outliers(d, h)
+    low = h < outlier_threshold
+    failed = np.array([o.bodymodel.qa_failed for o in regs], bool)   # the QA gate's, kept
+    flags = population | low | failed
+    for o, flag, pop, lo in zip(regs, flags, population, low):
         pg = o.bodymodel
         pg.outlier = bool(flag)
-        pg.status = "outlier" if pg.outlier else "registered"
+        if not pg.qa_failed:
+            pg.qa_reason = (f"only {100 * pg.qa_hit:.0f} % hit (below {100 * outlier_threshold:.0f} %)" if lo else
+                            "an outlier: its ray distance or miss fraction is far from the other scans'" if pop
+                            else "")
+        pg.status = _status(pg)
         if pg.scan is not None:
-            pg.scan.bodymodel.outlier = pg.outlier
-            pg.scan.bodymodel.status = pg.status
+            _copy_flags(pg, pg.scan.bodymodel)
     return [o for o, flag in zip(regs, flags) if flag]

@@ -30,6 +30,8 @@ class BODYMODEL_UL_scans(bpy.types.UIList):
         status = pg.status
         if pg.status in {"registered", "outlier"}:
             status = f"{100 * pg.qa_hit:.0f}% hit" + (" !" if pg.outlier else "")
+        if pg.qa_failed:
+            status = "failed QA" + (" (in)" if pg.include_in_model else "")
         split.label(text=status)
 
 
@@ -83,6 +85,15 @@ class BODYMODEL_PT_scans(_Panel, bpy.types.Panel):
         op.folder = True
         layout.prop(sp, "import_scale")
         layout.template_list("BODYMODEL_UL_scans", "", bpy.data, "objects", sp, "scans_index", rows=4)
+        objs = bpy.data.objects
+        item = objs[sp.scans_index] if 0 <= sp.scans_index < len(objs) else None
+        if item is not None and item.bodymodel.role == "SCAN" and (item.bodymodel.outlier or item.bodymodel.qa_failed):
+            box = layout.box()   # why the selected scan is flagged, and the artist's say
+            box.alert = not item.bodymodel.include_in_model
+            reason = item.bodymodel.qa_reason or "an outlier of its population"
+            for i in range(0, len(reason), 60):
+                box.label(text=reason[i:i + 60], icon="ERROR" if i == 0 else "BLANK1")
+            box.prop(item.bodymodel, "include_in_model")
 
 
 class BODYMODEL_PT_landmarks(_Panel, bpy.types.Panel):
