@@ -4,6 +4,7 @@
 #include <Eigen/Dense>
 #include <cmath>
 #include <iostream>
+#include <limits>
 
 #include "bodymodel/errors.hpp"
 #include "bodymodel/nonrigid_icp.hpp"

@@ -39,7 +39,10 @@ def landmark_cell(n_defs: int, missing: int) -> str:
 
 
 def status_cell(pg) -> str:
-    """'imported', or the registration's hit fraction ('93% hit'), 'outlier' when flagged."""
+    """'imported', or the registration's hit fraction ('93% hit'), 'outlier' when flagged, 'failed QA'
+    (', included' when the artist took it into the model anyway)."""
+    if getattr(pg, "qa_failed", False):
+        return "failed QA" + (", included" if pg.include_in_model else "")
     if pg.status in {"registered", "outlier"}:
         return f"{100 * pg.qa_hit:.0f}% hit" + (", outlier" if pg.outlier else "")
     return pg.status
@@ -106,6 +109,15 @@ class BODYMODEL_PT_scans(_Panel, bpy.types.Panel):
         layout.prop(sp, "import_scale")
         draw_scan_list_header(layout)
         layout.template_list("BODYMODEL_UL_scans", "", bpy.data, "objects", sp, "scans_index", rows=4)
+        objs = bpy.data.objects
+        item = objs[sp.scans_index] if 0 <= sp.scans_index < len(objs) else None
+        if item is not None and item.bodymodel.role == "SCAN" and (item.bodymodel.outlier or item.bodymodel.qa_failed):
+            box = layout.box()   # why the selected scan is flagged, and the artist's say
+            box.alert = not item.bodymodel.include_in_model
+            reason = item.bodymodel.qa_reason or "an outlier of its population"
+            for i in range(0, len(reason), 60):
+                box.label(text=reason[i:i + 60], icon="ERROR" if i == 0 else "BLANK1")
+            box.prop(item.bodymodel, "include_in_model")
 
 
 class BODYMODEL_PT_landmarks(_Panel, bpy.types.Panel):
