@@ -212,6 +212,52 @@ def cmd_fit(args) -> int:
     return 0
 
 
+def cmd_predict_landmarks(args) -> int:
+    """Landmarks predicted on new scans from a model (core/predict_landmarks.py)."""
+    from .landmarks import read_landmarks, write_predicted_landmarks
+    from .mesh_io import read_mesh
+    from .model_file import load_model
+    from .pipeline import find_scans
+    from .predict_landmarks import PredictOptions, PredictionError, default_model_path, predict_landmarks
+
+    if (args.scan is None) == (args.scans is None):
+        raise ValueError("give --scan FILE (with --out FILE.landmarks.json) or --scans DIR (with --out DIR)")
+    if args.given is not None and args.scan is None:
+        raise ValueError("--given goes with one --scan (its landmarks placed by hand)")
+    model_path = Path(args.model) if args.model else default_model_path(log=print)
+    model = load_model(model_path)
+    if args.scan is not None:
+        jobs = [(Path(args.scan), Path(args.out))]
+    else:
+        out_dir = Path(args.out)
+        jobs = [(p, out_dir / f"{p.stem}.landmarks.json") for p in find_scans(args.scans)]
+        out_dir.mkdir(parents=True, exist_ok=True)
+    given = read_landmarks(args.given) if args.given else None
+    options = PredictOptions(refine=not args.no_refine)
+    failed = 0
+    for i, (scan_path, out) in enumerate(jobs):
+        if out.resolve() == (scan_path.parent / f"{scan_path.stem}.landmarks.json").resolve() and out.exists():
+            _eprint(f"[{i + 1}/{len(jobs)}] error: {out} holds the scan's own landmarks; write the prediction elsewhere")
+            failed += 1
+            continue
+        try:
+            pred = predict_landmarks(model, read_mesh(scan_path), given=given, options=options,
+                                     scan_label=str(scan_path))
+        except PredictionError as exc:
+            _eprint(f"[{i + 1}/{len(jobs)}] error: {exc}")
+            failed += 1
+            continue
+        write_predicted_landmarks(out, pred.landmarks, pred.confidence, units=pred.units, given=pred.given,
+                                  info={"model": str(model_path), "up_axis": pred.up_axis,
+                                        "tilt_deg": round(pred.tilt_deg, 2), "alignment": pred.alignment,
+                                        "fit_distance_mm": round(pred.fit_distance_mm, 2)})
+        print(f"[{i + 1}/{len(jobs)}] {scan_path.name}: {pred.report()}; {pred.seconds['total_s']:.1f} s -> {out}",
+              flush=True)
+    if failed:
+        _eprint(f"{failed} of {len(jobs)} scan(s) failed")
+    return 1 if failed else 0
+
+
 def cmd_build_model(args) -> int:
     from .pipeline import build_model
 
@@ -394,6 +440,19 @@ def build_parser() -> argparse.ArgumentParser:
                          "auto tries both and keeps the one nearer the scan")
     ft.add_argument("--out", default="fit.ply", help="fitted mesh to write (.ply/.obj/.stl); a .json beside it")
     ft.set_defaults(func=cmd_fit)
+
+    pl = sub.add_parser("predict-landmarks", help="predict the model's landmarks on new scans (no clicks, "
+                                                  "or a few given by hand)")
+    pl.add_argument("--model", default=None, help="model file (.npz); default: the bundled mannequins' model "
+                                                  "(built once into build/default-model/)")
+    pl.add_argument("--scan", default=None, help="one scan mesh (.ply/.obj/.stl), in any placement, +Z or +Y up, mm or m")
+    pl.add_argument("--scans", default=None, help="a folder of scans")
+    pl.add_argument("--out", required=True, help="with --scan: the .landmarks.json to write; with --scans: a folder")
+    pl.add_argument("--given", default=None, help="landmarks placed by hand on the scan (>= 3 of the model's), "
+                                                  "used for the alignment and kept")
+    pl.add_argument("--no-refine", action="store_true", help="read the landmarks off the model fit, "
+                                                            "without the non-rigid refinement")
+    pl.set_defaults(func=cmd_predict_landmarks)
 
     b = sub.add_parser("build-model", help="PCA of registered shapes into a model file (.npz)")
     b.add_argument("--registered", required=True, help="output folder of 'register'")

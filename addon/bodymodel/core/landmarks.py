@@ -33,6 +33,9 @@ __all__ = [
     "LandmarkError",
     "DEFAULT_LANDMARKS",
     "DEFAULT_LANDMARK_NAMES",
+    "CAESAR_LANDMARKS",
+    "LANDMARK_SETS",
+    "landmark_set",
     "read_landmarks",
     "write_landmarks",
     "read_landmark_definitions",
@@ -41,6 +44,8 @@ __all__ = [
     "find_landmark_file",
     "match_landmarks",
     "mirror_partner",
+    "write_predicted_landmarks",
+    "read_prediction_info",
 ]
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -143,6 +148,82 @@ DEFAULT_LANDMARK_NAMES: Tuple[str, ...] = tuple(d.name for d in DEFAULT_LANDMARK
 
 
 # --------------------------------------------------------------------------- names, definitions
+
+# The CAESAR anthropometric landmark set (the 73 points of the Civilian American and European
+# Surface Anthropometry Resource survey, in the survey's order; left/right pairs as one entry):
+# definitions only, in this project's naming (the standard set's names where the point is the same).
+_CAESAR_TABLE = (
+    # (name, description, bilateral) -- a bilateral entry gives name_l and name_r
+    ("sellion", "Deepest point of the nasal bridge between the eyes", False),
+    ("infraorbitale", "Lowest point of the lower rim of the eye socket", True),
+    ("supramenton", "Deepest point of the chin's concavity below the lower lip", False),
+    ("tragion", "Notch just above the tragus of the ear", True),
+    ("gonion", "Corner of the lower jaw (angle of the mandible)", True),
+    ("nuchale", "Lowest point of the back of the skull in the midline (nape)", False),
+    ("clavicale", "Top of the medial end of the collarbone", True),
+    ("suprasternale", "Jugular notch, top of the sternum between the clavicles", False),
+    ("thelion", "Nipple, or the bust point (most prominent point of the breast)", True),
+    ("substernale", "Lowest point of the sternum in the midline", False),
+    ("rib_10", "Lowest point of the 10th rib on the side of the chest", True),
+    ("asis", "Anterior superior iliac spine (front point of the hip bone)", True),
+    ("iliocristale", "Highest point of the iliac crest on the side of the waist", True),
+    ("trochanterion", "Top of the greater trochanter (lateral hip)", True),
+    ("cervicale", "Tip of the spinous process of the 7th cervical vertebra (back of neck base)", False),
+    ("rib_10_midspine", "Point of the spine level with the 10th ribs", False),
+    ("psis", "Posterior superior iliac spine (dimple over the back of the pelvis)", True),
+    ("waist_preferred_posterior", "Back of the waist at the preferred (natural) waist level", False),
+    ("acromion", "Lateral tip of the shoulder (acromial process)", True),
+    ("axilla_anterior", "Front fold of the armpit, where the arm meets the chest", True),
+    ("radial_styloid", "Thumb-side bony point of the wrist", True),
+    ("axilla_posterior", "Back fold of the armpit, where the arm meets the back", True),
+    ("olecranon", "Posterior tip of the elbow", True),
+    ("humeral_lateral_epicondyle", "Outer bony point of the elbow (lateral epicondyle of the humerus)", True),
+    ("humeral_medial_epicondyle", "Inner bony point of the elbow (medial epicondyle of the humerus)", True),
+    ("radiale", "Top of the head of the radius at the outer elbow", True),
+    ("metacarpal_phalangeal_ii", "Knuckle of the index finger (2nd metacarpal-phalangeal joint)", True),
+    ("dactylion", "Tip of the middle finger", True),
+    ("ulnar_styloid", "Little-finger-side bony point of the wrist", True),
+    ("metacarpal_phalangeal_v", "Knuckle of the little finger (5th metacarpal-phalangeal joint)", True),
+    ("knee_crease", "Middle of the crease at the back of the knee", True),
+    ("femoral_lateral_epicondyle", "Lateral femoral epicondyle (outer knee)", True),
+    ("femoral_medial_epicondyle", "Medial femoral epicondyle (inner knee)", True),
+    ("metatarsal_phalangeal_v", "Outer side of the foot at the little toe's joint (5th metatarsal head)", True),
+    ("lateral_malleolus", "Lateral malleolus (outer ankle bone)", True),
+    ("medial_malleolus", "Medial malleolus (inner ankle bone)", True),
+    ("sphyrion", "Lowest point of the medial malleolus' front edge, at the top of the foot's inner side", True),
+    ("metatarsal_phalangeal_i", "Inner side of the foot at the big toe's joint (1st metatarsal head)", True),
+    ("calcaneus_posterior", "Most posterior point of the heel", True),
+    ("digit_ii", "Tip of the second toe", True),
+    ("crotch", "Highest point between the legs (crotch)", False),
+)
+
+
+def _caesar_definitions() -> Tuple[LandmarkDefinition, ...]:
+    out = []
+    for name, desc, bilateral in _CAESAR_TABLE:
+        if not bilateral:
+            out.append(LandmarkDefinition(name, desc[0].upper() + desc[1:], None))
+            continue
+        for side, other, word in (("_l", "_r", "Left"), ("_r", "_l", "Right")):
+            out.append(LandmarkDefinition(name + side, f"{word}: {desc[0].lower() + desc[1:]}", name + other))
+    return tuple(out)
+
+
+#: The 73 CAESAR anthropometric landmarks (definitions only: names, one-line descriptions, mirrors).
+CAESAR_LANDMARKS: Tuple[LandmarkDefinition, ...] = _caesar_definitions()
+
+#: The named landmark sets: "standard" (the 25 of the simulated population), "caesar" (the 73).
+LANDMARK_SETS: Dict[str, Tuple[LandmarkDefinition, ...]] = {"standard": DEFAULT_LANDMARKS,
+                                                              "caesar": CAESAR_LANDMARKS}
+
+
+def landmark_set(name: str) -> Tuple[LandmarkDefinition, ...]:
+    """A named landmark set (LANDMARK_SETS): "standard" or "caesar"."""
+    try:
+        return LANDMARK_SETS[name]
+    except KeyError:
+        raise ValueError(f"no landmark set named {name!r}; the sets are {', '.join(LANDMARK_SETS)}") from None
+
 
 def validate_landmark_names(names: Iterable[str], *, source: str = "landmark names") -> List[str]:
     """Check user-defined landmark names: non-empty strings (no surrounding blanks), unique.
@@ -365,6 +446,41 @@ def write_landmarks(path: PathLike, landmarks: Mapping[str, object], units: str 
         f.write("<!DOCTYPE PickedPoints>\n")
         f.write(body)
         f.write("\n")
+
+
+def write_predicted_landmarks(path: PathLike, landmarks: Mapping[str, object], confidence: Mapping[str, float],
+                              *, units: str = "mm", given: Iterable[str] = (), info: Optional[dict] = None) -> None:
+    """Write predicted landmarks atomically as `.landmarks.json`: the usual {"units", "landmarks"}
+    (any reader of the format reads them) plus {"predicted": {"confidence": {name: c}, "given":
+    [names placed by hand], ...info}}. A landmark not in "given" is predicted, not yet confirmed."""
+    path = Path(path)
+    if path.suffix.lower() != ".json":
+        raise LandmarkError(f"{path}: predicted landmarks are written as .landmarks.json (they carry confidences)")
+    pts = _checked(landmarks, path)
+    missing = [n for n in pts if n not in confidence]
+    if missing:
+        raise ValueError(f"{path}: no confidence for landmark {missing[0]!r}")
+    pred = {"confidence": {n: float(confidence[n]) for n in pts}, "given": [n for n in given if n in pts]}
+    pred.update(info or {})
+    doc = {"units": units, "landmarks": {k: [float(c) for c in v] for k, v in pts.items()}, "predicted": pred}
+    with atomic_write(path, "w") as f:
+        json.dump(doc, f, indent=1)
+        f.write("\n")
+
+
+def read_prediction_info(path: PathLike) -> Optional[dict]:
+    """The "predicted" part of a landmark file written by write_predicted_landmarks ({"confidence":
+    {name: c}, "given": [...], ...}), or None for a file of placed landmarks only."""
+    path = Path(path)
+    if path.suffix.lower() != ".json":
+        return None
+    data = _load_json(path)
+    pred = data.get("predicted") if isinstance(data, dict) else None
+    if pred is None:
+        return None
+    if not isinstance(pred, dict) or not isinstance(pred.get("confidence", {}), dict):
+        raise LandmarkError(f'{path}: "predicted" must be an object with "confidence": {{name: number}}')
+    return pred
 
 
 # --------------------------------------------------------------------------- lookup, matching

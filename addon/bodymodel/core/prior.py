@@ -65,9 +65,10 @@ def _solve_b(P, var, resid, w, regularization):
     t = P.shape[0]
     if t == 0:
         return np.zeros(0)
-    Pw = P * w[None, :, None]
-    A = np.einsum("ikd,jkd->ij", Pw, P) + np.diag(regularization / var)
-    rhs = np.einsum("ikd,kd->i", Pw, resid)
+    Pf = P.reshape(t, -1)                                 # the same sums as matrix products (BLAS)
+    Pw = Pf * np.repeat(w, 3)[None, :]
+    A = Pw @ Pf.T + np.diag(regularization / var)
+    rhs = Pw @ np.asarray(resid, np.float64).reshape(-1)
     return np.linalg.solve(A, rhs)
 
 

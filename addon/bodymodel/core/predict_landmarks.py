@@ -1,0 +1,469 @@
+"""Landmarks predicted on a new scan from a body model, so that an artist confirms instead of clicking.
+
+    model = load_model("model.npz")
+    pred = predict_landmarks(model, read_mesh("scan.ply"))           # no clicks
+    pred = predict_landmarks(model, scan, given={"vertex": p, ...})  # a few clicks (>= 3)
+    pred.landmarks, pred.confidence, pred.units, pred.up_axis, pred.report()
+
+Steps (bpy-free; the closest points and the surface fit are the native core's):
+  1. Units: the scan's extent along its longest principal axis against the model's stature picks
+     the scale of the scan's units to the model's (mm, cm or m); the work is done in model units
+     and the landmarks are returned in the scan's own frame and units.
+  2. Coarse alignment from the scan's own shape: the longest principal axis (area-weighted) is the
+     body's vertical, the second the shoulder-to-shoulder axis. That leaves the signs (head or feet
+     up; facing one way or the other) and, for a stocky body, which horizontal axis is the lateral
+     one: each of these placements (4, or 8 when the two horizontal spreads are within 1.25x) is tried with a quick model fit (rigid pose and the model's
+     shape to closest points both ways, on a subset of the model's vertices) and the one nearest
+     the scan wins. The head/feet asymmetry (the area-weighted centroid sits above half the height)
+     is reported beside the fitted choice. With given landmarks (>= 3) the alignment is instead the
+     rigid fit of the model's landmarks onto them, and they stay in every fit as targets.
+  3. The model's shape and pose: fit.fit_scan from the coarse fit's landmarks (rigid pose or the
+     limbs posed like the scan, whichever lies nearer; core/articulate.py).
+  4. A non-rigid refinement (refine.fit_surface, the registration's smooth surface fit, its last
+     four stages) without landmark terms (with the given ones, if any).
+  5. The landmarks read off the fitted template at the model's anchors, snapped to the scan.
+Each landmark gets a confidence in [0, 1]: the share of the template's vertices around it that
+found the scan in the refinement, times a term for how far the refinement had to move it from the
+model fit (a landmark the model alone could not place), times a term for its distance to the scan
+surface (a landmark over a hole). A scan that cannot be aligned raises PredictionError with one
+sentence naming the scan.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .correspondence import RayScene
+from .fit import fit_scan, model_anchors
+from .prior import fit_shape, rigid_weighted
+from .refine import PRIOR_SMOOTHING, LandmarkAnchors, fit_surface, surface_fit_options, snap_to_surface
+from .tps import vertex_normals
+
+__all__ = ["Prediction", "PredictionError", "PredictOptions", "predict_landmarks", "detect_units",
+           "principal_axes", "UNIT_SCALES"]
+
+#: scan units -> model units (mm) factors tried by the units detection
+UNIT_SCALES = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+AXIS_NAMES = ("X", "Y", "Z")
+
+
+class PredictionError(ValueError):
+    """A scan whose landmarks cannot be predicted (one sentence naming the scan)."""
+
+
+@dataclass
+class PredictOptions:
+    scan_samples: int = 3000             # scan vertices matched back to the model in the coarse fits
+    ambiguous_lateral: float = 1.25      # 2nd/3rd principal spread below this: try both as the lateral axis
+    quick_iterations: int = 4            # closest-point rounds of the fit that scores each placement
+    coarse_iterations: int = 40          # closest-point rounds of the chosen placement's coarse fit
+    max_alignment_mm: float = 25.0       # a best coarse fit farther from the scan than this: not aligned
+    refine: bool = True                  # the non-rigid refinement (step 4)
+    refine_schedule: str = "full"        # "full": the registration's smooth fit schedule; "prior": its last 4 stages
+    articulation: str = "auto"           # fit.fit_scan's: auto | rigid | limbs
+    model_fit: str = "symmetric"         # "symmetric": closest points both ways; "fit_scan": fit.fit_scan's
+    model_iterations: int = 4            # fit.fit_scan's closest-point rounds (from the coarse fit: close already)
+    regularization: float = 1.0          # weight of the model's shape prior in the fits (prior.fit_shape)
+    anneal: float = 1e4                  # the coarse fits start with the prior this many times stiffer
+    given_weight: float = 20.0           # weight of a given landmark against one vertex's match
+    confidence_shift_mm: float = 15.0    # refinement shift at which that term falls to exp(-1/2)
+    confidence_snap_mm: float = 8.0      # distance to the scan at which that term falls to exp(-1/2)
+    confidence_radius_mm: float = 40.0   # template neighbourhood of a landmark for the matched share
+
+
+@dataclass
+class Prediction:
+    landmarks: dict                      # name -> (3,) in the scan's frame and units
+    confidence: dict                     # name -> float in [0, 1]
+    given: list                          # names taken from the given landmarks (confidence 1)
+    units: str                           # the scan's detected units ("mm", "cm", "m")
+    up_axis: str                         # the scan's detected up axis, e.g. "+Z" or "+Y"
+    tilt_deg: float                      # angle between the body's vertical and that axis
+    alignment: str                       # how the coarse alignment was found (one sentence)
+    fit_distance_mm: float               # mean distance of the final fitted surface to the scan
+    vertices: np.ndarray                 # (k,3) the fitted template in the scan's frame and units
+    model_landmarks: dict = field(default_factory=dict)   # name -> (3,) off the model fit alone (before step 4)
+    articulation: str = "rigid"          # the model fit's pose: rigid, or limbs posed like the scan
+    seconds: dict = field(default_factory=dict)
+
+    def report(self) -> str:
+        conf = np.array(list(self.confidence.values()))
+        low = [n for n, c in self.confidence.items() if c < 0.5 and n not in self.given]
+        return (f"{len(self.landmarks)} landmarks predicted ({len(self.given)} given), units {self.units}, "
+                f"{self.up_axis} up (tilt {self.tilt_deg:.1f} deg), {self.alignment}; fitted surface "
+                f"{self.fit_distance_mm:.1f} mm from the scan; confidence median {np.median(conf):.2f}"
+                + (f", low: {', '.join(low)}" if low else ""))
+
+
+# ----------------------------------------------------------------------------------- geometry
+
+def _face_areas_centroids(vertices, faces):
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return area, tri.mean(axis=1)
+
+
+def principal_axes(vertices, faces):
+    """Area-weighted centroid (3,) and principal axes (3,3) (rows, by decreasing extent) of a
+    surface, with the spread (3,) (standard deviation) along each."""
+    area, c = _face_areas_centroids(np.asarray(vertices, np.float64), np.asarray(faces))
+    w = area / max(area.sum(), 1e-300)
+    centre = w @ c
+    d = c - centre
+    cov = (d * w[:, None]).T @ d
+    val, vec = np.linalg.eigh(cov)
+    order = np.argsort(val)[::-1]
+    return centre, vec[:, order].T, np.sqrt(np.maximum(val[order], 0.0))
+
+
+def detect_units(extent: float, model_height: float) -> tuple:
+    """(name, scale to model units) of the UNIT_SCALES entry that brings a body `extent` (along its
+    vertical, in scan units) nearest the model's height (log ratio)."""
+    if not extent > 0:
+        raise ValueError("the scan has no extent")
+    name = min(UNIT_SCALES, key=lambda u: abs(np.log(extent * UNIT_SCALES[u] / model_height)))
+    return name, UNIT_SCALES[name]
+
+
+def _frame(lateral, up):
+    """Proper rotation whose rows are (lateral, depth, up), depth = up x lateral."""
+    up = up / np.linalg.norm(up)
+    lateral = lateral - up * (lateral @ up)
+    lateral = lateral / np.linalg.norm(lateral)
+    return np.stack([lateral, np.cross(up, lateral), up])
+
+
+def _model_frame(model, anchors_all: LandmarkAnchors):
+    """The model mean's (lateral, depth, up) frame from its landmarks, or its principal axes."""
+    lms = dict(zip(anchors_all.names, anchors_all.positions(model.mean, model.faces)))
+    need = ("vertex", "acromion_l", "acromion_r")
+    if all(n in lms for n in need):
+        feet = [lms[n] for n in ("lateral_malleolus_l", "lateral_malleolus_r", "calcaneus_posterior_l",
+                                 "calcaneus_posterior_r") if n in lms]
+        bottom = np.mean(feet, axis=0) if feet else model.mean[np.argmin(model.mean[:, 2])]
+        return _frame(lms["acromion_l"] - lms["acromion_r"], lms["vertex"] - bottom)
+    _, axes, _ = principal_axes(model.mean, model.faces)
+    up = axes[0] if axes[0][2] >= 0 else -axes[0]
+    return _frame(axes[1], up)
+
+
+# ----------------------------------------------------------------------------------- coarse fits
+
+@dataclass
+class _CoarseModel:
+    """The model on a decimated copy of its template (refine.CoarseLevel), for the quick fits."""
+    mean: np.ndarray        # (c,3)
+    components: np.ndarray  # (t,c,3)
+    variances: np.ndarray
+    faces: np.ndarray
+
+
+_COARSE_CACHE: dict = {}
+
+
+def _coarse_model(model) -> _CoarseModel:
+    from .refine import CoarseLevel
+    key = id(model)
+    hit = _COARSE_CACHE.get(key)
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    level = CoarseLevel.of_template(model.mean, model.faces)
+    if level is None:       # a small template: the model itself
+        cm = _CoarseModel(model.mean, model.components, model.variances, model.faces)
+    else:
+        comps = np.stack([level.restrict(c) for c in model.components]) if model.n_components else \
+            np.zeros((0, len(level.vertices), 3))
+        cm = _CoarseModel(level.restrict(model.mean), comps, model.variances, level.faces)
+    _COARSE_CACHE.clear()
+    _COARSE_CACHE[key] = (model, cm)
+    return cm
+
+
+MIN_NORMAL_COS = float(np.cos(np.radians(60.0)))   # matches whose normals differ more are rejected
+
+
+def _reverse_targets(scan_pts, scan_normals, vertices, faces, bound):
+    """For each vertex: the sum of the scan points whose closest point on the mesh (vertices,
+    faces) lies in a face of it, nearest that corner, with compatible normals, and how many."""
+    cp = RayScene(vertices, faces).closest_points(scan_pts, float(bound))
+    ok = np.asarray(cp["found"], bool)
+    ok &= np.einsum("ij,ij->i", np.nan_to_num(cp["normals"]), scan_normals) > MIN_NORMAL_COS
+    tri = np.asarray(faces)[np.asarray(cp["face"])[ok]]
+    p = np.nan_to_num(cp["points"])[ok]
+    corner = tri[np.arange(len(tri)), np.argmin(((vertices[tri] - p[:, None]) ** 2).sum(2), axis=1)]
+    pos = np.zeros((len(vertices), 3))
+    cnt = np.zeros(len(vertices))
+    np.add.at(pos, corner, scan_pts[ok])
+    np.add.at(cnt, corner, 1.0)
+    return pos, cnt
+
+
+def _coarse_fit(cm: _CoarseModel, scene, scan_pts, R, t, iterations, extra=None, bounds=(200.0, 20.0),
+                regularization=1.0, anneal=1.0, b0=None):
+    """Model fit (rigid pose + shape) on the model `cm` from the placement x -> x R^T + t, to
+    closest scan points both ways with compatible normals (scan_pts = (points, normals), a sample
+    of the scan), the distance bound shrinking over `bounds` (mm). extra: (vertex indices, targets,
+    weight) fixed point targets (given landmarks).
+    Returns (mean symmetric distance mm, ModelFit on `cm`)."""
+    scan_pts, scan_normals = scan_pts
+    start = cm.mean if b0 is None else cm.mean + np.einsum("i,ikd->kd", b0, cm.components[:len(b0)])
+    v = start @ R.T + t
+    fit = None
+    n = max(2, iterations)
+    # the shape prior annealed from stiff (nearly rigid: early matches are poor and would bend the
+    # shape into a wrong minimum) to `regularization`
+    regs = np.geomspace(max(regularization, 1e-12) * anneal, regularization, n) if anneal > 1 else [regularization] * n
+    for bound, reg in zip(np.geomspace(bounds[0], bounds[1], n), regs):
+        cp = scene.closest_points(np.ascontiguousarray(v), float(bound))
+        ok = np.asarray(cp["found"], bool)
+        # no match where the normals disagree (the model's soles and crown over the scan's holes)
+        ok &= np.einsum("ij,ij->i", np.nan_to_num(cp["normals"]), vertex_normals(v, cm.faces)) > MIN_NORMAL_COS
+        target = np.where(ok[:, None], np.nan_to_num(cp["points"]), 0.0)
+        weight = ok.astype(np.float64)
+        rpos, rcnt = _reverse_targets(scan_pts, scan_normals, v, cm.faces, bound)
+        target += rpos
+        weight += rcnt
+        if extra is not None:
+            vi, ti, wi = extra
+            np.add.at(target, vi, wi * ti)
+            np.add.at(weight, vi, wi)
+        has = weight > 0
+        target[has] /= weight[has, None]
+        target[~has] = v[~has]
+        fit = fit_shape(cm.mean, cm.components, cm.variances, target, np.minimum(weight, 5.0), iterations=3,
+                        regularization=float(reg))
+        v = fit.vertices
+    d_fwd = scene.closest_points(np.ascontiguousarray(v))["distance"]
+    d_rev = RayScene(v, cm.faces).closest_points(scan_pts)["distance"]   # scan_pts: the points alone here
+    score = 0.5 * (float(np.mean(np.minimum(d_fwd, 100.0))) + float(np.mean(np.minimum(d_rev, 100.0))))
+    return score, fit
+
+
+def _placements(scan_axes, model_frame, lateral_axes=(1, 2)):
+    """The rotations model -> scan that put the model's vertical on the scan's longest axis: head
+    either way, facing either way, the lateral axis on the scan's 2nd (or 3rd) axis."""
+    out = []
+    for up_sign in (1.0, -1.0):
+        for lat_axis in lateral_axes:
+            for lat_sign in (1.0, -1.0):
+                S = _frame(lat_sign * scan_axes[lat_axis], up_sign * scan_axes[0])
+                out.append(((up_sign, lat_axis, lat_sign), S.T @ model_frame))
+    return out
+
+
+def _up_axis_name(up):
+    i = int(np.argmax(np.abs(up)))
+    tilt = float(np.degrees(np.arccos(min(1.0, abs(up[i])))))
+    return ("+" if up[i] > 0 else "-") + AXIS_NAMES[i], tilt
+
+
+# ----------------------------------------------------------------------------------- confidence
+
+def _neighbourhoods(model, anchors: LandmarkAnchors, radius):
+    pts = anchors.positions(model.mean, model.faces)
+    return [np.flatnonzero(np.sum((model.mean - p) ** 2, axis=1) < radius * radius) for p in pts]
+
+
+# ----------------------------------------------------------------------------------- main
+
+def predict_landmarks(model, scan, *, given: dict | None = None, options: PredictOptions | None = None,
+                      scan_label: str = "scan", names=None) -> Prediction:
+    """Predicts the model's landmarks (or `names` of them) on `scan` (a Mesh in any placement, units
+    and up axis); see the module docstring. given: {name: (3,)} landmarks placed by hand, in the
+    scan's frame and units (>= 3 of the model's, not all on a line), used for the alignment and kept."""
+    o = options or PredictOptions()
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    if not model.landmark_names:
+        raise PredictionError("the model has no landmarks to predict; rebuild it from a register output "
+                              "whose template has landmarks")
+    names = list(model.landmark_names if names is None else names)
+    unknown = [n for n in names if n not in model.landmark_names]
+    if unknown:
+        raise PredictionError(f"the model has no landmark {', '.join(unknown)}")
+    V0 = np.asarray(scan.vertices, np.float64)
+    F = np.asarray(scan.faces, np.int32)
+    if len(F) < 10:
+        raise PredictionError(f"{scan_label}: has {len(F)} triangles; a body scan is needed")
+    all_anchors = model_anchors(model, model.landmark_names)
+    model_frame = _model_frame(model, all_anchors)
+    model_height = float(np.ptp(model.mean @ model_frame[2]))
+
+    centre0, axes, spread = principal_axes(V0, F)
+    # extent along the body's vertical: full range of the vertices along the longest axis
+    extent = float(np.ptp((V0 - centre0) @ axes[0]))
+    units, scale = detect_units(extent, model_height)
+    V = np.ascontiguousarray(V0 * scale)
+    centre = centre0 * scale
+    if spread[0] < 1.5 * spread[1]:
+        raise PredictionError(f"{scan_label}: its shape is not that of a standing body (its longest axis is "
+                              f"only {spread[0] / max(spread[1], 1e-12):.2f}x its second); it cannot be aligned")
+    scene = RayScene(V, F)
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(V), size=min(len(V), o.scan_samples), replace=False)
+    scan_pts = (np.ascontiguousarray(V[pick]), np.ascontiguousarray(vertex_normals(V, F)[pick]))
+    cm = _coarse_model(model)
+    model_centre, _, _ = principal_axes(cm.mean, cm.faces)
+    t_align = time.perf_counter()
+
+    given = {n: np.asarray(p, np.float64) * scale for n, p in (given or {}).items() if n in model.landmark_names}
+    extra = None
+    if given:
+        gnames = list(given)
+        if len(gnames) < 3:
+            raise PredictionError(f"{scan_label}: {len(gnames)} given landmark(s) of the model's set; at least 3 "
+                                  f"are needed to align the model from them (or give none)")
+        src = all_anchors.subset(gnames).positions(model.mean, model.faces)
+        dst = np.array([given[n] for n in gnames])
+        sv = np.linalg.svd(src - src.mean(0), compute_uv=False)
+        if sv[1] < 0.05 * sv[0]:
+            raise PredictionError(f"{scan_label}: the given landmarks ({', '.join(gnames)}) lie on a line; "
+                                  f"they cannot fix the model's rotation")
+        R, t = rigid_weighted(src, dst)
+        # each given landmark pulls the coarse vertex nearest its anchor on the coarse mean
+        near = np.argmin(((cm.mean[None] - src[:, None]) ** 2).sum(2), axis=1)
+        extra = (near, dst, o.given_weight)
+        score, cfit = _coarse_fit(cm, scene, scan_pts, R, t, o.coarse_iterations, extra,
+                                  regularization=o.regularization, anneal=o.anneal)
+        alignment = f"aligned from {len(gnames)} given landmarks"
+        chosen = None
+    else:
+        best = None
+        lateral_axes = (1, 2) if spread[1] < o.ambiguous_lateral * spread[2] else (1,)
+        placements = _placements(axes, model_frame, lateral_axes)
+        for key, R in placements:
+            t = centre - model_centre @ R.T
+            score, cfit = _coarse_fit(cm, scene, scan_pts, R, t, o.quick_iterations,
+                                      regularization=o.regularization, anneal=o.anneal)
+            if best is None or score < best[0]:
+                best = (score, key, R)
+        score, chosen, R = best
+        t = centre - model_centre @ R.T
+        score, cfit = _coarse_fit(cm, scene, scan_pts, R, t, o.coarse_iterations,
+                                      regularization=o.regularization, anneal=o.anneal)
+        # the head/feet asymmetry of the scan's own shape, reported beside the fitted choice
+        area, c = _face_areas_centroids(V, F)
+        h = (c - centre) @ axes[0]
+        lo, hi = float(h.min()), float(h.max())
+        head_by_shape = 1.0 if (-lo) > hi else -1.0       # the centroid lies nearer the head's end
+        agree = "agrees" if head_by_shape == chosen[0] else "disagrees"
+        alignment = (f"aligned from the scan's shape (best of {len(placements)} placements, {score:.1f} mm; the head/feet "
+                     f"asymmetry {agree})")
+    if not score <= o.max_alignment_mm:
+        raise PredictionError(f"{scan_label}: cannot be aligned to the model: the best placement leaves the model "
+                              f"{score:.0f} mm from the scan on average (at most {o.max_alignment_mm:.0f} mm); "
+                              f"is it one whole standing body?")
+    t_fit = time.perf_counter()
+
+    v_coarse = model.reconstruct(cfit.b) @ cfit.rotation.T + cfit.translation
+    # 3. the model's shape and pose, from the coarse fit's landmarks (and the given ones)
+    coarse_lms = dict(zip(all_anchors.names, all_anchors.positions(v_coarse, model.faces)))
+    coarse_lms.update(given)
+    from .mesh_io import Mesh
+    work_scan = Mesh(V, F)
+    if o.model_fit == "symmetric":
+        full = _CoarseModel(model.mean, model.components, model.variances, model.faces)
+        fine_extra = None
+        if given:
+            near = np.argmin(((model.mean[None] - src[:, None]) ** 2).sum(2), axis=1)
+            fine_extra = (near, dst, o.given_weight)
+        _, ffit = _coarse_fit(full, scene, scan_pts, cfit.rotation, cfit.translation, o.model_iterations,
+                              fine_extra, bounds=(40.0, 10.0), regularization=o.regularization, b0=cfit.b)
+        from .fit import FitResult
+        res = FitResult(fit=ffit, refined=None, residual={"articulation": "rigid"})
+    else:
+        res = fit_scan(model, work_scan, coarse_lms, articulation=o.articulation, iterations=o.model_iterations)
+    v_model = res.fit.vertices
+    t_refine = time.perf_counter()
+
+    # 4. non-rigid refinement without landmark terms (the given ones kept)
+    v_final = v_model
+    weights = None
+    if o.refine:
+        if given:
+            ga = all_anchors.subset(list(given))
+            gt = snap_to_surface(scene, np.array([given[n] for n in ga.names]))
+        else:
+            ga = LandmarkAnchors(names=[], faces=np.zeros(0, np.int32), bary=np.zeros((0, 3)))
+            gt = np.zeros((0, 3))
+        sched = {} if o.refine_schedule == "full" else PRIOR_SMOOTHING
+        sf = fit_surface(scene, v_model, model.faces, ga, gt, surface_fit_options(**sched),
+                         template_vertices=model.mean)
+        v_final, weights = sf.vertices, sf.weights
+
+    # 5. landmarks off the fitted template, snapped to the scan; confidences
+    anchors = all_anchors.subset(names)
+    on_model = anchors.positions(v_model, model.faces)
+    on_final = anchors.positions(v_final, model.faces)
+    snapped = snap_to_surface(scene, on_final)
+    snap_d = np.linalg.norm(snapped - on_final, axis=1)
+    shift = np.linalg.norm(on_final - on_model, axis=1)
+    hoods = _neighbourhoods(model, anchors, o.confidence_radius_mm)
+    lms, conf = {}, {}
+    for i, n in enumerate(names):
+        if n in given:
+            lms[n] = given[n] / scale
+            conf[n] = 1.0
+            continue
+        matched = float(np.mean(weights[hoods[i]] > 0)) if weights is not None and len(hoods[i]) else 1.0
+        c = matched * np.exp(-0.5 * (shift[i] / o.confidence_shift_mm) ** 2) \
+            * np.exp(-0.5 * (snap_d[i] / o.confidence_snap_mm) ** 2)
+        lms[n] = snapped[i] / scale
+        conf[n] = float(np.clip(c, 0.0, 1.0))
+    d = scene.closest_points(np.ascontiguousarray(v_final))["distance"]
+    # the body's vertical in the scan frame: the model's up carried by the fitted (trunk) rotation
+    up_scan = model_frame[2] @ np.asarray(res.fit.rotation).T
+    up_scan = up_scan / np.linalg.norm(up_scan)
+    up_name, tilt = _up_axis_name(up_scan)
+    t_end = time.perf_counter()
+    return Prediction(landmarks=lms, confidence=conf, given=[n for n in names if n in given], units=units,
+                      up_axis=up_name, tilt_deg=tilt, alignment=alignment,
+                      fit_distance_mm=float(np.mean(d[np.isfinite(d)])), vertices=v_final / scale,
+                      model_landmarks={n: snap_to_surface(scene, on_model[i:i + 1])[0] / scale
+                                       for i, n in enumerate(names)},
+                      articulation=res.residual.get("articulation", "rigid"),
+                      seconds={"read_axes_s": t_align - t0, "align_s": t_fit - t_align,
+                               "model_fit_s": t_refine - t_fit, "refine_s": t_end - t_refine,
+                               "total_s": t_end - t0, "cpu_s": time.process_time() - c0})
+
+
+# ----------------------------------------------------------------------------------- default model
+
+def _source_tree():
+    from pathlib import Path
+    return Path(__file__).resolve().parents[3]
+
+
+def default_model_path(*, build_dir=None, samples=None, log=None):
+    """The bundled default model: the project's own mannequin population (blend-samples/mannequins,
+    made by blend-samples/make_mannequins.py) registered and built by the project's pipeline, the
+    same way `./bodymodel demo` does, into BUILD/default-model/model.npz on first use (~10 s on 2
+    cores) and reused after. BUILD: $BODYMODEL_BUILD_DIR, else the source tree's build/."""
+    import os
+    import shutil
+    from pathlib import Path
+
+    from .pipeline import RegistrationOptions, build_model, find_scans, load_template, register_directory
+
+    root = _source_tree()
+    build = Path(build_dir or os.environ.get("BODYMODEL_BUILD_DIR") or root / "build")
+    samples = Path(samples or root / "blend-samples" / "mannequins")
+    target = build / "default-model" / "model.npz"
+    if target.is_file():
+        return target
+    if not (samples / "scans").is_dir():
+        raise FileNotFoundError(f"no default model at {target} and no bundled mannequins at {samples} to build it "
+                                f"from; pass --model MODEL.npz")
+    scans = find_scans(samples / "scans")
+    if log:
+        log(f"building the default model from the {len(scans)} bundled mannequins into {target} (once)")
+    work = target.parent / "register.tmp"
+    shutil.rmtree(work, ignore_errors=True)
+    summary = register_directory(load_template(scans[0]), scans, work, RegistrationOptions(), jobs=2)
+    if summary.failed:
+        raise RuntimeError(f"the default model could not be built: {summary.failed[0].error}")
+    build_model(work, target, components=10, align="rigid")   # atomic write
+    shutil.rmtree(work, ignore_errors=True)
+    return target
