@@ -44,15 +44,56 @@ def missing_landmarks(scene, obj) -> list[str]:
     return [n for n in landmark_order(scene) if n not in have]
 
 
-def set_landmark(obj, name: str, co, *, sync: bool = True) -> None:
+def set_landmark(obj, name: str, co, *, sync: bool = True, predicted: bool = False,
+                 confidence: float = 1.0) -> None:
+    """Places (or moves) a landmark; by hand (predicted=False, the default) it is a confirmed one."""
     lms = obj.bodymodel.landmarks
     item = lms.get(name)
     if item is None:
         item = lms.add()
         item.name = name
     item.co = tuple(float(c) for c in np.asarray(co, dtype=np.float64).reshape(3))
+    item.predicted = bool(predicted)
+    item.confidence = float(confidence) if predicted else 1.0
     if sync:
         sync_markers(obj)
+
+
+# --------------------------------------------------------------------------- predicted landmarks
+
+def confirmed_landmarks(obj) -> dict[str, np.ndarray]:
+    """The landmarks placed (or confirmed) by hand, not the predicted ones."""
+    return {lm.name: np.array(lm.co, dtype=np.float64) for lm in obj.bodymodel.landmarks if not lm.predicted}
+
+
+def predicted_confidence(obj) -> dict[str, float]:
+    """{name: confidence} of obj's predicted, not yet confirmed landmarks."""
+    return {lm.name: float(lm.confidence) for lm in obj.bodymodel.landmarks if lm.predicted}
+
+
+def set_predicted_landmarks(obj, landmarks, confidence) -> int:
+    """Stores a prediction: every landmark not confirmed by hand takes the predicted position and
+    confidence; confirmed ones are kept. Returns how many were set as predicted."""
+    keep = set(confirmed_landmarks(obj))
+    n = 0
+    for name, co in landmarks.items():
+        if name in keep:
+            continue
+        set_landmark(obj, name, co, sync=False, predicted=True, confidence=confidence.get(name, 0.0))
+        n += 1
+    sync_markers(obj)
+    return n
+
+
+def confirm_landmark(obj, name: str) -> bool:
+    """Makes a predicted landmark a confirmed one (where it is); False when it is not predicted."""
+    item = obj.bodymodel.landmarks.get(name)
+    if item is None or not item.predicted:
+        return False
+    item.predicted = False
+    item.confidence = 1.0
+    sync_markers(obj)
+    return True
 
 
 def set_landmarks(obj, landmarks, *, replace: bool = True) -> None:
@@ -102,6 +143,7 @@ def sync_markers(obj) -> None:
     for name, marker in existing.items():
         if name not in wanted:
             bpy.data.objects.remove(marker, do_unlink=True)
+    predicted = {lm.name for lm in obj.bodymodel.landmarks if lm.predicted}
     size = None
     for name, co in wanted.items():
         marker = existing.get(name)
@@ -121,3 +163,7 @@ def sync_markers(obj) -> None:
             marker.parent = obj
             marker.matrix_parent_inverse.identity()
         marker.location = co
+        # predicted markers are drawn as crosses, confirmed (placed) ones as spheres
+        style = "PLAIN_AXES" if name in predicted else "SPHERE"
+        if marker.empty_display_type != style:
+            marker.empty_display_type = style

@@ -43,12 +43,17 @@ def _drop_sessions_on_load(*_args):
 def register_handlers():
     if _drop_sessions_on_load not in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.append(_drop_sessions_on_load)
+    if _drop_prediction_on_load not in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.append(_drop_prediction_on_load)
 
 
 def unregister_handlers():
     _SESSIONS.clear()
     if _drop_sessions_on_load in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.remove(_drop_sessions_on_load)
+    _drop_prediction_on_load()
+    if _drop_prediction_on_load in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_drop_prediction_on_load)
 
 
 def ray_to_local(obj, origin, direction):
@@ -72,17 +77,54 @@ def place_at_ray(context, obj, origin, direction, name: str | None = None, sessi
     if not name:
         name = sp.current_landmark if sp.current_landmark in order else None
     if not name:
-        missing = landmark_data.missing_landmarks(context.scene, obj)
-        name = missing[0] if missing else None
+        name = placing.next_to_review(order, landmark_data.confirmed_landmarks(obj),
+                                      landmark_data.predicted_confidence(obj), None)
     if not name:
         raise UserError(f"All landmarks of '{obj.name}' are placed; choose one to move")
     hit = (session or PlacingSession(obj)).hit(obj, origin, direction)
     if hit is None:
         raise UserError(f"The ray misses '{obj.name}'; aim at its surface")
-    landmark_data.set_landmark(obj, name, hit.point)
-    placed = {lm.name for lm in obj.bodymodel.landmarks}
-    sp.current_landmark = placing.next_missing(order, placed, name) or name
+    landmark_data.set_landmark(obj, name, hit.point)   # placed by hand: confirmed
+    sp.current_landmark = placing.next_to_review(order, landmark_data.confirmed_landmarks(obj),
+                                                 landmark_data.predicted_confidence(obj), name) or name
     return name
+
+
+def confirm_current(context, obj, name: str | None = None) -> str:
+    """Confirms a predicted landmark where it is (default: the current one) and advances the
+    current landmark like a placement does; returns the name confirmed."""
+    sp = context.scene.bodymodel
+    name = name or sp.current_landmark
+    if not landmark_data.confirm_landmark(obj, name):
+        raise UserError(f"'{name}' on '{obj.name}' is not a predicted landmark; there is nothing to confirm")
+    order = landmark_data.landmark_order(context.scene)
+    sp.current_landmark = placing.next_to_review(order, landmark_data.confirmed_landmarks(obj),
+                                                 landmark_data.predicted_confidence(obj), name) or name
+    return name
+
+
+class BODYMODEL_OT_landmark_confirm(BodyModelOperator, bpy.types.Operator):
+    """Confirm a predicted landmark of the active mesh where it is (one undo step); with All, every predicted one"""
+    bl_idname = "bodymodel.landmark_confirm"
+    bl_label = "Confirm Landmark"
+    bl_options = {"REGISTER", "UNDO"}
+
+    landmark: StringProperty(name="Landmark", description="Empty: the current landmark")
+    all: bpy.props.BoolProperty(name="All", default=False, description="Confirm every predicted landmark")
+
+    def run(self, context):
+        obj = active_mesh(context, "confirming landmarks")
+        if self.all:
+            names = list(landmark_data.predicted_confidence(obj))
+            if not names:
+                raise UserError(f"'{obj.name}' has no predicted landmarks to confirm")
+            for n in names:
+                landmark_data.confirm_landmark(obj, n)
+            self.report({"INFO"}, f"Confirmed {len(names)} predicted landmarks of '{obj.name}'")
+            return {"FINISHED"}
+        name = confirm_current(context, obj, self.landmark or None)
+        self.report({"INFO"}, f"Confirmed {name}")
+        return {"FINISHED"}
 
 
 class BODYMODEL_OT_landmark_place_ray(BodyModelOperator, bpy.types.Operator):
@@ -321,9 +363,11 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
         self._obj_name = obj.name
         self._drag = None
         sp = context.scene.bodymodel
-        missing = landmark_data.missing_landmarks(context.scene, obj)
-        if not sp.current_landmark or sp.current_landmark not in landmark_data.landmark_order(context.scene):
-            sp.current_landmark = missing[0] if missing else landmark_data.landmark_order(context.scene)[0]
+        order = landmark_data.landmark_order(context.scene)
+        if not sp.current_landmark or sp.current_landmark not in order:
+            # the missing ones first, then the predicted ones, least confident first
+            sp.current_landmark = placing.next_to_review(order, landmark_data.confirmed_landmarks(obj),
+                                                         landmark_data.predicted_confidence(obj), None) or order[0]
         from .common import native_problem
         problem = native_problem()
         if problem:
@@ -342,8 +386,8 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
     def _header(self, context, extra=""):
         sp = context.scene.bodymodel
         context.area.header_text_set(
-            f"Landmark: {sp.current_landmark}   click: place / drag: move   X: delete   "
-            f"M: mirror   Tab: next   Esc: done {extra}")
+            f"Landmark: {sp.current_landmark}   click: place / drag: move   C: confirm predicted   "
+            f"X: delete   M: mirror   Tab: next   Esc: done {extra}")
 
     def _ray(self, context, event):
         from bpy_extras import view3d_utils
@@ -415,6 +459,11 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
                     bpy.ops.ed.undo_push(message=f"Delete landmark {sp.current_landmark}")
                 self._header(context)
                 return {"RUNNING_MODAL"}
+            if event.type == "C" and event.value == "PRESS":
+                name = confirm_current(context, obj)
+                bpy.ops.ed.undo_push(message=f"Confirm landmark {name}")
+                self._header(context, f"(confirmed {name})")
+                return {"RUNNING_MODAL"}
             if event.type == "M" and event.value == "PRESS":
                 partner = mirror_landmark(context, obj, sp.current_landmark, session=session)
                 bpy.ops.ed.undo_push(message=f"Mirror landmark to {partner}")
@@ -432,6 +481,179 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
         return {"PASS_THROUGH"}
 
 
+# --------------------------------------------------------------------------- Predict Landmarks
+
+# The prediction job in progress (at most one), like ops_register's registration job.
+_PREDICTING = None
+
+
+def predict_one(model, mesh, confirmed, options, label="scan"):
+    """The worker's step (no Blender data): the landmarks of one scan, its confirmed ones (>= 3)
+    used for the alignment and kept."""
+    from ..core.predict_landmarks import predict_landmarks
+    return predict_landmarks(model, mesh, given=confirmed if len(confirmed) >= 3 else None, options=options,
+                             scan_label=label)
+
+
+def prediction_jobs(context):
+    """(model, jobs [(name, Mesh, confirmed landmarks)]) for the selected scans (main thread)."""
+    from ..core import mesh_io
+    from ..core.model_file import load_model
+    from ..core.predict_landmarks import default_model_path
+    objs = [o for o in scans.scan_objects(context.scene) if o.select_get()]
+    if not objs:
+        raise UserError("Select the scans to predict landmarks on (in the 'Scans' collection)")
+    path = bpy.path.abspath(context.scene.bodymodel.predict_model) if context.scene.bodymodel.predict_model else None
+    model = load_model(path or default_model_path())
+    jobs = []
+    for o in objs:
+        V, F = scans.object_mesh_arrays(o)
+        jobs.append((o.name, mesh_io.Mesh(vertices=V, faces=F), landmark_data.confirmed_landmarks(o)))
+    return model, jobs
+
+
+def store_prediction(name, prediction) -> int:
+    """Writes one scan's prediction into its landmarks (confirmed ones kept); returns how many were
+    predicted, or -1 when the scan was deleted meanwhile."""
+    obj = bpy.data.objects.get(name)
+    if obj is None:
+        return -1
+    n = landmark_data.set_predicted_landmarks(obj, prediction.landmarks, prediction.confidence)
+    obj.bodymodel.status = "predicted"
+    return n
+
+
+class BODYMODEL_OT_predict_landmarks(BodyModelOperator, bpy.types.Operator):
+    """Predict the landmarks of the selected scans from a body model (no clicks; a scan's confirmed landmarks, 3 or more, guide the alignment); ESC cancels and keeps the finished scans"""
+    bl_idname = "bodymodel.predict_landmarks"
+    bl_label = "Predict Landmarks"
+    bl_options = {"REGISTER", "UNDO"}
+    needs_native = True
+
+    _timer = None
+
+    def run(self, context):
+        from .ops_register import job_running
+        if _PREDICTING is not None or job_running():
+            raise UserError("A job is already running; wait for it or press Esc")
+        model, jobs = prediction_jobs(context)
+        from ..core.predict_landmarks import PredictOptions
+        if bpy.app.background or not context.window_manager.windows:
+            return self._run_sync(context, model, jobs, PredictOptions())
+        return self._start_modal(context, model, jobs, PredictOptions())
+
+    def invoke(self, context, event):
+        return self.execute(context)
+
+    def _run_sync(self, context, model, jobs, options):
+        sp = context.scene.bodymodel
+        done, failed = 0, []
+        for i, (name, mesh, confirmed) in enumerate(jobs):
+            sp.job_status = f"predicting landmarks of {name} ({i + 1}/{len(jobs)})"
+            try:
+                if store_prediction(name, predict_one(model, mesh, confirmed, options, name)) >= 0:
+                    done += 1
+            except Exception as exc:  # one scan that cannot be aligned is reported, the rest go on
+                from .common import sentence
+                failed.append(f"{name}: {sentence(exc)}")
+            sp.job_progress = (i + 1) / len(jobs)
+        return self._finish(context, done, len(jobs), failed, cancelled=False)
+
+    def _finish(self, context, done, total, failed, cancelled):
+        sp = context.scene.bodymodel
+        word = "cancelled" if cancelled else "done"
+        sp.job_status = f"{word}: landmarks predicted on {done} of {total} scans" + (
+            f", {len(failed)} failed" if failed else "")
+        if done == 0 and not cancelled:
+            self.report({"ERROR"}, "No scan's landmarks were predicted" + (": " + "; ".join(failed) if failed else "."))
+            return {"CANCELLED"}
+        self.report({"WARNING"} if failed else {"INFO"}, sp.job_status + (": " + "; ".join(failed) if failed else ""))
+        return {"CANCELLED"} if cancelled and not done else {"FINISHED"}
+
+    def _start_modal(self, context, model, jobs, options):
+        global _PREDICTING
+        from .ops_register import RegistrationJob
+        job = RegistrationJob(model, jobs, options, register=predict_one)
+        _PREDICTING = {"job": job, "done": 0, "failed": []}
+        sp = context.scene.bodymodel
+        sp.job_progress = 0.0
+        sp.job_status = f"predicting landmarks of {job.names[0]} (1/{job.total})"
+        wm = context.window_manager
+        wm.progress_begin(0, job.total)
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        job.start()
+        return {"RUNNING_MODAL"}
+
+    def _store(self, context, items):
+        from .common import sentence
+        state = _PREDICTING
+        sp = context.scene.bodymodel
+        for name, result, exc, _secs in items:
+            if exc is not None:
+                state["failed"].append(f"{name}: {sentence(exc)}")
+            elif store_prediction(name, result) < 0:
+                state["failed"].append(f"{name}: the scan was deleted while the job ran.")
+            else:
+                state["done"] += 1
+        job = state["job"]
+        sp.job_progress = job.received / job.total
+        nxt = job.names[job.received] if job.received < job.total else ""
+        sp.job_status = (f"predicting landmarks of {nxt} ({job.received + 1}/{job.total})" if nxt else "finishing")
+
+    def modal(self, context, event):
+        from .common import redraw_ui
+        state = _PREDICTING
+        if state is None:
+            return self._end(context, cancelled=True)
+        job = state["job"]
+        if event.type == "ESC" and event.value == "PRESS":
+            job.cancel()
+            self._store(context, job.poll(float("inf")))
+            return self._end(context, cancelled=True)
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        self._store(context, job.poll(0.05, max_items=1))
+        context.window_manager.progress_update(job.received)
+        redraw_ui(context)
+        if job.finished:
+            return self._end(context, cancelled=False)
+        return {"PASS_THROUGH"}
+
+    def _end(self, context, cancelled):
+        global _PREDICTING
+        state, _PREDICTING = _PREDICTING, None
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if state is None:
+            return {"CANCELLED"}
+        out = self._finish(context, state["done"], state["job"].total, state["failed"], cancelled)
+        from .common import redraw_ui
+        redraw_ui(context)
+        return out   # FINISHED with the UNDO option: the whole prediction is one undo step
+
+    def cancel(self, context):
+        global _PREDICTING
+        state, _PREDICTING = _PREDICTING, None
+        if state is not None:
+            state["job"].cancel()
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+
+
+@bpy.app.handlers.persistent
+def _drop_prediction_on_load(*_args):
+    global _PREDICTING
+    state, _PREDICTING = _PREDICTING, None
+    if state is not None:
+        state["job"].cancel()
+
+
+
 class BODYMODEL_OT_landmark_set_current(bpy.types.Operator):
     """Make this the landmark the placing tool places next"""
     bl_idname = "bodymodel.landmark_set_current"
@@ -445,7 +667,7 @@ class BODYMODEL_OT_landmark_set_current(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = (BODYMODEL_OT_landmark_place_ray, BODYMODEL_OT_landmark_delete, BODYMODEL_OT_landmark_mirror,
+CLASSES = (BODYMODEL_OT_landmark_place_ray, BODYMODEL_OT_landmark_confirm, BODYMODEL_OT_predict_landmarks, BODYMODEL_OT_landmark_delete, BODYMODEL_OT_landmark_mirror,
            BODYMODEL_OT_landmark_def_add, BODYMODEL_OT_landmark_def_remove,
            BODYMODEL_OT_landmark_def_rename, BODYMODEL_OT_landmark_defs_reset,
            BODYMODEL_OT_landmarks_import, BODYMODEL_OT_landmarks_export,

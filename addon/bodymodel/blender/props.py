@@ -24,6 +24,11 @@ class BODYMODEL_PG_landmark_def(bpy.types.PropertyGroup):
 class BODYMODEL_PG_landmark(bpy.types.PropertyGroup):
     """One placed landmark (name = landmark name), in the object's local coordinates."""
     co: FloatVectorProperty(name="Position", size=3, subtype="XYZ")
+    predicted: BoolProperty(name="Predicted", default=False,
+                            description="Placed by Predict Landmarks and not yet confirmed (moving or "
+                                        "confirming it makes it a placed landmark)")
+    confidence: FloatProperty(name="Confidence", default=1.0, min=0.0, max=1.0, subtype="FACTOR",
+                              description="For a predicted landmark: how sure the prediction is")
 
 
 class BODYMODEL_PG_component(bpy.types.PropertyGroup):
@@ -96,6 +101,9 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
     random_seed: IntProperty(name="Seed", default=0, min=0)
     job_progress: FloatProperty(name="Progress", subtype="FACTOR", min=0.0, max=1.0)
     job_status: StringProperty(name="Status")
+    predict_model: StringProperty(name="Model", subtype="FILE_PATH",
+                                  description="Model file (.npz) that predicts the landmarks; empty: the "
+                                              "default model of the bundled mannequins")
     outlier_threshold: FloatProperty(name="Outlier below hit fraction", default=0.8,
                                      min=0.0, max=1.0, subtype="FACTOR")
 

@@ -26,7 +26,9 @@ class BODYMODEL_UL_scans(bpy.types.UIList):
         split = layout.split(factor=0.4)
         split.label(text=item.name, icon="ERROR" if pg.outlier else "MESH_DATA")
         split = split.split(factor=0.45)
-        split.label(text=f"{have}/{n_defs}" + (f" -{missing}" if missing else ""))
+        n_predicted = sum(1 for lm in pg.landmarks if lm.predicted)
+        split.label(text=f"{have}/{n_defs}" + (f" -{missing}" if missing else "")
+                    + (f" ({n_predicted} predicted)" if n_predicted else ""))
         status = pg.status
         if pg.status in {"registered", "outlier"}:
             status = f"{100 * pg.qa_hit:.0f}% hit" + (" !" if pg.outlier else "")
@@ -42,7 +44,11 @@ class BODYMODEL_UL_landmark_defs(bpy.types.UIList):
         op = row.operator("bodymodel.landmark_set_current", text="", emboss=False,
                           icon="RADIOBUT_ON" if current else "RADIOBUT_OFF")
         op.landmark = item.name
-        row.label(text=item.name, icon="CHECKMARK" if placed else "BLANK1")
+        lm = obj.bodymodel.landmarks.get(item.name) if placed else None
+        if lm is not None and lm.predicted:
+            row.label(text=f"{item.name} ({lm.confidence:.0%})", icon="QUESTION")
+        else:
+            row.label(text=item.name, icon="CHECKMARK" if placed else "BLANK1")
         if item.mirror:
             row.label(text=f"<-> {item.mirror}")
 
@@ -103,7 +109,17 @@ class BODYMODEL_PT_landmarks(_Panel, bpy.types.Panel):
         col.operator("bodymodel.landmark_def_remove", text="", icon="REMOVE")
         col.operator("bodymodel.landmark_def_rename", text="", icon="GREASEPENCIL")
         col.operator("bodymodel.landmark_defs_reset", text="", icon="FILE_REFRESH")
-        layout.label(text=f"Current: {sp.current_landmark or '-'}")
+        row = layout.row(align=True)
+        row.operator("bodymodel.predict_landmarks", icon="SHADERFX")
+        row.prop(sp, "predict_model", text="")
+        obj = context.active_object
+        current = obj.bodymodel.landmarks.get(sp.current_landmark) if obj is not None and obj.type == "MESH" else None
+        if current is not None and current.predicted:
+            row = layout.row(align=True)
+            row.label(text=f"Current: {sp.current_landmark} (predicted, {current.confidence:.0%})")
+            row.operator("bodymodel.landmark_confirm", text="Confirm", icon="CHECKMARK")
+        else:
+            layout.label(text=f"Current: {sp.current_landmark or '-'}")
         layout.operator("bodymodel.landmark_tool", icon="RESTRICT_SELECT_OFF")
         row = layout.row(align=True)
         row.operator("bodymodel.landmark_mirror", icon="MOD_MIRROR")

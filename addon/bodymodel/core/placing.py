@@ -4,7 +4,9 @@ All coordinates are in the scan object's local space (the scan file's frame and 
 - Surface(V, F): the native ray structure (built once per tool run): .raycast(origin, direction)
   the nearest surface hit in front of the origin, .closest_point(p) the nearest surface point.
 - raycast / closest_point(…, V, F): one-off versions that build a Surface.
-- next_missing(order, placed, current): the landmark the tool advances to.
+- next_missing(order, placed, current): the next landmark not placed.
+- next_to_review(order, confirmed, predicted, current): the landmark the tool advances to: the
+  missing ones first, then the predicted ones by increasing confidence.
 - mirror_partner_position(name, position, landmarks, partner_of, V, F): the L/R partner's
   position, mirrored across the body's sagittal plane and snapped to the surface.
 """
@@ -77,6 +79,19 @@ def next_missing(order: Sequence[str], placed, current: str | None) -> str | Non
         if name not in placed:
             return name
     return None
+
+
+def next_to_review(order: Sequence[str], confirmed, predicted: Mapping[str, float], current: str | None) -> str | None:
+    """The landmark the tool goes to next: the first landmark after `current` (cyclically) that
+    is neither confirmed nor predicted; when none is left, the predicted one of lowest confidence
+    (ties in `order`'s order); None when every landmark is confirmed."""
+    nxt = next_missing(order, set(confirmed) | set(predicted), current)
+    if nxt is not None:
+        return nxt
+    pending = [n for n in order if n in predicted and n not in set(confirmed) and n != current]
+    if not pending:
+        return None
+    return min(pending, key=lambda n: (float(predicted[n]), list(order).index(n)))
 
 
 _LEFT_SUFFIXES = ("_l", ".l", "-l", "_left", ".left", "left")
