@@ -133,7 +133,7 @@ def main(argv=None) -> int:
     err_given, err_truth, err_few_truth, conf_err, err_model_truth = [], [], [], [], []
     articulations: dict = {}
     per_lm: dict = {}
-    seconds = []
+    seconds, cpu = [], []
     detected_ok = {"units": 0, "up": 0, "n": 0}
     failures = []
     for i, sid in enumerate(test):
@@ -148,6 +148,7 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             pred = predict_landmarks(model, moved, scan_label=sid)
             seconds.append(time.perf_counter() - t0)
+            cpu.append(pred.seconds["cpu_s"])
         except PredictionError as exc:
             failures.append(str(exc))
             print(f"{sid} [{label}]: FAILED {exc}")
@@ -172,7 +173,7 @@ def main(argv=None) -> int:
                      "given_mean": float(np.mean(list(eg.values()))), "truth_mean": float(np.mean(list(et.values())))})
         print(f"{sid} [{label}]: detected {pred.units}, {pred.up_axis} up (tilt {pred.tilt_deg:.1f}); "
               f"error vs given {rows[-1]['given_mean']:.1f} mm, vs truth {rows[-1]['truth_mean']:.1f} mm; "
-              f"{seconds[-1]:.2f} s", flush=True)
+              f"{seconds[-1]:.2f} s ({cpu[-1]:.2f} CPU s)", flush=True)
         # registration of the scan (in its original frame) from the given and from the predicted landmarks
         rg, rp = check.error(scan, given, truth_v), check.error(scan, lms, truth_v)
         reg_given.append(rg)
@@ -202,7 +203,7 @@ def main(argv=None) -> int:
             "per_landmark_truth_mean": {n: float(np.mean(v)) for n, v in per_lm.items()},
             "confidence_high": stats(hi) if len(hi) else None, "confidence_low": stats(lo) if len(lo) else None,
             "confidence_error_spearman": float(_spearman(c[:, 0], c[:, 1])),
-            "seconds_per_scan": stats(seconds), "detected": detected_ok, "rows": rows})
+            "seconds_per_scan": stats(seconds), "cpu_seconds_per_scan": stats(cpu), "detected": detected_ok, "rows": rows})
         print()
         print(f"model from {len(train)} subjects ({train[0]}..{train[-1]}, even ids); {len(rows)} held-out scans "
               f"predicted, {len(failures)} failed")
@@ -222,7 +223,8 @@ def main(argv=None) -> int:
                   f"(n={len(lo)}); Spearman(confidence, error) {result['confidence_error_spearman']:+.2f}")
         worst = sorted(result["per_landmark_truth_mean"].items(), key=lambda kv: -kv[1])[:5]
         print("worst landmarks (mean vs truth): " + ", ".join(f"{n} {e:.1f}" for n, e in worst))
-        print(f"seconds per scan: {fmt(result['seconds_per_scan']).replace(' mm', ' s')}")
+        print(f"seconds per scan (wall, on a shared machine): {fmt(result['seconds_per_scan']).replace(' mm', ' s')}")
+        print(f"CPU seconds per scan (both cores counted):   {fmt(result['cpu_seconds_per_scan']).replace(' mm', ' s')}")
     out.mkdir(parents=True, exist_ok=True)
     (out / "predict_landmarks.json").write_text(json.dumps(result, indent=1) + "\n")
     return 1 if failures else 0
