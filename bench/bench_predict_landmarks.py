@@ -112,6 +112,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--population", default=str(default_population()))
     ap.add_argument("--quick", action="store_true", help="6 test scans")
+    ap.add_argument("--n", type=int, default=0, help="only every k-th held-out scan, n of them (0: all 20)")
     ap.add_argument("--out", default="bench-output")
     ap.add_argument("--seed", type=int, default=16)
     args = ap.parse_args(argv)
@@ -123,6 +124,8 @@ def main(argv=None) -> int:
     train, test = ids[0::2], ids[1::2]
     if args.quick:
         test = test[::3][:6] if len(test) > 6 else test
+    elif args.n:
+        test = test[::max(1, len(test) // args.n)][:args.n]
     out = Path(args.out)
     model = load_model(build_training_model(pop, train, out / "predict_landmarks"))
     lv = json.loads((pop / "truth" / "landmark_vertices.json").read_text())

@@ -11,16 +11,21 @@ Steps (bpy-free; the closest points and the surface fit are the native core's):
      and the landmarks are returned in the scan's own frame and units.
   2. Coarse alignment from the scan's own shape: the longest principal axis (area-weighted) is the
      body's vertical, the second the shoulder-to-shoulder axis. That leaves the signs (head or feet
-     up; facing one way or the other) and, for a stocky body, which horizontal axis is the lateral
-     one: each of these placements (4, or 8 when the two horizontal spreads are within 1.25x) is tried with a quick model fit (rigid pose and the model's
-     shape to closest points both ways, on a subset of the model's vertices) and the one nearest
-     the scan wins. The head/feet asymmetry (the area-weighted centroid sits above half the height)
-     is reported beside the fitted choice. With given landmarks (>= 3) the alignment is instead the
-     rigid fit of the model's landmarks onto them, and they stay in every fit as targets.
-  3. The model's shape and pose: fit.fit_scan from the coarse fit's landmarks (rigid pose or the
-     limbs posed like the scan, whichever lies nearer; core/articulate.py).
-  4. A non-rigid refinement (refine.fit_surface, the registration's smooth surface fit, its last
-     four stages) without landmark terms (with the given ones, if any).
+     up; facing one way or the other) and, for a stocky body (horizontal spreads within 1.25x),
+     which horizontal axis is the lateral one: each of these placements (4 or 8) is tried with a
+     quick model fit on a quarter-size copy of the model, and the one nearest the scan wins; the
+     head/feet asymmetry (the area-weighted centroid lies nearer the head's end) is reported beside
+     it. The chosen placement is then fitted for 40 rounds: rigid pose and the model's shape
+     (prior.fit_shape) to closest points both ways (scan -> model pins the hands, feet and head,
+     where model -> scan matches only slide along a limb), matches with incompatible normals
+     rejected, the distance bound shrinking 200 -> 20 mm and the shape prior annealed from stiff.
+     With given landmarks (>= 3) the alignment is instead the rigid fit of the model's landmarks
+     onto them, and they stay in every fit as targets.
+  3. The model's shape and pose on the full model, the same way (bounds 40 -> 10 mm); or, with
+     PredictOptions(model_fit="fit_scan"), fit.fit_scan from the coarse fit's landmarks (rigid or
+     the limbs posed like the scan, core/articulate.py).
+  4. A non-rigid refinement without landmark terms (with the given ones, if any): the
+     registration's smooth surface fit (refine.fit_surface), coarse to fine.
   5. The landmarks read off the fitted template at the model's anchors, snapped to the scan.
 Each landmark gets a confidence in [0, 1]: the share of the template's vertices around it that
 found the scan in the refinement, times a term for how far the refinement had to move it from the
@@ -62,9 +67,9 @@ class PredictOptions:
     max_alignment_mm: float = 25.0       # a best coarse fit farther from the scan than this: not aligned
     refine: bool = True                  # the non-rigid refinement (step 4)
     refine_schedule: str = "full"        # "full": the registration's smooth fit schedule; "prior": its last 4 stages
-    articulation: str = "auto"           # fit.fit_scan's: auto | rigid | limbs
+    articulation: str = "auto"           # with model_fit="fit_scan": its auto | rigid | limbs
     model_fit: str = "symmetric"         # "symmetric": closest points both ways; "fit_scan": fit.fit_scan's
-    model_iterations: int = 4            # fit.fit_scan's closest-point rounds (from the coarse fit: close already)
+    model_iterations: int = 4            # closest-point rounds of step 3 (from the coarse fit: close already)
     regularization: float = 1.0          # weight of the model's shape prior in the fits (prior.fit_shape)
     anneal: float = 1e4                  # the coarse fits start with the prior this many times stiffer
     given_weight: float = 20.0           # weight of a given landmark against one vertex's match
