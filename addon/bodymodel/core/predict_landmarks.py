@@ -460,7 +460,7 @@ def default_model_path(*, build_dir=None, samples=None, log=None):
         return target
     if not (samples / "scans").is_dir():
         raise FileNotFoundError(f"no default model at {target} and no bundled mannequins at {samples} to build it "
-                                f"from; pass --model MODEL.npz")
+                                f"from; give a model file (--model MODEL.npz, or the Model field beside Predict Landmarks in Blender)")
     scans = find_scans(samples / "scans")
     if log:
         log(f"building the default model from the {len(scans)} bundled mannequins into {target} (once)")
