@@ -64,7 +64,8 @@ def test_predict_confirm_and_review_order(scene, mannequin_model):
     assert not lms[first].predicted and np.allclose(lms[first].co, before)
     assert landmark_data.markers(obj)[first].empty_display_type == "SPHERE"
     assert scene.bodymodel.current_landmark != first            # advanced to the next to review
-    assert bpy.ops.bodymodel.landmark_confirm(landmark=first) == {"CANCELLED"}   # not predicted any more
+    with pytest.raises(RuntimeError, match="is not a predicted landmark"):   # an error report, headless
+        bpy.ops.bodymodel.landmark_confirm(landmark=first)
 
     # moving one by hand confirms it too (the placing tool's drag uses set_landmark)
     other = scene.bodymodel.current_landmark
@@ -85,10 +86,12 @@ def test_predict_needs_selected_scans_and_reports_a_bad_model(scene, mannequin_m
     model_path, held_out = mannequin_model
     obj = _import_bare(held_out)
     obj.select_set(False)
-    assert bpy.ops.bodymodel.predict_landmarks() == {"CANCELLED"}
+    with pytest.raises(RuntimeError, match="Select the scans to predict landmarks on"):
+        bpy.ops.bodymodel.predict_landmarks()
     obj.select_set(True)
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a model")
     scene.bodymodel.predict_model = str(bad)
-    assert bpy.ops.bodymodel.predict_landmarks() == {"CANCELLED"}
+    with pytest.raises(RuntimeError, match="bad.npz: not a bodymodel model file"):
+        bpy.ops.bodymodel.predict_landmarks()
     assert len(obj.bodymodel.landmarks) == 0
