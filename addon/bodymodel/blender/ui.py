@@ -26,16 +26,18 @@ class BODYMODEL_UL_scans(bpy.types.UIList):
         split = row.split(factor=SCAN_COLUMNS[0])
         split.label(text=item.name, icon="ERROR" if pg.outlier else "MESH_DATA")
         split = split.split(factor=SCAN_COLUMNS[1])
-        split.label(text=landmark_cell(n_defs, missing))
+        split.label(text=landmark_cell(n_defs, missing, sum(1 for lm in pg.landmarks if lm.predicted)))
         split.label(text=status_cell(pg))
 
 
 SCAN_COLUMNS = (0.36, 0.42)   # split factors: name | landmarks | registration (the header uses the same)
 
 
-def landmark_cell(n_defs: int, missing: int) -> str:
-    """'all 25', or '24 of 25' when some of the set are not placed."""
-    return f"all {n_defs}" if not missing else f"{n_defs - missing} of {n_defs}"
+def landmark_cell(n_defs: int, missing: int, predicted: int = 0) -> str:
+    """'all 25', or '24 of 25' when some of the set are not placed; ', 6 predicted' when some are
+    predicted and not yet confirmed."""
+    text = f"all {n_defs}" if not missing else f"{n_defs - missing} of {n_defs}"
+    return text + (f", {predicted} predicted" if predicted else "")
 
 
 def status_cell(pg) -> str:
@@ -66,7 +68,11 @@ class BODYMODEL_UL_landmark_defs(bpy.types.UIList):
         op = row.operator("bodymodel.landmark_set_current", text="", emboss=False,
                           icon="RADIOBUT_ON" if current else "RADIOBUT_OFF")
         op.landmark = item.name
-        row.label(text=item.name, icon="CHECKMARK" if placed else "BLANK1")
+        lm = obj.bodymodel.landmarks.get(item.name) if placed else None
+        if lm is not None and lm.predicted:
+            row.label(text=f"{item.name} ({lm.confidence:.0%})", icon="QUESTION")
+        else:
+            row.label(text=item.name, icon="CHECKMARK" if placed else "BLANK1")
         if item.mirror:
             row.label(text=f"<-> {item.mirror}")
 
@@ -138,7 +144,17 @@ class BODYMODEL_PT_landmarks(_Panel, bpy.types.Panel):
         col.operator("bodymodel.landmark_def_remove", text="", icon="REMOVE")
         col.operator("bodymodel.landmark_def_rename", text="", icon="GREASEPENCIL")
         col.operator("bodymodel.landmark_defs_reset", text="", icon="FILE_REFRESH")
-        layout.label(text=f"Current: {sp.current_landmark or '-'}")
+        row = layout.row(align=True)
+        row.operator("bodymodel.predict_landmarks", icon="SHADERFX")
+        row.prop(sp, "predict_model", text="")
+        obj = context.active_object
+        current = obj.bodymodel.landmarks.get(sp.current_landmark) if obj is not None and obj.type == "MESH" else None
+        if current is not None and current.predicted:
+            row = layout.row(align=True)
+            row.label(text=f"Current: {sp.current_landmark} (predicted, {current.confidence:.0%})")
+            row.operator("bodymodel.landmark_confirm", text="Confirm", icon="CHECKMARK")
+        else:
+            layout.label(text=f"Current: {sp.current_landmark or '-'}")
         layout.operator("bodymodel.landmark_tool", icon="RESTRICT_SELECT_OFF")
         row = layout.row(align=True)
         row.operator("bodymodel.landmark_mirror", text="Mirror", icon="MOD_MIRROR")
