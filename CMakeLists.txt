@@ -11,28 +11,48 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 
+# BODYMODEL_TESTS=OFF builds the module alone (a wheel build: pyproject.toml / cibuildwheel, any
+# CPython >= 3.11, no GoogleTest or Blender needed); SKBUILD is set by scikit-build-core.
+if(SKBUILD)
+  set(_tests_default OFF)
+else()
+  set(_tests_default ON)
+endif()
+option(BODYMODEL_TESTS "the CTest suite (GoogleTest, pytest, Blender) and the benchmarks" ${_tests_default})
 # The interpreter we mean: the one Debian's Blender embeds (CPython 3.11).
-if(NOT Python_EXECUTABLE)
+if(NOT Python_EXECUTABLE AND NOT SKBUILD)
   set(Python_EXECUTABLE /usr/bin/python3)
 endif()
-find_package(Python 3.11 EXACT REQUIRED COMPONENTS Interpreter Development.Module)
+if(BODYMODEL_TESTS)
+  find_package(Python 3.11 EXACT REQUIRED COMPONENTS Interpreter Development.Module)
+else()
+  find_package(Python 3.11 REQUIRED COMPONENTS Interpreter Development.Module)
+endif()
 find_package(pybind11 CONFIG REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(embree 3 REQUIRED)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
-# Eigen hands its large products (the PCA's Gram matrix) to the system BLAS (Debian: OpenBLAS,
-# which picks AVX2/AVX-512 kernels at run time), so the module stays built for plain x86-64.
-find_package(BLAS REQUIRED)
 find_package(OpenSubdiv 3.4 REQUIRED)  # cmake/FindOpenSubdiv.cmake (Debian's config is broken)
+# BLAS for Eigen's large products (the PCA's Gram matrix): cmake/BodymodelBlas.cmake.
+#   STATIC  OpenBLAS's static archive linked into the module (its run-time CPU dispatch picks
+#           AVX2/AVX-512 kernels; only the BLAS objects are pulled in, so no libgfortran)
+#   SHARED  the system's shared BLAS (Debian: libopenblas.so.0 + libgfortran; not redistributable)
+#   NONE    Eigen's own kernels (plain x86-64: SSE2)
+# `./bodymodel bench-blas` measures the PCA with each (bench/bench_blas.py).
+set(BODYMODEL_BLAS STATIC CACHE STRING "BLAS behind Eigen's products: STATIC, SHARED or NONE")
+set_property(CACHE BODYMODEL_BLAS PROPERTY STRINGS STATIC SHARED NONE)
+include(BodymodelBlas)
 
 # --- native core: pure arrays in, arrays out --------------------------------
 file(GLOB BODYMODEL_CORE_SOURCES CONFIGURE_DEPENDS native/src/*.cpp)
 add_library(bodymodel_core STATIC ${BODYMODEL_CORE_SOURCES})
 target_include_directories(bodymodel_core PUBLIC native/include)
-target_link_libraries(bodymodel_core PUBLIC Eigen3::Eigen embree OpenMP::OpenMP_CXX BLAS::BLAS)
-target_compile_definitions(bodymodel_core PUBLIC EIGEN_USE_BLAS)
+target_link_libraries(bodymodel_core PUBLIC Eigen3::Eigen embree OpenMP::OpenMP_CXX)
+bodymodel_use_blas(bodymodel_core "${BODYMODEL_BLAS}")
 target_link_libraries(bodymodel_core PRIVATE OpenSubdiv::osdCPU)
-target_compile_options(bodymodel_core PRIVATE -Wall -Wextra)
+if(NOT MSVC)
+  target_compile_options(bodymodel_core PRIVATE -Wall -Wextra)
+endif()
 
 # --- Python module (thin bindings) ------------------------------------------
 file(GLOB BODYMODEL_BINDING_SOURCES CONFIGURE_DEPENDS native/python/*.cpp)
@@ -40,6 +60,45 @@ pybind11_add_module(_bodymodel_native ${BODYMODEL_BINDING_SOURCES})
 target_link_libraries(_bodymodel_native PRIVATE bodymodel_core)
 set_target_properties(_bodymodel_native PROPERTIES
   LIBRARY_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/python")
+# A static BLAS stays private to the module (not exported, so it cannot interpose on Blender's).
+if(CMAKE_SYSTEM_NAME STREQUAL "Linux")
+  target_link_options(_bodymodel_native PRIVATE "LINKER:--exclude-libs,ALL")
+endif()
+if(SKBUILD)  # the wheel's root; cibuildwheel's repair step (auditwheel/delocate/delvewheel) bundles the libraries
+  install(TARGETS _bodymodel_native LIBRARY DESTINATION . RUNTIME DESTINATION .)
+endif()
+
+# The same module for further CPython versions (cmake/BodymodelExtraPython.cmake): each entry of
+# BODYMODEL_EXTRA_PYTHONS is an interpreter with pybind11 installed (the launcher passes
+# build/venv-cp313/bin/python, CPython 3.13 for Blender 5.1+); the core library is shared, only
+# the bindings are compiled again. Output: build/python-cpXY/_bodymodel_native.cpython-XY-*.so.
+set(BODYMODEL_EXTRA_PYTHONS "" CACHE STRING "further Python interpreters (with pybind11) to build the module for")
+include(BodymodelExtraPython)
+foreach(_py IN LISTS BODYMODEL_EXTRA_PYTHONS)
+  bodymodel_add_module_for_python("${_py}" "${BODYMODEL_BINDING_SOURCES}")
+endforeach()
+
+# Self-contained wheels (`./bodymodel build` runs addon/build_wheels.py after the build): every
+# module above becomes build/wheels/bodymodel_native-<version>-cpXY-cpXY-manylinux_*.whl with
+# Embree, OpenSubdiv, TBB and libgomp bundled beside it (auditwheel, $ORIGIN rpath).
+
+if(NOT BODYMODEL_TESTS)
+  return()
+endif()
+
+# --- benchmark: the PCA with each BLAS (bench/bench_blas.py; built only on demand) ---------
+find_library(BODYMODEL_OPENBLAS_STATIC NAMES libopenblas.a PATH_SUFFIXES openblas-pthread openblas-openmp openblas)
+set(_bench_blas NONE)
+if(BODYMODEL_OPENBLAS_STATIC)
+  list(APPEND _bench_blas STATIC)
+endif()
+foreach(_blas IN LISTS _bench_blas)
+  string(TOLOWER "${_blas}" _name)
+  add_executable(bodymodel_bench_pca_${_name} EXCLUDE_FROM_ALL bench/pca_blas.cpp native/src/pca.cpp)
+  target_include_directories(bodymodel_bench_pca_${_name} PRIVATE native/include)
+  target_link_libraries(bodymodel_bench_pca_${_name} PRIVATE Eigen3::Eigen OpenMP::OpenMP_CXX)
+  bodymodel_use_blas(bodymodel_bench_pca_${_name} ${_blas})
+endforeach()
 
 # --- tests ------------------------------------------------------------------
 enable_testing()
@@ -73,7 +132,9 @@ add_test(NAME blender.4.5
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/blender/run_tests.sh bpy)
 add_test(NAME blender.3.4.ui
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/blender/run_tests.sh ui)
-set_tests_properties(blender.3.4 blender.4.5 blender.3.4.ui PROPERTIES
+add_test(NAME blender.5.3
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/tests/blender/run_tests.sh bpy5)
+set_tests_properties(blender.3.4 blender.4.5 blender.5.3 blender.3.4.ui PROPERTIES
   ENVIRONMENT "BODYMODEL_BUILD_DIR=${CMAKE_BINARY_DIR}"
   SKIP_RETURN_CODE 77
   RESOURCE_LOCK bodymodel_addon_zip
