@@ -158,7 +158,7 @@ def _closest_numpy(points, V, F, chunk=20000):
 
 def _native_scene(V, F):
     try:
-        from bodymodel.core import correspondence as corr  # noqa: F401
+        from . import correspondence as corr  # noqa: F401
         scene = corr.RayScene(V, F)
         if hasattr(scene, "closest_points"):
             return scene

@@ -20,7 +20,7 @@ from .correspondence import RayScene, _faces, _points
 
 
 def _lib():
-    from bodymodel.core.native import lib
+    from .native import lib
     return lib
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bodymodel.core._checks import as_points, choice
+from ._checks import as_points, choice
 
 __all__ = ["Cage", "SubdivisionSurface", "CageFit", "SubdivisionTemplate", "cage_laplacian", "read_cage",
            "write_cage", "fit_cage_to_mesh", "register_cage", "model_cage",
@@ -30,7 +30,7 @@ BOUNDARY_RULES = ("edge_only", "edge_and_corner")
 
 
 def _lib():
-    from bodymodel.core.native import lib
+    from .native import lib
     return lib
 
 
@@ -366,7 +366,7 @@ def _read_ply_polygons(path: Path) -> Cage:
 
 def write_cage(path, cage: Cage, vertices=None, *, vertex_colors=None) -> None:
     """Writes the cage's polygons (quads stay quads) atomically: .ply (binary, float64) or .obj."""
-    from bodymodel.core.mesh_io import atomic_write
+    from .mesh_io import atomic_write
 
     path = Path(path)
     V = cage.vertices if vertices is None else cage.with_vertices(vertices).vertices
@@ -437,7 +437,7 @@ def fit_cage_to_mesh(template: SubdivisionTemplate, vertices, faces, *, iteratio
     refined vertices on the mesh and the cage fit (pulled towards the previous cage). Refined
     vertices with no mesh point within max_distance (over a scan hole) keep their place. Used to
     make a cage template from a dense mesh (e.g. a quad remesh of it). Returns (cage, stats).""" 
-    from bodymodel.core.correspondence import RayScene
+    from .correspondence import RayScene
 
     scene = RayScene(vertices, faces)
     C = template.cage.vertices if initial is None else as_points("initial cage", initial)
@@ -465,7 +465,7 @@ def register_cage(template: SubdivisionTemplate, warped_cage, scene, *, mode: st
     correspondence of the refined vertices, stats dict, timings dict)."""
     import time
 
-    from bodymodel.core.correspondence import correspond
+    from .correspondence import correspond
 
     t0 = time.perf_counter()
     Cw = template.surface._cage_points(warped_cage)

@@ -22,7 +22,7 @@ __all__ = ["prepare_template_mesh", "boundary_loops", "fill_holes", "largest_com
 
 
 def _lib():
-    from bodymodel.core.native import lib
+    from .native import lib
     return lib
 
 
