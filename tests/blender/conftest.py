@@ -2,11 +2,16 @@
 
 The add-on is installed and enabled from the built zip (BODYMODEL_ADDON_ZIP, default
 build/bodymodel-addon.zip) into BLENDER_USER_SCRIPTS (a temporary folder when unset), never
-imported from the source tree.
+imported from the source tree. With BODYMODEL_EXTENSION_ZIP (Blender 4.2+; run_tests.sh bpy/bpy5)
+it is installed from the extension zip instead, as users of 4.2+ install it: Blender unpacks the
+package as bl_ext.user_default.bodymodel and installs the native wheel of its Python's ABI; the
+tests' `bodymodel.*` imports are then aliased to that package's modules (the same objects).
 """
 from __future__ import annotations
 
+import importlib
 import os
+import pkgutil
 import sys
 import tempfile
 from pathlib import Path
@@ -27,17 +32,49 @@ import bpy  # noqa: E402
 
 ZIP = Path(os.environ.get("BODYMODEL_ADDON_ZIP",
                           Path(os.environ.get("BODYMODEL_BUILD_DIR", REPO / "build")) / "bodymodel-addon.zip"))
+EXTENSION_ZIP = os.environ.get("BODYMODEL_EXTENSION_ZIP")
+ADDON_MODULE = "bodymodel"  # the enabled add-on's module name (bl_ext.user_default.bodymodel as an extension)
+
+
+def _alias_extension_modules(package_name: str):
+    """sys.modules['bodymodel.X'] = the extension's own bl_ext....bodymodel.X, for every module."""
+    pkg = importlib.import_module(package_name)
+    sys.modules["bodymodel"] = pkg
+    for info in pkgutil.walk_packages(pkg.__path__, package_name + "."):
+        try:
+            mod = importlib.import_module(info.name)
+        except ImportError:  # a module needing what this Blender lacks: a test importing it fails alike
+            continue
+        sys.modules["bodymodel" + info.name[len(package_name):]] = mod
+    return pkg
+
+
+def _install_extension():
+    global ADDON_MODULE
+    if not hasattr(bpy.ops, "extensions") or tuple(bpy.app.version) < (4, 2, 0):
+        pytest.exit(f"BODYMODEL_EXTENSION_ZIP is set, but Blender {bpy.app.version_string} has no extensions", 2)
+    if not Path(EXTENSION_ZIP).is_file():
+        pytest.exit(f"the extension zip {EXTENSION_ZIP} is missing; build it with ./bodymodel build", 2)
+    bpy.ops.extensions.package_install_files(filepath=EXTENSION_ZIP, repo="user_default", enable_on_install=True)
+    names = [k for k in bpy.context.preferences.addons.keys() if k.endswith(".bodymodel")]
+    if not names:
+        pytest.exit(f"installing {EXTENSION_ZIP} as an extension did not enable it (see the error above)", 2)
+    ADDON_MODULE = names[0]
+    return _alias_extension_modules(names[0])
 
 
 def _install_and_enable():
     import addon_utils
-    if not ZIP.is_file():
+    if EXTENSION_ZIP:
+        mod = _install_extension()
+    elif not ZIP.is_file():
         pytest.exit(f"the add-on zip {ZIP} is missing; build it with /usr/bin/python3 addon/build_zip.py", 2)
-    bpy.ops.preferences.addon_install(filepath=str(ZIP), overwrite=True)
-    addon_utils.modules_refresh()
-    mod = addon_utils.enable("bodymodel", default_set=True, handle_error=None)
-    if mod is None:
-        pytest.exit("enabling the bodymodel add-on from the zip failed (see the error above)", 2)
+    else:
+        bpy.ops.preferences.addon_install(filepath=str(ZIP), overwrite=True)
+        addon_utils.modules_refresh()
+        mod = addon_utils.enable("bodymodel", default_set=True, handle_error=None)
+        if mod is None:
+            pytest.exit("enabling the bodymodel add-on from the zip failed (see the error above)", 2)
     if os.environ.get("BODYMODEL_BUILD_DIR"):
         # a build was given: its compiled core must load here; a test run without it is a failure, not skips
         try:
@@ -115,7 +152,7 @@ def pytest_sessionfinish(session, exitstatus):
     # PyPI's bpy 4.5 can hang at interpreter exit while add-on classes are registered
     import addon_utils
     try:
-        addon_utils.disable("bodymodel", default_set=True)
+        addon_utils.disable(ADDON_MODULE, default_set=True)
     except Exception:
         pass
 
