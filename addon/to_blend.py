@@ -296,13 +296,14 @@ def render_joints(bpy, obj, png: Path, samples: int = 16):
     for o in scene.objects:
         if o.type == "EMPTY":
             o.hide_render = True  # landmark markers
+    from bodymodel.blender import compat
     glass = bpy.data.materials.new("BodySeeThrough")
-    glass.use_nodes = True
+    compat.use_material_nodes(glass)
     bsdf = glass.node_tree.nodes.get("Principled BSDF")
     bsdf.inputs["Base Color"].default_value = (0.8, 0.7, 0.6, 1.0)
     bsdf.inputs["Alpha"].default_value = 0.45
     bone_mat = bpy.data.materials.new("Skeleton")
-    bone_mat.use_nodes = True
+    compat.use_material_nodes(bone_mat)
     bsdf2 = bone_mat.node_tree.nodes.get("Principled BSDF")
     bsdf2.inputs["Base Color"].default_value = (0.8, 0.05, 0.02, 1.0)
     bpy.context.view_layer.update()

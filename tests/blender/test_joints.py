@@ -340,7 +340,8 @@ def test_joints_stay_inside_the_body_while_pc1_is_animated(body):
     for f, v in ((1, -3.0), (13, 3.0)):
         kb.value = v
         kb.keyframe_insert("value", frame=f)
-    fc = obj.data.shape_keys.animation_data.action.fcurves[0]
+    from bodymodel.blender import compat
+    fc = compat.animation_fcurves(obj.data.shape_keys)[0]  # 5.0 removed Action.fcurves
     for kp in fc.keyframe_points:
         kp.interpolation = "LINEAR"
     # a pose too: knees and elbows bent

@@ -1,10 +1,16 @@
-"""The ONE place that branches on `bpy.app.version` (Blender 3.4 ... 4.5+).
+"""The ONE place that branches on `bpy.app.version` (Blender 3.4 ... 5.x).
 
 Everything else in `bodymodel.blender` calls these helpers and stays version-agnostic.
-Differences handled here (checked on Debian's Blender 3.4.1 and PyPI's bpy 4.5):
+Differences handled here (checked on Debian's Blender 3.4.1, PyPI's bpy 4.5 LTS and bpy 5.3; each
+has a test in tests/blender/test_compat.py):
 - 4.0: bone collections replace bone layers; `layout.progress()` exists.
 - 4.1: auto smooth removed (we never use it; smooth shading is set per face).
-- 4.2: add-ons may be extensions (`bl_ext.<repo>.bodymodel` package name, blender_manifest.toml).
+- 4.2: add-ons may be extensions (`bl_ext.<repo>.bodymodel` package name, blender_manifest.toml,
+  the native module from a wheel in the extension's site-packages).
+- 4.4: layered actions (slots, channel bags); 5.0 removed the legacy `Action.fcurves`/`groups`:
+  `animation_fcurves` reads an ID's F-curves either way.
+- 5.0: `Material.use_nodes` is deprecated (node trees always on, removal in 6.0): `use_material_nodes`.
+- 5.1: Blender embeds CPython 3.13 (the native module ships for 3.11 and 3.13).
 """
 from __future__ import annotations
 
@@ -14,6 +20,8 @@ VERSION = tuple(bpy.app.version)
 HAS_BONE_COLLECTIONS = VERSION >= (4, 0, 0)
 HAS_LAYOUT_PROGRESS = VERSION >= (4, 0, 0)
 HAS_EXTENSIONS = VERSION >= (4, 2, 0)
+HAS_LAYERED_ACTIONS = VERSION >= (4, 4, 0)
+MATERIAL_NODES_ALWAYS_ON = VERSION >= (5, 0, 0)
 
 
 def version_string() -> str:
@@ -68,3 +76,22 @@ def draw_progress(layout, factor: float, text: str, owner=None, prop: str = "") 
 def temp_override(context, **kwargs):
     """context.temp_override (3.2+) as a context manager."""
     return context.temp_override(**kwargs)
+
+
+def animation_fcurves(id_data) -> list:
+    """The F-curves animating id_data (keyframes, not drivers): its action's curves; from 4.4 on
+    those of the action slot the ID uses (5.0 removed `Action.fcurves`)."""
+    ad = getattr(id_data, "animation_data", None)
+    if ad is None or ad.action is None:
+        return []
+    if not HAS_LAYERED_ACTIONS:
+        return list(ad.action.fcurves)
+    from bpy_extras import anim_utils
+    channelbag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+    return [] if channelbag is None else list(channelbag.fcurves)
+
+
+def use_material_nodes(material) -> None:
+    """A material with a node tree (Principled BSDF): `use_nodes = True` before 5.0, always so after."""
+    if not MATERIAL_NODES_ALWAYS_ON:
+        material.use_nodes = True
