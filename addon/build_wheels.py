@@ -86,9 +86,9 @@ def repaired_wheels(wheels_dir: Path, tag: str, version: str) -> list[Path]:
 
 def repair(plain: Path, wheels_dir: Path, auditwheel: str) -> None:
     """auditwheel repair: bundles the non-baseline libraries; the policy is the oldest manylinux
-    tag this build's symbols allow (auditwheel show reports it)."""
+    tag this build's symbol versions allow (auditwheel show: "constrains the platform tag to")."""
     show = subprocess.run([auditwheel, "show", str(plain)], capture_output=True, text=True)
-    m = re.search(r'consistent with the following platform tag:\s*"([^"]+)"', show.stdout)
+    m = re.search(r'constrains\s+the\s+platform\s+tag\s+to\s+"(manylinux_[^"]+)"', show.stdout)
     if show.returncode != 0 or not m:
         raise SystemExit(f"build_wheels: auditwheel show {plain.name} failed: "
                          f"{(show.stderr or show.stdout).strip().splitlines()[-1:]}")

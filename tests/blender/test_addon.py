@@ -38,8 +38,16 @@ def test_enabled_from_the_built_zip(addon):
 
 
 def test_native_module_loads_from_inside_the_package(addon):
+    """Legacy zip: the module inside the package; extension: from its wheel, installed by Blender
+    into the extensions' own site-packages (never the build tree's or a system copy)."""
     from bodymodel.core import native
-    assert Path(native.lib.__file__).parent.name == "bodymodel"
+    from conftest import EXTENSION_ZIP
+    where = Path(native.lib.__file__)
+    if EXTENSION_ZIP:
+        assert where.parent.name == "site-packages" and ".local" in where.parts, where
+        assert (where.parent / "bodymodel_native.libs").is_dir(), "the wheel's bundled libraries are missing"
+    else:
+        assert where.parent.name == "bodymodel", where
 
 
 def test_compat_is_the_only_version_branch(addon):
