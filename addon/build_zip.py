@@ -102,7 +102,7 @@ def build_zip(build_dir: Path, out: Path, layout: str = "addon", allow_missing_n
                         zi = zipfile.ZipInfo(prefix + name, info.date_time)
                         zi.external_attr = info.external_attr
                         zi.compress_type = zipfile.ZIP_DEFLATED
-                        zf.writestr(zi, wz.read(info))
+                        zf.writestr(zi, wz.read(info), compresslevel=1)  # fast: 40 MB of libraries
         for so in modules:
             zf.write(so, prefix + so.name)
     os.replace(tmp, out)

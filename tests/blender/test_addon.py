@@ -31,7 +31,11 @@ def test_enabled_from_the_built_zip(addon):
     import bodymodel
     user_scripts = Path(os.environ["BLENDER_USER_SCRIPTS"]).resolve()
     assert Path(bodymodel.__file__).resolve().is_relative_to(user_scripts), bodymodel.__file__
-    assert bodymodel.bl_info["name"] == "Body Model"
+    from conftest import EXTENSION_ZIP
+    if EXTENSION_ZIP:  # Blender drops bl_info from extensions: the manifest names it
+        assert 'name = "Body Model"' in (Path(bodymodel.__file__).parent / "blender_manifest.toml").read_text()
+    else:
+        assert bodymodel.bl_info["name"] == "Body Model"
     assert hasattr(bpy.types.Scene, "bodymodel") and hasattr(bpy.types.Object, "bodymodel")
     assert hasattr(bpy.ops.bodymodel, "import_scans")
     assert ZIP.is_file()

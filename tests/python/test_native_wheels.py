@@ -158,7 +158,7 @@ def test_legacy_zip_carries_every_abi_and_its_libraries(tmp_path):
         tag = _abi(w)[2:]
         assert f"bodymodel/_bodymodel_native.cpython-{tag}-x86_64-linux-gnu.so" in names
     with zipfile.ZipFile(WHEELS[0]) as wz:
-        libs = [n for n in wz.namelist() if n.startswith("bodymodel_native.libs/")]
+        libs = [n for n in wz.namelist() if n.startswith("bodymodel_native.libs/") and not n.endswith("/")]
     assert libs and all(f"bodymodel/{n}" in names for n in libs)
     assert not [n for n in names if ".dist-info" in n]
 
@@ -168,5 +168,6 @@ def test_manifest_wheels_list_is_replaced_not_duplicated():
     src = (REPO / "addon" / "bodymodel" / "blender_manifest.toml").read_text()
     once = bz.manifest_with_wheels(src, ["a-1-cp311-cp311-manylinux_2_17_x86_64.whl"])
     twice = bz.manifest_with_wheels(once, ["b-1-cp313-cp313-manylinux_2_17_x86_64.whl"])
-    assert twice.count("wheels = [") == 1 and "b-1-cp313" in twice and "a-1-cp311" not in twice
-    assert twice.index("wheels = [") < twice.index("[permissions]")
+    starts = [m.start() for m in re.finditer(r"(?m)^wheels = \[", twice)]
+    assert len(starts) == 1 and "b-1-cp313" in twice and "a-1-cp311" not in twice
+    assert starts[0] < twice.index("\n[permissions]")
