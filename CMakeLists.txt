@@ -122,7 +122,11 @@ set_tests_properties(python.core PROPERTIES
 # ==== Blender add-on tests (owner: addon; the only block of this file the addon branch edits) ====
 # Both run tests/blender from the add-on zip built from this build's compiled module:
 #   blender.3.4  Debian's Blender 3.4.1 (blender -b, embeds /usr/bin/python3 3.11)
-#   blender.4.5  PyPI's bpy 4.5 LTS in <repo>/.venv-bpy (created once by tests/blender/bpy_venv.sh)
+#   blender.4.5  PyPI's bpy 4.5 LTS in <repo>/.venv-bpy (created once by tests/blender/bpy_venv.sh 4.5),
+#                from the extension zip, Debian's Embree/OpenSubdiv/TBB/OpenBLAS hidden
+#   blender.5.3  PyPI's bpy 5.3 (CPython 3.13) in <repo>/.venv-bpy5 (bpy_venv.sh 5.3), the same way;
+#                skipped (77) without a cp313 wheel
+# Each run writes its own zips into its temporary folder, so they may run in parallel (ctest -j).
 #   blender.3.4.ui  Blender 3.4 with a window under Xvfb: panels draw, the modal job runs and ESC
 #                   cancels (needs the Debian package xvfb; skipped without it)
 # Exit code 77 = skipped (no blender binary / bpy not installable here / no xvfb-run).
@@ -137,6 +141,5 @@ add_test(NAME blender.5.3
 set_tests_properties(blender.3.4 blender.4.5 blender.5.3 blender.3.4.ui PROPERTIES
   ENVIRONMENT "BODYMODEL_BUILD_DIR=${CMAKE_BINARY_DIR}"
   SKIP_RETURN_CODE 77
-  RESOURCE_LOCK bodymodel_addon_zip
-  TIMEOUT 1800)
+  TIMEOUT 2400)
 # ==== end of the Blender add-on block ====

@@ -17,11 +17,12 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BUILD="${BODYMODEL_BUILD_DIR:-$ROOT/build}"
 which="${1:?usage: run_tests.sh blender|bpy|bpy5|ui [pytest args]}"; shift
-ZIP="$BUILD/bodymodel-addon.zip"
-EXT_ZIP="$BUILD/bodymodel-extension.zip"
-/usr/bin/python3 "$ROOT/addon/build_zip.py" --build-dir "$BUILD" --out "$ZIP" >/dev/null
 USER_SCRIPTS="$(mktemp -d "${TMPDIR:-/tmp}/bodymodel-blender-user.XXXXXX")"
 trap 'rm -rf "$USER_SCRIPTS"' EXIT
+# this run's own zips (so the Blender runs can go in parallel: nothing shared is written)
+ZIP="$USER_SCRIPTS/bodymodel-addon.zip"
+EXT_ZIP="$USER_SCRIPTS/bodymodel-extension.zip"
+/usr/bin/python3 "$ROOT/addon/build_zip.py" --build-dir "$BUILD" --out "$ZIP" >/dev/null
 mkdir -p "$USER_SCRIPTS/resources"
 export BLENDER_USER_SCRIPTS="$USER_SCRIPTS" BLENDER_USER_RESOURCES="$USER_SCRIPTS/resources" \
   BODYMODEL_ADDON_ZIP="$ZIP" BODYMODEL_BUILD_DIR="$BUILD"
