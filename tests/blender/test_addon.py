@@ -31,15 +31,27 @@ def test_enabled_from_the_built_zip(addon):
     import bodymodel
     user_scripts = Path(os.environ["BLENDER_USER_SCRIPTS"]).resolve()
     assert Path(bodymodel.__file__).resolve().is_relative_to(user_scripts), bodymodel.__file__
-    assert bodymodel.bl_info["name"] == "Body Model"
+    from conftest import EXTENSION_ZIP
+    if EXTENSION_ZIP:  # Blender drops bl_info from extensions: the manifest names it
+        assert 'name = "Body Model"' in (Path(bodymodel.__file__).parent / "blender_manifest.toml").read_text()
+    else:
+        assert bodymodel.bl_info["name"] == "Body Model"
     assert hasattr(bpy.types.Scene, "bodymodel") and hasattr(bpy.types.Object, "bodymodel")
     assert hasattr(bpy.ops.bodymodel, "import_scans")
     assert ZIP.is_file()
 
 
 def test_native_module_loads_from_inside_the_package(addon):
+    """Legacy zip: the module inside the package; extension: from its wheel, installed by Blender
+    into the extensions' own site-packages (never the build tree's or a system copy)."""
     from bodymodel.core import native
-    assert Path(native.lib.__file__).parent.name == "bodymodel"
+    from conftest import EXTENSION_ZIP
+    where = Path(native.lib.__file__)
+    if EXTENSION_ZIP:
+        assert where.parent.name == "site-packages" and ".local" in where.parts, where
+        assert (where.parent / "bodymodel_native.libs").is_dir(), "the wheel's bundled libraries are missing"
+    else:
+        assert where.parent.name == "bodymodel", where
 
 
 def test_compat_is_the_only_version_branch(addon):

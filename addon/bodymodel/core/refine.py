@@ -21,7 +21,7 @@ from .surface_points import SurfacePoints, closest_surface_points
 
 
 def _lib():
-    from bodymodel.core.native import lib
+    from .native import lib
     return lib
 
 
