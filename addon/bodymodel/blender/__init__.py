@@ -26,11 +26,14 @@ def register():
     from . import ops_landmarks, ops_register
     ops_landmarks.register_handlers()
     ops_register.register_handlers()
+    from . import live_joints
+    live_joints.register_handlers()
 
 
 def unregister():
     import bpy
-    from . import ops_landmarks, ops_register, props
+    from . import live_joints, ops_landmarks, ops_register, props
+    live_joints.unregister_handlers()
     ops_landmarks.unregister_handlers()
     ops_register.unregister_handlers()
     props.unregister_properties()

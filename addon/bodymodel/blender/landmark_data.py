@@ -91,8 +91,19 @@ def markers(obj) -> dict[str, "bpy.types.Object"]:
 
 
 def _marker_size(obj) -> float:
-    dims = [d / max(abs(s), 1e-12) for d, s in zip(obj.dimensions, obj.scale)]
-    return max(max(dims) * 0.006, 1e-6)
+    """The markers' display size in obj's own units (they are parented, so they share its scale):
+    0.6 % of the mesh's largest extent, read from the vertices themselves. (obj.dimensions is the
+    depsgraph's bounding box: on a just-imported scan it is not evaluated yet and mixes the file's
+    units with the 0.001 object scale, giving 1 m markers.)"""
+    me = obj.data if obj.type == "MESH" else None
+    if me is not None and len(me.vertices):
+        co = np.empty(len(me.vertices) * 3, np.float32)
+        me.vertices.foreach_get("co", co)
+        extent = float(np.ptp(co.reshape(-1, 3), axis=0).max())
+    else:
+        scale = max(abs(s) for s in obj.matrix_world.to_scale()) or 1.0
+        extent = 1.0 / scale  # 1 scene unit
+    return max(extent * 0.006, 1e-6)
 
 
 def sync_markers(obj) -> None:

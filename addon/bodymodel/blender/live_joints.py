@@ -24,6 +24,15 @@ read inside the constraint, so no driver reads its own bone. Every expression is
 simple-expression evaluator runs without Python: the rig works with auto-run of scripts disabled.
 The user's own bone locations add on top (exact too). Bones are disconnected (rest unchanged).
 Pose-bone scale is assumed 1 (the pivot uses the normalised rotation).
+
+The rest follows the shape (issue 11). fit_rest_to_shape() moves the rest skeleton to J(b0) for
+the current slider values b0 (heads and tails; each bone's roll value and every pose channel and
+key kept) and re-installs the pivots relative to it: d_k(b) = head_k(b) - head_k(b0). So for the
+shape the artist set, the bones Blender draws, that props parented to a bone follow and that
+exporters read sit at the body's joints, and the deformation is exact for any b (animated PC
+keys included: the pivots carry b - b0). A depsgraph handler (register_handlers) refits the rest
+whenever the PC sliders change and are not animated; b0 is stored on the armature
+("bodymodel_rest_coefficients").
 """
 from __future__ import annotations
 
@@ -64,8 +73,10 @@ def regressor(obj, arm, model=None) -> core_joints.JointRegressor:
     from the stored shape keys, so it matches what Blender blends."""
     M = _to_armature(obj, arm)
     basis, offs = _key_arrays(obj)
-    Vb = basis @ M[:3, :3].T + M[:3, 3]
     Off = offs @ M[:3, :3].T
+    b0 = rest_coefficients(arm, len(Off))
+    # the body the rest skeleton was fitted to (the mean unless fit_rest_to_shape moved it)
+    Vb = basis @ M[:3, :3].T + M[:3, 3] + (np.einsum("j,jkc->kc", b0, Off) if len(Off) else 0.0)
     bones = list(arm.data.bones)
     names = [b.name for b in bones]
     index = {n: i for i, n in enumerate(names)}
@@ -83,12 +94,26 @@ def regressor(obj, arm, model=None) -> core_joints.JointRegressor:
     if reg is None:
         reg = core_joints.build_regressor(Vb, Off, np.ones(len(Off)), names, heads, tails, parents)
     # exact on the rig as built: rows of the rest joints, Q from the keys as Blender stores them
-    reg.mean = np.einsum("rk,rkc->rc", reg.weights, Vb[reg.indices])
-    reg.mean[reg.rows[:, 0]] = heads
-    reg.mean[reg.rows[:, 1]] = tails
     reg.Q = np.einsum("rk,jrkc->rcj", reg.weights, Off[:, reg.indices, :]) if len(Off) else \
-        np.zeros((len(reg.mean), 3, 0))
+        np.zeros((len(reg.weights), 3, 0))
+    rest = np.einsum("rk,rkc->rc", reg.weights, Vb[reg.indices])
+    rest[reg.rows[:, 0]] = heads
+    rest[reg.rows[:, 1]] = tails
+    reg.mean = rest - (reg.Q @ b0 if len(Off) else 0.0)   # J(0): the joints of the mean
     return reg
+
+
+REST_PROP = "bodymodel_rest_coefficients"
+
+
+def rest_coefficients(arm, t: int | None = None) -> np.ndarray:
+    """b0: the PC values the rest skeleton sits at (zeros: the mean's joints)."""
+    b0 = np.array(arm.get(REST_PROP, []), np.float64).reshape(-1)
+    if t is None:
+        return b0
+    out = np.zeros(t)
+    out[:min(t, len(b0))] = b0[:t]
+    return out
 
 
 def store(arm, reg: core_joints.JointRegressor) -> None:
@@ -116,25 +141,216 @@ def stored(arm) -> core_joints.JointRegressor | None:
         np.array(arm["bodymodel_joint_Q"], np.float64).reshape(J, 3, t))
 
 
-def disconnect_bones(arm) -> None:
-    """use_connect off for every bone (rest unchanged): a connected bone ignores its location."""
-    if not any(b.use_connect for b in arm.data.bones):
-        return
+def _edit_rest(arm, edit) -> None:
+    """Calls edit(arm.data.edit_bones) in the armature's edit mode, then restores the active
+    object and the mode the user was in (object or pose)."""
     view_layer = bpy.context.view_layer
     prev = view_layer.objects.active
-    if bpy.context.object is not None and bpy.context.object.mode != "OBJECT":
+    prev_mode = prev.mode if prev is not None else "OBJECT"
+    if prev is not None and prev_mode != "OBJECT":
         bpy.ops.object.mode_set(mode="OBJECT")
     hidden = arm.hide_get()
     arm.hide_set(False)
     view_layer.objects.active = arm
     bpy.ops.object.mode_set(mode="EDIT")
     try:
-        for eb in arm.data.edit_bones:
-            eb.use_connect = False
+        edit(arm.data.edit_bones)
     finally:
         bpy.ops.object.mode_set(mode="OBJECT")
-        view_layer.objects.active = prev
         arm.hide_set(hidden)
+        view_layer.objects.active = prev
+        if prev is not None and prev_mode in ("POSE", "SCULPT", "WEIGHT_PAINT", "VERTEX_PAINT",
+                                              "TEXTURE_PAINT"):
+            try:
+                bpy.ops.object.mode_set(mode=prev_mode)
+            except RuntimeError:
+                pass
+
+
+def disconnect_bones(arm) -> None:
+    """use_connect off for every bone (rest unchanged): a connected bone ignores its location."""
+    if not any(b.use_connect for b in arm.data.bones):
+        return
+
+    def edit(ebs):
+        for eb in ebs:
+            eb.use_connect = False
+    _edit_rest(arm, edit)
+
+
+def fit_rest_to_shape(obj, arm, b=None, *, tol: float = 1e-6) -> bool:
+    """Moves arm's rest skeleton to the joints J(b) of obj's body (b: the PC values, default the
+    current slider values) and re-installs the pivots relative to it. Each bone keeps its roll
+    value, parent and name; pose channels, keys and constraints of the user are untouched.
+    Returns False when the rest already sits at b (nothing done)."""
+    reg = stored(arm)
+    if reg is None:
+        raise ValueError(f"'{arm.name}' has no joint regressor; run live_joints.install first")
+    t = reg.Q.shape[2]
+    b = coefficients(obj) if b is None else np.asarray(b, np.float64).reshape(-1)
+    bb = np.zeros(t)
+    bb[:min(t, len(b))] = b[:t]
+    if np.abs(bb - rest_coefficients(arm, t)).max(initial=0.0) <= tol:
+        return False
+    H, T = reg.heads_tails(reg.joints(bb))
+    index = {n: i for i, n in enumerate(reg.bone_names)}
+
+    def edit(ebs):
+        for eb in ebs:
+            i = index.get(eb.name)
+            if i is None:
+                continue
+            roll = eb.roll
+            eb.use_connect = False
+            eb.head = tuple(H[i])
+            eb.tail = tuple(T[i])
+            eb.roll = roll
+    _edit_rest(arm, edit)
+    arm[REST_PROP] = bb.tolist()
+    install(obj, arm, reg=reg)
+    return True
+
+
+def follows_shape(obj, arm) -> bool:
+    """Whether the rest may follow obj's sliders now: a live rig whose PC values are set by
+    hand (neither keyframed nor driven: while they are animated the pivots keep the deformation
+    exact and the rest stays where it was last fitted)."""
+    if stored(arm) is None or not arm.get("bodymodel_follow_shape", True):
+        return False
+    key = obj.data.shape_keys
+    ad = key.animation_data if key is not None else None
+    if ad is not None:
+        names = {kb.name for kb in meshdata.pc_keys(obj)}
+        fcs = list(ad.drivers) + (list(ad.action.fcurves) if ad.action is not None else [])
+        for fc in fcs:
+            if any(f'key_blocks["{n}"]' in fc.data_path for n in names):
+                return False
+    return True
+
+
+def model_rigs(objects=None) -> list:
+    """(body, armature) pairs of the live rigs among objects (default: all objects)."""
+    out = []
+    for o in (bpy.data.objects if objects is None else objects):
+        if o.type != "MESH" or o.data.shape_keys is None:
+            continue
+        arm = next((m.object for m in o.modifiers if m.type == "ARMATURE" and m.object is not None), None)
+        if arm is not None and "bodymodel_joint_Q" in arm:
+            out.append((o, arm))
+    return out
+
+
+def pending_refits(keys=None) -> list:
+    """(body, armature) pairs whose sliders moved away from the rest's b0 and may follow."""
+    objs = None
+    if keys is not None:
+        meshes = {k.user for k in keys}
+        objs = [o for o in bpy.data.objects if o.type == "MESH" and o.data in meshes]
+    out = []
+    for o, arm in model_rigs(objs):
+        reg_t = int(arm["bodymodel_joint_shape"][2])
+        b = coefficients(o)
+        if np.abs(b[:reg_t] - rest_coefficients(arm, reg_t)[:len(b)]).max(initial=0.0) > 1e-6 \
+                and follows_shape(o, arm):
+            out.append((o, arm))
+    return out
+
+
+FLOOR_PROP = "bodymodel_floor_coefficients"
+
+
+def install_floor_offset(obj, arm=None, *, spread: float = 3.0) -> tuple[np.ndarray, float]:
+    """Feet on the floor: a driver on the root's delta_location Z (the armature's when there is
+    one, so bones, props and exporters move with the mesh; else the mesh's) of -c . b, c the
+    linear fit of the lowest point's world height over shapes within +-spread (core.floor).
+    Returns (c, the fit's spread of the corrected lowest point over its sample shapes, in scene
+    units). The mesh's own coordinates (and so the keys) are untouched."""
+    from ..core import floor
+    root = arm if arm is not None else obj
+    if obj.data.shape_keys is None:
+        raise ValueError(f"'{obj.name}' has no shape keys, so there is no shape to keep on the floor")
+    basis, offs = _key_arrays(obj)
+    M = np.array(obj.matrix_world, np.float64)
+    c, fit_spread = floor.floor_fit(basis @ M[2, :3] + M[2, 3], offs @ M[2, :3], spread)
+    try:
+        root.driver_remove("delta_location", 2)
+    except TypeError:
+        pass
+    root[FLOOR_PROP] = c.tolist()
+    keys = meshdata.pc_keys(obj)
+    scale = float(np.ptp(basis @ M[:3, :3].T, axis=0).max()) or 1.0
+    order = [j for j in np.argsort(-np.abs(c)) if abs(c[j]) * spread > 1e-6 * scale]
+    if not order:
+        root.delta_location[2] = 0.0
+        return c, fit_spread
+    drv = root.driver_add("delta_location", 2).driver
+    drv.type = "SCRIPTED"
+    parts, expr = [], "0"
+    for n, j in enumerate(order):
+        term = f"{_num(-float(c[j]))}*a{n}"
+        cand = "+".join(parts + [term]).replace("+-", "-")
+        if len(cand) > 250:   # Blender's 256-character expressions: the smallest terms go
+            break
+        _single_prop(drv, f"a{n}", "KEY", obj.data.shape_keys, f'key_blocks["{keys[j].name}"].value')
+        parts.append(term)
+        expr = cand
+    drv.expression = expr
+    return c, fit_spread
+
+
+def lowest_point(obj, depsgraph=None) -> float:
+    """World height of obj's lowest evaluated vertex (shape, pose, root offset all applied)."""
+    dg = depsgraph or bpy.context.evaluated_depsgraph_get()
+    co = meshdata.evaluated_vertices(obj, dg)
+    M = np.array(obj.evaluated_get(dg).matrix_world, np.float64)
+    return float((co @ M[2, :3] + M[2, 3]).min())
+
+
+_pending: set = set()
+
+
+def _refit_pending():
+    """Timer: refits the rigs the handler noted (outside the depsgraph update, where mode
+    switches are safe); skipped while anything is in edit mode."""
+    ctx = bpy.context
+    if ctx.object is not None and ctx.object.mode == "EDIT":
+        return 0.5
+    names = list(_pending)
+    _pending.clear()
+    for obj_name, arm_name in names:
+        o, a = bpy.data.objects.get(obj_name), bpy.data.objects.get(arm_name)
+        if o is not None and a is not None and follows_shape(o, a):
+            try:
+                fit_rest_to_shape(o, a)
+            except (RuntimeError, ValueError) as e:
+                print(f"bodymodel: could not move the rest of '{a.name}' to the shape: {e}")
+    return None
+
+
+def _on_depsgraph_update(scene, depsgraph=None):
+    screen = getattr(bpy.context, "screen", None)
+    if screen is not None and screen.is_animation_playing:
+        return
+    keys = [u.id.original for u in (depsgraph.updates if depsgraph is not None else [])
+            if isinstance(u.id, bpy.types.Key)]
+    if not keys:
+        return
+    for o, a in pending_refits(keys):
+        _pending.add((o.name, a.name))
+    if _pending and not bpy.app.timers.is_registered(_refit_pending):
+        bpy.app.timers.register(_refit_pending, first_interval=0.05)
+
+
+def register_handlers() -> None:
+    if _on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.append(_on_depsgraph_update)
+
+
+def unregister_handlers() -> None:
+    if _on_depsgraph_update in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.remove(_on_depsgraph_update)
+    if bpy.app.timers.is_registered(_refit_pending):
+        bpy.app.timers.unregister(_refit_pending)
 
 
 def remove_drivers(arm) -> None:
@@ -170,6 +386,7 @@ def install(obj, arm, model=None, reg: core_joints.JointRegressor | None = None)
     keys = meshdata.pc_keys(obj)
     key_id = obj.data.shape_keys
     t = reg.Q.shape[2]
+    b0 = rest_coefficients(arm, t)
     for bi, bone in enumerate(arm.data.bones):
         B = np.array(bone.matrix_local, np.float64)[:3, :3]
         C = B.T @ reg.Q[reg.rows[bi, 0]]          # (3,t): delta_k per sigma, bone rest frame
@@ -196,6 +413,9 @@ def install(obj, arm, model=None, reg: core_joints.JointRegressor | None = None)
                 for n, j in enumerate(chunk):
                     _single_prop(drv, f"a{n}", "KEY", key_id, f'key_blocks["{keys[j].name}"].value')
                     parts.append(f"{_num(C[c, j])}*a{n}")
+                const = -float(C[c, chunk] @ b0[chunk])   # d(b) = Q (b - b0): rest at J(b0)
+                if const != 0.0:
+                    parts.append(_num(const))
                 drv.expression = "+".join(parts).replace("+-", "-")
     store(arm, reg)
     return reg

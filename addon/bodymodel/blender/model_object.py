@@ -93,13 +93,15 @@ def _remove_existing(name: str, keep=None) -> None:
 
 def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, collection=None,
                       matrix_world=None, rig: bool = True, weights: str = "core",
-                      live_joints_enabled: bool = True):
+                      live_joints_enabled: bool = True, feet_on_floor: bool = True):
     """Builds (replacing an older one) the BodyModel object; returns it.
 
     template_obj: a mesh of the same topology; when rigged, its rig and weights carry over and
     its transform is used. weights: "core" (bodymodel.core.skinning) or "auto" (Blender's
     automatic weights, falling back to "core" when bone heat fails). live_joints_enabled: the
     rig's joints follow the PC keys (bodymodel.blender.live_joints; drivers, no Python).
+    feet_on_floor: a driven root offset keeps the lowest point at the mean's height for any
+    shape (live_joints.install_floor_offset).
     """
     mean, comps, var, faces = _check_model(model)
     k, t = mean.shape[0], comps.shape[0]
@@ -167,6 +169,8 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
             arm = _find_armature(obj)
             if arm is not None:
                 live_joints.install(obj, arm, model)
+    if feet_on_floor and t > 0:
+        live_joints.install_floor_offset(obj, _find_armature(obj) if rig else None)
     if cage is not None:
         add_subdivision_modifier(obj, cage[2])
     return obj

@@ -1,0 +1,180 @@
+"""The rig at the body's joints for the shape the artist set (issue 11): the rest skeleton follows
+the PC sliders, rolls and the artist's keys are kept, the deformation stays the numpy LBS
+reference's; feet on the floor; landmark markers at the scan's scale.
+
+Model: the 6-mannequin, 5-component model of test_joints (same fixtures, same reference).
+"""
+from __future__ import annotations
+
+import math
+
+import bpy
+import numpy as np
+import pytest
+
+from conftest import clear_scene
+from test_joints import _ev, body, model_path, random_pose, reference_mesh, rig_arrays  # noqa: F401
+
+TOL_MM = 0.01
+
+
+def _rolls(arm):
+    from bodymodel.blender import live_joints
+    out = {}
+
+    def read(ebs):
+        for eb in ebs:
+            out[eb.name] = eb.roll
+    live_joints._edit_rest(arm, read)
+    return out
+
+
+def _key_pose(arm, rng, frame):
+    random_pose(arm, rng)
+    for pb in arm.pose.bones:
+        pb.keyframe_insert("rotation_quaternion" if pb.rotation_mode == "QUATERNION"
+                           else "rotation_euler", frame=frame)
+
+
+def _pose_channels(arm):
+    return {pb.name: (pb.rotation_mode, tuple(pb.rotation_quaternion), tuple(pb.rotation_euler),
+                      tuple(pb.location)) for pb in arm.pose.bones}
+
+
+def test_rest_follows_the_sliders_with_rolls_and_keys_kept(body):
+    from bodymodel.blender import live_joints, model_object
+    obj, arm, _ = body
+    reg = live_joints.stored(arm)
+    rolls = _rolls(arm)
+    rng = np.random.default_rng(21)
+    _key_pose(arm, rng, 1)
+    bpy.context.scene.frame_set(1)
+    channels = _pose_channels(arm)
+    n_fcurves = len(arm.animation_data.action.fcurves)
+    errs, head_err = [], 0.0
+    for b in (np.array([3.0, 0, 0, 0, 0]), np.array([-3.0, 0, 0, 0, 0]), rng.uniform(-3, 3, 5)):
+        model_object.set_coefficients(obj, b)
+        assert live_joints.fit_rest_to_shape(obj, arm) is True
+        assert live_joints.fit_rest_to_shape(obj, arm) is False  # already there
+        bpy.context.view_layer.update()
+        H, T = reg.heads_tails(reg.joints(b))
+        got_h = np.array([tuple(arm.data.bones[n].head_local) for n in reg.bone_names])
+        got_t = np.array([tuple(arm.data.bones[n].tail_local) for n in reg.bone_names])
+        assert np.abs(got_h - H).max() < 1e-3 and np.abs(got_t - T).max() < 1e-3  # mm
+        after = _rolls(arm)
+        assert max(abs(after[n] - r) for n, r in rolls.items()) < 1e-5, "rolls kept"
+        assert _pose_channels(arm) == channels, "pose channels untouched"
+        assert len(arm.animation_data.action.fcurves) == n_fcurves
+        # what Blender draws and a bone-parented prop follows: the posed joints of this body
+        ae = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        eff_h, _ = live_joints.effective_joints(obj, arm)
+        drawn = np.array([tuple(ae.pose.bones[n].head) for n in reg.bone_names])
+        head_err = max(head_err, np.abs(drawn - eff_h).max())
+        ref, _ = reference_mesh(obj, arm, reg, rig_arrays(obj, arm), live_joints.coefficients(obj))
+        errs.append(np.abs(_ev(obj) - ref).max())
+        # another body on this rest (an animated slider): still exact
+        model_object.set_coefficients(obj, rng.uniform(-3, 3, 5))
+        bpy.context.view_layer.update()
+        ref, _ = reference_mesh(obj, arm, reg, rig_arrays(obj, arm), live_joints.coefficients(obj))
+        errs.append(np.abs(_ev(obj) - ref).max())
+    print(f"\nrest at J(b): drawn heads vs posed J(b) {head_err:.1e} mm; "
+          f"max |Blender - numpy LBS| {max(errs):.1e} mm (Blender {bpy.app.version_string})")
+    assert head_err < 1e-3
+    assert max(errs) <= TOL_MM, errs
+
+
+def test_bones_at_the_joints_inside_the_body_at_pm3_sigma(body):
+    """The issue's symptom: at PC01 -3 / +3 sigma the rest heads stayed at the mean's (45 % outside
+    the body). Fitted, each head is the regressed joint of that body: inside it."""
+    from test_joints import _ev_rest, winding_numbers
+    from bodymodel.blender import live_joints, meshdata, model_object
+    obj, arm, _ = body
+    F = meshdata.get_triangles(obj.data)
+    moved = []
+    for v in (-3.0, 3.0):
+        b = np.zeros(5)
+        b[0] = v
+        before = np.array([tuple(bn.head_local) for bn in arm.data.bones])
+        model_object.set_coefficients(obj, b)
+        live_joints.fit_rest_to_shape(obj, arm)
+        heads = np.array([tuple(bn.head_local) for bn in arm.data.bones])
+        moved.append(np.median(np.linalg.norm(heads - before, axis=1)))
+        w = winding_numbers(heads, _ev_rest(obj, b), F)
+        assert w.min() > 0.5, [bn.name for bn, x in zip(arm.data.bones, w) if x <= 0.5]
+    print(f"\nmedian head move mean -> -3 sigma {moved[0]:.1f} mm, -3 -> +3 sigma {moved[1]:.1f} mm")
+    assert min(moved) > 1.0
+
+
+def test_handler_follows_hand_set_sliders_not_animated_ones(body):
+    from bodymodel.blender import live_joints, model_object
+    obj, arm, _ = body
+    b = np.array([1.5, -1.0, 0.5, 0.0, 2.0])
+    model_object.set_coefficients(obj, b)
+    bpy.context.view_layer.update()
+    assert live_joints.pending_refits() == [(obj, arm)]
+    # the handler notes it, the timer (run here by hand: no event loop in background) refits
+    live_joints._on_depsgraph_update(bpy.context.scene, bpy.context.evaluated_depsgraph_get())
+    live_joints._pending.add((obj.name, arm.name))
+    live_joints._refit_pending()
+    assert np.allclose(live_joints.rest_coefficients(arm, 5), b, atol=1e-6)
+    assert live_joints.pending_refits() == []
+    # keyframed sliders: the rest stays, the pivots carry the difference
+    kb = model_object.model_keys(obj)[0]
+    kb.keyframe_insert("value", frame=1)
+    kb.value = -2.0
+    kb.keyframe_insert("value", frame=10)
+    bpy.context.scene.frame_set(10)
+    assert not live_joints.follows_shape(obj, arm) and live_joints.pending_refits() == []
+
+
+def test_save_reload_keeps_the_fitted_rest(body, tmp_path):
+    from bodymodel.blender import live_joints, model_object
+    obj, arm, _ = body
+    b = np.array([-2.0, 1.0, 0.0, 3.0, -1.0])
+    model_object.set_coefficients(obj, b)
+    live_joints.fit_rest_to_shape(obj, arm)
+    random_pose(arm, np.random.default_rng(4))
+    bpy.context.view_layer.update()
+    before = _ev(obj)
+    path = tmp_path / "fitted.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    obj = bpy.data.objects["BodyModel"]
+    arm = bpy.data.objects["BodyModel.Rig"]
+    bpy.context.view_layer.update()
+    assert np.abs(_ev(obj) - before).max() < 1e-4
+    assert np.allclose(live_joints.rest_coefficients(arm, 5), b)
+
+
+def test_imported_scan_markers_are_small_in_scene_units(scene, scan_dir):
+    """1,000 markers must not bury the scans: display size ~0.6 % of the body, in scene units,
+    whatever the object scale (the 0.001 of millimetre scans included)."""
+    from bodymodel.blender import landmark_data, scans
+    obj = scans.import_scan(scan_dir / "s01.ply", scale=0.001)
+    bpy.context.view_layer.update()
+    world_extent = max(obj.dimensions)  # evaluated now: metres
+    for m in landmark_data.markers(obj).values():
+        world_size = m.empty_display_size * max(m.matrix_world.to_scale())
+        assert 0.002 * world_extent < world_size < 0.02 * world_extent, (m.name, world_size)
+
+
+def test_feet_stay_on_the_floor_over_shapes(body):
+    """The lowest point (mesh after shape keys, pose at rest, root offset) stays at the mean's
+    height within 5 mm for single PCs at +-3 sigma and random bodies; the bones move with it."""
+    from bodymodel.blender import live_joints, model_object
+    obj, arm, _ = body
+    assert arm.animation_data is not None and any(
+        fc.data_path == "delta_location" and fc.array_index == 2 for fc in arm.animation_data.drivers)
+    rng = np.random.default_rng(8)
+    shapes = [np.zeros(5)] + [v * np.eye(5)[j] for j in range(5) for v in (-3.0, 3.0)] + \
+        [np.clip(rng.standard_normal(5), -3, 3) for _ in range(6)]
+    lows, raws = [], []
+    for b in shapes:
+        model_object.set_coefficients(obj, b)
+        bpy.context.view_layer.update()
+        lows.append(live_joints.lowest_point(obj))
+        raws.append(lows[-1] - arm.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world[2][3])
+    print(f"\nlowest point over {len(shapes)} shapes: spread {np.ptp(raws):.1f} mm without the "
+          f"root offset, {np.ptp(lows):.2f} mm with it")
+    assert np.ptp(lows) <= 5.0
+    assert np.ptp(raws) > np.ptp(lows)
