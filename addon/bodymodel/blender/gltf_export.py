@@ -30,13 +30,21 @@ def joints_json(obj, arm) -> dict:
     return doc
 
 
-def export_gltf(obj, path, *, animations: bool = False) -> Path:
-    """Writes path (.glb or .gltf) with obj and its rig; returns the path of the joints JSON."""
+def export_gltf(obj, path, *, animations: bool = False, b=None) -> Path:
+    """Writes path (.glb or .gltf) with obj at body b (default: its current PC values; the morph
+    weights) and its rig at that body's joints (live_joints.fit_rest_to_shape); returns the path
+    of the joints JSON."""
     path = Path(path).resolve()
     path.parent.mkdir(parents=True, exist_ok=True)
     arm = obj.parent if obj.parent is not None and obj.parent.type == "ARMATURE" else None
     if arm is None:
         raise ValueError(f"'{obj.name}' has no rig to export as a glTF skin")
+    if b is not None:
+        for kb, v in zip(meshdata.pc_keys(obj), np.asarray(b, np.float64).reshape(-1)):
+            kb.value = float(v)
+    if live_joints.stored(arm) is not None:
+        live_joints.fit_rest_to_shape(obj, arm)
+        bpy.context.view_layer.update()
     view_layer = bpy.context.view_layer
     if bpy.context.object is not None and bpy.context.object.mode != "OBJECT":
         bpy.ops.object.mode_set(mode="OBJECT")

@@ -327,6 +327,7 @@ def _refit_pending():
     return None
 
 
+@bpy.app.handlers.persistent
 def _on_depsgraph_update(scene, depsgraph=None):
     screen = getattr(bpy.context, "screen", None)
     if screen is not None and screen.is_animation_playing:

@@ -1,0 +1,102 @@
+"""FBX and glTF exports at a chosen shape (issue 11): re-imported into Blender, the files give the
+body Blender shows, at several (shape, pose) pairs.
+
+The model: the 6-mannequin, 5-component model of test_joints. World-space vertex positions are
+compared: the live BodyModel (keys b, rest at J(b), pose) against the re-imported file (its keys
+set to b, the same local bone rotations).
+"""
+from __future__ import annotations
+
+import bpy
+import numpy as np
+import pytest
+
+from conftest import clear_scene
+from test_joints import model_path  # noqa: F401
+
+POSE = {"lower_arm_l": (0.8, 0.0, 0.3), "upper_arm_r": (0.2, 0.0, -0.6), "shin_r": (0.9, 0.0, 0.0),
+        "thigh_l": (-0.5, 0.1, 0.0), "spine": (0.15, 0.1, 0.0)}
+PAIRS = [(np.array([3.0, -1.0, 0.5, 0.0, -2.0]), POSE),
+         (np.array([-3.0, 2.0, -1.5, 1.0, 3.0]), POSE),
+         (np.array([0.0, 0.0, 0.0, 0.0, 0.0]), {})]
+
+
+def _world_vertices(obj):
+    from bodymodel.blender import meshdata
+    dg = bpy.context.evaluated_depsgraph_get()
+    co = meshdata.evaluated_vertices(obj, dg)
+    M = np.array(obj.evaluated_get(dg).matrix_world, np.float64)
+    return co @ M[:3, :3].T + M[:3, 3]
+
+
+def _pose(arm, pose):
+    for pb in arm.pose.bones:
+        pb.rotation_mode = "XYZ"
+        pb.rotation_euler = pose.get(pb.name, (0.0, 0.0, 0.0))
+
+
+def _live_body(model_path, b, pose):
+    from bodymodel.blender import model_object
+    from bodymodel.core.model_file import load_model
+    from mathutils import Matrix
+    clear_scene()
+    obj = model_object.create_body_model(load_model(model_path),
+                                         matrix_world=Matrix.Diagonal((0.001, 0.001, 0.001, 1.0)))
+    for mod in obj.modifiers:
+        if mod.type == "ARMATURE":
+            mod.use_deform_preserve_volume = False  # engines skin linearly
+    model_object.set_coefficients(obj, b)
+    return obj
+
+
+def _imported(kind):
+    me = [o for o in bpy.data.objects if o.type == "MESH" and o.data.shape_keys is not None]
+    arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    assert len(me) == 1 and len(arms) == 1, (kind, [o.name for o in bpy.data.objects])
+    return me[0], arms[0]
+
+
+@pytest.mark.parametrize("kind", ["fbx", "gltf"])
+def test_export_round_trip(model_path, tmp_path, monkeypatch, kind):  # noqa: F811
+    from bodymodel.blender import fbx_export, gltf_export, live_joints
+    if kind == "gltf" and not hasattr(np, "bool"):
+        monkeypatch.setattr(np, "bool", bool, raising=False)  # Blender 3.4's glTF importer
+    errs, scale = [], None
+    for i, (b, pose) in enumerate(PAIRS):
+        obj = _live_body(model_path, b, pose)
+        arm = obj.parent
+        path = tmp_path / f"body{i}.{'fbx' if kind == 'fbx' else 'glb'}"
+        if kind == "fbx":
+            fbx_export.export_fbx(obj, path, b)
+        else:
+            gltf_export.export_gltf(obj, path)
+        assert np.allclose(live_joints.rest_coefficients(arm, len(b)), b)  # the rest was fitted
+        _pose(arm, pose)
+        bpy.context.view_layer.update()
+        V0 = _world_vertices(obj)
+        scale = float(np.ptp(V0, axis=0).max())
+        clear_scene()
+        if kind == "fbx":
+            assert bpy.ops.import_scene.fbx(filepath=str(path)) == {"FINISHED"}
+        else:
+            assert bpy.ops.import_scene.gltf(filepath=str(path)) == {"FINISHED"}
+        me, am = _imported(kind)
+        keys = me.data.shape_keys.key_blocks
+        if kind == "fbx":
+            vals = fbx_export.split_values(b)
+            for j in range(len(b)):
+                plus, minus = fbx_export.split_key_names(f"PC{j + 1:02d}")
+                assert keys[plus].value == pytest.approx(vals[j, 0], abs=1e-4)  # as written
+                assert keys[minus].value == pytest.approx(vals[j, 1], abs=1e-4)
+        else:
+            for j, v in enumerate(b):
+                kb = keys[f"PC{j + 1:02d}"]
+                assert kb.value == pytest.approx(v, abs=1e-4)  # the morph weights: b itself
+        _pose(am, pose)
+        bpy.context.view_layer.update()
+        V1 = _world_vertices(me)
+        assert V1.shape == V0.shape
+        errs.append(np.abs(V1 - V0).max())
+    print(f"\n{kind} round trip over {len(PAIRS)} (shape, pose) pairs: max vertex difference "
+          f"{max(errs) * 1000:.3f} mm (body {scale:.2f} m; Blender {bpy.app.version_string})")
+    assert max(errs) <= 1e-3 * scale, errs
