@@ -3,6 +3,7 @@
   blender -b --factory-startup --python-exit-code 1 --python addon/to_blend.py -- \
       --model MODEL.npz --out FILE.blend [--template-blend RIGGED.blend [--template-object NAME]]
       [--weights core|auto] [--pose] [--render PNG] [--render-joints PNG] [--gltf FILE.glb]
+      [--fbx FILE.fbx] [--shape B1,B2,...]
 
 Runs in Debian's Blender 3.4 (`blender -b`) and under a Python with PyPI's bpy 4.5
 (`.venv-bpy/bin/python addon/to_blend.py --model ... --out ...`). The add-on is taken from the
@@ -40,7 +41,28 @@ def _args(argv):
                     "-3/0/+3 sigma, body see-through, the skeleton (the rig's effective joints) drawn")
     ap.add_argument("--gltf", type=Path, help="also export BodyModel as glTF 2.0 (.glb or .gltf: "
                     "skin + PC morph targets) and the joint matrix Q as <name>.joints.json")
+    ap.add_argument("--fbx", type=Path, help="also export BodyModel as FBX (Blender's exporter): "
+                    "the rig at the shape's joints, the skin, each PC as two keys PCnn_plus3sd / "
+                    "PCnn_minus3sd in 0..1 (FBX importers clamp key values to 0..1)")
+    ap.add_argument("--shape", help="the body the .blend opens with and the exports carry: PC values "
+                    "in standard deviations, comma-separated (PC01,PC02,...; default the mean); the "
+                    "rig's rest sits at its joints")
     return ap.parse_args(argv)
+
+
+def _shape(text, n):
+    if not text:
+        return None
+    try:
+        b = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"--shape '{text}' is not a comma-separated list of numbers") from None
+    if len(b) > n:
+        raise ValueError(f"--shape gives {len(b)} values but the model has {n} PCs")
+    if any(abs(v) > 3.0 for v in b):
+        raise ValueError(f"--shape '{text}' leaves the sliders' range: each value must be within "
+                         "+-3 standard deviations")
+    return b + [0.0] * (n - len(b))
 
 
 def _setup_paths():
@@ -106,6 +128,12 @@ def _run(a, bpy, t0) -> int:
             obj = model_object.create_body_model(model, matrix_world=Matrix.Diagonal((s, s, s, 1.0)),
                                                  weights=a.weights)
         obj.bodymodel.source_path = str(a.model.resolve())
+        shape = _shape(a.shape, len(model_object.model_keys(obj)))
+        if shape is not None:
+            from bodymodel.blender import live_joints
+            model_object.set_coefficients(obj, shape)
+            if obj.parent is not None and live_joints.stored(obj.parent) is not None:
+                live_joints.fit_rest_to_shape(obj, obj.parent)
         if a.pose:
             _demo_pose(obj)
         a.out.parent.mkdir(parents=True, exist_ok=True)
@@ -114,6 +142,10 @@ def _run(a, bpy, t0) -> int:
             from bodymodel.blender import gltf_export
             q = gltf_export.export_gltf(obj, a.gltf)
             print(f"to-blend: wrote {a.gltf} and {q}")
+        if a.fbx:
+            from bodymodel.blender import fbx_export
+            fbx_export.export_fbx(obj, a.fbx)
+            print(f"to-blend: wrote {a.fbx}")
         if a.render:
             render_variants(bpy, obj, a.render, a.samples)
             print(f"to-blend: rendered {a.render}")

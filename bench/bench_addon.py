@@ -2,6 +2,13 @@
 
 BodyModel with 50 keys on 50k vertices (target < 1 s), importing 40 population scans, and the
 longest main-thread tick while they register in the background (target < 0.1 s).
+
+Issue 11's rig figures, with --rig-model MODEL.npz (a model of the shared population, in mm:
+`./bodymodel register` + `build-model` on ../shared/bodies/population scans):
+bench/rig_quality_in_blender.py in both Blenders -- bones at J(b) (rest and drawn heads), the
+lowest point's spread over shapes (target <= 5 mm), and 60-degree limb turns at PC01 -3/0/+3
+sigma with the core and Blender's bone-heat weights, linear blend (lbs) and preserve volume (dqs):
+other bones' vertices moved > 30 mm (target <= 0.5 %) and faces stretched > 3x (target <= 0.2 %).
 """
 from __future__ import annotations
 
@@ -15,6 +22,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "bench" / "addon_timings_in_blender.py"
+RIG_SCRIPT = ROOT / "bench" / "rig_quality_in_blender.py"
 
 
 def population() -> Path | None:
@@ -25,10 +33,10 @@ def population() -> Path | None:
     return None
 
 
-def run(cmd: list[str]) -> dict | None:
+def run(cmd: list[str], tag: str = "ADDON_TIMINGS ") -> dict | None:
     proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "PATH": "/usr/bin:" + os.environ["PATH"]})
     for line in proc.stdout.splitlines():
-        if line.startswith("ADDON_TIMINGS "):
+        if line.startswith(tag):
             return json.loads(line.split(" ", 1)[1])
     print(proc.stdout[-2000:], proc.stderr[-2000:], file=sys.stderr)
     return None
@@ -37,17 +45,23 @@ def run(cmd: list[str]) -> dict | None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--scans", type=int, default=40)
+    ap.add_argument("--rig-model", type=Path, help="model .npz for the rig figures (issue 11)")
+    ap.add_argument("--rig-only", action="store_true", help="only the rig figures")
     a = ap.parse_args()
+    blender = shutil.which("blender")
+    venv_py = Path(os.environ.get("BODYMODEL_BPY_VENV", ROOT / ".venv-bpy")) / "bin" / "python"
+    if a.rig_model:
+        rig_rows = rig_figures(a.rig_model, blender, venv_py)
+        if a.rig_only:
+            return 0 if rig_rows else 1
     scans = population()
     extra = [str(scans), str(a.scans)] if scans else []
     if scans is None:
         print("../shared/bodies/population not found: only the shape-key figure is measured")
     rows = []
-    blender = shutil.which("blender")
     if blender:
         rows.append(run([blender, "-b", "--factory-startup", "--python-exit-code", "1",
                          "--python", str(SCRIPT), "--", *extra]))
-    venv_py = Path(os.environ.get("BODYMODEL_BPY_VENV", ROOT / ".venv-bpy")) / "bin" / "python"
     if venv_py.exists():
         rows.append(run([str(venv_py), str(SCRIPT), "--", *extra]))
     rows = [r for r in rows if r]
@@ -60,6 +74,36 @@ def main() -> int:
     out.mkdir(exist_ok=True)
     (out / "bench_addon.json").write_text(json.dumps(rows, indent=1) + "\n")
     return 0 if rows else 1
+
+
+def rig_figures(model: Path, blender, venv_py) -> list:
+    args = ["--", "--model", str(model.resolve())]
+    rows = []
+    if blender:
+        rows.append(run([blender, "-b", "--factory-startup", "--python-exit-code", "1",
+                         "--python", str(RIG_SCRIPT), *args], "RIG_QUALITY "))
+    if venv_py.exists():
+        rows.append(run([str(venv_py), str(RIG_SCRIPT), *args], "RIG_QUALITY "))
+    rows = [r for r in rows if r]
+    for r in rows:
+        print(f"{r['blender']}: {r['model']} ({r['vertices']} vertices, {r['components']} PCs)")
+        print(f"  joints: rest heads vs J(b) {r['rest_heads_vs_J_mm']:.1e} mm, drawn heads vs posed "
+              f"J(b) {r['drawn_heads_vs_posed_J_mm']:.1e} mm")
+        print(f"  floor: lowest point spread over {r['floor_shapes']} shapes {r['floor_spread_mm']:.1f} mm "
+              f"(target 5; {r['floor_spread_without_offset_mm']:.0f} mm without the root offset)")
+        for w in ("core", "auto"):
+            f = r.get(f"weights_{w}")
+            if not f:
+                continue
+            for mode in ("lbs", "dqs"):
+                x = f[mode]
+                print(f"  weights {w:<4} {mode}: moved >30 mm worst {x['moved_worst_pct']:.2f} % "
+                      f"(mean {x['moved_mean_pct']:.2f}), stretched >3x worst {x['stretched_worst_pct']:.2f} % "
+                      f"(mean {x['stretched_mean_pct']:.2f}) over {x['turns']} turns")
+    out = ROOT / "bench-output"
+    out.mkdir(exist_ok=True)
+    (out / "bench_addon_rig.json").write_text(json.dumps(rows, indent=1) + "\n")
+    return rows
 
 
 if __name__ == "__main__":

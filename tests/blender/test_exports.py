@@ -100,3 +100,39 @@ def test_export_round_trip(model_path, tmp_path, monkeypatch, kind):  # noqa: F8
     print(f"\n{kind} round trip over {len(PAIRS)} (shape, pose) pairs: max vertex difference "
           f"{max(errs) * 1000:.3f} mm (body {scale:.2f} m; Blender {bpy.app.version_string})")
     assert max(errs) <= 1e-3 * scale, errs
+
+
+def test_to_blend_fbx_at_a_shape(humanoid_model, tmp_path):
+    """to-blend --shape ... --fbx: the .blend opens at that body with its rest at J(b); the FBX
+    carries the split keys at that body's values and the bones at its joints."""
+    from test_addon import _to_blend
+    from bodymodel.blender import fbx_export, live_joints
+    from bodymodel.core.model_file import BodyModelData, save_model
+    m = humanoid_model
+    path = tmp_path / "m.npz"
+    save_model(path, BodyModelData(mean=m.mean, components=m.components, variances=m.variances,
+                                   explained_ratio=m.explained_ratio, faces=m.faces,
+                                   landmark_names=m.landmark_names,
+                                   template_landmarks=m.template_landmarks, metadata={"units": "mm"}))
+    tb = _to_blend()
+    out, fbx = tmp_path / "out.blend", tmp_path / "out.fbx"
+    b = [2.0, -1.5, 0.0, 3.0, -3.0]
+    assert tb.main(["x", "--", "--model", str(path), "--out", str(out), "--shape", ",".join(map(str, b)),
+                    "--fbx", str(fbx)]) == 0
+    assert tb.main(["x", "--", "--model", str(path), "--out", str(out), "--shape", "9"]) == 1
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    obj, arm = bpy.data.objects["BodyModel"], bpy.data.objects["BodyModel.Rig"]
+    assert np.allclose(live_joints.coefficients(obj), b) and np.allclose(live_joints.rest_coefficients(arm, 5), b)
+    heads_world = {bn.name: np.array(arm.matrix_world @ bn.head_local) for bn in arm.data.bones}
+    clear_scene()
+    assert bpy.ops.import_scene.fbx(filepath=str(fbx)) == {"FINISHED"}
+    me, am = _imported("fbx")
+    vals = fbx_export.split_values(b)
+    keys = me.data.shape_keys.key_blocks
+    for j in range(5):
+        plus, minus = fbx_export.split_key_names(f"PC{j + 1:02d}")
+        assert (keys[plus].value, keys[minus].value) == pytest.approx(tuple(vals[j]), abs=1e-4)
+    got = {bn.name: np.array(am.matrix_world @ bn.head_local) for bn in am.data.bones}
+    assert set(got) == set(heads_world)
+    assert max(np.abs(got[n] - heads_world[n]).max() for n in got) < 1e-5  # metres
+    clear_scene()

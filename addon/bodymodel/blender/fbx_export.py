@@ -40,9 +40,13 @@ def _export_copies(obj, arm, b):
     basis = meshdata.get_shape_key(keys["Basis"]).astype(np.float64)
     pcs = meshdata.pc_keys(obj)
     me = obj.data.copy()
+    copied_key = me.shape_keys.name if me.shape_keys is not None else None
     o = obj.copy()
     o.data = me
     o.shape_key_clear()
+    orphan = bpy.data.shape_keys.get(copied_key) if copied_key else None
+    if orphan is not None and orphan.user is None:
+        bpy.data.batch_remove([orphan])  # else an ownerless Key stays in the file
     o.animation_data_clear()
     me.animation_data_clear()
     coll = obj.users_collection[0] if obj.users_collection else bpy.context.scene.collection
