@@ -22,6 +22,7 @@ from . import compat, live_joints, meshdata
 MODEL_NAME = "BodyModel"
 RIG_SUFFIX = ".Rig"
 SLIDER_RANGE = 3.0
+RIG_BLEND = 0.08  # skin-weight blend width, a fraction of the body's extent (core.skinning)
 
 
 def key_name(j: int, t: int) -> str:
@@ -287,7 +288,11 @@ def build_rig(obj, landmarks, *, weights: str = "core"):
         F = meshdata.get_triangles(obj.data)
         heads = np.array([b.head for b in bones])
         tails = np.array([b.tail for b in bones])
-        W = skinning.bone_weights(V, F, heads, tails)
+        order = {b.name: i for i, b in enumerate(bones)}
+        parents = [order[b.parent] if b.parent else -1 for b in bones]
+        # one-sided, wider blends: a raised arm or thigh leaves the torso in place (issue 11)
+        W = skinning.bone_weights(V, F, heads, tails, blend=RIG_BLEND, max_iterations=400,
+                                  parents=parents)
         set_vertex_group_weights(obj, [b.name for b in bones], W)
         _attach(obj, arm)
     return arm

@@ -7,7 +7,9 @@ bone_weights(vertices (n,3), faces (m,3), heads (B,3), tails (B,3)) -> (n,B) flo
    its most clearly nearest vertex is kept (a hand hanging beside the hip does not capture
    hip vertices); the others take the label of their surface neighbours.
 3. The one-hot labels are diffused over the mesh's edges, so weights blend smoothly across the
-   joints over about 4 % of the stature.
+   joints over about 4 % of the stature (`blend`).
+With the rig's parents, the blends are one-sided (on the limb's side of each joint, see
+bone_weights): the add-on's rig, where posing must not drag the torso.
 Deterministic. The distances, edges and graph steps (components, label fill, diffusion) run in
 the native module when it is loaded (skinning.hpp: the same rules), otherwise in numpy: a
 97k-vertex template with 21 bones takes ~0.3 s instead of ~8 s on 2 cores. Labels, components and
@@ -168,7 +170,27 @@ def _propagate_labels_numpy(labels, ea, eb, max_iter=10000):
     return labels
 
 
-def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80) -> np.ndarray:
+def descendants(parents) -> np.ndarray:
+    """(B,B) bool: [p, c] when bone c is below bone p in the hierarchy (not p itself)."""
+    parents = np.asarray(parents, np.int64).reshape(-1)
+    B = len(parents)
+    out = np.zeros((B, B), bool)
+    for c in range(B):
+        p, seen = parents[c], 0
+        while p >= 0 and seen <= B:
+            out[p, c] = True
+            p, seen = parents[p], seen + 1
+    return out
+
+
+def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80,
+                 parents=None) -> np.ndarray:
+    """parents (B,): one-sided blends. The labels of each child bone next to its parent's region
+    are given to the parent first (_erode_children), then after the diffusion a vertex whose
+    nearest bone (after step 2) is p takes no weight from the bones below p: a raised thigh or arm
+    does not pull the pelvis or the chest with it, and the blend across the joint lies on the
+    limb's side, so it can be wide (few stretched faces) without dragging the torso. The add-on's
+    rig uses it (model_object.build_rig, blend 0.08); the registration's pre-alignment does not."""
     V = np.asarray(vertices, np.float64).reshape(-1, 3)
     H = np.asarray(heads, np.float64).reshape(-1, 3)
     T = np.asarray(tails, np.float64).reshape(-1, 3)
@@ -199,6 +221,12 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
     unfilled = labels < 0
     labels[unfilled] = np.argmin(D[unfilled], axis=1)
 
+    owner = labels
+    if parents is not None and len(parents) == B and len(ea):
+        # one-sided: the child's band next to its parent's region becomes the parent's before the
+        # diffusion, so the child's weight has faded to ~0 where the parent's vertices begin
+        labels = _erode_children(labels, np.asarray(parents, np.int64), ea, eb, V, blend)
+
     # 3. diffuse the one-hot labels over the edges
     if len(ea):
         lens = np.linalg.norm(V[ea] - V[eb], axis=1)
@@ -215,9 +243,42 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
     else:
         W = np.zeros((n, B), np.float32)
         W[np.arange(n), labels] = 1.0
+    if parents is not None and len(parents) == B:
+        below = descendants(parents)
+        W = np.where(below[owner], np.float32(0.0), W)
+        W[np.arange(n), owner] = np.maximum(W[np.arange(n), owner], 1e-3)
     W[W < 1e-3] = 0.0
     W /= W.sum(axis=1, keepdims=True)
     return W
+
+
+def _erode_children(labels, parents, ea, eb, V, blend: float, share: float = 0.5,
+                    share_along: float = 0.25) -> np.ndarray:
+    """Labels with each child bone's vertices next to its parent's region relabelled to the
+    parent, over share * blend * extent (in edge hops) where a limb branches off the trunk (the
+    parent has several children: thighs off the pelvis, clavicles and neck off the chest) and
+    share_along * blend * extent at the joints along a limb (shoulder, elbow, knee, ...)."""
+    parents = np.asarray(parents, np.int64)
+    branch = np.bincount(parents[parents >= 0], minlength=len(parents)) > 1
+    lens = np.linalg.norm(V[ea] - V[eb], axis=1)
+    unit = blend * (float(np.ptp(V, axis=0).max()) or 1.0) / (float(np.median(lens)) or 1.0)
+    hops_branch, hops_along = int(round(share * unit)), int(round(share_along * unit))
+    out = labels.copy()
+    for step in range(max(hops_branch, hops_along)):
+        ok = branch if step >= hops_along else np.ones(len(parents), bool)
+        if step >= hops_branch:
+            ok = ok & ~branch
+        la, lb = out[ea], out[eb]
+        # an edge from a parent-labelled vertex to its child's: the child's end joins the parent
+        a_to_b = (lb >= 0) & (la >= 0) & (parents[np.maximum(lb, 0)] == la) & ok[np.maximum(la, 0)]
+        b_to_a = (la >= 0) & (lb >= 0) & (parents[np.maximum(la, 0)] == lb) & ok[np.maximum(lb, 0)]
+        if not (a_to_b.any() or b_to_a.any()):
+            break
+        new = out.copy()
+        new[eb[a_to_b]] = la[a_to_b]
+        new[ea[b_to_a]] = lb[b_to_a]
+        out = new
+    return out
 
 
 def _diffuse_numpy(labels, B: int, ea, eb, iters: int) -> np.ndarray:

@@ -1,0 +1,96 @@
+"""Skin weights that hold when a limb turns, and the floor fit (issue 11), bpy-free.
+
+On a bundled mannequin scan (its own landmarks place the rig): each limb bone turned 60 degrees
+about two axes across it, both signs, posed by linear blend skinning in numpy.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bodymodel.core import floor, landmarks, mesh_io, rig_layout, rig_quality, skinning
+
+SCAN = Path(__file__).resolve().parents[2] / "blend-samples" / "mannequins" / "scans" / "mq000.ply"
+
+
+def _rot(axis, ang):
+    a = axis / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K
+
+
+def _turn_figures(V, F, bones, W):
+    names = [b.name for b in bones]
+    parents = [names.index(b.parent) if b.parent else -1 for b in bones]
+    H = np.array([b.head for b in bones])
+    T = np.array([b.tail for b in bones])
+    owner = rig_quality.nearest_bone(V, H, T)
+    out = []
+    for bn in rig_quality.LIMB_BONES:
+        k = names.index(bn)
+        chain = rig_quality.chain_of(k, parents)
+        y = (T[k] - H[k]) / np.linalg.norm(T[k] - H[k])
+        x = np.cross(y, [0, 0, 1.0]) if abs(y[2]) < 0.9 else np.cross(y, [0, 1.0, 0])
+        for ax in (x, np.cross(x, y)):
+            for sgn in (-1, 1):
+                R = _rot(ax, sgn * np.pi / 3)
+                w = W[:, chain].sum(axis=1, keepdims=True)
+                P = V + w * ((V - H[k]) @ R.T + H[k] - V)
+                out.append(rig_quality.limb_pose_figures(V, P, F, owner, chain))
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def mannequin():
+    if not SCAN.is_file():
+        pytest.skip(f"{SCAN} (the bundled sample) is missing")
+    mesh = mesh_io.read_mesh(SCAN)
+    lms = landmarks.read_landmarks(landmarks.find_landmark_file(SCAN))
+    V = np.asarray(mesh.vertices, np.float64)
+    return V, np.asarray(mesh.faces), rig_layout.joints_from_landmarks(lms)
+
+
+def test_chain_and_descendants_agree(mannequin):
+    _, _, bones = mannequin
+    names = [b.name for b in bones]
+    parents = [names.index(b.parent) if b.parent else -1 for b in bones]
+    below = skinning.descendants(parents)
+    for k in range(len(bones)):
+        assert set(rig_quality.chain_of(k, parents)) == {k} | set(np.flatnonzero(below[k]))
+    assert set(np.flatnonzero(below[names.index("thigh_l")])) == {names.index(n) for n in ("shin_l", "foot_l", "toe_l")}
+
+
+def test_one_sided_weights_leave_the_torso_and_stretch_little(mannequin):
+    V, F, bones = mannequin
+    names = [b.name for b in bones]
+    parents = [names.index(b.parent) if b.parent else -1 for b in bones]
+    H = np.array([b.head for b in bones])
+    T = np.array([b.tail for b in bones])
+    plain = _turn_figures(V, F, bones, skinning.bone_weights(V, F, H, T))
+    W = skinning.bone_weights(V, F, H, T, blend=0.08, max_iterations=400, parents=parents)
+    assert np.allclose(W.sum(axis=1), 1.0, atol=1e-5) and (W >= 0).all()
+    one = _turn_figures(V, F, bones, W)
+    print(f"\nmannequin, {len(one)} turns of 60 deg: moved > 30 mm worst {100 * plain[:, 0].max():.2f} % -> "
+          f"{100 * one[:, 0].max():.2f} %, stretched > 3x worst {100 * plain[:, 1].max():.2f} % -> "
+          f"{100 * one[:, 1].max():.2f} %")
+    # the mannequin's legs touch: the inner thigh of one leg is nearest the other's bone, so the
+    # "moved" figure has a floor here (~1.2 %) that no weights lower; on the population model
+    # (bench-addon --rig-model) the one-sided weights give 0.1-0.2 % moved, ~0.25 % stretched
+    assert one[:, 0].max() <= plain[:, 0].max() + 1e-12
+    assert one[:, 1].max() <= 0.5 * plain[:, 1].max() and one[:, 1].max() <= 0.004
+
+
+def test_floor_fit_is_exact_for_a_rigid_lift():
+    rng = np.random.default_rng(0)
+    Vz = rng.uniform(0, 1700, 500)
+    Vz[:5] = 0.0
+    # PC0 lifts the body rigidly, PC1 reshapes the head only (upper vertices)
+    D = np.zeros((2, 500))
+    D[0] = 40.0
+    D[1, Vz > 1500] = 25.0
+    c, spread = floor.floor_fit(Vz, D)
+    assert c == pytest.approx([40.0, 0.0], abs=1e-6) and spread < 1e-6
+    B = floor.sample_coefficients(2)
+    assert np.ptp(floor.lowest_heights(Vz, D, B) - B @ c) < 1e-6
