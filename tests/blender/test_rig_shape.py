@@ -112,8 +112,8 @@ def test_handler_follows_hand_set_sliders_not_animated_ones(body):
     model_object.set_coefficients(obj, b)
     bpy.context.view_layer.update()
     assert live_joints.pending_refits() == [(obj, arm)]
-    # the handler notes it, the timer (run here by hand: no event loop in background) refits
-    live_joints._on_depsgraph_update(bpy.context.scene, bpy.context.evaluated_depsgraph_get())
+    # the handler notes it and the timer refits (in the UI); in background neither runs, so the
+    # timer's work is done here by hand
     live_joints._pending.add((obj.name, arm.name))
     live_joints._refit_pending()
     assert np.allclose(live_joints.rest_coefficients(arm, 5), b, atol=1e-6)

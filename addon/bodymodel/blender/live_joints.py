@@ -329,6 +329,10 @@ def _refit_pending():
 
 @bpy.app.handlers.persistent
 def _on_depsgraph_update(scene, depsgraph=None):
+    if bpy.app.background:
+        # no event loop to run the timer (blender -b, bpy as a module): scripts call
+        # fit_rest_to_shape themselves, and a timer left registered can hang bpy at exit
+        return
     screen = getattr(bpy.context, "screen", None)
     if screen is not None and screen.is_animation_playing:
         return
