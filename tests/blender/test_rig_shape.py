@@ -42,7 +42,7 @@ def _pose_channels(arm):
 
 
 def test_rest_follows_the_sliders_with_rolls_and_keys_kept(body):
-    from bodymodel.blender import live_joints, model_object
+    from bodymodel.blender import compat, live_joints, model_object
     obj, arm, _ = body
     reg = live_joints.stored(arm)
     rolls = _rolls(arm)
@@ -50,7 +50,7 @@ def test_rest_follows_the_sliders_with_rolls_and_keys_kept(body):
     _key_pose(arm, rng, 1)
     bpy.context.scene.frame_set(1)
     channels = _pose_channels(arm)
-    n_fcurves = len(arm.animation_data.action.fcurves)
+    n_fcurves = len(compat.animation_fcurves(arm))
     errs, head_err = [], 0.0
     for b in (np.array([3.0, 0, 0, 0, 0]), np.array([-3.0, 0, 0, 0, 0]), rng.uniform(-3, 3, 5)):
         model_object.set_coefficients(obj, b)
@@ -64,7 +64,7 @@ def test_rest_follows_the_sliders_with_rolls_and_keys_kept(body):
         after = _rolls(arm)
         assert max(abs(after[n] - r) for n, r in rolls.items()) < 1e-5, "rolls kept"
         assert _pose_channels(arm) == channels, "pose channels untouched"
-        assert len(arm.animation_data.action.fcurves) == n_fcurves
+        assert len(compat.animation_fcurves(arm)) == n_fcurves
         # what Blender draws and a bone-parented prop follows: the posed joints of this body
         ae = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
         eff_h, _ = live_joints.effective_joints(obj, arm)

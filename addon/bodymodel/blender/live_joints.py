@@ -41,7 +41,7 @@ import numpy as np
 import bpy
 
 from ..core import joints as core_joints
-from . import meshdata
+from . import compat, meshdata
 
 PREFIX = "bm_j."
 CHUNK = 8
@@ -221,7 +221,7 @@ def follows_shape(obj, arm) -> bool:
     ad = key.animation_data if key is not None else None
     if ad is not None:
         names = {kb.name for kb in meshdata.pc_keys(obj)}
-        fcs = list(ad.drivers) + (list(ad.action.fcurves) if ad.action is not None else [])
+        fcs = list(ad.drivers) + compat.animation_fcurves(key)
         for fc in fcs:
             if any(f'key_blocks["{n}"]' in fc.data_path for n in names):
                 return False

@@ -267,7 +267,9 @@ def crotch_height(geo: BodyGeometry) -> float:
         u = ((b[:, 0]) * (c[:, 1]) - (c[:, 0]) * (b[:, 1])) / det        # weight of a at the origin
         v = ((c[:, 0]) * (a[:, 1]) - (a[:, 0]) * (c[:, 1])) / det
         w = 1.0 - u - v
-        inside = ok & (u >= 0) & (v >= 0) & (w >= 0)
+        # a little slack: a line through an edge or a vertex (a symmetric body's midline) must not
+        # slip between the faces that share it by rounding
+        inside = ok & (u >= -1e-9) & (v >= -1e-9) & (w >= -1e-9)
     hh = geo.h[geo.F][inside]
     hit = u[inside] * hh[:, 0] + v[inside] * hh[:, 1] + w[inside] * hh[:, 2]
     knee = geo.mean_height("femoral_lateral_epicondyle")
