@@ -121,3 +121,10 @@ def test_build_model_says_which_registered_scans_it_cannot_use_and_why(scene, sc
         build_model_data(bpy.context)
     text = str(err.value)
     assert "another template" in text and "s03.registered" in text and "there are 0" in text
+
+
+def test_the_landmark_list_names_a_partner_only_where_the_names_do_not_say_it():
+    from bodymodel.blender.ui import mirror_cell
+    assert mirror_cell("femoral_lateral_epicondyle_l", "femoral_lateral_epicondyle_r") == ""  # the name says it
+    assert mirror_cell("acromion_r", "acromion_l") == ""
+    assert mirror_cell("left_ear", "right_ear") == "right_ear"   # not the _l/_r pattern: the partner's name

@@ -224,3 +224,16 @@ def test_confidence_rgba_is_the_uint8_ramp():
     rgba = confidence_colors_rgba(c)
     assert rgba.dtype == np.float32 and rgba.shape == (5, 4) and np.all(rgba[:, 3] == 1.0)
     assert np.array_equal(np.round(rgba[:, :3] * 255).astype(np.uint8), confidence_colors(c))
+
+
+def test_a_click_picks_a_marker_only_on_its_own_dot():
+    # two markers 40 px apart, dots 6 px and 2 px in radius (the second far away in the view)
+    pts, radii = [[100.0, 100.0], [140.0, 100.0]], [6.0, 2.0]
+    assert placing.marker_under_click((104.0, 100.0), pts, radii) == 0       # on the first dot
+    assert placing.marker_under_click((110.0, 100.0), pts, radii) is None    # beside it: place
+    assert placing.marker_under_click((142.5, 100.0), pts, radii) == 1       # a small dot: 3 px at least
+    assert placing.marker_under_click((145.0, 100.0), pts, radii) is None
+    # overlapping dots: the nearest; a marker off screen (NaN) is never picked
+    assert placing.marker_under_click((118.0, 100.0), [[110.0, 100.0], [120.0, 100.0]], [10.0, 10.0]) == 1
+    assert placing.marker_under_click((0.0, 0.0), [[np.nan, np.nan]], [50.0]) is None
+    assert placing.marker_under_click((0.0, 0.0), np.zeros((0, 2)), []) is None

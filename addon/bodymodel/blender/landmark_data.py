@@ -131,7 +131,7 @@ def markers(obj) -> dict[str, "bpy.types.Object"]:
             if c.type == "EMPTY" and c.bodymodel.role == "LANDMARK"}
 
 
-def _marker_size(obj) -> float:
+def marker_size(obj) -> float:
     """The markers' display size in obj's own units (they are parented, so they share its scale):
     0.6 % of the mesh's largest extent, read from the vertices themselves. (obj.dimensions is the
     depsgraph's bounding box: on a just-imported scan it is not evaluated yet and mixes the file's
@@ -161,7 +161,7 @@ def sync_markers(obj) -> None:
         if marker is None:
             marker = bpy.data.objects.new(f"{name}.{obj.name}", None)  # shown: landmark first
             marker.empty_display_type = "SPHERE"
-            size = size or _marker_size(obj)
+            size = size or marker_size(obj)
             marker.empty_display_size = size
             marker.show_name = True
             marker.show_in_front = True

@@ -349,8 +349,6 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
     bl_label = "Place Landmarks"
     bl_options = {"REGISTER"}
 
-    PICK_PIXELS = 12.0
-
     @classmethod
     def poll(cls, context):
         return context.area is not None and context.area.type == "VIEW_3D"
@@ -398,17 +396,23 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
         return origin, direction
 
     def _pick(self, context, event, obj):
+        """The landmark whose marker dot the click is on, or None (the click places instead)."""
         from bpy_extras import view3d_utils
-        best, best_d = None, self.PICK_PIXELS
+        region, rv3d = context.region, context.region_data
         mw = obj.matrix_world
+        # the markers' drawn radius in world units: their display size, in obj's (parented) scale
+        size = landmark_data.marker_size(obj) * max(abs(c) for c in mw.to_scale())
+        side = rv3d.view_rotation @ _vec((size, 0.0, 0.0))
+        names, points, radii = [], [], []
         for lm in obj.bodymodel.landmarks:
-            p = view3d_utils.location_3d_to_region_2d(context.region, context.region_data, mw @ _vec(lm.co))
-            if p is None:
-                continue
-            d = ((p.x - event.mouse_region_x) ** 2 + (p.y - event.mouse_region_y) ** 2) ** 0.5
-            if d < best_d:
-                best, best_d = lm.name, d
-        return best
+            w = mw @ _vec(lm.co)
+            p = view3d_utils.location_3d_to_region_2d(region, rv3d, w)
+            q = view3d_utils.location_3d_to_region_2d(region, rv3d, w + side)
+            names.append(lm.name)
+            points.append((p.x, p.y) if p is not None else (float("nan"), float("nan")))
+            radii.append(((q.x - p.x) ** 2 + (q.y - p.y) ** 2) ** 0.5 if p is not None and q is not None else 0.0)
+        hit = placing.marker_under_click((event.mouse_region_x, event.mouse_region_y), points, radii)
+        return None if hit is None else names[hit]
 
     def _finish(self, context):
         _SESSIONS.pop(id(self), None)

@@ -69,12 +69,24 @@ class BODYMODEL_UL_landmark_defs(bpy.types.UIList):
                           icon="RADIOBUT_ON" if current else "RADIOBUT_OFF")
         op.landmark = item.name
         lm = obj.bodymodel.landmarks.get(item.name) if placed else None
+        partner = mirror_cell(item.name, item.mirror) if item.mirror else ""
+        cells = row.split(factor=0.6) if partner else row   # the name gets the room
         if lm is not None and lm.predicted:
-            row.label(text=f"{item.name} ({lm.confidence:.0%})", icon="QUESTION")
+            cells.label(text=f"{item.name} ({lm.confidence:.0%})", icon="QUESTION")
         else:
-            row.label(text=item.name, icon="CHECKMARK" if placed else "BLANK1")
-        if item.mirror:
-            row.label(text=f"<-> {item.mirror}")
+            cells.label(text=item.name, icon="CHECKMARK" if placed else "BLANK1")
+        if partner:
+            cells.label(text=partner, icon="MOD_MIRROR")
+
+
+def mirror_cell(name: str, mirror: str) -> str:
+    """The mirror partner as the list shows it (beside a mirror icon): nothing for the usual _l/_r
+    pair, whose names already say it (so the names get the sidebar's width); the partner's name
+    otherwise."""
+    for own, other in (("_l", "_r"), ("_r", "_l")):
+        if name.endswith(own) and mirror == name[: -len(own)] + other:
+            return ""
+    return mirror
 
 
 class _Panel:
@@ -145,7 +157,7 @@ class BODYMODEL_PT_landmarks(_Panel, bpy.types.Panel):
         col.operator("bodymodel.landmark_def_rename", text="", icon="GREASEPENCIL")
         col.operator("bodymodel.landmark_defs_reset", text="", icon="FILE_REFRESH")
         row = layout.row(align=True)
-        row.operator("bodymodel.predict_landmarks", icon="SHADERFX")
+        row.operator("bodymodel.predict_landmarks", text="Predict", icon="SHADERFX")
         row.prop(sp, "predict_model", text="")
         obj = context.active_object
         current = obj.bodymodel.landmarks.get(sp.current_landmark) if obj is not None and obj.type == "MESH" else None

@@ -98,6 +98,26 @@ _LEFT_SUFFIXES = ("_l", ".l", "-l", "_left", ".left", "left")
 _RIGHT_SUFFIXES = ("_r", ".r", "-r", "_right", ".right", "right")
 
 
+# A click picks a marker only on its own dot (its drawn radius on screen, but at least this many
+# pixels, so a far-away marker can still be grabbed); anywhere else it places the current landmark.
+MIN_PICK_PIXELS = 3.0
+
+
+def marker_under_click(click, marker_points, marker_radii) -> int | None:
+    """Index of the marker whose dot the click (x, y) is on (the nearest when dots overlap), or None:
+    marker_points (n,2) screen positions (NaN rows: not on screen), marker_radii (n,) their drawn
+    radii in pixels."""
+    P = np.asarray(marker_points, np.float64).reshape(-1, 2)
+    if not len(P):
+        return None
+    r = np.maximum(np.asarray(marker_radii, np.float64).reshape(-1), MIN_PICK_PIXELS)
+    d = np.linalg.norm(P - np.asarray(click, np.float64).reshape(1, 2), axis=1)
+    on = np.isfinite(d) & (d <= r)
+    if not on.any():
+        return None
+    return int(np.flatnonzero(on)[np.argmin(d[on])])
+
+
 def _left_right(name: str, partner: str) -> tuple[str, str] | None:
     """(left, right) of a mirror pair from the _l/_r (or left/right) suffix; None when the names
     do not say which side is which."""
