@@ -327,3 +327,20 @@ def test_a_garbage_registration_fails_qa_and_is_not_written_as_registered(tmp_pa
     assert proc.returncode == 0, proc.stderr
     from bodymodel.core.model_file import load_model
     assert load_model(tmp_path / "m.npz").metadata["n_scans"] == 2
+
+
+def test_hand_and_foot_landmarks_exchanged(body):
+    """Up front, before a registration that would still hit more than half of its rays."""
+    lms = dict(body[1])
+    for side in "lr":
+        for hand, foot in (("dactylion", "digit_ii"), ("radial_styloid", "lateral_malleolus")):
+            lms[f"{hand}_{side}"], lms[f"{foot}_{side}"] = lms[f"{foot}_{side}"], lms[f"{hand}_{side}"]
+    msg = _landmark_error(body[0], lms)
+    assert "hand and foot landmarks were exchanged" in msg and "'digit_ii_l'" in msg
+    # wrists exchanged with knees is not this (the feet stay below): the QA gate's case below
+    lms = dict(body[1])
+    for side in "lr":
+        lms[f"radial_styloid_{side}"], lms[f"femoral_lateral_epicondyle_{side}"] = \
+            lms[f"femoral_lateral_epicondyle_{side}"], lms[f"radial_styloid_{side}"]
+    facts = validate.check_mesh(body[0].vertices, body[0].faces, label=LABEL, units="mm")
+    validate.check_landmarks(lms, facts, label=LM_LABEL)

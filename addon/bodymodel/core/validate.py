@@ -38,6 +38,8 @@ _HEAD = ("vertex", "sellion", "pronasale")
 _FEET = ("lateral_malleolus_l", "lateral_malleolus_r", "calcaneus_posterior_l", "calcaneus_posterior_r",
          "digit_ii_l", "digit_ii_r")
 _HIPS = ("asis_l", "asis_r", "trochanterion_l", "trochanterion_r")
+_HANDS = ("dactylion_l", "dactylion_r", "radial_styloid_l", "radial_styloid_r")
+_KNEES = ("femoral_lateral_epicondyle_l", "femoral_lateral_epicondyle_r")
 _FRONT = ("pronasale", "sellion", "suprasternale")
 _BACK = ("cervicale",)
 
@@ -204,6 +206,7 @@ def check_landmarks(landmarks: Mapping[str, object], facts: MeshFacts, *, label:
         raise InputError(f"{label}: landmarks '{a}' and '{b}' are at the same point {_fmt(landmarks[a])}{more}; "
                          f"one of them was placed twice: move it to where it belongs.")
     _check_left_right(landmarks, names, P, h, label)
+    _check_hands_and_feet(landmarks, label)
     if closest is not None:
         res = closest(P)
         dist = np.where(np.asarray(res["found"], bool), np.asarray(res["distance"], np.float64), np.inf)
@@ -218,6 +221,29 @@ def check_landmarks(landmarks: Mapping[str, object], facts: MeshFacts, *, label:
             raise InputError(f"{label}: landmark(s) {shown} lie further from the {role}'s surface than "
                              f"{100 * OFF_SURFACE:g} % of the body's height ({OFF_SURFACE * h:.3g} units); "
                              "move them onto the body.")
+
+
+def _check_hands_and_feet(landmarks, label) -> None:
+    """Every hand landmark below the knees while a foot landmark is above them: hand and foot
+    landmarks were exchanged. (A standing body: the hands hang above the knees, arms down or raised;
+    up is judged from the head landmarks against the centre of all of them, which the exchange
+    does not move.)"""
+    lms = {n: np.asarray(p, np.float64) for n, p in landmarks.items()}
+    head, knees = _mean_of(lms, _HEAD), _mean_of(lms, _KNEES)
+    hands = [n for n in _HANDS if n in lms]
+    feet = [n for n in _FEET if n in lms]
+    if head is None or knees is None or not hands or not feet:
+        return
+    up = head - np.mean(list(lms.values()), axis=0)
+    if not np.linalg.norm(up) > 0:
+        return
+    up = up / np.linalg.norm(up)
+    above = {n: float((lms[n] - knees) @ up) for n in hands + feet}
+    raised = [n for n in feet if above[n] > 0]
+    if raised and all(above[n] < 0 for n in hands):
+        raise InputError(f"{label}: the hand landmarks ({', '.join(hands)}) lie below the knees and "
+                         f"{', '.join(repr(n) for n in raised)} above them, so hand and foot landmarks were "
+                         "exchanged; place each on its body part.")
 
 
 def _check_left_right(landmarks, names, P, h, label) -> None:
