@@ -601,9 +601,10 @@ class BODYMODEL_OT_predict_landmarks(BodyModelOperator, bpy.types.Operator):
             else:
                 state["done"] += 1
         job = state["job"]
-        sp.job_progress = job.received / job.total
-        nxt = job.names[job.received] if job.received < job.total else ""
-        sp.job_status = (f"predicting landmarks of {nxt} ({job.received + 1}/{job.total})" if nxt else "finishing")
+        n = job.count
+        sp.job_progress = n / job.total
+        nxt = job.names[n] if n < job.total else ""
+        sp.job_status = (f"predicting landmarks of {nxt} ({n + 1}/{job.total})" if nxt else "finishing")
 
     def modal(self, context, event):
         from .common import redraw_ui
@@ -618,7 +619,7 @@ class BODYMODEL_OT_predict_landmarks(BodyModelOperator, bpy.types.Operator):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         self._store(context, job.poll(0.05, max_items=1))
-        context.window_manager.progress_update(job.received)
+        context.window_manager.progress_update(job.count)   # the worker's count, as Register's
         redraw_ui(context)
         if job.finished:
             return self._end(context, cancelled=False)

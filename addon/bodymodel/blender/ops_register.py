@@ -208,9 +208,14 @@ class RegistrationJob:
     def join(self, timeout=None):
         self._thread.join(timeout)
 
+    @property
+    def count(self) -> int:
+        """Scans done: the worker's count (ahead of the results stored so far)."""
+        return max(self.worked, self.received)
+
     def progress(self) -> tuple[float, str]:
         """(fraction, status line) from the worker's count, not from the results stored so far."""
-        n = max(self.worked, self.received)
+        n = self.count
         nxt = self.names[n] if n < self.total else ""
         stored = f", {self.received} stored" if self.received < n else ""
         return n / self.total, (f"registering {nxt} ({n + 1}/{self.total}{stored})" if nxt
@@ -360,7 +365,7 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         finished = running.tick(context)
-        context.window_manager.progress_update(max(running.job.worked, running.job.received))
+        context.window_manager.progress_update(running.job.count)
         context.scene.bodymodel.job_progress, context.scene.bodymodel.job_status = running.job.progress()
         redraw_ui(context)
         if finished:
