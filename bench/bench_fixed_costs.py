@@ -1,7 +1,7 @@
 """Fixed costs of a registration (issue 10): `./bodymodel bench-fixed_costs [--reps N] [--quick]`.
 
 1. The limb rig of a ~97k-vertex template (LimbRig: skeleton from the landmarks + skin weights),
-   built from scratch (the per-template cache bypassed), median of 3; with the numpy fallback of
+   built from scratch (LimbRig.from_template), median of 3; with the numpy fallback of
    the graph steps once beside it (the code before this bench; skipped with --quick). Target <= 0.5 s.
 2. The paper-mode ray stage of one scan (~97k template vertices onto a ~200k-triangle scan: the
    Embree scene + the normal lines both ways) against Blender 3.4's Shrinkwrap modifier doing the
@@ -34,7 +34,8 @@ import meshgen  # noqa: E402
 from bodymodel.core import skinning  # noqa: E402
 from bodymodel.core.articulate import LimbRig  # noqa: E402
 from bodymodel.core.landmarks import read_landmarks  # noqa: E402
-from bodymodel.core.mesh_io import read_mesh  # noqa: E402
+from bodymodel.core.mesh_io import Mesh, read_mesh  # noqa: E402
+from bodymodel.core.pipeline import Template  # noqa: E402
 from bodymodel.core.tps import ThinPlateSpline  # noqa: E402
 
 BLENDER_SCRIPT = ROOT / "bench" / "fixed_costs_in_blender.py"
@@ -66,22 +67,21 @@ def timed(fn):
 
 
 def rig_figures(V, F, lms, reps: int, reference: bool) -> dict:
-    runs = [timed(lambda: LimbRig._build(V, F, lms)) for _ in range(reps)]
+    runs = [timed(lambda: LimbRig.from_template(V, F, lms)) for _ in range(reps)]
     rig = runs[-1][2]
     native = getattr(skinning, "_native", None)   # absent before the native steps
     out = {"wall_s": float(np.median([r[0] for r in runs])), "cpu_s": float(np.median([r[1] for r in runs])),
            "native": native is not None and native() is not None}
-    # through the public entry point: the first call builds, the second is the cache
-    Vc = V.copy()
-    Vc[0, 0] += 1e-9   # a template not in the cache
-    first = timed(lambda: LimbRig.from_template(Vc, F, lms))
-    again = timed(lambda: LimbRig.from_template(Vc, F, lms))
-    out.update(from_template_first_wall_s=first[0], from_template_cached_wall_s=again[0])
+    # through the template object registration uses: the first call builds, the second is its own rig
+    template = Template(mesh=Mesh(vertices=V, faces=F), landmarks=lms)
+    first = timed(template.limb_rig)
+    again = timed(template.limb_rig)
+    out.update(limb_rig_first_wall_s=first[0], limb_rig_kept_wall_s=again[0])
     if reference and out["native"]:
         real = skinning._native
         skinning._native = lambda: None
         try:
-            wall, cpu, ref = timed(lambda: LimbRig._build(V, F, lms))
+            wall, cpu, ref = timed(lambda: LimbRig.from_template(V, F, lms))
         finally:
             skinning._native = real
         d = np.abs(ref.weights - rig.weights)
@@ -112,8 +112,8 @@ def main() -> int:
     print(f"\nlimb rig of the template (LimbRig, built from scratch, median of 3): "
           f"{rig['wall_s']:.3f} s wall, {rig['cpu_s']:.3f} s CPU  (target <= {RIG_TARGET_S} s: "
           f"{'met' if rig['wall_s'] <= RIG_TARGET_S else 'NOT met'}; native graph steps: {rig['native']})")
-    print(f"  from_template: first call {rig['from_template_first_wall_s']:.3f} s, "
-          f"cached {rig['from_template_cached_wall_s'] * 1e3:.2f} ms")
+    print(f"  Template.limb_rig: first call {rig['limb_rig_first_wall_s']:.3f} s, "
+          f"kept {rig['limb_rig_kept_wall_s'] * 1e3:.2f} ms")
     if "numpy_fallback" in rig:
         r = rig["numpy_fallback"]
         print(f"  numpy fallback (the code before): {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU; "

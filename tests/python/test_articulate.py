@@ -137,3 +137,31 @@ def test_limbs_are_prealigned_by_default_in_robust_mode_only(mannequin):
     assert "prealign" not in off.stats
     assert _prealign_choice(SimpleNamespace(prealign=None)) == "auto"
     assert _prealign_choice(SimpleNamespace(prealign="none")) == "none"
+
+
+def test_the_template_owns_its_rig_built_once_and_dropped_with_it(mannequin):
+    import threading
+    import weakref
+
+    mesh, lms, rig = mannequin
+    template = Template(mesh=mesh, landmarks=lms)
+    got = []
+    threads = [threading.Thread(target=lambda: got.append(template.limb_rig())) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(got) == 3 and all(r is got[0] for r in got)          # one build, shared by every scan
+    assert got[0] is template.limb_rig()
+    np.testing.assert_allclose(got[0].weights, rig.weights)         # the same rig as built from arrays
+    other = Template(mesh=mesh, landmarks=lms)
+    assert other.limb_rig() is not got[0]                           # no module-level cache between templates
+    gone = weakref.ref(got[0])
+    del template, got, threads
+    import gc
+    gc.collect()
+    assert gone() is None                                          # dropped with its template
+    no_arms = Template(mesh=mesh, landmarks={k: v for k, v in lms.items() if not k.startswith("olecranon")})
+    for _ in range(2):   # the reason is kept and raised each time, naming the landmarks it needs
+        with pytest.raises(ValueError, match="olecranon_l, olecranon_r"):
+            no_arms.limb_rig()

@@ -38,6 +38,14 @@ def test_resolve_decides_every_auto_and_refuses_what_cannot_work():
         RegistrationOptions(nicp_stiffness=(10.0, 2.0)).resolve(_template())
     with pytest.raises(ValueError, match="paper"):
         RegistrationOptions(mode="paper", refine="smooth").resolve(_template())
+    # the add-on's panel: Pose and Refine are the robust mode's settings, dropped in paper mode
+    d = RegistrationOptions(mode="paper", refine="nicp", prealign="limbs").resolve(
+        _template(), robust_steps_in_paper="drop")
+    assert (d.mode, d.refine, d.prealign) == ("paper", "none", "none")
+    r = RegistrationOptions(refine="nicp", prealign="none").resolve(_template(), robust_steps_in_paper="drop")
+    assert (r.refine, r.prealign) == ("nicp", "none")             # robust mode keeps what was asked
+    with pytest.raises(ValueError, match="robust_steps_in_paper"):
+        RegistrationOptions().resolve(_template(), robust_steps_in_paper="ignore")
 
 
 @pytest.fixture(scope="module")
@@ -83,6 +91,10 @@ def test_default_register_prepares_the_template_and_runs_the_smooth_fit(holed_sa
 
 def test_paper_mode_keeps_the_template_as_it_is(holed_sample, tmp_path):
     d, template = holed_sample
+    from bodymodel.core.pipeline import load_template
+    assert load_template(d / template, mode="paper").preparation is None          # decided in load_template
+    assert load_template(d / template).preparation["holes_filled"] == 1
+    assert load_template(d / template, mode="paper", prepare=True).preparation["holes_filled"] == 1
     run_cli("register", "--template", d / template, "--scans", d, "--out", tmp_path / "p", "--mode", "paper")
     assert boundary_loops(read_mesh(tmp_path / "p" / "template.ply").faces)
     rep = json.loads(next((tmp_path / "p" / "registered").glob("*.json")).read_text())

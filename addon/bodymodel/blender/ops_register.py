@@ -65,9 +65,12 @@ def prepare(context, only_selected: bool):
         raise UserError(sentence(exc)) from None
     core_template = pipeline.Template(mesh=mesh_io.Mesh(vertices=V, faces=F), landmarks=t_lms,
                                       source=template.name)
-    options = pipeline.RegistrationOptions(kernel=sp.kernel, mode=sp.mode, smoothing=sp.smoothing,
-                                           refine=sp.refine if sp.mode == "robust" else "none",
-                                           prealign=sp.prealign if sp.mode == "robust" else "none").validate()
+    try:   # the panel's Pose and Refine are the robust mode's (greyed out in paper mode): dropped there
+        options = pipeline.RegistrationOptions(kernel=sp.kernel, mode=sp.mode, smoothing=sp.smoothing,
+                                               refine=sp.refine, prealign=sp.prealign).resolve(
+            core_template, robust_steps_in_paper="drop")
+    except ValueError as exc:
+        raise UserError(sentence(exc)) from None
     jobs = []
     for o in objs:
         sv, sf = scans.object_mesh_arrays(o)
@@ -439,7 +442,9 @@ class BODYMODEL_OT_prior_rounds(BodyModelOperator, bpy.types.Operator):
                             f"({len(regs)} found); register the scans first")
         from ..core.prior_rounds import PriorOptions, RoundOutcome, prior_round_shapes
         from ..core.mesh_io import Mesh
+        from ..core.pipeline import Template
         from . import meshdata
+        core_template = Template(mesh=Mesh(vertices=tv, faces=tf), landmarks=t_lms, source=template.name)
         meshes, lms = [], []
         for o in regs:
             sv, sf = scans.object_mesh_arrays(o.bodymodel.scan)
@@ -456,7 +461,7 @@ class BODYMODEL_OT_prior_rounds(BodyModelOperator, bpy.types.Operator):
                 def progress(done, _n, _outcome, r=r):
                     wm.progress_update(r * len(regs) + done)
                     sp.job_status = f"model-prior round {r + 1}/{sp.prior_rounds}: {done}/{len(regs)}"
-                results = prior_round_shapes(shapes, tf, tv, t_lms, lms, lambda i: meshes[i], r + 2, options,
+                results = prior_round_shapes(shapes, core_template, lms, lambda i: meshes[i], r + 2, options,
                                              labels=[o.bodymodel.scan.name for o in regs], progress=progress)
                 for i, res in enumerate(results):
                     if isinstance(res, RoundOutcome) or res is None:

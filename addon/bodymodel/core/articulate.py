@@ -5,7 +5,8 @@ hang at 55 degrees: the whole shoulder, armpit and flank are smeared to follow, 
 after the rays (they cannot slide points along the surface). Posing the template first turns the
 posture difference into rigid limb rotations and leaves the TPS the shape difference only:
 
-    rig = LimbRig.from_template(vertices, faces, landmarks)   # per template (built once, then shared)
+    rig = template.limb_rig()                                 # per template (pipeline.Template owns it)
+    rig = LimbRig.from_template(vertices, faces, landmarks)   # the same, built from arrays
     posed = rig.pose_like(scan_landmarks)                     # per scan -> PosedTemplate
     posed.vertices, posed.landmark_points(points), posed.pose.swing_deg
     x_template = rig.unpose(x_scan, posed.pose)               # and back: rig.repose(x_template, pose)
@@ -28,8 +29,6 @@ returned, and the registration goes on from the plain TPS).
 """
 from __future__ import annotations
 
-import hashlib
-import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,8 +41,6 @@ TRUNK_LANDMARKS = ("vertex", "sellion", "pronasale", "cervicale", "suprasternale
                    "asis_l", "asis_r", "trochanterion_l", "trochanterion_r")
 LIMB_PREFIXES = ("clavicle_", "upper_arm_", "lower_arm_", "hand_", "thigh_", "shin_", "foot_", "toe_")
 MAX_SWING_DEG = 60.0
-_CACHE: dict = {}
-_CACHE_LOCK = threading.Lock()
 
 
 def axis_rotation(axis, degrees: float) -> np.ndarray:
@@ -107,25 +104,10 @@ class LimbRig:
 
     @classmethod
     def from_template(cls, vertices, faces, landmarks) -> "LimbRig":
-        """Raises ValueError naming the landmarks the rig needs when the template lacks them. The
-        same template (vertices, faces, landmarks) gets the same rig object back: registration and
-        every model-prior round of a run share one (the skin weights take ~0.5 s on 13k vertices)."""
+        """The rig of a template (vertices (k,3), faces (m,3), its landmarks), built here (the skin
+        weights take ~0.5 s on 13k vertices: a template object keeps its own, pipeline.Template.limb_rig).
+        Raises ValueError naming the landmarks the rig needs when the template lacks them."""
         V = np.asarray(vertices, np.float64)
-        h = hashlib.sha1(np.ascontiguousarray(V).tobytes())
-        h.update(np.ascontiguousarray(np.asarray(faces, np.int64)).tobytes())
-        for k in sorted(landmarks):
-            h.update(k.encode() + np.asarray(landmarks[k], np.float64).tobytes())
-        key = h.hexdigest()
-        with _CACHE_LOCK:   # held while building: scans registered on threads share the one build
-            rig = _CACHE.get(key)
-            if rig is None:
-                rig = _CACHE[key] = cls._build(V, faces, landmarks)
-                while len(_CACHE) > 4:
-                    _CACHE.pop(next(iter(_CACHE)))
-        return rig
-
-    @classmethod
-    def _build(cls, V, faces, landmarks) -> "LimbRig":
         bones = joints_from_landmarks(landmarks)
         W = np.asarray(bone_weights(V, faces, np.array([b.head for b in bones]), np.array([b.tail for b in bones])),
                        np.float64)

@@ -43,16 +43,6 @@ def _registration_options(args):
                                prealign=_prealign_choice(args)).validate()
 
 
-def _prepare_choice(args):
-    """--prepare-template / --no-prepare-template as given; else None (load_template decides: a
-    triangle template is prepared, a cage is not), except in paper mode, whose chain takes one scan
-    as the template as it is."""
-    given = getattr(args, "prepare_template", None)
-    if given is not None:
-        return given
-    return False if getattr(args, "mode", "robust") == "paper" else None
-
-
 def _prealign_choice(args) -> str:
     """--prealign as given, else "auto" (RegistrationOptions decides: limbs in robust mode)."""
     return getattr(args, "prealign", None) or "auto"
@@ -84,7 +74,7 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
 
     template = load_template(template_path, template_landmarks, subdiv_level=subdiv_level,
                              cage_mu=cage_mu, prepare=prepare, target_vertices=template_vertices,
-                             ignore_landmarks=ignore_landmarks)
+                             ignore_landmarks=ignore_landmarks, mode=options.mode)
     rep = template.preparation
     if rep and not quiet:
         print(f"template prepared: {rep['input_vertices']} -> {rep['vertices']} vertices, "
@@ -111,7 +101,7 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
     elapsed = time.perf_counter() - t0
     n_ok, n_bad = len(summary.succeeded), len(summary.failed)
     if not quiet:
-        print(f"registered {n_ok} of {n_ok + n_bad} scans into {Path(out) / 'registered'} "
+        print(f"registered {n_ok} of {n_ok + n_bad} scans into {summary.folder.registered_dir} "
               f"in {elapsed:.1f} s ({template.vertex_count} template vertices)")
     if n_bad:
         _eprint(f"{n_bad} scan(s) failed:")
@@ -134,7 +124,7 @@ def cmd_register(args) -> int:
     summary = _run_registration(args.template, args.template_landmarks, args.scans, args.out,
                                 _registration_options(args), args.jobs,
                                 subdiv_level=args.template_subdiv, cage_mu=args.cage_mu,
-                                prepare=_prepare_choice(args),
+                                prepare=getattr(args, "prepare_template", None),
                                 template_vertices=getattr(args, "template_vertices", None),
                                 ignore_landmarks=getattr(args, "ignore_landmarks", None) or ())
     failed = bool(summary.failed)
@@ -199,7 +189,7 @@ def cmd_evaluate(args) -> int:
 def cmd_fit(args) -> int:
     from .fit import fit_landmarks_only, fit_measurements, fit_scan
     from .landmarks import find_landmark_file, read_landmarks
-    from .mesh_io import atomic_write, read_mesh, write_mesh
+    from .mesh_io import read_mesh, write_json, write_mesh
     from .model_file import load_model
 
     model = load_model(args.model)
@@ -228,9 +218,7 @@ def cmd_fit(args) -> int:
     report = {"model": str(args.model), "from": kind, "b": [float(x) for x in res.fit.b],
               "rotation": res.fit.rotation.tolist(), "translation": res.fit.translation.tolist(),
               "residual": res.residual, "mesh": str(out), "refined": res.refined is not None}
-    with atomic_write(out.with_suffix(".json"), "w") as fh:
-        json.dump(report, fh, indent=1)
-        fh.write("\n")
+    write_json(out.with_suffix(".json"), report)
     shown = "" if kind in ("stature", "measurements") else (   # the measurements were listed above
         f"; residual {json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in res.residual.items()})}")
     print(f"fitted from {kind}: b[:5] = " + " ".join(f"{x:+.1f}" for x in res.fit.b[:5])
@@ -378,9 +366,8 @@ def cmd_demo(args) -> int:
     figures = {"explained_ratio": model.explained_ratio[:5].tolist(), "pc1_stature_corr": corr,
                "scans": stems, "seconds": time.perf_counter() - t0}
     figures["measurements"] = demo_measurements(model, out / "by_measurements.png")
-    from .mesh_io import atomic_write
-    with atomic_write(out / "demo.json", "w") as fh:
-        fh.write(json.dumps(figures, indent=1) + "\n")
+    from .mesh_io import write_json
+    write_json(out / "demo.json", figures)
     print(f"picture: {picture}")
     if not args.no_blender:
         blend, render = out / "body_model.blend", out / "body_model.png"

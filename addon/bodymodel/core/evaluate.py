@@ -278,12 +278,12 @@ def measurements_of_registered(stems, shapes, faces, info, registered_dir, *, me
     with its own landmarks, as the per-scan report names them) and the recorded values of a
     subjects.csv beside the scans. Returns {"per_scan": {stem: {"registered", "scan",
     "scan_closed", "recorded"}}, "difference": {name: mean and max |registered - scan|}}."""
-    import json
     from pathlib import Path
 
     from .landmarks import read_landmarks
     from .measurements import MEASUREMENTS, boundary_edge_count, measure_body
     from .mesh_io import read_mesh
+    from .registration_folder import RegistrationFolder
 
     lms = info.get("template_landmarks") or {}
     tv = info.get("template_vertices")
@@ -293,16 +293,12 @@ def measurements_of_registered(stems, shapes, faces, info, registered_dir, *, me
     names = list(lms)
     pts = np.array([lms[n] for n in names])
     idx = np.argmin(((np.asarray(tv)[None] - pts[:, None]) ** 2).sum(axis=2), axis=1)
-    folder = Path(registered_dir)
-    folder = folder / "registered" if (folder / "registered").is_dir() else folder
+    run = RegistrationFolder.containing(registered_dir)
     per_scan, scans_dir = {}, None
     for stem, shape in zip(stems, shapes):
         entry = {"registered": measure_body(shape, faces, dict(zip(names, shape[idx])))}
-        report = folder / f"{stem}.json"
-        scan_path = lm_path = None
-        if report.is_file():
-            rep = json.loads(report.read_text())
-            scan_path, lm_path = rep.get("scan"), rep.get("landmarks")
+        rep = run.read_report(stem) or {}
+        scan_path, lm_path = rep.get("scan"), rep.get("landmarks")
         if measure_scans and scan_path and lm_path and Path(scan_path).is_file() and Path(lm_path).is_file():
             scans_dir = Path(scan_path).parent
             scan = read_mesh(scan_path)

@@ -33,6 +33,7 @@ __all__ = [
     "write_polygons",
     "fan_triangulate",
     "atomic_write",
+    "write_json",
     "SUPPORTED_SUFFIXES",
 ]
 
@@ -170,6 +171,14 @@ def atomic_write(path: PathLike, mode: str = "wb", *, encoding: str = "utf-8") -
                 os.close(dfd)
         except OSError:  # pragma: no cover
             pass
+
+
+def write_json(path: PathLike, payload) -> None:
+    """payload as indented JSON (one space, a final newline), written atomically."""
+    import json
+    with atomic_write(path, "w") as fh:
+        json.dump(payload, fh, indent=1)
+        fh.write("\n")
 
 
 # --------------------------------------------------------------------------- shared helpers

@@ -10,17 +10,16 @@ cage template, the cage.
 """
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import numpy as np
 
-from .landmarks import read_landmarks
-from .mesh_io import read_mesh, read_polygons
+from .mesh_io import read_mesh
 from .model_file import FORMAT_VERSION, BodyModelData, save_model
 from .pca import fit_pca, rigid_transform
 from .pipeline import RegistrationError
+from .registration_folder import RegistrationFolder
 from .subdivision import Cage
 
 __all__ = ["ALIGNMENTS", "load_registered", "model_from_shapes", "build_model", "coefficients_of",
@@ -29,28 +28,22 @@ __all__ = ["ALIGNMENTS", "load_registered", "model_from_shapes", "build_model", 
 ALIGNMENTS = ("none", "rigid", "similarity")
 
 
-def _registered_folder(path: Path) -> Path:
-    return path / "registered" if (path / "registered").is_dir() else path
-
-
 def load_registered(registered: str | os.PathLike) -> tuple[list[str], np.ndarray, np.ndarray, dict]:
-    """Reads every registered shape of a `register` output; all must share the template topology.
+    """Reads every registered shape of a `register` output (OUT or OUT/registered); all must share
+    the template topology.
 
     Returns (stems, shapes (N,k,3), faces (m,3), info) where info has the template landmarks
     and the registration options read from the per-scan reports.
     """
     root = Path(registered)
-    folder = _registered_folder(root)
-    if not folder.is_dir():
+    run = RegistrationFolder.containing(root)
+    if not run.registered_dir.is_dir():
         raise RegistrationError(f"registered folder {root} does not exist")
-    paths = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".ply")
+    paths = run.registered_shapes()
     if not paths:
-        raise RegistrationError(f"{folder} holds no registered .ply shapes; run 'register' first")
-    template_path = folder.parent / "template.ply"
-    reference_faces = template = None
-    if template_path.is_file():
-        template = read_polygons(template_path)      # read once: vertices, triangles, and the cage
-        reference_faces = template.triangles()
+        raise RegistrationError(f"{run.registered_dir} holds no registered .ply shapes; run 'register' first")
+    template = run.read_template_polygons()      # read once: vertices, triangles, and the cage
+    reference_faces = template.triangles() if template is not None else None
     shapes, stems = [], []
     for p in paths:
         mesh = read_mesh(p)
@@ -65,19 +58,14 @@ def load_registered(registered: str | os.PathLike) -> tuple[list[str], np.ndarra
                                     f"{shapes[0].shape[0]}")
         shapes.append(mesh.vertices)
         stems.append(p.stem)
-    info: dict = {"template_landmarks": {}, "options": {}}
-    lm_path = folder.parent / "template.landmarks.json"
-    if lm_path.is_file():
-        info["template_landmarks"] = read_landmarks(lm_path)
-    first_report = folder / f"{stems[0]}.json"
-    if first_report.is_file():
-        info["options"] = json.loads(first_report.read_text()).get("options", {})
+    info: dict = {"template_landmarks": run.read_template_landmarks(),
+                  "options": (run.read_report(stems[0]) or {}).get("options", {})}
     if template is not None:
         info["template_vertices"] = template.vertices
-    subdiv_path = folder.parent / "template.subdivision.json"
-    if subdiv_path.is_file() and template is not None:
-        info["subdivision"] = json.loads(subdiv_path.read_text())
-        info["cage"] = Cage(template.vertices, template.corners, template.counts)
+        subdivision = run.read_subdivision()
+        if subdivision is not None:
+            info["subdivision"] = subdivision
+            info["cage"] = Cage(template.vertices, template.corners, template.counts)
     return stems, np.stack(shapes), np.ascontiguousarray(reference_faces, dtype=np.int32), info
 
 

@@ -279,10 +279,9 @@ def _plot_curves(path, figures: dict) -> None:
 def evaluate_model(model_path, registered=None, truth=None, out_dir=None, *, max_components: int = 15,
                    template_truth: str | None = None, specificity_samples: int = 200) -> dict:
     """Figures of a model (and of its registrations against truth when `truth` is given)."""
-    import json
     from pathlib import Path
 
-    from .mesh_io import atomic_write
+    from .mesh_io import write_json
     from .model_file import load_model
 
     model = load_model(model_path)
@@ -308,9 +307,7 @@ def evaluate_model(model_path, registered=None, truth=None, out_dir=None, *, max
         if truth is not None:
             report["correspondence"] = correspondence_against_truth(
                 stems, shapes, faces, info, Path(truth), out, template_truth=template_truth)
-    with atomic_write(out / "evaluation.json", "w") as fh:
-        json.dump(report, fh, indent=1)
-        fh.write("\n")
+    write_json(out / "evaluation.json", report)
     report["out_dir"] = str(out)
     return report
 

@@ -12,7 +12,6 @@ pca); this module only orchestrates, times, and writes files atomically.
 """
 from __future__ import annotations
 
-import json
 import os
 import threading
 import time
@@ -23,10 +22,10 @@ from typing import Callable, Iterable
 import numpy as np
 
 from .correspondence import STATUS_HIT, CorrespondenceResult, RayScene, correspond
-from .landmarks import (LandmarkError, find_landmark_file, match_landmarks, read_landmark_units, read_landmarks,
-                        write_landmarks)
-from .mesh_io import Mesh, MeshFormatError, atomic_write, read_mesh, write_mesh
-from .subdivision import SubdivisionTemplate, read_cage, register_cage, write_cage
+from .landmarks import LandmarkError, find_landmark_file, match_landmarks, read_landmark_units, read_landmarks
+from .mesh_io import Mesh, MeshFormatError, read_mesh
+from .registration_folder import RegistrationFolder
+from .subdivision import SubdivisionTemplate, read_cage, register_cage
 from .jobs import run_per_scan
 from .tps import ThinPlateSpline
 from . import qa, validate
@@ -90,11 +89,22 @@ class RegistrationOptions:
                              "(--mode paper reproduces the paper exactly, without refinement)")
         return self
 
-    def resolve(self, template: "Template | None" = None) -> "RegistrationOptions":
+    def resolve(self, template: "Template | None" = None, *,
+                robust_steps_in_paper: str = "refuse") -> "RegistrationOptions":
         """A copy with every "auto" decided for this template, checked; an option that cannot work
-        with it is refused with a sentence instead of being ignored."""
+        with it is refused with a sentence instead of being ignored.
+
+        robust_steps_in_paper: what a refinement or limb pre-alignment asked with mode "paper"
+        gets: "refuse" (the command line, where the user typed both) or "drop" (the add-on's
+        panel, where they are the robust mode's settings, greyed out in paper mode): paper mode
+        runs the paper's chain, without them."""
         from dataclasses import replace
-        o = replace(self).validate()
+        if robust_steps_in_paper not in ("refuse", "drop"):
+            raise ValueError(f"robust_steps_in_paper is 'refuse' or 'drop', got {robust_steps_in_paper!r}")
+        o = replace(self)
+        if o.mode == "paper" and robust_steps_in_paper == "drop":
+            o.refine, o.prealign = "none", "none"
+        o.validate()
         cage = template is not None and template.subdivision is not None
         if o.refine == "auto":
             o.refine = "smooth" if o.mode == "robust" and not cage else "none"
@@ -120,10 +130,30 @@ class Template:
     # fan-triangulated), registered shapes are cages, the correspondence runs on the refined surface.
     subdivision: SubdivisionTemplate | None = None
     preparation: dict | None = None   # prepare_template()'s report when the mesh was changed
+    # the limb pre-alignment's rig (core/articulate.py), built on first use by limb_rig() and
+    # dropped with the template; a template the rig cannot be placed on keeps the reason instead
+    _rig: object = field(default=None, init=False, repr=False, compare=False)
+    _rig_lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False, compare=False)
 
     @property
     def vertex_count(self) -> int:
         return int(self.mesh.vertices.shape[0])
+
+    def limb_rig(self):
+        """This template's LimbRig (skeleton from its landmarks + skin weights), built once: every
+        scan of a run and every model-prior round shares it (scans registered on threads wait for
+        the one build). Raises ValueError naming the landmarks the rig needs when the template
+        lacks them."""
+        from .articulate import LimbRig
+        with self._rig_lock:
+            if self._rig is None:
+                try:
+                    self._rig = LimbRig.from_template(self.mesh.vertices, self.mesh.faces, self.landmarks)
+                except ValueError as exc:
+                    self._rig = str(exc)
+        if isinstance(self._rig, str):
+            raise ValueError(self._rig)
+        return self._rig
 
 
 @dataclass
@@ -137,16 +167,21 @@ class RegistrationResult:
 
 def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLike | None = None, *,
                   subdiv_level: int = 0, cage_mu: float = 1e-2, prepare: bool | None = None,
-                  target_vertices: int | None = None, ignore_landmarks=()) -> Template:
+                  target_vertices: int | None = None, ignore_landmarks=(), mode: str = "robust") -> Template:
     """Reads a template mesh and its landmarks (beside it unless given).
 
     subdiv_level 1-3: the mesh is a polygon cage (quads kept), refined by Catmull-Clark to that
     level for the correspondence; its operators and the cage fit (smoothness cage_mu) are built
     here, once.
-    prepare: None (default) = True for a triangle template (prepare_template() makes it fit for a
-    model; a clean template comes out as it went in), False for a cage; False = as it is.
+    prepare: None (default) = True for a triangle template in robust mode (prepare_template()
+    makes it fit for a model; a clean template comes out as it went in), False for a cage and in
+    mode "paper" (the paper's chain takes one scan as the template as it is); False = as it is.
     ignore_landmarks: names left out of the template's set, so no scan's landmark of that name
     is used (a landmark a scanner or a population places inconsistently)."""
+    if mode not in MODES:
+        raise ValueError(f"unknown correspondence mode {mode!r}; use one of {', '.join(MODES)}")
+    if prepare is None and mode == "paper":
+        prepare = False
     mesh_path = Path(mesh_path)
     subdivision = None
     if subdiv_level:
@@ -244,10 +279,8 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     names, src, dst = match_landmarks(template.landmarks, scan_landmarks, scan_label=scan_label)
     start, prealign, src_on_template = template.mesh.vertices, None, src
     if options.prealign == "limbs":
-        from .articulate import LimbRig
-        try:   # the template's rig is built once and shared (LimbRig.from_template)
-            posed = LimbRig.from_template(template.mesh.vertices, template.mesh.faces,
-                                          template.landmarks).pose_like(scan_landmarks)
+        try:   # the template's rig is built once and shared by every scan (Template.limb_rig)
+            posed = template.limb_rig().pose_like(scan_landmarks)
         except ValueError as exc:   # a landmark the rig needs is missing: the plain TPS
             prealign = {"method": "limbs", "applied": False, "reason": str(exc)}
         else:
@@ -377,7 +410,7 @@ class ScanOutcome:
 @dataclass
 class RegistrationSummary:
     outcomes: list[ScanOutcome]
-    out_dir: Path
+    folder: RegistrationFolder       # where the run wrote (registration_folder.py: the layout)
     cancelled: bool = False
 
     @property
@@ -389,24 +422,7 @@ class RegistrationSummary:
         return [o for o in self.outcomes if o.ok]
 
 
-def _write_json(path: Path, payload: dict) -> None:
-    with atomic_write(path, "w") as fh:
-        json.dump(payload, fh, indent=1)
-        fh.write("\n")
-
-
-def write_template(template: Template, out_dir: Path) -> None:
-    """OUT/template.ply (+ its landmarks): the template exactly as used by every registration."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if template.subdivision is not None:  # the cage, quads kept, and how it is subdivided
-        write_cage(out_dir / "template.ply", template.subdivision.cage)
-        _write_json(out_dir / "template.subdivision.json", template.subdivision.metadata())
-    else:
-        write_mesh(out_dir / "template.ply", template.mesh.vertices, template.mesh.faces)
-    write_landmarks(out_dir / "template.landmarks.json", template.landmarks)
-
-
-def register_one_file(template: Template, scan_path: Path, out_dir: Path,
+def register_one_file(template: Template, scan_path: Path, folder: RegistrationFolder,
                       options: RegistrationOptions) -> ScanOutcome:
     """Registers one scan file and writes registered/<stem>.ply and .json; errors become an outcome.
 
@@ -416,7 +432,7 @@ def register_one_file(template: Template, scan_path: Path, out_dir: Path,
     is removed, so a later build-model cannot take a stale shape for this scan."""
     label = str(scan_path)
     timings: dict[str, float] = {}
-    reg_dir, rej_dir = out_dir / "registered", out_dir / "rejected"
+    stem = scan_path.stem
     try:
         options = options.resolve(template)   # the report says what was run, not "auto"
         t0 = time.perf_counter()
@@ -432,37 +448,30 @@ def register_one_file(template: Template, scan_path: Path, out_dir: Path,
         timings.update(result.timings)
         verdict = qa.QaVerdict.from_stats(result.stats)
         t1 = time.perf_counter()
-        dest = reg_dir if verdict.passed else rej_dir
-        dest.mkdir(parents=True, exist_ok=True)
-        colors = confidence_colors(result.correspondence.confidence)
-        if template.subdivision is not None:  # the cage; refined vertex i < #C is cage vertex i's child
-            write_cage(dest / f"{scan_path.stem}.ply", template.subdivision.cage, result.vertices,
-                       vertex_colors=colors[: template.vertex_count])
-        else:
-            write_mesh(dest / f"{scan_path.stem}.ply", result.vertices, template.mesh.faces,
-                       vertex_colors=colors)
-        timings["write_s"] = time.perf_counter() - t1
-        timings["total_s"] = time.perf_counter() - t0
         report = {
             "scan": str(scan_path), "landmarks": str(lm_path),
             "scan_vertices": int(scan.vertices.shape[0]), "scan_faces": int(scan.faces.shape[0]),
             "template_vertices": template.vertex_count,
             "options": asdict(options), **result.stats, "seconds": timings,
         }
-        _write_json(dest / f"{scan_path.stem}.json", report)
+        rejected = not verdict.passed
+        folder.write_shape(stem, template, result.vertices, confidence_colors(result.correspondence.confidence),
+                           rejected=rejected)
+        timings["write_s"] = time.perf_counter() - t1
+        timings["total_s"] = time.perf_counter() - t0
+        folder.write_report(stem, report, rejected=rejected)
+        folder.remove(stem, rejected=not rejected)   # no stale shape beside the new verdict
         if not verdict.passed:
-            _remove_outputs(reg_dir, scan_path.stem)
             return ScanOutcome(scan=label, ok=False, qa_failed=True, stats=result.stats, timings=timings,
                                error=f"{scan_path}: the registration failed QA ({verdict.summary()}), so it was "
-                                     f"not written as registered (it is in {rej_dir / scan_path.stem}.ply to look "
-                                     "at); check the scan's landmarks")
-        _remove_outputs(rej_dir, scan_path.stem)
+                                     f"not written as registered (it is in {folder.shape(stem, rejected=True)} "
+                                     "to look at); check the scan's landmarks")
         return ScanOutcome(scan=label, ok=True, stats=result.stats, timings=timings)
     except (MeshFormatError, LandmarkError, RegistrationError, ValueError, OSError) as exc:
-        _remove_outputs(reg_dir, scan_path.stem)
+        folder.remove(stem)
         return ScanOutcome(scan=label, ok=False, error=_naming(label, str(exc)), timings=timings)
     except Exception as exc:  # a native failure: report it for this scan, keep going with the others
-        _remove_outputs(reg_dir, scan_path.stem)
+        folder.remove(stem)
         return ScanOutcome(scan=label, ok=False, error=f"{label}: {type(exc).__name__}: {exc}",
                            timings=timings)
 
@@ -471,14 +480,6 @@ def _naming(label: str, message: str) -> str:
     """The message as it is when it names the scan (or its landmark file), else prefixed with it."""
     stem = Path(label).stem
     return message if (label in message or stem in message) else f"{label}: {message}"
-
-
-def _remove_outputs(folder: Path, stem: str) -> None:
-    for suffix in (".ply", ".json"):
-        try:
-            (folder / f"{stem}{suffix}").unlink()
-        except FileNotFoundError:
-            pass
 
 
 def register_directory(template: Template, scans: Iterable[Path] | str | os.PathLike, out_dir,
@@ -492,20 +493,19 @@ def register_directory(template: Template, scans: Iterable[Path] | str | os.Path
     """
     # decided (and refused, for a combination the template cannot run) once, before any scan
     options = (options or RegistrationOptions()).validate().resolve(template)
-    out_dir = Path(out_dir)
     scan_paths = find_scans(scans) if isinstance(scans, (str, os.PathLike)) else list(scans)
     if jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {jobs}")
     if options.threads == 0:
         options = RegistrationOptions(**{**asdict(options),
                                          "threads": max(1, (os.cpu_count() or 1) // jobs)})
-    write_template(template, out_dir)
-    (out_dir / "registered").mkdir(parents=True, exist_ok=True)
+    folder = RegistrationFolder.at(out_dir)
+    folder.write_template(template)
 
     def work(i: int) -> ScanOutcome:
-        return register_one_file(template, scan_paths[i], out_dir, options)
+        return register_one_file(template, scan_paths[i], folder, options)
 
     outcomes = run_per_scan(work, len(scan_paths), jobs=jobs, progress=progress, cancel=cancel)
     finished = [o for o in outcomes if o is not None]
-    return RegistrationSummary(outcomes=finished, out_dir=out_dir,
+    return RegistrationSummary(outcomes=finished, folder=folder,
                                cancelled=len(finished) < len(scan_paths))

@@ -15,24 +15,23 @@ only the output folder of `register`; prior_rounds reads it once and works in me
 """
 from __future__ import annotations
 
-import json
 import os
 import threading
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from .correspondence import RayScene
 from .landmarks import match_landmarks, read_landmarks
-from .mesh_io import atomic_write, read_mesh, write_mesh
+from .mesh_io import Mesh, read_mesh
 from .pca import fit_pca, generalized_procrustes
 from .jobs import run_per_scan
 from .model_building import load_registered
-from .pipeline import confidence_colors
+from .pipeline import Template, confidence_colors
 from .prior import fit_shape
+from .registration_folder import RegistrationFolder
 from .refine import (PRIOR_SMOOTHING, PRIOR_STIFFNESS, LandmarkAnchors, nicp_options, fit_surface, refine_nicp,
                      snap_to_surface, surface_fit_options)
 
@@ -113,23 +112,13 @@ class RoundOutcome:
     stats: dict = field(default_factory=dict)
 
 
-def _read_reports(reg_dir: Path, stems: list[str]) -> list[dict]:
-    reports = []
-    for s in stems:
-        p = reg_dir / f"{s}.json"
-        if not p.is_file():
-            raise ValueError(f"{p} is missing: model-prior rounds need the per-scan reports of 'register'")
-        reports.append(json.loads(p.read_text()))
-    return reports
-
-
-def _unposed(template_v, faces, template_lms, scan_landmarks, shapes):
+def _unposed(template, scan_landmarks, shapes):
     """(shapes in the template's posture, per scan (rig, ScanPose) or None): each registration
-    unposed with the posture its scan's landmarks give (articulate.py). Without the rig's
-    landmarks on the template nothing is unposed; a scan without them enters as it is."""
-    from .articulate import LimbRig
+    unposed with the posture its scan's landmarks give (articulate.py, the template's own rig).
+    Without the rig's landmarks on the template nothing is unposed; a scan without them enters as
+    it is."""
     try:
-        rig = LimbRig.from_template(template_v, faces, template_lms)
+        rig = template.limb_rig()
     except ValueError:
         return shapes, [None] * len(shapes)
     out, poses = shapes.copy(), []
@@ -144,14 +133,15 @@ def _unposed(template_v, faces, template_lms, scan_landmarks, shapes):
     return out, poses
 
 
-def prior_round_shapes(shapes, faces, template_vertices, template_landmarks: dict, scan_landmarks: list,
+def prior_round_shapes(shapes, template: Template, scan_landmarks: list,
                        load_scan: Callable[[int], object], round_index: int, options: PriorOptions | None = None,
                        *, labels: list | None = None, jobs: int = 1,
                        progress: Callable[[int, int, RoundOutcome], None] | None = None,
                        cancel: threading.Event | None = None) -> list:
     """One model-prior round on arrays (the file-free core of prior_round; the add-on uses it).
 
-    shapes (n,k,3) the current registrations (template topology `faces`, each in its scan's frame);
+    shapes (n,k,3) the current registrations (the topology of `template`, a pipeline.Template whose
+    limb rig every round shares, each in its scan's frame);
     scan_landmarks[i] the landmarks of scan i; load_scan(i) -> its Mesh (called on the worker, once).
     Returns per scan: (vertices (k,3), stats, confidence (k,) in 0..1: the refinement's match weight)
     for its new registration, RoundOutcome(ok=False)
@@ -166,15 +156,15 @@ def prior_round_shapes(shapes, faces, template_vertices, template_landmarks: dic
         raise ValueError(f"a model-prior round needs at least 3 registered scans, got {n}")
     if len(scan_landmarks) != n or len(labels) != n:
         raise ValueError(f"{n} shapes but {len(scan_landmarks)} landmark sets and {len(labels)} labels")
-    template_lms = dict(template_landmarks)
-    template_v = np.asarray(template_vertices, np.float64)
+    template_lms = dict(template.landmarks)
+    faces = template.mesh.faces
     names_all = list(template_lms)
-    anchors_all = LandmarkAnchors.on_mesh(template_v, faces, np.array([template_lms[k] for k in names_all]),
-                                          names_all)
+    anchors_all = LandmarkAnchors.on_mesh(template.mesh.vertices, faces,
+                                          np.array([template_lms[k] for k in names_all]), names_all)
     poses = [None] * n
     model_shapes = shapes
     if options.unpose:
-        model_shapes, poses = _unposed(template_v, faces, template_lms, scan_landmarks, shapes)
+        model_shapes, poses = _unposed(template, scan_landmarks, shapes)
     full = None if options.leave_one_out else fit_pca(model_shapes, options.components, align="rigid")
     loo = (_LeaveOneOut(model_shapes, options.components)
            if options.leave_one_out and options.shared_alignment else None)
@@ -244,17 +234,22 @@ def prior_rounds(out_dir: str | os.PathLike, rounds, options: PriorOptions | Non
     """
     options = (options or PriorOptions()).validate()
     rounds = [int(r) for r in rounds]
-    out_dir = Path(out_dir)
-    reg_dir = out_dir / "registered"
+    run = RegistrationFolder.containing(out_dir)
     stems, shapes, faces, info = load_registered(out_dir)
     n = len(stems)
     if n < 3:
-        raise ValueError(f"a model-prior round needs at least 3 registered scans, {reg_dir} has {n}")
-    reports = _read_reports(reg_dir, stems)
+        raise ValueError(f"a model-prior round needs at least 3 registered scans, {run.registered_dir} has {n}")
+    reports = [run.read_report(s) for s in stems]
+    missing = [run.report(s) for s, rep in zip(stems, reports) if rep is None]
+    if missing:
+        raise ValueError(f"{missing[0]} is missing: model-prior rounds need the per-scan reports of 'register'")
     template_lms = info.get("template_landmarks") or {}
     template_v = info.get("template_vertices")
     if template_v is None or not template_lms:
-        raise ValueError(f"{out_dir} lacks template.ply / template.landmarks.json written by 'register'")
+        raise ValueError(f"{run.root} lacks {run.template_mesh.name} / {run.template_landmarks.name} "
+                         "written by 'register'")
+    template = Template(mesh=Mesh(vertices=template_v, faces=faces), landmarks=template_lms,
+                        source=str(run.template_mesh))
     scan_lms = [read_landmarks(rep["landmarks"]) for rep in reports]
     scans: dict[int, object] = {}
     scans_lock = threading.Lock()
@@ -276,7 +271,7 @@ def prior_rounds(out_dir: str | os.PathLike, rounds, options: PriorOptions | Non
         if cancel is not None and cancel.is_set():
             break
         step = None if progress is None else (lambda done, total, o, r=r: progress(r, done, total, o))
-        results = prior_round_shapes(shapes, faces, template_v, template_lms, scan_lms, load_scan, r, options,
+        results = prior_round_shapes(shapes, template, scan_lms, load_scan, r, options,
                                      labels=[rep["scan"] for rep in reports], jobs=jobs, progress=step,
                                      cancel=cancel)
         outcomes[r] = []
@@ -292,13 +287,10 @@ def prior_rounds(out_dir: str | os.PathLike, rounds, options: PriorOptions | Non
             outcomes[r].append(RoundOutcome(stem=stems[i], ok=True, stats=stats))
     prior_options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(options).items()}
     for i, (stats, confidence) in latest.items():
-        write_mesh(reg_dir / f"{stems[i]}.ply", shapes[i], faces, vertex_colors=confidence_colors(confidence))
         report = dict(reports[i])
         report.update(stats)
         report["prior_options"] = prior_options
-        with atomic_write(reg_dir / f"{stems[i]}.json", "w") as fh:
-            json.dump(report, fh, indent=1)
-            fh.write("\n")
+        run.rewrite_registered(stems[i], shapes[i], faces, confidence_colors(confidence), report)
     return outcomes
 
 
