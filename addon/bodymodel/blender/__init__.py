@@ -23,19 +23,19 @@ def register():
         bpy.utils.register_class(cls)
         _registered.append(cls)
     props.register_properties()
-    from . import ops_landmarks, ops_register
+    from . import modal_job, ops_landmarks
     ops_landmarks.register_handlers()
-    ops_register.register_handlers()
+    modal_job.register_handlers()
     from . import live_joints
     live_joints.register_handlers()
 
 
 def unregister():
     import bpy
-    from . import live_joints, ops_landmarks, ops_register, props
+    from . import live_joints, modal_job, ops_landmarks, props
     live_joints.unregister_handlers()
     ops_landmarks.unregister_handlers()
-    ops_register.unregister_handlers()
+    modal_job.unregister_handlers()
     props.unregister_properties()
     while _registered:
         bpy.utils.unregister_class(_registered.pop())

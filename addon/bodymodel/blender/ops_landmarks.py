@@ -11,6 +11,7 @@ from bpy.props import FloatVectorProperty, IntProperty, StringProperty
 from . import landmark_data, scans
 from ..core import placing
 from .common import BodyModelOperator, UserError, active_mesh
+from .modal_job import ModalJobOperator
 
 class PlacingSession:
     """One object's surface for one placing run: the mesh is read once (edit-mode changes
@@ -43,17 +44,12 @@ def _drop_sessions_on_load(*_args):
 def register_handlers():
     if _drop_sessions_on_load not in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.append(_drop_sessions_on_load)
-    if _drop_prediction_on_load not in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.append(_drop_prediction_on_load)
 
 
 def unregister_handlers():
     _SESSIONS.clear()
     if _drop_sessions_on_load in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.remove(_drop_sessions_on_load)
-    _drop_prediction_on_load()
-    if _drop_prediction_on_load in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.remove(_drop_prediction_on_load)
 
 
 def ray_to_local(obj, origin, direction):
@@ -487,10 +483,6 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
 
 # --------------------------------------------------------------------------- Predict Landmarks
 
-# The prediction job in progress (at most one), like ops_register's registration job.
-_PREDICTING = None
-
-
 def predict_one(model, mesh, confirmed, options, label="scan"):
     """The worker's step (no Blender data): the landmarks of one scan, its confirmed ones (>= 3)
     used for the alignment and kept."""
@@ -527,43 +519,34 @@ def store_prediction(name, prediction) -> int:
     return n
 
 
-class BODYMODEL_OT_predict_landmarks(BodyModelOperator, bpy.types.Operator):
+def _store_one_prediction(_context, name, prediction):
+    """modal_job.ResultStore's step: None, or why the prediction could not be stored."""
+    return "the scan was deleted while the job ran." if store_prediction(name, prediction) < 0 else None
+
+
+class BODYMODEL_OT_predict_landmarks(ModalJobOperator, BodyModelOperator, bpy.types.Operator):
     """Predict the landmarks of the selected scans from a body model (no clicks; a scan's confirmed landmarks, 3 or more, guide the alignment); ESC cancels and keeps the finished scans"""
     bl_idname = "bodymodel.predict_landmarks"
     bl_label = "Predict Landmarks"
     bl_options = {"REGISTER", "UNDO"}
     needs_native = True
-
-    _timer = None
+    job_kind = "predict"
 
     def run(self, context):
-        from .ops_register import job_running
-        if _PREDICTING is not None or job_running():
+        from . import modal_job
+        if modal_job.running() is not None:
             raise UserError("A job is already running; wait for it or press Esc")
         model, jobs = prediction_jobs(context)
         from ..core.predict_landmarks import PredictOptions
-        if bpy.app.background or not context.window_manager.windows:
-            return self._run_sync(context, model, jobs, PredictOptions())
-        return self._start_modal(context, model, jobs, PredictOptions())
+        options = PredictOptions()
+        job = modal_job.WorkerJob(jobs, lambda name, mesh, confirmed: predict_one(model, mesh, confirmed, options, name),
+                                  verb="predicting landmarks of")
+        return self.start_job(context, modal_job.ResultStore(job, _store_one_prediction))
 
     def invoke(self, context, event):
         return self.execute(context)
 
-    def _run_sync(self, context, model, jobs, options):
-        sp = context.scene.bodymodel
-        done, failed = 0, []
-        for i, (name, mesh, confirmed) in enumerate(jobs):
-            sp.job_status = f"predicting landmarks of {name} ({i + 1}/{len(jobs)})"
-            try:
-                if store_prediction(name, predict_one(model, mesh, confirmed, options, name)) >= 0:
-                    done += 1
-            except Exception as exc:  # one scan that cannot be aligned is reported, the rest go on
-                from .common import sentence
-                failed.append(f"{name}: {sentence(exc)}")
-            sp.job_progress = (i + 1) / len(jobs)
-        return self._finish(context, done, len(jobs), failed, cancelled=False)
-
-    def _finish(self, context, done, total, failed, cancelled):
+    def finish(self, context, done, total, failed, cancelled):
         sp = context.scene.bodymodel
         word = "cancelled" if cancelled else "done"
         sp.job_status = f"{word}: landmarks predicted on {done} of {total} scans" + (
@@ -573,90 +556,6 @@ class BODYMODEL_OT_predict_landmarks(BodyModelOperator, bpy.types.Operator):
             return {"CANCELLED"}
         self.report({"WARNING"} if failed else {"INFO"}, sp.job_status + (": " + "; ".join(failed) if failed else ""))
         return {"CANCELLED"} if cancelled and not done else {"FINISHED"}
-
-    def _start_modal(self, context, model, jobs, options):
-        global _PREDICTING
-        from .ops_register import RegistrationJob
-        job = RegistrationJob(model, jobs, options, register=predict_one)
-        _PREDICTING = {"job": job, "done": 0, "failed": []}
-        sp = context.scene.bodymodel
-        sp.job_progress = 0.0
-        sp.job_status = f"predicting landmarks of {job.names[0]} (1/{job.total})"
-        wm = context.window_manager
-        wm.progress_begin(0, job.total)
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
-        job.start()
-        return {"RUNNING_MODAL"}
-
-    def _store(self, context, items):
-        from .common import sentence
-        state = _PREDICTING
-        sp = context.scene.bodymodel
-        for name, result, exc, _secs in items:
-            if exc is not None:
-                state["failed"].append(f"{name}: {sentence(exc)}")
-            elif store_prediction(name, result) < 0:
-                state["failed"].append(f"{name}: the scan was deleted while the job ran.")
-            else:
-                state["done"] += 1
-        job = state["job"]
-        n = job.count
-        sp.job_progress = n / job.total
-        nxt = job.names[n] if n < job.total else ""
-        sp.job_status = (f"predicting landmarks of {nxt} ({n + 1}/{job.total})" if nxt else "finishing")
-
-    def modal(self, context, event):
-        from .common import redraw_ui
-        state = _PREDICTING
-        if state is None:
-            return self._end(context, cancelled=True)
-        job = state["job"]
-        if event.type == "ESC" and event.value == "PRESS":
-            job.cancel()
-            self._store(context, job.poll(float("inf")))
-            return self._end(context, cancelled=True)
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        self._store(context, job.poll(0.05, max_items=1))
-        context.window_manager.progress_update(job.count)   # the worker's count, as Register's
-        redraw_ui(context)
-        if job.finished:
-            return self._end(context, cancelled=False)
-        return {"PASS_THROUGH"}
-
-    def _end(self, context, cancelled):
-        global _PREDICTING
-        state, _PREDICTING = _PREDICTING, None
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if state is None:
-            return {"CANCELLED"}
-        out = self._finish(context, state["done"], state["job"].total, state["failed"], cancelled)
-        from .common import redraw_ui
-        redraw_ui(context)
-        return out   # FINISHED with the UNDO option: the whole prediction is one undo step
-
-    def cancel(self, context):
-        global _PREDICTING
-        state, _PREDICTING = _PREDICTING, None
-        if state is not None:
-            state["job"].cancel()
-        if self._timer is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
-
-
-@bpy.app.handlers.persistent
-def _drop_prediction_on_load(*_args):
-    global _PREDICTING
-    state, _PREDICTING = _PREDICTING, None
-    if state is not None:
-        state["job"].cancel()
-
 
 
 class BODYMODEL_OT_landmark_set_current(bpy.types.Operator):

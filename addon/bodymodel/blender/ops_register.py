@@ -1,32 +1,26 @@
-"""Register all scans onto the template: a modal job.
+"""Register all scans onto the template: a modal job (blender/modal_job.py).
 
-The native work (TPS, rays) runs on a worker thread (the native calls release the GIL); Blender
-data is read before the job starts and written only on the main thread, from a 0.1 s timer.
-ESC cancels and keeps what is finished. With bpy.app.background the job runs synchronously.
+The native work (TPS, rays) runs on a worker thread through the core's runner (the native calls
+release the GIL); Blender data is read before the job starts and written only on the main thread,
+from a 0.1 s timer. ESC cancels and keeps what is finished. With bpy.app.background the job runs
+synchronously.
 """
 from __future__ import annotations
-
-import queue
-import threading
-import time
 
 import bpy
 import numpy as np
 from bpy.props import BoolProperty
 
-from . import landmark_data, scans
-from .common import BodyModelOperator, UserError, redraw_ui, sentence
+from . import landmark_data, modal_job, scans
+from .common import BodyModelOperator, UserError, sentence
+from .modal_job import ModalJobOperator, ResultStore, WorkerJob
 
 MIN_LANDMARKS = 8
 
 
-# The job in progress (at most one per Blender session). A module global, not a scene property:
-# a .blend saved (or Blender crashing) during a job must not carry "already running" with it.
-_RUNNING: "RunningJob | None" = None
-
-
 def job_running() -> bool:
-    return _RUNNING is not None
+    """Whether a registration job is running (modal_job.running() says whether any job is)."""
+    return modal_job.running(BODYMODEL_OT_register_scans.job_kind) is not None
 
 
 def prepare(context, only_selected: bool):
@@ -141,132 +135,42 @@ def register_one(core_template, mesh, landmarks, options, label="scan"):
     return pipeline.register_scan(core_template, mesh, landmarks, options, scan_label=label)
 
 
-class RegistrationJob:
-    """Registers (name, mesh, landmarks) jobs on a worker thread; the main thread polls.
-
-    The worker touches no Blender data: it gets arrays and returns arrays. cancel() stops after
-    the scan in flight (its result is dropped); everything already polled is kept.
-    """
+class RegistrationJob(WorkerJob):
+    """Registers (name, mesh, landmarks) jobs on a worker thread (modal_job.WorkerJob); the main
+    thread polls. register(core_template, mesh, landmarks, options, name) -> RegistrationResult."""
 
     def __init__(self, core_template, jobs, options, register=register_one):
-        self.total = len(jobs)
-        self.names = [j[0] for j in jobs]
-        self._jobs = jobs
-        self._core_template = core_template
-        self._options = options
-        self._register = register
-        self._results: queue.Queue = queue.Queue()
-        self._cancel = threading.Event()
-        self._thread = threading.Thread(target=self._work, name="bodymodel-register", daemon=True)
-        self.received = 0
-        self.worked = 0        # scans the worker has finished (ahead of `received` while results wait to be stored)
-        self.finished = False
-
-    def _work(self):
-        for name, mesh, lms in self._jobs:
-            if self._cancel.is_set():
-                break
-            t0 = time.perf_counter()
-            try:
-                res = self._register(self._core_template, mesh, lms, self._options, name)
-                item = (name, res, None, time.perf_counter() - t0)
-            except Exception as exc:  # reported on the main thread
-                item = (name, None, exc, time.perf_counter() - t0)
-            if self._cancel.is_set():
-                break
-            self._results.put(item)
-            self.worked += 1
-        self._results.put(None)
-
-    def start(self):
-        self._thread.start()
-        return self
-
-    def cancel(self):
-        self._cancel.set()
-
-    @property
-    def cancelled(self) -> bool:
-        return self._cancel.is_set()
-
-    def poll(self, budget_s: float = 0.05, max_items: int | None = None):
-        """Finished items [(name, result, exception, seconds)] that arrived, within budget_s and
-        at most max_items (None: no limit)."""
-        out = []
-        t_end = time.perf_counter() + budget_s
-        while not self.finished and (max_items is None or len(out) < max_items):
-            try:
-                item = self._results.get_nowait()
-            except queue.Empty:
-                break
-            if item is None:
-                self.finished = True
-                break
-            self.received += 1
-            out.append(item)
-            if time.perf_counter() > t_end:
-                break
-        return out
-
-    def join(self, timeout=None):
-        self._thread.join(timeout)
-
-    @property
-    def count(self) -> int:
-        """Scans done: the worker's count (ahead of the results stored so far)."""
-        return max(self.worked, self.received)
-
-    def progress(self) -> tuple[float, str]:
-        """(fraction, status line) from the worker's count, not from the results stored so far."""
-        n = self.count
-        nxt = self.names[n] if n < self.total else ""
-        stored = f", {self.received} stored" if self.received < n else ""
-        return n / self.total, (f"registering {nxt} ({n + 1}/{self.total}{stored})" if nxt
-                                else f"storing the results ({self.received}/{self.total})")
+        super().__init__(jobs, lambda name, mesh, lms: register(core_template, mesh, lms, options, name),
+                         verb="registering")
 
 
-class RunningJob:
-    """The main thread's side of a RegistrationJob: stores results into Blender data, one per
-    timer tick (a registered object costs main-thread time; one per 0.1 s tick keeps the UI live)."""
+class RunningJob(ResultStore):
+    """The main thread's side of a RegistrationJob: stores each registered object (its template
+    found again by its tag, should it have been renamed meanwhile); a scan whose registration
+    failed is marked so in the scan list."""
 
     def __init__(self, job: RegistrationJob, template_name: str, faces):
-        self.job = job
+        super().__init__(job, on_failure=_mark_failed)
         self.template_name = template_name
         t = bpy.data.objects.get(template_name)
         self._template_id = _object_id(t) if t is not None else None
         self.faces = faces
-        self.done = 0
-        self.failed: list[str] = []
 
-    def _store(self, context, items):
-        sp = context.scene.bodymodel
+    def store_one(self, context, name, result):
         template = _by_tag(self._template_id) if self._template_id is not None else \
             bpy.data.objects.get(self.template_name)
-        for name, result, exc, _secs in items:
-            if exc is not None:
-                self.failed.append(f"{name}: {sentence(exc)}")
-            elif template is None:
-                self.failed.append(f"{name}: the template '{self.template_name}' was deleted while the "
-                                   "job ran, so its registration was not stored.")
-            else:
-                try:
-                    if store_result(context, template, self.faces, name, result) is None:
-                        self.failed.append(f"{name}: the scan was deleted while the job ran.")
-                    else:
-                        self.done += 1
-                except (ValueError, RuntimeError, TypeError, KeyError) as e:
-                    self.failed.append(f"{name}: {sentence(e)}")
-            sp.job_progress, sp.job_status = self.job.progress()
+        if template is None:
+            return (f"the template '{self.template_name}' was deleted while the job ran, so its "
+                    "registration was not stored.")
+        if store_result(context, template, self.faces, name, result) is None:
+            return "the scan was deleted while the job ran."
+        return None
 
-    def tick(self, context) -> bool:
-        """One timer tick: at most one finished result stored. True when the job has ended."""
-        self._store(context, self.job.poll(0.05, max_items=1))
-        return self.job.finished
 
-    def cancel_and_drain(self, context):
-        """ESC: stop the worker after the scan in flight, then store every result already finished."""
-        self.job.cancel()
-        self._store(context, self.job.poll(float("inf")))
+def _mark_failed(name: str) -> None:
+    scan_obj = find_scan(name)
+    if scan_obj is not None:
+        scan_obj.bodymodel.status = "failed"
 
 
 def summary(done: int, total: int, failed: list, cancelled: bool, flagged: list = ()) -> tuple[str, str]:
@@ -288,46 +192,26 @@ def summary(done: int, total: int, failed: list, cancelled: bool, flagged: list 
     return "INFO", status
 
 
-class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
+class BODYMODEL_OT_register_scans(ModalJobOperator, BodyModelOperator, bpy.types.Operator):
     """Register every scan onto the template (TPS on the landmarks + normal-ray correspondence); ESC cancels"""
     bl_idname = "bodymodel.register_scans"
     bl_label = "Register Scans"
     bl_options = {"REGISTER"}
     needs_native = True
+    job_kind = "register"
 
     only_selected: BoolProperty(name="Only selected", default=False)
-
-    _timer = None
 
     def run(self, context):
         if job_running():
             raise UserError("A registration job is already running; wait for it or press Esc")
         template, core_t, faces, jobs, options = prepare(context, self.only_selected)
-        if bpy.app.background or not context.window_manager.windows:
-            return self._run_sync(context, template, core_t, faces, jobs, options)
-        return self._start_modal(context, template, core_t, faces, jobs, options)
+        return self.start_job(context, RunningJob(RegistrationJob(core_t, jobs, options), template.name, faces))
 
     def invoke(self, context, event):
         return self.execute(context)
 
-    # --- synchronous (headless) ---------------------------------------------------------
-    def _run_sync(self, context, template, core_t, faces, jobs, options):
-        sp = context.scene.bodymodel
-        done, failed = 0, []
-        for i, (name, mesh, lms) in enumerate(jobs):
-            sp.job_status = f"registering {name} ({i + 1}/{len(jobs)})"
-            try:
-                store_result(context, template, faces, name, register_one(core_t, mesh, lms, options, name))
-                done += 1
-            except Exception as exc:  # one bad scan (incl. the native module's NativeError) is reported, the rest go on
-                failed.append(f"{name}: {sentence(exc)}")
-                scan_obj = find_scan(name)
-                if scan_obj is not None:
-                    scan_obj.bodymodel.status = "failed"
-            sp.job_progress = (i + 1) / len(jobs)
-        return self._finish(context, done, len(jobs), failed, cancelled=False)
-
-    def _finish(self, context, done, total, failed, cancelled):
+    def finish(self, context, done, total, failed, cancelled):
         sp = context.scene.bodymodel
         flagged = []
         if done:
@@ -342,81 +226,6 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
         if level == "ERROR" or cancelled:
             return {"CANCELLED"}
         return {"FINISHED"}
-
-    # --- modal (UI) ---------------------------------------------------------------------
-    def _start_modal(self, context, template, core_t, faces, jobs, options):
-        global _RUNNING
-        sp = context.scene.bodymodel
-        job = RegistrationJob(core_t, jobs, options)
-        _RUNNING = RunningJob(job, template.name, faces)
-        sp.job_progress = 0.0
-        sp.job_status = f"registering {job.names[0]} (1/{job.total})"
-        wm = context.window_manager
-        wm.progress_begin(0, job.total)
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
-        job.start()
-        return {"RUNNING_MODAL"}
-
-    def modal(self, context, event):
-        running = _RUNNING
-        if running is None:  # the job was dropped (file loaded)
-            return self._end(context, cancelled=True)
-        if event.type == "ESC" and event.value == "PRESS":
-            running.cancel_and_drain(context)
-            return self._end(context, cancelled=True)
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        finished = running.tick(context)
-        context.window_manager.progress_update(running.job.count)
-        context.scene.bodymodel.job_progress, context.scene.bodymodel.job_status = running.job.progress()
-        redraw_ui(context)
-        if finished:
-            return self._end(context, cancelled=False)
-        return {"PASS_THROUGH"}
-
-    def _end(self, context, cancelled):
-        global _RUNNING
-        running, _RUNNING = _RUNNING, None
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if running is None:
-            return {"CANCELLED"}
-        out = self._finish(context, running.done, running.job.total, running.failed, cancelled)
-        redraw_ui(context)
-        return out
-
-    def cancel(self, context):
-        global _RUNNING
-        running, _RUNNING = _RUNNING, None
-        if running is not None:
-            running.job.cancel()
-        if self._timer is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
-
-
-@bpy.app.handlers.persistent
-def _drop_job_on_load(*_args):
-    """A file load ends the job's modal operator: stop the worker and forget the job."""
-    global _RUNNING
-    running, _RUNNING = _RUNNING, None
-    if running is not None:
-        running.job.cancel()
-
-
-def register_handlers():
-    if _drop_job_on_load not in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.append(_drop_job_on_load)
-
-
-def unregister_handlers():
-    _drop_job_on_load()
-    if _drop_job_on_load in bpy.app.handlers.load_pre:
-        bpy.app.handlers.load_pre.remove(_drop_job_on_load)
 
 
 class BODYMODEL_OT_prior_rounds(BodyModelOperator, bpy.types.Operator):
