@@ -7,7 +7,7 @@ For each scan of the population (the first subject is the template): TPS from th
   paper  : plain normal rays (the paper's chain),
   robust : bounded, checked, filled rays,
   nicp   : robust rays, then optimal-step non-rigid ICP from the TPS warp (core/refine.py),
-and the dense-correspondence error against the population's truth (bodymodel.core.evaluate), in
+and the dense-correspondence error against the population's truth (bodymodel.core.correspondence_error), in
 total and per body region, with the refinement's seconds per scan. --template truth uses the
 template subject's truth mesh (13380 vertices, closed) as template; --template scan its raw scan.
 """
@@ -28,9 +28,9 @@ from bodymodel.core.refine import NICP_FIELDS, LandmarkAnchors, nicp_options, re
 from bodymodel.core.tps import ThinPlateSpline
 
 try:
-    from bodymodel.core import evaluate as ev
+    from bodymodel.core import correspondence_error as ev
 except ImportError:  # pragma: no cover
-    sys.exit("bench_accuracy_refine needs bodymodel.core.evaluate (the bench branch); merge main first")
+    sys.exit("bench_accuracy_refine needs bodymodel.core.correspondence_error (the bench branch); merge main first")
 
 from population import default_population  # noqa: E402  (bench/ is the script's folder)
 

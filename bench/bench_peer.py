@@ -21,8 +21,8 @@ pip install "trimesh==5.*" rtree; created on first use) as a subprocess (peer_tr
 the product never imports it.
 
 Figures per method: the dense-correspondence error against the population's truth exactly as in
-bench_accuracy_refine.py (bodymodel.core.evaluate: the method's template carried onto mh000's
-truth, then per-vertex error against each subject's truth; regions from evaluate.region_labels on
+bench_accuracy_refine.py (bodymodel.core.correspondence_error: the method's template carried onto mh000's
+truth, then per-vertex error against each subject's truth; regions from correspondence_error.region_labels on
 the method's template), seconds per scan, and the shape-key artifacts
 (model_quality.shape_key_artifacts) of a rigidly aligned 5-component PCA model of the method's
 registrations (model_building.model_from_shapes, the build-model path). Everything goes to OUT/peer.json.
@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bodymodel.core import evaluate as ev
+from bodymodel.core import correspondence_error as ev
 from bodymodel.core.landmarks import read_landmarks
 from bodymodel.core.mesh_io import read_mesh, write_mesh
 from bodymodel.core.model_quality import shape_key_artifacts

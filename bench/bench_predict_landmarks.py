@@ -58,7 +58,7 @@ class RegistrationCheck:
     landmarks and from the predicted ones; dense error against the truth (mm)."""
 
     def __init__(self, population: Path, cache: Path, template_id: str):
-        from bodymodel.core import evaluate as ev
+        from bodymodel.core import correspondence_error as ev
         from bodymodel.core.pipeline import Template
         tmesh = read_mesh(cache / "register" / "template.ply")
         self.template = Template(mesh=tmesh, landmarks=read_landmarks(cache / "register" / "template.landmarks.json"),
@@ -68,7 +68,7 @@ class RegistrationCheck:
         self.face, self.bary = ev.carry_template_to_truth(tmesh.vertices, truth0, self.truth_faces)[:2]
 
     def error(self, scan, landmarks, truth_v) -> float:
-        from bodymodel.core import evaluate as ev
+        from bodymodel.core import correspondence_error as ev
         from bodymodel.core.pipeline import register_scan
         res = register_scan(self.template, scan, landmarks)
         return ev.correspondence_errors(res.vertices, truth_v, self.truth_faces, self.face, self.bary)

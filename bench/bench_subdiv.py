@@ -1,7 +1,7 @@
 """Benchmark of Catmull-Clark cage templates (issue 6) against the dense template, on the shared
 simulated population (../shared/bodies/population):
 
-  A. dense-correspondence error (mm, core/evaluate.py: template point -> its closest point on the
+  A. dense-correspondence error (mm, core/correspondence_error.py: template point -> its closest point on the
      template subject's truth, carried barycentrically to each subject's truth) of
        dense      the template subject's scan as the template (issue 2's benchmark set-up)
        cage L     a QuadriFlow quad cage of the same scan (blend-samples/make_cage.py, holes
@@ -31,7 +31,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 
-from bodymodel.core import evaluate as ev  # noqa: E402
+from bodymodel.core import correspondence_error as ev  # noqa: E402
 from bodymodel.core.landmarks import read_landmarks  # noqa: E402
 from bodymodel.core.mesh_io import read_mesh  # noqa: E402
 from bodymodel.core.pipeline import RegistrationOptions, load_template, register_scan  # noqa: E402

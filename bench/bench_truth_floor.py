@@ -40,7 +40,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 
-from bodymodel.core import evaluate as ev  # noqa: E402
+from bodymodel.core import correspondence_error as ev  # noqa: E402
 from bodymodel.core.correspondence import RayScene  # noqa: E402
 from bodymodel.core.landmarks import read_landmarks  # noqa: E402
 from bodymodel.core.mesh_io import read_mesh  # noqa: E402

@@ -1,7 +1,7 @@
 """The benchmark of issue 2: accuracy against ground truth, speed against a pure-Python reference,
 scaling, and model building. Run by `./bodymodel bench [--quick] [--out bench-output/]`.
 
-    a. accuracy  dense-correspondence error (bodymodel.core.evaluate) on ../shared/bodies/population,
+    a. accuracy  dense-correspondence error (bodymodel.core.correspondence_error) on ../shared/bodies/population,
                  template = the first subject's scan, for paper/r2logr2, paper/r and robust; per region
     b. speed     `register --jobs 2` (the CLI, a subprocess, wall time) against
                  bench/reference_paper_blender.py in headless Blender (numpy TPS + mathutils BVHTree,
@@ -141,7 +141,7 @@ def measure_floor(scan_paths, jobs):
 # --------------------------------------------------------------------------------------- accuracy
 class Truth:
     def __init__(self, pop: Path, template_id: str, template_vertices):
-        from bodymodel.core import evaluate as ev
+        from bodymodel.core import correspondence_error as ev
         self.ev = ev
         self.dir = pop / "truth"
         self.faces = np.load(self.dir / "faces.npy")

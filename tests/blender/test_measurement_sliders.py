@@ -1,4 +1,4 @@
-"""Measurement sliders of BodyModel (blender/measure.py over core/measurements.py and core/fit.py)."""
+"""Measurement sliders of BodyModel (blender/measure.py over core/measurements.py and core/person_fit.py)."""
 from __future__ import annotations
 
 import bpy

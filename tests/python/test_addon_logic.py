@@ -198,7 +198,7 @@ def test_surface_casts_a_million_faces_interactively():
 
 
 def test_population_outliers_median_plus_3_mad():
-    from bodymodel.core.qa import population_outliers
+    from bodymodel.core.registration_qa import population_outliers
     rng = np.random.default_rng(1)
     d = 2.0 + 0.1 * rng.standard_normal(20)
     h = 0.95 + 0.01 * rng.standard_normal(20)

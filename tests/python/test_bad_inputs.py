@@ -1,7 +1,7 @@
 """A corpus of bad inputs, made by code from the bundled mannequins (nothing committed): each is
 refused up front (core/validate.py) with one sentence that names the file and, where there is
 one, the landmark; a registration whose own figures say it is garbage fails the QA gate
-(core/qa.py) and is not written as registered; the CLI reports each on one line, still does the
+(core/registration_qa.py) and is not written as registered; the CLI reports each on one line, still does the
 other scans, and exits non-zero."""
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bodymodel.core import qa, validate
+from bodymodel.core import registration_qa, validate
 from bodymodel.core.landmarks import read_landmarks, write_landmarks
 from bodymodel.core.mesh_io import Mesh, read_mesh, write_mesh
 
@@ -208,23 +208,23 @@ def test_tolerances_scale_with_the_body(body):
 def test_qa_verdict_passes_a_good_registration_and_fails_garbage():
     good = {"fractions": {"hit": 0.93}, "body_height": 1700.0, "hit_distance_median": 2.0,
             "hit_distance_p95": 9.0, "landmark_error_median": 3.0, "landmark_error_max": 12.0}
-    assert qa.registration_verdict(good).passed
+    assert registration_qa.registration_verdict(good).passed
     for key, value, word in (("fractions", {"hit": 0.0}, "rays hit"),
                              ("hit_distance_median", 60.0, "median ray distance"),
                              ("hit_distance_p95", 400.0, "95th-percentile"),
                              ("landmark_error_median", 100.0, "median landmark error")):
-        v = qa.registration_verdict({**good, key: value})
+        v = registration_qa.registration_verdict({**good, key: value})
         assert not v.passed and len(v.reasons) == 1 and word in v.reasons[0]
     # scale-relative: the same registration in metres passes, the same garbage fails
     metres = {**good, "body_height": 1.7, "hit_distance_median": 0.002, "hit_distance_p95": 0.009,
               "landmark_error_median": 0.003, "landmark_error_max": 0.012}
-    assert qa.registration_verdict(metres).passed
-    assert not qa.registration_verdict({**metres, "landmark_error_median": 0.1}).passed
-    assert qa.registration_verdict({**good, "landmark_error_max": 900.0}).passed   # one landmark is not judged
-    assert not qa.registration_verdict({**good, "hit_distance_median": float("nan")}).passed
-    assert qa.registration_verdict({}).passed    # no figures, nothing judged
-    stored = qa.registration_verdict({**good, "fractions": {"hit": 0.1}}).to_dict()
-    assert qa.QaVerdict.from_stats({"qa": stored}).reasons == stored["reasons"]
+    assert registration_qa.registration_verdict(metres).passed
+    assert not registration_qa.registration_verdict({**metres, "landmark_error_median": 0.1}).passed
+    assert registration_qa.registration_verdict({**good, "landmark_error_max": 900.0}).passed   # one landmark is not judged
+    assert not registration_qa.registration_verdict({**good, "hit_distance_median": float("nan")}).passed
+    assert registration_qa.registration_verdict({}).passed    # no figures, nothing judged
+    stored = registration_qa.registration_verdict({**good, "fractions": {"hit": 0.1}}).to_dict()
+    assert registration_qa.QaVerdict.from_stats({"qa": stored}).reasons == stored["reasons"]
 
 
 # --------------------------------------------------------------------------- the CLI, end to end
@@ -320,7 +320,7 @@ def test_a_garbage_registration_fails_qa_and_is_not_written_as_registered(tmp_pa
     assert "registered 2 of 3 scans" in proc.stdout
     assert not (out / "registered" / "folded.ply").exists() and not (out / "registered" / "folded.json").exists()
     report = json.loads((out / "rejected" / "folded.json").read_text())
-    assert report["qa"]["passed"] is False and report["qa"]["figures"]["hit_fraction"] < qa.MIN_HIT_FRACTION
+    assert report["qa"]["passed"] is False and report["qa"]["figures"]["hit_fraction"] < registration_qa.MIN_HIT_FRACTION
     assert read_mesh(out / "rejected" / "folded.ply").vertices.shape == read_mesh(out / "template.ply").vertices.shape
     # build-model takes only the registered ones
     proc = _run_cli("build-model", "--registered", out, "--out", tmp_path / "m.npz", "--components", "1")

@@ -1,10 +1,10 @@
-"""Closed-form checks of bodymodel.core.evaluate (carrying template points to truth, the error)."""
+"""Closed-form checks of bodymodel.core.correspondence_error (carrying template points to truth, the error)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from bodymodel.core import evaluate as ev
+from bodymodel.core import correspondence_error as ev
 
 
 def _grid_mesh(n=12, size=100.0):

@@ -1,4 +1,4 @@
-"""`fit` of a model to a new person (core/fit.py): a scan, landmarks alone, stature (bundled sample)."""
+"""`fit` of a model to a new person (core/person_fit.py): a scan, landmarks alone, stature (bundled sample)."""
 import json
 import os
 import shutil
@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bodymodel.core.fit import fit_stature
+from bodymodel.core.person_fit import fit_stature
 from bodymodel.core.mesh_io import read_mesh
 from bodymodel.core.model_file import load_model
 
@@ -68,7 +68,7 @@ def test_a_scan_in_another_posture_is_fitted_with_the_limbs_posed(held_out_model
     """The held-out mannequin re-posed (arms raised, a knee bent) by the rig: the articulated fit
     follows the posture, the rigid one cannot, and "auto" keeps the articulated one."""
     from bodymodel.core.articulate import LimbRig
-    from bodymodel.core.fit import fit_scan
+    from bodymodel.core.person_fit import fit_scan
     from bodymodel.core.landmarks import read_landmarks
     from bodymodel.core.mesh_io import Mesh
     from test_articulate import posed_copy

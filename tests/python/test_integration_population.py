@@ -1,5 +1,5 @@
 """Integration: a few scans of the shared population registered onto the first subject's scan,
-scored against the ground-truth dense correspondence (bodymodel.core.evaluate).
+scored against the ground-truth dense correspondence (bodymodel.core.correspondence_error).
 
 Skips with a reason where ../shared/bodies is absent (fixture `shared_bodies`).
 Thresholds: measured values (see the comments) with ~1.3x margin.
@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from bodymodel.core import evaluate as ev
+from bodymodel.core import correspondence_error as ev
 
 SUBJECTS = ("mh001", "mh002", "mh003")
 # Measured 2026-12-13 on these 3 scans, kernel r2logr2, 51290 template vertices (mm):

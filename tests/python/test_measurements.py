@@ -181,7 +181,7 @@ def test_build_model_stores_the_population_gaussian_and_old_files_still_fit(demo
     old = load_model(demo_model / "m.npz")
     old.extras = {k: v for k, v in old.extras.items() if not k.startswith("measurement_")}
     save_model(demo_model / "old.npz", old)
-    from bodymodel.core.fit import fit_measurements
+    from bodymodel.core.person_fit import fit_measurements
     res = fit_measurements(load_model(demo_model / "old.npz"), {"stature": 1750.0})
     assert res.residual["source"] == "linearised prior"
     assert res.residual["measured"]["stature"] == pytest.approx(1750.0, rel=0.01)
@@ -198,7 +198,7 @@ def test_asked_measurements_in_the_population_range_are_met_within_1_percent(dem
     """Asked values placed within the population's range (a fraction of the way from its lowest to
     its highest): each is met within 1 % measured on the fitted mesh, and every free measurement
     stays within the population's range."""
-    from bodymodel.core.fit import fit_measurements
+    from bodymodel.core.person_fit import fit_measurements
     model = load_model(demo_model / "m.npz")
     mm = M.measurement_model(model)
     # values of a real member of the population for the asked ones, nudged inside the range

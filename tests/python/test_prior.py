@@ -1,4 +1,4 @@
-"""Model prior (core/prior.py) on planted models, and the model-prior rounds end to end (CLI)."""
+"""Model prior (core/shape_fit.py) on planted models, and the model-prior rounds end to end (CLI)."""
 import json
 import os
 import shutil
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bodymodel.core.mesh_io import read_mesh
-from bodymodel.core.prior import coefficients_from_stature, fit_landmarks, fit_shape
+from bodymodel.core.shape_fit import coefficients_from_stature, fit_landmarks, fit_shape
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLES = REPO / "blend-samples" / "mannequins" / "scans"

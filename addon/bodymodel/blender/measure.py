@@ -1,9 +1,9 @@
-"""Measurement sliders of BodyModel: a thin adapter over core/measurements.py and core/fit.py.
+"""Measurement sliders of BodyModel: a thin adapter over core/measurements.py and core/person_fit.py.
 
 store_measurement_model(obj, model) keeps the model's measurement Gaussian on the object (a JSON
 custom property, so it survives save and reload) and fills obj.bodymodel.measurements; setting
 one of them (its update callback) fits the PC keys to it, the locked ones held, the others filled
-by the population's conditional (core/fit.fit_measurements); current_measurements(obj) measures
+by the population's conditional (core/person_fit.fit_measurements); current_measurements(obj) measures
 the body the keys make now. Values are shown in the scene's units: lengths through the object's
 scale (model units mm, scale 0.001 -> metres), weight in kg.
 """
@@ -155,8 +155,8 @@ def asked_values(obj, changed: str) -> dict:
 
 def fit_to_measurements(obj, asked: dict) -> dict:
     """Sets the PC keys to the body with the asked measurements (model units); returns the fit's
-    residual (core/fit.fit_measurements)."""
-    from ..core.fit import fit_measurements
+    residual (core/person_fit.fit_measurements)."""
+    from ..core.person_fit import fit_measurements
     from .model_object import set_coefficients
     model, mm, _ = _state(obj)
     res = fit_measurements(model, asked, mmodel=mm)

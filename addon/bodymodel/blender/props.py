@@ -67,7 +67,7 @@ class BODYMODEL_PG_object(bpy.types.PropertyGroup):
     qa_distance: FloatProperty(name="Median distance")
     outlier: BoolProperty(name="Outlier")
     qa_failed: BoolProperty(name="Failed QA", description="The registration's own figures say it is garbage "
-                                                          "(bodymodel.core.qa: registration_verdict)")
+                                                          "(bodymodel.core.registration_qa: registration_verdict)")
     qa_reason: StringProperty(name="QA", description="Why the scan is flagged (failed QA or outlier)")
     include_in_model: BoolProperty(name="Include anyway", default=False,
                                    description="Build Model takes this flagged scan in all the same")

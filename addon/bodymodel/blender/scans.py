@@ -96,7 +96,7 @@ def same_template(key_a: str, key_b: str) -> bool:
 def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, stats=None,
                       outlier_threshold: float = 0.8):
     """A registered mesh (template topology) in "Registered", with a "confidence" attribute.
-    A registration the QA gate fails (stats["qa"], bodymodel.core.qa) is kept to look at, flagged
+    A registration the QA gate fails (stats["qa"], bodymodel.core.registration_qa) is kept to look at, flagged
     (qa_failed, the reason in qa_reason) and left out of Build Model unless the artist includes it."""
     coll = meshdata.ensure_collection(REGISTERED_COLLECTION)
     name = f"{scan_obj.name}.reg"
@@ -134,7 +134,7 @@ def create_registered(scan_obj, template_obj, vertices, faces, confidence=None, 
     dist = stats.get("hit_distance_median")
     if dist is not None:
         pg.qa_distance = float(dist)
-    from ..core.qa import QaVerdict
+    from ..core.registration_qa import QaVerdict
     verdict = QaVerdict.from_stats(stats)
     pg.template_key = template_key(template_obj, faces) if template_obj is not None else ""
     pg.qa_failed = not verdict.passed
@@ -172,10 +172,10 @@ def include_flagged(reg_obj) -> bool:
 
 
 def update_outliers(outlier_threshold: float = 0.8) -> list:
-    """Flags the registered scans against their population (bodymodel.core.qa: QA distance or
+    """Flags the registered scans against their population (bodymodel.core.registration_qa: QA distance or
     miss fraction above median + 3 MAD) and below the absolute hit fraction outlier_threshold;
     returns the outlier objects. Run after every registration job (the population changed)."""
-    from ..core.qa import population_outliers
+    from ..core.registration_qa import population_outliers
     regs = registered_objects()
     if not regs:
         return []

@@ -163,7 +163,8 @@ def _run_prior_rounds(out, rounds, components, jobs, stiffness=None, refine="smo
 
 
 def cmd_evaluate(args) -> int:
-    from .model_quality import evaluate_model, format_shape_key_artifacts
+    from .evaluation_report import evaluate_model
+    from .model_quality import format_shape_key_artifacts
 
     rep = evaluate_model(args.model, args.registered, args.truth, args.out, max_components=args.components,
                          template_truth=args.template_truth)
@@ -178,7 +179,7 @@ def cmd_evaluate(args) -> int:
               f"max {a['max']:.1f} mm")
     print("\n".join(format_shape_key_artifacts(rep["shape_key_artifacts"])))
     if "measurements" in rep:
-        from .evaluate import format_measurement_table
+        from .evaluation_report import format_measurement_table
         print("\n".join(format_measurement_table(rep["measurements"])))
     elif "measurements_unavailable" in rep:
         print(f"measurements: not taken ({rep['measurements_unavailable']})")
@@ -187,7 +188,7 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_fit(args) -> int:
-    from .fit import fit_landmarks_only, fit_measurements, fit_scan
+    from .person_fit import fit_landmarks_only, fit_measurements, fit_scan
     from .landmarks import find_landmark_file, read_landmarks
     from .mesh_io import read_mesh, write_json, write_mesh
     from .model_file import load_model
@@ -392,7 +393,7 @@ DEMO_BODIES = ({"stature": 1600.0, "waist": 650.0}, {"stature": 1750.0, "waist":
 def demo_measurements(model, picture) -> dict:
     """The demo model's measurements (its mean, the population's range) and three bodies made by
     measurement (DEMO_BODIES, fit_measurements), drawn side by side into `picture`."""
-    from .fit import fit_measurements
+    from .person_fit import fit_measurements
     from .measurements import MEASUREMENTS, ModelBodyMeasurer, format_measurements, measurement_model
     from .render import render_mesh_grid
 

@@ -3,7 +3,7 @@
     m = measure_body(vertices, faces, landmarks)     # {"stature": mm, "weight": kg, ...}
 
 Every measurement is defined from the landmark set (core/landmarks.py) and the body frame of
-core/evaluate.body_frame (origin between the lateral malleoli, up towards the vertex landmark,
+core/correspondence_error.body_frame (origin between the lateral malleoli, up towards the vertex landmark,
 left from acromion_r to acromion_l), so it works on any template, scan or model body that has
 those landmarks, in any placement. Lengths are in the mesh's units (mm); weight in kg.
 
@@ -173,7 +173,7 @@ class BodyGeometry:
 
     @classmethod
     def of(cls, vertices, faces, landmarks) -> "BodyGeometry":
-        from .evaluate import body_frame
+        from .correspondence_error import body_frame
         missing = [n for n in REQUIRED_LANDMARKS if n not in landmarks]
         if missing:
             raise ValueError("measurements need the landmarks " + ", ".join(missing)

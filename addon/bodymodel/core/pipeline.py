@@ -28,7 +28,7 @@ from .registration_folder import RegistrationFolder
 from .subdivision import SubdivisionTemplate, read_cage, register_cage
 from .jobs import run_per_scan
 from .tps import ThinPlateSpline
-from . import qa, validate
+from . import registration_qa, validate
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
 KERNELS = ("r2logr2", "r")
@@ -268,7 +268,7 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     """TPS from the template's landmarks onto the scan's, dense correspondence by normal rays, then
     the refinement (options.refine, after resolve()). The scan and its landmarks are checked first
     (check_scan; units: the landmark file's, when known); stats["qa"] holds the QA gate's verdict
-    (core/qa.py: registration_verdict), which the caller acts on."""
+    (core/registration_qa.py: registration_verdict), which the caller acts on."""
     options = (options or RegistrationOptions()).resolve(template)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -303,7 +303,7 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
         stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
         stats["subdivision"] = sub_stats
         stats["body_height"] = facts.height
-        stats["qa"] = qa.registration_verdict(stats).to_dict()
+        stats["qa"] = registration_qa.registration_verdict(stats).to_dict()
         return RegistrationResult(vertices=cage, correspondence=corr, landmark_names=names,
                                   stats=stats, timings=timings)
     corr = correspond(scene, warped, template.mesh.faces, mode=options.mode,
@@ -340,7 +340,7 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
                            "iterations": nicp.iterations, "seconds": nicp.seconds}
     stats["body_height"] = facts.height
     stats.update(landmark_errors(template, vertices, src_on_template, dst))
-    stats["qa"] = qa.registration_verdict(stats).to_dict()
+    stats["qa"] = registration_qa.registration_verdict(stats).to_dict()
     return RegistrationResult(vertices=vertices, correspondence=corr, landmark_names=names,
                               stats=stats, timings=timings)
 
@@ -426,7 +426,7 @@ def register_one_file(template: Template, scan_path: Path, folder: RegistrationF
                       options: RegistrationOptions) -> ScanOutcome:
     """Registers one scan file and writes registered/<stem>.ply and .json; errors become an outcome.
 
-    A registration the QA gate fails (core/qa.py) is not written as registered: its shape and
+    A registration the QA gate fails (core/registration_qa.py) is not written as registered: its shape and
     report go to rejected/<stem>.ply and .json (to look at), and the outcome is a failure whose
     error names the file and the reasons. Whatever fails, an earlier run's registered/<stem>.*
     is removed, so a later build-model cannot take a stale shape for this scan."""
@@ -446,7 +446,7 @@ def register_one_file(template: Template, scan_path: Path, folder: RegistrationF
         result = register_scan(template, scan, scan_landmarks, options, scan_label=label,
                                landmarks_label=str(lm_path), units=read_landmark_units(lm_path))
         timings.update(result.timings)
-        verdict = qa.QaVerdict.from_stats(result.stats)
+        verdict = registration_qa.QaVerdict.from_stats(result.stats)
         t1 = time.perf_counter()
         report = {
             "scan": str(scan_path), "landmarks": str(lm_path),

@@ -16,7 +16,7 @@ Steps (bpy-free; the closest points and the surface fit are the native core's):
      quick model fit on a quarter-size copy of the model, and the one nearest the scan wins; the
      head/feet asymmetry (the area-weighted centroid lies nearer the head's end) is reported beside
      it. The chosen placement is then fitted for 40 rounds: rigid pose and the model's shape
-     (prior.fit_shape) to closest points both ways (scan -> model pins the hands, feet and head,
+     (shape_fit.fit_shape) to closest points both ways (scan -> model pins the hands, feet and head,
      where model -> scan matches only slide along a limb), matches with incompatible normals
      rejected, the distance bound shrinking 200 -> 20 mm and the shape prior annealed from stiff.
      With given landmarks (>= 3) the alignment is instead the rigid fit of the model's landmarks
@@ -41,9 +41,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .correspondence import RayScene
-from .fit import fit_scan, model_anchors
+from .person_fit import fit_scan, model_anchors
 from .pca import rigid_transform
-from .prior import fit_shape
+from .shape_fit import fit_shape
 from .refine import PRIOR_SMOOTHING, LandmarkAnchors, fit_surface, surface_fit_options, snap_to_surface
 from .tps import vertex_normals
 
@@ -71,7 +71,7 @@ class PredictOptions:
     articulation: str = "auto"           # with model_fit="fit_scan": its auto | rigid | limbs
     model_fit: str = "symmetric"         # "symmetric": closest points both ways; "fit_scan": fit.fit_scan's
     model_iterations: int = 4            # closest-point rounds of step 3 (from the coarse fit: close already)
-    regularization: float = 1.0          # weight of the model's shape prior in the fits (prior.fit_shape)
+    regularization: float = 1.0          # weight of the model's shape prior in the fits (shape_fit.fit_shape)
     anneal: float = 1e4                  # the coarse fits start with the prior this many times stiffer
     given_weight: float = 20.0           # weight of a given landmark against one vertex's match
     confidence_shift_mm: float = 15.0    # refinement shift at which that term falls to exp(-1/2)
@@ -377,7 +377,7 @@ def predict_landmarks(model, scan, *, given: dict | None = None, options: Predic
             fine_extra = (near, dst, o.given_weight)
         _, ffit = _coarse_fit(full, scene, scan_pts, cfit.rotation, cfit.translation, o.model_iterations,
                               fine_extra, bounds=(40.0, 10.0), regularization=o.regularization, b0=cfit.b)
-        from .fit import FitResult
+        from .person_fit import FitResult
         res = FitResult(fit=ffit, refined=None, residual={"articulation": "rigid"})
     else:
         res = fit_scan(model, work_scan, coarse_lms, articulation=o.articulation, iterations=o.model_iterations)

@@ -4,7 +4,7 @@
     round r = 2..R, for every scan i:
         model_i = PCA of the current registrations of the OTHER scans (leave-one-out, rigid
                   Procrustes), so that a scan's own registration errors are not its prior;
-        fit b and a rigid pose of model_i to scan i's current registration (prior.fit_shape,
+        fit b and a rigid pose of model_i to scan i's current registration (shape_fit.fit_shape,
         ridge on b / sigma^2), which keeps only what the population's shape space explains;
         bounded free refinement: non-rigid ICP onto the scan starting from, and regularised
         against, that model fit, with a stiff schedule (it cannot slide far from the fit);
@@ -30,7 +30,7 @@ from .pca import fit_pca, generalized_procrustes
 from .jobs import run_per_scan
 from .model_building import load_registered
 from .pipeline import Template, confidence_colors
-from .prior import fit_shape
+from .shape_fit import fit_shape
 from .registration_folder import RegistrationFolder
 from .refine import (PRIOR_SMOOTHING, PRIOR_STIFFNESS, LandmarkAnchors, nicp_options, fit_surface, refine_nicp,
                      snap_to_surface, surface_fit_options)

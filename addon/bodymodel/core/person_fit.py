@@ -6,9 +6,9 @@
     res = fit_measurements(model, {"stature": 1800.0, "waist": 900.0})
     res = fit_stature(model, 1750.0)
 
-fit_scan: landmark fit (prior.fit_landmarks) for the pose and a first b, then model ICP: the
+fit_scan: landmark fit (shape_fit.fit_landmarks) for the pose and a first b, then model ICP: the
 closest compatible scan point of every model vertex (normal within 45 deg, within a distance bound
-that shrinks from 40 to 10 mm) and a weighted dense fit of b and pose (prior.fit_shape), repeated.
+that shrinks from 40 to 10 mm) and a weighted dense fit of b and pose (shape_fit.fit_shape), repeated.
 Optionally a bounded non-rigid ICP from the model fit ("refined", the person's own detail).
 fit_measurements: the body with given measurements (stature, waist, weight, ...: core/measurements.py),
 from the population's conditional Gaussian, corrected on the mesh until the asked values are met;
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .correspondence import RayScene
-from .prior import ModelFit, fit_landmarks, fit_shape
+from .shape_fit import ModelFit, fit_landmarks, fit_shape
 from .tps import vertex_normals
 
 __all__ = ["FitResult", "fit_scan", "fit_landmarks_only", "fit_stature", "fit_measurements", "model_anchors"]
