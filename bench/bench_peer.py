@@ -45,6 +45,7 @@ from bodymodel.core import correspondence_error as ev
 from bodymodel.core.landmarks import read_landmarks
 from bodymodel.core.mesh_io import read_mesh, write_mesh
 from bodymodel.core.model_quality import shape_key_artifacts
+from bodymodel.core.registration_folder import RegistrationFolder
 from bodymodel.core.surface_points import closest_surface_points
 
 from population import default_population  # noqa: E402  (bench/ is the script's folder)
@@ -85,7 +86,8 @@ def peer_python(venv: Path) -> Path:
 def run_ours(name: str, template: Path, scans_dir: Path, out: Path, extra: list[str], jobs: int,
              stems: list[str], reuse: bool) -> dict:
     timing_path = out / "bench_timing.json"
-    if reuse and timing_path.is_file() and all((out / "registered" / f"{s}.ply").is_file() for s in stems):
+    run = RegistrationFolder.at(out)
+    if reuse and timing_path.is_file() and all(run.shape(s).is_file() for s in stems):
         log(f"{name}: reusing {out}")
         return json.loads(timing_path.read_text())
     cmd = [sys.executable, "-m", "bodymodel.core.cli", "register", "--template", str(template),
@@ -100,9 +102,9 @@ def run_ours(name: str, template: Path, scans_dir: Path, out: Path, extra: list[
         log(f"{name}: register exited {p.returncode}; last lines:\n" + "\n".join((p.stdout + p.stderr).splitlines()[-8:]))
     per_scan = {}
     for s in stems:
-        rp = out / "registered" / f"{s}.json"
-        if rp.is_file():
-            per_scan[s] = float(json.loads(rp.read_text()).get("seconds", {}).get("total_s", float("nan")))
+        rep = run.read_report(s)
+        if rep is not None:
+            per_scan[s] = float(rep.get("seconds", {}).get("total_s", float("nan")))
     timing = {"command": cmd[1:], "returncode": p.returncode, "wall_s": wall, "cpu_s": cpu,
               "per_scan_total_s": per_scan}
     timing_path.write_text(json.dumps(timing, indent=1) + "\n")
@@ -167,8 +169,9 @@ def peer_template_with_landmarks(V, F, lms: dict, tnames: list[str]):
 
 def template_for_peer(ours_out: Path, out: Path):
     """(vertices, faces, landmarks, note): OUT/ours-default/template.ply, prepared when it is large."""
-    mesh = read_mesh(ours_out / "template.ply")
-    lms = read_landmarks(ours_out / "template.landmarks.json")
+    ours = RegistrationFolder.at(ours_out)
+    mesh = read_mesh(ours.template_mesh)
+    lms = read_landmarks(ours.template_landmarks)
     if mesh.vertices.shape[0] <= PREPARE_ABOVE:
         return mesh.vertices, mesh.faces, lms, (f"the template of ours default ({mesh.vertices.shape[0]} "
                                                 "vertices), as used")
@@ -321,11 +324,10 @@ def main(argv=None) -> int:
 
     res = {}
     for m in ("ours default", "ours paper"):
-        d = out / m.replace(" ", "-")
-        tm = read_mesh(d / "template.ply")
-        tl = read_landmarks(d / "template.landmarks.json")
-        shapes = {s: read_mesh(d / "registered" / f"{s}.ply").vertices for s in stems
-                  if (d / "registered" / f"{s}.ply").is_file()}
+        d = RegistrationFolder.at(out / m.replace(" ", "-"))
+        tm = read_mesh(d.template_mesh)
+        tl = read_landmarks(d.template_landmarks)
+        shapes = {s: read_mesh(d.shape(s)).vertices for s in stems if d.shape(s).is_file()}
         res[m] = figures(m, tm.vertices, tm.faces, tl, shapes, pop, tid, timings[m], len(stems))
     for m in peers:
         shapes = {}

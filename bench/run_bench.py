@@ -32,6 +32,7 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 
 import meshgen  # noqa: E402
+from bodymodel.core.registration_folder import RegistrationFolder  # noqa: E402
 
 # the three of issue 2, then robust with the biharmonic kernel for comparison
 CONFIGS = (("paper", "r2logr2"), ("paper", "r"), ("robust", "r2logr2"), ("robust", "r"))
@@ -164,7 +165,8 @@ class Truth:
 def accuracy_of(out_dir: Path, stems, truth: Truth):
     from bodymodel.core.mesh_io import read_mesh
     ev = truth.ev
-    parts = [truth.errors(s, read_mesh(out_dir / "registered" / f"{s}.ply").vertices) for s in stems]
+    run = RegistrationFolder.at(out_dir)
+    parts = [truth.errors(s, read_mesh(run.shape(s)).vertices) for s in stems]
     E = np.stack([p[0] for p in parts])
     En = np.stack([p[1] for p in parts])
     Et = np.stack([p[2] for p in parts])
@@ -190,10 +192,10 @@ def reports_of(out_dir: Path, stems):
     """Mean hit/fallback/filled/kept fractions and mean seconds per stage from the per-scan reports."""
     fr = {"hit": [], "fallback": [], "filled": [], "kept": []}
     sec: dict[str, list] = {}
+    run = RegistrationFolder.at(out_dir)
     for s in stems:
-        p = out_dir / "registered" / f"{s}.json"
-        if p.is_file():
-            rep = json.loads(p.read_text())
+        rep = run.read_report(s)
+        if rep is not None:
             f = rep.get("fractions", {})
             for k in fr:
                 if k in f:
@@ -295,14 +297,14 @@ def build_model_bench(pop: Path, template_id: str, work: Path, n_shapes: int):
         fit_pca(X, 20, align=align)
         res[f"fit_pca_{align}_s"] = time.perf_counter() - t0
         res[f"fit_pca_{align}_cpu_s"] = time.process_time() - c0
-    folder = work / "synthetic"
-    (folder / "registered").mkdir(parents=True, exist_ok=True)
+    folder = RegistrationFolder.at(work / "synthetic")
+    folder.registered_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    write_mesh(folder / "template.ply", base, faces)
+    write_mesh(folder.template_mesh, base, faces)
     for i in range(n_shapes):
-        write_mesh(folder / "registered" / f"s{i:04d}.ply", X[i], faces)
+        write_mesh(folder.shape(f"s{i:04d}"), X[i], faces)
     res["write_inputs_s"] = time.perf_counter() - t0
-    wall, _ = run_timed(cli("build-model", "--registered", folder, "--out", work / "synthetic_model.npz",
+    wall, _ = run_timed(cli("build-model", "--registered", folder.root, "--out", work / "synthetic_model.npz",
                             "--components", 20, "--align", "rigid"), label="build-model")
     res["cli_build_model_s"] = wall
     res["cli_build_model_cpu_s"] = LAST_CPU["s"]
@@ -396,7 +398,7 @@ def main(argv=None):
     # --- accuracy
     if "accuracy" not in skip:
         from bodymodel.core.mesh_io import read_mesh
-        tpl_used = read_mesh(runs["robust_r2logr2"]["dir"] / "template.ply").vertices
+        tpl_used = read_mesh(RegistrationFolder.at(runs["robust_r2logr2"]["dir"]).template_mesh).vertices
         log("accuracy: carrying the template to the template subject's truth ...")
         truth = Truth(pop, template_id, tpl_used)
         acc = {"template_vertices": int(tpl_used.shape[0]), "carry_s": truth.carry_s,
@@ -462,8 +464,8 @@ def main(argv=None):
             from bodymodel.core.mesh_io import read_mesh
             diffs = []
             for s in ref_stems:
-                a = read_mesh(ref_out / "registered" / f"{s}.ply").vertices
-                b = read_mesh(runs["paper_r2logr2"]["dir"] / "registered" / f"{s}.ply").vertices
+                a = read_mesh(RegistrationFolder.at(ref_out).shape(s)).vertices
+                b = read_mesh(RegistrationFolder.at(runs["paper_r2logr2"]["dir"]).shape(s)).vertices
                 diffs.append(np.linalg.norm(a - b, axis=1))
             d = np.concatenate(diffs)
             speed["reference_vs_paper_mm"] = {"mean": float(d.mean()), "median": float(np.median(d)),
