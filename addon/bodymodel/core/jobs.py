@@ -1,6 +1,6 @@
-"""The per-scan job runner of registration and model-prior rounds (bpy-free): one scan per task on
-a few threads (the native calls release the GIL), progress from the worker's count, cancel between
-scans."""
+"""The per-scan job runner (bpy-free) of registration, model-prior rounds and the add-on's jobs
+(blender/modal_job.py): one scan per task on a few threads (the native calls release the GIL),
+progress from the worker's count, cancel between scans."""
 from __future__ import annotations
 
 import threading

@@ -4,11 +4,11 @@
     (+ the limb pre-alignment and the smooth surface fit or NICP by default: RegistrationOptions)
 
 Model building from the registered shapes is core/model_building.py; the per-scan thread pool
-is core/jobs.py.
+is core/jobs.py; the output folder's layout is core/registration_folder.py.
 
 Every registered shape has exactly the template's vertex count, order and faces, and lies in
 the scan's frame and units. The heavy lifting is native (bodymodel.core.tps / correspondence /
-pca); this module only orchestrates, times, and writes files atomically.
+pca); this module only orchestrates and times (every file is written atomically).
 """
 from __future__ import annotations
 
