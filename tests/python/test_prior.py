@@ -112,16 +112,23 @@ def test_register_with_model_prior_rounds(tmp_path):
         assert rep["refine"]["matched_fraction"] > 0.8
         assert reg.vertex_colors is not None          # the confidence colours survive the round
     # more rounds in memory: every scan file is read once for all of them, the files written once
+    # and the template's limb rig is built once for all of them (the template owns it)
+    from bodymodel.core import articulate
     from bodymodel.core import prior_rounds as rounds_mod
-    reads = []
+    reads, builds = [], []
     real_read = rounds_mod.read_mesh
+    real_build = articulate.LimbRig.__dict__["from_template"]
     rounds_mod.read_mesh = lambda path: reads.append(str(path)) or real_read(path)
+    articulate.LimbRig.from_template = classmethod(
+        lambda cls, *a: builds.append(1) or real_build.__func__(cls, *a))
     try:
         outcomes = rounds_mod.prior_rounds(out, [3, 4], rounds_mod.PriorOptions(components=3), jobs=2)
     finally:
         rounds_mod.read_mesh = real_read
+        articulate.LimbRig.from_template = real_build
     assert sorted(outcomes) == [3, 4] and all(o.ok for r in outcomes.values() for o in r)
     assert sorted(reads) == sorted(str(d / s.name) for s in scans[:5])
+    assert len(builds) == 1
     for s in scans[:5]:
         assert json.loads((out / "registered" / f"{s.stem}.json").read_text())["round"] == 4
     bad = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", tmp_path / "o2",
@@ -149,3 +156,25 @@ def test_leave_one_out_models_equal_a_pca_of_the_others():
     np.testing.assert_allclose(loo.mean, ref.mean, atol=1e-12)
     dots = np.einsum("ikd,ikd->i", loo.components, ref.components)
     np.testing.assert_allclose(np.abs(dots), 1.0, atol=1e-9)
+
+
+def test_register_with_rounds_builds_the_templates_rig_once(tmp_path, monkeypatch):
+    """`register --rounds 2` in one process: round 1 and the prior round share the template object
+    the run registered with (summary.template), so its limb rig is built once."""
+    from bodymodel.core import articulate, cli
+    scans = sorted(SAMPLES.glob("*.ply"))[:4]
+    d = tmp_path / "scans"
+    d.mkdir()
+    for s in scans:
+        shutil.copy(s, d / s.name)
+        shutil.copy(s.with_name(s.stem + ".landmarks.json"), d / (s.stem + ".landmarks.json"))
+    builds = []
+    real_build = articulate.LimbRig.__dict__["from_template"]
+    monkeypatch.setattr(articulate.LimbRig, "from_template",
+                        classmethod(lambda cls, *a: builds.append(1) or real_build.__func__(cls, *a)))
+    rc = cli.main(["register", "--template", str(d / scans[0].name), "--scans", str(d), "--out",
+                   str(tmp_path / "out"), "--rounds", "2", "--prior-components", "2", "--jobs", "2"])
+    assert rc == 0
+    assert len(builds) == 1
+    rep = json.loads((tmp_path / "out" / "registered" / f"{scans[1].stem}.json").read_text())
+    assert rep["round"] == 2 and rep["prior"]["unposed"] is True and rep["prealign"]["applied"] is True

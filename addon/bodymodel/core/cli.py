@@ -131,11 +131,12 @@ def cmd_register(args) -> int:
     if rounds > 1:
         failed = _run_prior_rounds(args.out, rounds, args.prior_components, args.jobs,
                                    getattr(args, "prior_stiffness", None),
-                                   refine=getattr(args, "refine", None) or "smooth") or failed
+                                   refine=getattr(args, "refine", None) or "smooth",
+                                   template=summary.template) or failed
     return 1 if failed else 0
 
 
-def _run_prior_rounds(out, rounds, components, jobs, stiffness=None, refine="smooth") -> bool:
+def _run_prior_rounds(out, rounds, components, jobs, stiffness=None, refine="smooth", template=None) -> bool:
     """Model-prior rounds 2..rounds over a register output (core/prior_rounds.py, in memory, the files
     written once at the end); True if a scan failed."""
     from .prior_rounds import PriorOptions, prior_rounds
@@ -152,7 +153,7 @@ def _run_prior_rounds(out, rounds, components, jobs, stiffness=None, refine="smo
             clock["t0"] = time.perf_counter()
 
     opts = PriorOptions(components=components, refine=refine, stiffness=stiffness or PRIOR_STIFFNESS)
-    outcomes = prior_rounds(out, range(2, rounds + 1), opts, jobs=jobs, progress=progress)
+    outcomes = prior_rounds(out, range(2, rounds + 1), opts, jobs=jobs, progress=progress, template=template)
     failed = False
     for r, done in outcomes.items():
         bad = [o for o in done if not o.ok]

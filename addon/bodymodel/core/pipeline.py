@@ -412,6 +412,7 @@ class RegistrationSummary:
     outcomes: list[ScanOutcome]
     folder: RegistrationFolder       # where the run wrote (registration_folder.py: the layout)
     cancelled: bool = False
+    template: Template | None = None  # the template exactly as used (with its limb rig, once built)
 
     @property
     def failed(self) -> list[ScanOutcome]:
@@ -507,5 +508,5 @@ def register_directory(template: Template, scans: Iterable[Path] | str | os.Path
 
     outcomes = run_per_scan(work, len(scan_paths), jobs=jobs, progress=progress, cancel=cancel)
     finished = [o for o in outcomes if o is not None]
-    return RegistrationSummary(outcomes=finished, folder=folder,
+    return RegistrationSummary(outcomes=finished, folder=folder, template=template,
                                cancelled=len(finished) < len(scan_paths))

@@ -223,13 +223,16 @@ def prior_round_shapes(shapes, template: Template, scan_landmarks: list,
 
 def prior_rounds(out_dir: str | os.PathLike, rounds, options: PriorOptions | None = None, *,
                  jobs: int = 1, progress: Callable[[int, int, int, RoundOutcome], None] | None = None,
-                 cancel: threading.Event | None = None) -> dict[int, list[RoundOutcome]]:
+                 cancel: threading.Event | None = None,
+                 template: Template | None = None) -> dict[int, list[RoundOutcome]]:
     """Model-prior rounds (e.g. range(2, 4)) over a `register` output folder, in memory.
 
     The registrations, reports, landmarks and scans are read once; every round refits all scans
     against the previous round's shapes; the files are written once at the end (each registered
     PLY with its confidence colours, each report with the last round it took part in). A scan a
     round fails on keeps its previous registration. progress(round, done, total, outcome).
+    template: the Template the run registered with (register_directory's summary.template), so
+    its limb rig is not built again; None = the one in OUT/template.ply.
     Returns {round: [RoundOutcome per scan]}.
     """
     options = (options or PriorOptions()).validate()
@@ -248,8 +251,12 @@ def prior_rounds(out_dir: str | os.PathLike, rounds, options: PriorOptions | Non
     if template_v is None or not template_lms:
         raise ValueError(f"{run.root} lacks {run.template_mesh.name} / {run.template_landmarks.name} "
                          "written by 'register'")
-    template = Template(mesh=Mesh(vertices=template_v, faces=faces), landmarks=template_lms,
-                        source=str(run.template_mesh))
+    if template is None:
+        template = Template(mesh=Mesh(vertices=template_v, faces=faces), landmarks=template_lms,
+                            source=str(run.template_mesh))
+    elif template.vertex_count != len(template_v) or not np.array_equal(template.mesh.faces, faces):
+        raise ValueError(f"the template given is not the one in {run.template_mesh} "
+                         f"({template.vertex_count} against {len(template_v)} vertices)")
     scan_lms = [read_landmarks(rep["landmarks"]) for rep in reports]
     scans: dict[int, object] = {}
     scans_lock = threading.Lock()
