@@ -188,6 +188,9 @@ class ModalJobOperator:
     job_kind = ""
     _timer = None
 
+    def invoke(self, context, event):   # no dialog: the panel's settings are the job's
+        return self.execute(context)
+
     def start_job(self, context, store: ResultStore):
         if bpy.app.background or not context.window_manager.windows:
             store.job.run_here(lambda item: store.store(context, [item]))

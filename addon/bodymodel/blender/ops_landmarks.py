@@ -8,10 +8,9 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 import numpy as np
 from bpy.props import FloatVectorProperty, IntProperty, StringProperty
 
-from . import landmark_data, scans
+from . import landmark_data, modal_job, scans
 from ..core import placing
 from .common import BodyModelOperator, UserError, active_mesh
-from .modal_job import ModalJobOperator
 
 class PlacingSession:
     """One object's surface for one placing run: the mesh is read once (edit-mode changes
@@ -524,7 +523,7 @@ def _store_one_prediction(_context, name, prediction):
     return "the scan was deleted while the job ran." if store_prediction(name, prediction) < 0 else None
 
 
-class BODYMODEL_OT_predict_landmarks(ModalJobOperator, BodyModelOperator, bpy.types.Operator):
+class BODYMODEL_OT_predict_landmarks(modal_job.ModalJobOperator, BodyModelOperator, bpy.types.Operator):
     """Predict the landmarks of the selected scans from a body model (no clicks; a scan's confirmed landmarks, 3 or more, guide the alignment); ESC cancels and keeps the finished scans"""
     bl_idname = "bodymodel.predict_landmarks"
     bl_label = "Predict Landmarks"
@@ -533,7 +532,6 @@ class BODYMODEL_OT_predict_landmarks(ModalJobOperator, BodyModelOperator, bpy.ty
     job_kind = "predict"
 
     def run(self, context):
-        from . import modal_job
         if modal_job.running() is not None:
             raise UserError("A job is already running; wait for it or press Esc")
         model, jobs = prediction_jobs(context)
@@ -542,9 +540,6 @@ class BODYMODEL_OT_predict_landmarks(ModalJobOperator, BodyModelOperator, bpy.ty
         job = modal_job.WorkerJob(jobs, lambda name, mesh, confirmed: predict_one(model, mesh, confirmed, options, name),
                                   verb="predicting landmarks of")
         return self.start_job(context, modal_job.ResultStore(job, _store_one_prediction))
-
-    def invoke(self, context, event):
-        return self.execute(context)
 
     def finish(self, context, done, total, failed, cancelled):
         sp = context.scene.bodymodel

@@ -208,9 +208,6 @@ class BODYMODEL_OT_register_scans(ModalJobOperator, BodyModelOperator, bpy.types
         template, core_t, faces, jobs, options = prepare(context, self.only_selected)
         return self.start_job(context, RunningJob(RegistrationJob(core_t, jobs, options), template.name, faces))
 
-    def invoke(self, context, event):
-        return self.execute(context)
-
     def finish(self, context, done, total, failed, cancelled):
         sp = context.scene.bodymodel
         flagged = []
