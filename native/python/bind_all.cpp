@@ -12,6 +12,7 @@ void bind_nonrigid_icp(pybind11::module_& m);
 void bind_surface_fit(pybind11::module_& m);
 void bind_skinning(pybind11::module_& m);
 void bind_decimate(pybind11::module_& m);
+void bind_fairing(pybind11::module_& m);
 void bind_subdivision(pybind11::module_& m);
 
 void bind_all(pybind11::module_& m) {
@@ -24,6 +25,7 @@ void bind_all(pybind11::module_& m) {
   bind_surface_fit(m);
   bind_skinning(m);
   bind_decimate(m);
+  bind_fairing(m);
   bind_subdivision(m);
 }
 

@@ -26,16 +26,6 @@ def _lib():
     return lib
 
 
-def _vertex_adjacency(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """CSR adjacency (offsets (n+1,), neighbours) of the mesh's vertices, each edge once per direction."""
-    f = np.asarray(faces, np.int64)
-    i = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
-    j = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
-    key = np.unique(i * n + j)
-    i, j = key // n, key % n
-    return np.concatenate([[0], np.cumsum(np.bincount(i, minlength=n))]), j
-
-
 def face_components(faces: np.ndarray) -> np.ndarray:
     """Connected piece of every face (m,) (faces sharing a vertex are connected), numbered from 0
     in the order of each piece's smallest vertex index (the native graph_components)."""
@@ -96,65 +86,6 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     return loops
 
 
-def _fair(V: np.ndarray, adjacency, unknown: np.ndarray) -> np.ndarray:
-    """Positions of the `unknown` vertices that make the uniform bi-Laplacian vanish there, every
-    other vertex fixed. Dense and local (the unknowns, their 2-ring and the rows it needs): a
-    closed hole has a few hundred new vertices at most, and numpy alone serves (no scipy)."""
-    n = len(V)
-    offsets, nbr = adjacency
-
-    def rows_of(vs):   # (row vertex, neighbour) of every edge leaving the vertices vs
-        counts = offsets[vs + 1] - offsets[vs]
-        idx = np.repeat(offsets[vs] - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts) + np.arange(counts.sum())
-        return np.repeat(vs, counts), nbr[idx]
-
-    _, n1 = rows_of(unknown)
-    ring1 = np.unique(np.concatenate([unknown, n1]))
-    ri, rj = rows_of(ring1)
-    ring2 = np.unique(np.concatenate([ring1, rj]))
-    local = -np.ones(n, np.int64)
-    local[ring2] = np.arange(len(ring2))
-    # L restricted to rows ring1 and columns ring2 (exact: a ring-1 vertex's neighbours are in ring 2)
-    L = np.zeros((len(ring2), len(ring2)))
-    L[local[ring1], local[ring1]] = np.diff(offsets)[ring1]
-    L[local[ri], local[rj]] = -1.0
-    L2 = L[local[unknown]][:, :] @ L                  # rows: the unknowns; columns: ring 2
-    u = local[unknown]
-    fixed = np.setdiff1d(np.arange(len(ring2)), u)
-    X = np.linalg.solve(L2[:, u], -(L2[:, fixed] @ V[ring2[fixed]]))
-    out = V.copy()
-    out[unknown] = X
-    return out
-
-
-def _coupled_holes(starts, adjacency) -> list:
-    """The new vertices of the closed holes, grouped so that holes within two rings of each other
-    (their bi-Laplacian rows share unknowns) are faired together, exactly as one joint solve."""
-    offsets, nbr = adjacency
-
-    def grow(vs):
-        counts = offsets[vs + 1] - offsets[vs]
-        idx = np.repeat(offsets[vs] - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts) + np.arange(counts.sum())
-        return np.unique(np.concatenate([vs, nbr[idx]]))
-
-    groups = [np.arange(a, b) for a, b in starts]
-    reach = [grow(grow(grow(grow(g)))) for g in groups]   # 4 rings: rows 2 rings out meet
-    merged = True
-    while merged:
-        merged = False
-        for x in range(len(groups)):
-            for y in range(x + 1, len(groups)):
-                if np.intersect1d(reach[x], groups[y]).size:
-                    groups[x] = np.concatenate([groups[x], groups[y]])
-                    reach[x] = np.union1d(reach[x], reach[y])
-                    del groups[y], reach[y]
-                    merged = True
-                    break
-            if merged:
-                break
-    return groups
-
-
 def fill_holes(vertices: np.ndarray, faces: np.ndarray, *, max_loop_fraction: float = 0.5):
     """Closes every boundary loop (see the module docstring). Loops with more than
     max_loop_fraction of all boundary vertices AND more than half the mesh's extent are kept open
@@ -199,11 +130,11 @@ def fill_holes(vertices: np.ndarray, faces: np.ndarray, *, max_loop_fraction: fl
         return V.copy(), F.astype(np.int32), 0
     V2 = np.concatenate(new_v)
     F2 = np.concatenate(new_f)
-    # fairing: bi-Laplacian of the new vertices, the original ones fixed (hole by hole)
-    adjacency = _vertex_adjacency(F2, len(V2))
-    for unknown in _coupled_holes(starts, adjacency):
-        V2 = _fair(V2, adjacency, unknown)
-    return V2, np.ascontiguousarray(F2, dtype=np.int32), filled
+    # fairing: the bi-Laplacian of the new vertices vanishes, the original ones fixed (one sparse solve)
+    F2 = np.ascontiguousarray(F2, dtype=np.int32)
+    unknown = np.concatenate([np.arange(a, b) for a, b in starts]).astype(np.int32)
+    V2 = np.asarray(_lib().fair_vertices(np.ascontiguousarray(V2, np.float64), F2, unknown))
+    return V2, F2, filled
 
 
 def prepare_template_mesh(mesh: Mesh, landmarks: dict, *, target_vertices: int | None = None,
