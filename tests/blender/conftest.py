@@ -107,6 +107,8 @@ def clear_scene():
     scene.bodymodel.current_landmark = ""
     scene.bodymodel.job_status = ""
     scene.bodymodel.job_progress = 0.0
+    # the view layer's object list is stale (None entries) until it is updated after removals
+    bpy.context.view_layer.update()
 
 
 @pytest.fixture
