@@ -192,11 +192,11 @@ def render_variants(bpy, obj, png: Path, samples: int = 16):
             a = arm.copy()  # shares the armature data; the pose is per object
             a.animation_data_clear()  # the pose of this copy is set below, not by keyframes
             scene.collection.objects.link(a)
-            _relink_live_joints(o, a, arm)
             o.parent = a
             for mod in o.modifiers:
                 if mod.type == "ARMATURE":
                     mod.object = a
+            _relink_live_joints(o, a, arm)  # after the modifier: it points at a's deform rig
             a.location = arm.location + Vector(((i - 2.5) * width, 0.0, 0.0))
             for pb in a.pose.bones:  # start from the rest pose, whatever frame the original is at
                 pb.location = (0.0, 0.0, 0.0)

@@ -370,7 +370,9 @@ def test_rig_deforms_the_body_plausibly(scene, humanoid_model):
     assert arm is not None and arm.type == "ARMATURE"
     assert set(rig_layout.BONE_NAMES) <= set(arm.data.bones.keys())
     mods = [m for m in obj.modifiers if m.type == "ARMATURE"]
-    assert len(mods) == 1 and mods[0].object == arm
+    # the mesh deforms by the hidden deform rig the control rig drives (live_joints)
+    from bodymodel.blender import live_joints
+    assert len(mods) == 1 and mods[0].object == live_joints.deform_rig(arm) is not None
     assert set(rig_layout.BONE_NAMES) <= set(obj.vertex_groups.keys())
     rest = _ev(obj)
     assert np.allclose(rest, humanoid_model.mean, atol=1e-2)  # rest pose = the mean

@@ -85,9 +85,10 @@ def local_rotation(pb):
     return euler_xyz_matrix(tuple(pb.rotation_euler))
 
 
-def reference_mesh(obj, arm, reg, rig, b):
-    """Pure numpy: V(b) from the keys, joints J(b) regressed from V(b), LBS with the bones' own
-    rotations about those joints (rest orientations kept)."""
+def reference_pose(obj, arm, reg, rig, b):
+    """Pure numpy: V(b) from the keys, joints J(b) regressed from V(b), and per bone the
+    armature-space transform x -> A_k x + t_k of the bones' own pose channels about those joints
+    (rest orientations kept). Returns (V, heads J(b) (B,3), A (B,3,3), t (B,3))."""
     from bodymodel.blender import meshdata
     names, rest, parents, W = rig
     keys = obj.data.shape_keys.key_blocks
@@ -115,6 +116,13 @@ def reference_mesh(obj, arm, reg, rig, b):
 
     for k in range(len(names)):
         solve(k)
+    return V, heads, np.array(A), np.array(t)
+
+
+def reference_mesh(obj, arm, reg, rig, b):
+    """Pure numpy: linear-blend skinning of V(b) with the joints J(b) (reference_pose)."""
+    names, rest, parents, W = rig
+    V, heads, A, t = reference_pose(obj, arm, reg, rig, b)
     out = np.zeros_like(V)
     for k in range(len(names)):
         out += W[:, k:k + 1] * (V @ A[k].T + t[k])

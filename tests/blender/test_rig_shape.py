@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import clear_scene
-from test_joints import _ev, body, model_path, random_pose, reference_mesh, rig_arrays  # noqa: F401
+from test_joints import _ev, body, model_path, random_pose, reference_mesh, reference_pose, rig_arrays  # noqa: F401
 
 TOL_MM = 0.01
 
@@ -81,6 +81,72 @@ def test_rest_follows_the_sliders_with_rolls_and_keys_kept(body):
           f"max |Blender - numpy LBS| {max(errs):.1e} mm (Blender {bpy.app.version_string})")
     assert head_err < 1e-3
     assert max(errs) <= TOL_MM, errs
+
+
+def test_bones_follow_animated_pc_keys_with_the_artists_pose(body):
+    """PC keys keyframed (PC01 -3 -> +3 sigma, PC03 driven by PC01) and an artist's pose keyed on
+    the control rig: at every checked frame the heads Blender draws (the bones the artist poses,
+    that props and IK targets follow) sit at the posed joints J(b) of that frame's body, rolls
+    and the artist's keys are what they were, and the mesh is the numpy LBS reference with
+    joints J(b). The rest is not refitted in between (the handler leaves animated shapes)."""
+    from bodymodel.blender import compat, live_joints, model_object
+    obj, arm, _ = body
+    scene = bpy.context.scene
+    reg = live_joints.stored(arm)
+    rig = rig_arrays(obj, arm)
+    rolls = _rolls(arm)
+    keys = model_object.model_keys(obj)
+    for f, v in ((1, -3.0), (21, 3.0)):
+        keys[0].value = v
+        keys[0].keyframe_insert("value", frame=f)
+        keys[1].value = -0.5 * v
+        keys[1].keyframe_insert("value", frame=f)
+    for fc in compat.animation_fcurves(obj.data.shape_keys):
+        for kp in fc.keyframe_points:
+            kp.interpolation = "LINEAR"
+    drv = keys[2].driver_add("value").driver   # a driven PC key too
+    drv.type = "SCRIPTED"
+    var = drv.variables.new()
+    var.name = "p"
+    var.targets[0].id_type = "KEY"
+    var.targets[0].id = obj.data.shape_keys
+    var.targets[0].data_path = f'key_blocks["{keys[0].name}"].value'
+    drv.expression = "0.5*p+1"
+    rng = np.random.default_rng(31)
+    _key_pose(arm, rng, 1)
+    _key_pose(arm, rng, 21)
+    rest_heads = np.array([tuple(b.head_local) for b in arm.data.bones])
+    n_fcurves = len(compat.animation_fcurves(arm))
+    head_err, mesh_err = 0.0, 0.0
+    for f in (1, 4, 11, 17, 21, 8):
+        scene.frame_set(f)
+        b = live_joints.coefficients(obj)
+        assert b[0] == pytest.approx(-3.0 + 0.3 * (f - 1), abs=1e-5)
+        assert b[2] == pytest.approx(0.5 * b[0] + 1.0, abs=1e-5)
+        V, heads, A, t = reference_pose(obj, arm, reg, rig, b)
+        want = np.einsum("kij,kj->ki", A, heads) + t      # the posed J(b)
+        ae = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        drawn = np.array([tuple(ae.pose.bones[n].head) for n in rig[0]])
+        head_err = max(head_err, float(np.abs(drawn - want).max()))
+        eff_h, _ = live_joints.effective_joints(obj, arm)
+        head_err = max(head_err, float(np.abs(eff_h - want).max()))
+        ref, _ = reference_mesh(obj, arm, reg, rig, b)
+        mesh_err = max(mesh_err, float(np.abs(_ev(obj) - ref).max()))
+        # the rest (and so every roll) is untouched: the control rig's drivers carry b
+        assert np.abs(np.array([tuple(x.head_local) for x in arm.data.bones]) - rest_heads).max() < 1e-9
+    # the bones really moved with the shape: the mean's joints are far from J(b) at +3 sigma
+    scene.frame_set(21)
+    _, heads, _, _ = reference_pose(obj, arm, reg, rig, live_joints.coefficients(obj))
+    off = float(np.linalg.norm(heads - reg.heads_tails(reg.mean)[0], axis=1).max())
+    after = _rolls(arm)
+    assert max(abs(after[n] - r) for n, r in rolls.items()) < 1e-9
+    assert len(compat.animation_fcurves(arm)) == n_fcurves
+    print(f"\nanimated PC keys, 6 frames: drawn heads vs posed J(b) {head_err:.1e} mm (J(b) up to "
+          f"{off:.0f} mm from the mean's); max |Blender - numpy LBS| {mesh_err:.1e} mm "
+          f"(Blender {bpy.app.version_string})")
+    assert off > 20.0
+    assert head_err <= TOL_MM   # float32 rounding of Blender's matrices along the chains
+    assert mesh_err <= TOL_MM
 
 
 def test_bones_at_the_joints_inside_the_body_at_pm3_sigma(body):

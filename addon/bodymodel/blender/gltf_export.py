@@ -54,10 +54,20 @@ def export_gltf(obj, path, *, animations: bool = False, b=None) -> Path:
     arm.select_set(True)
     view_layer.objects.active = obj
     fmt = "GLB" if path.suffix.lower() == ".glb" else "GLTF_SEPARATE"
-    bpy.ops.export_scene.gltf(filepath=str(path), export_format=fmt, use_selection=True,
-                              export_apply=False, export_skins=True, export_morph=True,
-                              export_morph_normal=False, export_animations=animations,
-                              export_yup=True)
+    # the skin is the control rig's (its rest is J(b) now): the hidden deform rig, which gives
+    # the same deformation in Blender, stays out of the file
+    deform = live_joints.deform_rig(arm)
+    mods = [m for m in obj.modifiers if m.type == "ARMATURE" and deform is not None and m.object == deform]
+    for m in mods:
+        m.object = arm
+    try:
+        bpy.ops.export_scene.gltf(filepath=str(path), export_format=fmt, use_selection=True,
+                                  export_apply=False, export_skins=True, export_morph=True,
+                                  export_morph_normal=False, export_animations=animations,
+                                  export_yup=True)
+    finally:
+        for m in mods:
+            m.object = deform
     out = path.with_suffix(".joints.json")
     from ..core.mesh_io import atomic_write
     with atomic_write(out, "w") as fh:

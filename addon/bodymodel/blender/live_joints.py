@@ -1,38 +1,43 @@
-"""Joints that follow the body shape, live: bone-location drivers (no Python, no handlers).
+"""Joints that follow the body shape, live: a control rig at J(b) that drives a deform rig
+(drivers and constraints, no Python, no handlers).
 
-The rest pose stays the mean's (J_mean, built once). For a body with PC values b the joints are
-J(b) = J_mean + Q b (bodymodel.core.joints). Let d_k(b) = head_k(b) - head_k(mean) (armature space),
-B_k the bone's rest orientation, delta_k = B_k^T d_k its displacement in the bone's rest frame and
-R_k the bone's own pose rotation. Blender's deform matrix of bone k, with the bone's location set to
+For a body with PC values b the joints are J(b) = J_mean + Q b (bodymodel.core.joints), linear in
+b. The rig the artist sees (the "control rig", e.g. BodyModel.Rig) has its rest at J(b0), b0 the
+shape the rest was last fitted to (fit_rest_to_shape; the mean at first). Let d_k(b) = head_k(b) -
+head_k(b0) (armature space), B_k bone k's rest orientation, P_k its pose matrix (armature space)
+and Rest_k(b) = [B_k | head_k(b)] the rest matrix of bone k on a skeleton with joints J(b).
 
-    l_k = (I - R_k) delta_k(b)                                   (*)
+Control rig. Each bone is translated in its local frame by B_k^T (d_k - d_parent(k)) (driven
+Transformation constraints, location added, first in its stack). By induction from the root,
+P_k is then the pose matrix of the same pose channels on a rest skeleton with joints J(b)
+(orientations and rolls the rest's): with any pose the artist keys, every head Blender draws,
+that IK targets and bone-parented props follow, sits at the posed J(b), in every frame, also
+while the PC keys are keyframed or driven.
 
-is exactly the deform matrix of the same pose on a rest skeleton with joints J(b):
-M_k(b) x = A_k (x - head_k(b)) + M_parent(b) head_k(b) (A_k the bone's armature-space rotation),
-by induction from the root. So the Armature modifier deforms the shape-keyed mesh exactly as
-linear-blend (or dual-quaternion) skinning with joints J(b), and orientations and rolls are the
-rest bones', untouched.
+Deform rig ("<rig>.deform", hidden, a child of the control rig; the mesh's Armature modifier
+points at it; one parentless bone per control bone with the same name, so the vertex groups hold).
+Its bones rest at the identity, so Blender's deform matrix of bone k is its pose matrix, set to
 
-Mechanism (all in the .blend, evaluated by the depsgraph in the viewport, playback, frame_set,
-rendering and headless): (*) is exactly what Blender's Pivot constraint does in the bone's LOCAL
-space with a relative offset: it turns the bone's local transform [R | l] about l + offset, giving
-location l + (I - R) offset. So each pose bone gets Pivot constraints (first in its stack) whose
-offsets are driven by SCRIPTED drivers ``c0*a0 + c1*a1 + ...`` over the PC shape-key values
-(at most 8 terms per constraint so expressions stay short; pivots with offsets o1, o2 compose to
-one with o1 + o2). The rotation R is the evaluated one (keyframes, drivers, earlier constraints),
-read inside the constraint, so no driver reads its own bone. Every expression is one Blender's
-simple-expression evaluator runs without Python: the rig works with auto-run of scripts disabled.
-The user's own bone locations add on top (exact too). Bones are disconnected (rest unchanged).
-Pose-bone scale is assumed 1 (the pivot uses the normalised rotation).
+    P_k Rest_k(b)^-1 = P_k [B_k^T | -B_k^T head_k(b)]
 
-The rest follows the shape (issue 11). fit_rest_to_shape() moves the rest skeleton to J(b0) for
-the current slider values b0 (heads and tails; each bone's roll value and every pose channel and
-key kept) and re-installs the pivots relative to it: d_k(b) = head_k(b) - head_k(b0). So for the
-shape the artist set, the bones Blender draws, that props parented to a bone follow and that
-exporters read sit at the body's joints, and the deformation is exact for any b (animated PC
-keys included: the pivots carry b - b0). A depsgraph handler (register_handlers) refits the rest
-whenever the PC sliders change and are not animated; b0 is stored on the armature
-("bodymodel_rest_coefficients").
+(a constant rotation channel B_k^T, a driven translation -B_k^T head_k(b), then Copy Transforms
+from control bone k, "before original", pose space): exactly the deform matrix of the control
+pose on a rest at J(b). So the mesh is linear-blend (or dual-quaternion) skinned with joints J(b)
+for every b, hand-set or animated.
+
+Drivers: SCRIPTED simple expressions ``c0*a0 + c1*a1 + ... + c`` over the PC shape-key values (at
+most 8 terms per constraint, Blender's 256-character expressions; constraints whose locations add
+compose), which Blender evaluates without Python: the rig works with auto-run of scripts disabled,
+in playback, renders and blender -b. The offsets are mapped from a bone of the deform armature that
+never moves (ORIGIN), the source a Transformation constraint needs. Bones are disconnected (rest
+unchanged). The user's own bone locations add on top (exact too).
+
+The rest follows the shape (issue 11). fit_rest_to_shape() moves the control rig's rest to J(b0)
+for the current slider values b0 (heads and tails; each bone's roll value and every pose channel
+and key kept) and re-installs the drivers relative to it, so for a hand-set shape the rest the
+exporters read is the body's and every offset is zero. A depsgraph handler (register_handlers)
+refits the rest whenever the PC sliders change and are not animated; b0 is stored on the
+armature ("bodymodel_rest_coefficients").
 """
 from __future__ import annotations
 
@@ -235,6 +240,7 @@ def model_rigs(objects=None) -> list:
         if o.type != "MESH" or o.data.shape_keys is None:
             continue
         arm = next((m.object for m in o.modifiers if m.type == "ARMATURE" and m.object is not None), None)
+        arm = control_rig(arm)
         if arm is not None and "bodymodel_joint_Q" in arm:
             out.append((o, arm))
     return out
@@ -359,15 +365,10 @@ def unregister_handlers() -> None:
 
 
 def remove_drivers(arm) -> None:
-    """Removes the constraints (and their drivers) install() added."""
+    """Removes the constraints (and their drivers) install() added to arm's bones."""
     for pb in arm.pose.bones:
         for con in [c for c in pb.constraints if c.name.startswith(PREFIX)]:
-            for c in range(3):
-                try:
-                    con.driver_remove("offset", c)
-                except TypeError:
-                    pass
-            pb.constraints.remove(con)
+            _remove_constraint(pb, con)
 
 
 def _single_prop(drv, name, id_type, idb, path):
@@ -381,54 +382,202 @@ def _single_prop(drv, name, id_type, idb, path):
     return v
 
 
+DEFORM_SUFFIX = ".deform"
+DEFORM_PROP = "bodymodel_deform_rig"     # on the control rig: its deform armature (an Object)
+CONTROL_PROP = "bodymodel_control_rig"   # on the deform armature: its control rig
+ORIGIN = "bm_origin"   # a bone of the deform armature that never moves: the offsets' source
+
+
+def control_rig(arm):
+    """The control rig (what the artist sees and poses) of arm: arm itself, or, when arm is a
+    deform armature install() made, the rig it follows."""
+    ctrl = arm.get(CONTROL_PROP) if arm is not None else None
+    return ctrl if isinstance(ctrl, bpy.types.Object) and ctrl.type == "ARMATURE" else arm
+
+
+def deform_rig(arm):
+    """The deform armature of the control rig arm (None when it has none of its own)."""
+    d = arm.get(DEFORM_PROP)
+    if isinstance(d, bpy.types.Object) and d.type == "ARMATURE" and d.parent == arm \
+            and d.get(CONTROL_PROP) == arm:
+        return d
+    return None
+
+
+def remove_deform_rig(arm) -> None:
+    d = deform_rig(arm)
+    if d is not None:
+        data = d.data
+        bpy.data.objects.remove(d, do_unlink=True)
+        if data.users == 0:
+            bpy.data.armatures.remove(data)
+    if DEFORM_PROP in arm:
+        del arm[DEFORM_PROP]
+
+
+def _ensure_deform_rig(obj, arm):
+    """arm's deform armature: one parentless bone per control bone, same name, rest at the
+    identity (head at the origin, along +Y, roll 0), and obj's Armature modifier pointing at it.
+    Reused when its bones still match arm's; our constraints on it are cleared."""
+    names = [b.name for b in arm.data.bones]
+    d = deform_rig(arm)
+    if d is not None and sorted(b.name for b in d.data.bones) != sorted(names + [ORIGIN]):
+        remove_deform_rig(arm)
+        d = None
+    if d is None:
+        data = bpy.data.armatures.new(arm.data.name + DEFORM_SUFFIX)
+        d = bpy.data.objects.new(arm.name + DEFORM_SUFFIX, data)
+        for coll in (arm.users_collection or [bpy.context.scene.collection]):
+            coll.objects.link(d)
+        d.parent = arm
+        d.matrix_parent_inverse.identity()
+        d.matrix_basis.identity()
+        d[CONTROL_PROP] = arm
+        arm[DEFORM_PROP] = d
+        lengths = {b.name: max(b.length, 1e-6) for b in arm.data.bones}
+
+        def edit(ebs):
+            for n in names:
+                e = ebs.new(n)
+                e.head = (0.0, 0.0, 0.0)
+                e.tail = (0.0, lengths[n], 0.0)
+                e.roll = 0.0
+                e.use_deform = True
+            e = ebs.new(ORIGIN)
+            e.tail = (0.0, min(lengths.values(), default=1.0), 0.0)
+            e.use_deform = False
+        _edit_rest(d, edit)
+        d.hide_set(True)
+        d.hide_select = True
+        d.hide_render = True
+    for pb in d.pose.bones:
+        for con in list(pb.constraints):
+            _remove_constraint(pb, con)
+        pb.location = (0.0, 0.0, 0.0)
+        pb.scale = (1.0, 1.0, 1.0)
+        pb.rotation_mode = "QUATERNION"
+    for mod in obj.modifiers:
+        if mod.type == "ARMATURE" and mod.object in (arm, d):
+            mod.object = d
+    return d
+
+
+def _remove_constraint(pb, con) -> None:
+    for prop in ("offset", "to_min_x", "to_min_y", "to_min_z"):
+        for c in ((0, 1, 2) if prop == "offset" else (-1,)):
+            try:
+                con.driver_remove(prop, c)
+            except TypeError:
+                pass
+    pb.constraints.remove(con)
+
+
+def _driven_offsets(pb, tag, C, const, keys, key_id, source) -> None:
+    """Transformation constraints on pb (LOCAL space, location ADDED) that translate it by
+    C b + const (C (3,t), const (3,), in the bone's local frame; b the PC key values): chunks of
+    at most CHUNK PCs (Blender's 256-character expressions), each a SCRIPTED simple-expression
+    driver per axis on to_min_x/y/z, mapped from the local X location of the deform armature's
+    ORIGIN bone (always 0: nothing poses it)."""
+    t = C.shape[1]
+    used = [j for j in range(t) if np.any(C[:, j] != 0.0)]
+    chunks = [used[i:i + CHUNK] for i in range(0, len(used), CHUNK)] or [[]]
+    if not used and not np.any(const != 0.0):
+        return
+    for ci, chunk in enumerate(chunks):
+        con = pb.constraints.new("TRANSFORM")
+        con.name = f"{PREFIX}{tag}{ci}"
+        con.show_expanded = False
+        con.target = source
+        con.subtarget = ORIGIN
+        con.owner_space = "LOCAL"
+        con.target_space = "LOCAL"
+        con.map_from = "LOCATION"
+        con.map_to = "LOCATION"
+        con.map_to_x_from = con.map_to_y_from = con.map_to_z_from = "X"
+        con.from_min_x, con.from_max_x = 0.0, 1.0
+        con.mix_mode = "ADD"
+        for c, axis in enumerate("xyz"):
+            setattr(con, f"to_max_{axis}", 0.0)
+            k0 = float(const[c]) if ci == 0 else 0.0
+            terms = [j for j in chunk if C[c, j] != 0.0]
+            if not terms:
+                setattr(con, f"to_min_{axis}", k0)
+                continue
+            drv = con.driver_add(f"to_min_{axis}").driver
+            drv.type = "SCRIPTED"
+            parts = []
+            for n, j in enumerate(terms):
+                _single_prop(drv, f"a{n}", "KEY", key_id, f'key_blocks["{keys[j].name}"].value')
+                parts.append(f"{_num(C[c, j])}*a{n}")
+            if k0 != 0.0:
+                parts.append(_num(k0))
+            drv.expression = "+".join(parts).replace("+-", "-")
+
+
 def install(obj, arm, model=None, reg: core_joints.JointRegressor | None = None) -> core_joints.JointRegressor:
-    """Pivot constraints whose driven offsets make arm's effective joints J(b) of obj's PC keys."""
+    """A control rig at J(b) that drives a deform rig, for obj's PC keys b (hand-set, keyframed
+    or driven), as Rigify separates controls from deform bones:
+
+    - arm (the control rig: what Blender draws, the artist poses and keys, props and IK targets
+      follow, exporters read) keeps its rest at J(b0) and its bones' rolls; each bone gets, first
+      in its stack, a driven translation in its local frame, B_k^T (d_k - d_parent) with
+      d = J(b) - J(b0) (heads), so with the artist's pose every head sits at the posed J(b);
+    - its deform armature (hidden, "<rig>.deform", a child of arm, the same bone names so the
+      vertex groups hold; obj's Armature modifier points at it) has parentless bones at the
+      identity rest; bone k's pose is the control bone's times Rest_k(b)^-1 = [B_k^T | -B_k^T
+      head_k(b)] (its constant rotation, driven translation, then Copy Transforms "before
+      original" in pose space), so its deform matrix is exactly the control bone's with a rest
+      at J(b): linear-blend (or dual-quaternion) skinning with joints J(b), in every frame.
+    Every driver is a simple expression (no Python): auto-run off, playback, renders and
+    blender -b all evaluate it."""
     if obj.data.shape_keys is None:
         raise ValueError(f"'{obj.name}' has no shape keys, so its joints cannot follow them")
+    arm = control_rig(arm)
     reg = reg or regressor(obj, arm, model)
     disconnect_bones(arm)
     remove_drivers(arm)
+    deform = _ensure_deform_rig(obj, arm)
     keys = meshdata.pc_keys(obj)
     key_id = obj.data.shape_keys
     t = reg.Q.shape[2]
     b0 = rest_coefficients(arm, t)
-    for bi, bone in enumerate(arm.data.bones):
+    bones = list(arm.data.bones)
+    index = {b.name: i for i, b in enumerate(bones)}
+    from mathutils import Matrix
+    for bi, bone in enumerate(bones):
         B = np.array(bone.matrix_local, np.float64)[:3, :3]
-        C = B.T @ reg.Q[reg.rows[bi, 0]]          # (3,t): delta_k per sigma, bone rest frame
-        used = [j for j in range(t) if np.any(C[:, j] != 0.0)]
-        if not used:
-            continue
+        Qk = reg.Q[reg.rows[bi, 0]]
+        Qp = reg.Q[reg.rows[index[bone.parent.name], 0]] if bone.parent else np.zeros_like(Qk)
+        # the control bone: its head at J(b) relative to its (moved) parent, rest frame
+        C = B.T @ (Qk - Qp)
         pb = arm.pose.bones[bone.name]
-        for ci in range(0, len(used), CHUNK):
-            chunk = used[ci:ci + CHUNK]
-            con = pb.constraints.new("PIVOT")
-            con.name = f"{PREFIX}{ci // CHUNK}"
-            con.owner_space = "LOCAL"
-            con.use_relative_location = True
-            con.rotation_range = "ALWAYS_ACTIVE"
-            con.show_expanded = False
-            # first in the stack: the user's own constraints act on the corrected transform
-            n_ours = sum(1 for c in pb.constraints if c.name.startswith(PREFIX))
-            pb.constraints.move(len(pb.constraints) - 1, n_ours - 1)
-            for c in range(3):
-                fc = con.driver_add("offset", c)
-                drv = fc.driver
-                drv.type = "SCRIPTED"
-                parts = []
-                for n, j in enumerate(chunk):
-                    _single_prop(drv, f"a{n}", "KEY", key_id, f'key_blocks["{keys[j].name}"].value')
-                    parts.append(f"{_num(C[c, j])}*a{n}")
-                const = -float(C[c, chunk] @ b0[chunk])   # d(b) = Q (b - b0): rest at J(b0)
-                if const != 0.0:
-                    parts.append(_num(const))
-                drv.expression = "+".join(parts).replace("+-", "-")
+        _driven_offsets(pb, "c", C, -(C @ b0), keys, key_id, deform)
+        n_ours = sum(1 for c in pb.constraints if c.name.startswith(PREFIX))
+        for i in range(n_ours):   # first in the stack: the user's constraints act on the result
+            pb.constraints.move(len(pb.constraints) - n_ours + i, i)
+        # the deform bone: [B^T | -B^T head_k(b)], then the control bone's pose before it
+        db = deform.pose.bones[bone.name]
+        db.rotation_quaternion = Matrix(B.T.tolist()).to_quaternion()
+        _driven_offsets(db, "d", -(B.T @ Qk), -(B.T @ reg.mean[reg.rows[bi, 0]]), keys, key_id,
+                        deform)
+        con = db.constraints.new("COPY_TRANSFORMS")
+        con.name = f"{PREFIX}copy"
+        con.target = arm
+        con.subtarget = bone.name
+        con.owner_space = con.target_space = "POSE"
+        con.mix_mode = "BEFORE_FULL"
     store(arm, reg)
     return reg
 
 
 def our_drivers(arm) -> list:
-    ad = arm.animation_data
-    return [] if ad is None else [fc for fc in ad.drivers if f'constraints["{PREFIX}' in fc.data_path]
+    """The drivers install() made, on the control rig arm and its deform armature."""
+    out = []
+    for a in (arm, deform_rig(arm)):
+        ad = a.animation_data if a is not None else None
+        if ad is not None:
+            out += [fc for fc in ad.drivers if f'constraints["{PREFIX}' in fc.data_path]
+    return out
 
 
 def coefficients(obj) -> np.ndarray:
@@ -437,12 +586,14 @@ def coefficients(obj) -> np.ndarray:
 
 def effective_joints(obj, arm, depsgraph=None) -> tuple[np.ndarray, np.ndarray]:
     """(heads (B,3), tails (B,3)) where the evaluated rig puts the joints of the current body and
-    pose, in the armature's space: M_k(b) J_k(b) with M_k Blender's deform matrix of bone k."""
+    pose, in the armature's space: M_k(b) J_k(b) with M_k Blender's deform matrix of bone k (the
+    deform armature's, when the rig has one)."""
+    arm = control_rig(arm)
     reg = stored(arm)
     if reg is None:
         raise ValueError(f"'{arm.name}' has no joint regressor; run live_joints.install first")
     depsgraph = depsgraph or bpy.context.evaluated_depsgraph_get()
-    ae = arm.evaluated_get(depsgraph)
+    ae = (deform_rig(arm) or arm).evaluated_get(depsgraph)
     key = obj.data.shape_keys
     b = np.array([key.key_blocks[kb.name].value for kb in meshdata.pc_keys(obj)], np.float64)
     H, T = reg.heads_tails(reg.joints(b))

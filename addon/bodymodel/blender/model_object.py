@@ -51,9 +51,10 @@ def _check_model(model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 def _find_armature(obj):
+    """obj's rig: the control rig when its Armature modifier points at a live-joints deform rig."""
     for mod in obj.modifiers:
         if mod.type == "ARMATURE" and mod.object is not None:
-            return mod.object
+            return live_joints.control_rig(mod.object)
     if obj.parent is not None and obj.parent.type == "ARMATURE":
         return obj.parent
     return None
@@ -90,6 +91,7 @@ def _remove_existing(name: str, keep=None) -> None:
         bpy.data.objects.remove(child, do_unlink=True)
     bpy.data.objects.remove(old, do_unlink=True)
     if arm is not None and arm.name == name + RIG_SUFFIX:
+        live_joints.remove_deform_rig(arm)
         bpy.data.objects.remove(arm, do_unlink=True)
 
 
@@ -248,6 +250,8 @@ def _carry_rig(obj, template_obj) -> None:
     arm.data = src_arm.data.copy()
     arm.name = obj.name + RIG_SUFFIX
     arm.animation_data_clear()
+    live_joints.remove_drivers(arm)   # a BodyModel template's: they drove the template's rig
+    arm.pop(live_joints.DEFORM_PROP, None)
     for coll in obj.users_collection:
         coll.objects.link(arm)
     arm.bodymodel.role = "RIG"
