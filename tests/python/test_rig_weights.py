@@ -82,15 +82,24 @@ def test_one_sided_weights_leave_the_torso_and_stretch_little(mannequin):
     assert one[:, 1].max() <= 0.5 * plain[:, 1].max() and one[:, 1].max() <= 0.004
 
 
-def test_floor_fit_is_exact_for_a_rigid_lift():
+def test_lowest_candidates_give_the_exact_lowest_point():
+    """Two feet: PC0 lifts the body rigidly, PC1 lowers the left heel and raises the right one,
+    PC2 rocks the left foot from heel to ball. The lowest point is a min of linear functions,
+    which no linear fit follows; the candidates' min is it exactly, for any shape in the box."""
     rng = np.random.default_rng(0)
-    Vz = rng.uniform(0, 1700, 500)
-    Vz[:5] = 0.0
-    # PC0 lifts the body rigidly, PC1 reshapes the head only (upper vertices)
-    D = np.zeros((2, 500))
+    Vz = rng.uniform(5, 1700, 500)
+    Vz[:4] = 0.0                      # heels and balls of both feet
+    D = np.zeros((3, 500))
     D[0] = 40.0
-    D[1, Vz > 1500] = 25.0
-    c, spread = floor.floor_fit(Vz, D)
-    assert c == pytest.approx([40.0, 0.0], abs=1e-6) and spread < 1e-6
-    B = floor.sample_coefficients(2)
-    assert np.ptp(floor.lowest_heights(Vz, D, B) - B @ c) < 1e-6
+    D[1, [0, 1]] += 10.0
+    D[1, [2, 3]] -= 10.0
+    D[2, 0], D[2, 1] = 8.0, -8.0
+    cand, err = floor.lowest_candidates(Vz, D)
+    assert set(cand.tolist()) <= {0, 1, 2, 3} and len(cand) >= 3 and err < 1e-6
+    B = np.vstack([floor.sample_coefficients(3, n_random=50, seed=9), rng.uniform(-3, 3, (200, 3))])
+    exact = floor.lowest_heights(Vz, D, B)
+    assert np.abs(floor.heights(Vz, D, B)[:, cand].min(axis=1) - exact).max() < 1e-9
+    # what a linear fit leaves: several millimetres over the same shapes
+    c, *_ = np.linalg.lstsq(B, exact - exact[0], rcond=None)
+    assert np.ptp(exact - B @ c) > 5.0
+

@@ -262,46 +262,88 @@ def pending_refits(keys=None) -> list:
     return out
 
 
-FLOOR_PROP = "bodymodel_floor_coefficients"
+FLOOR_PROP = "bodymodel_floor_drops"   # on the root's data: per candidate and chunk, driven
 
 
 def install_floor_offset(obj, arm=None, *, spread: float = 3.0) -> tuple[np.ndarray, float]:
     """Feet on the floor: a driver on the root's delta_location Z (the armature's when there is
-    one, so bones, props and exporters move with the mesh; else the mesh's) of -c . b, c the
-    linear fit of the lowest point's world height over shapes within +-spread (core.floor).
-    Returns (c, the fit's spread of the corrected lowest point over its sample shapes, in scene
-    units). The mesh's own coordinates (and so the keys) are untouched."""
+    one, so bones, props and exporters move with the mesh; else the mesh's) that lifts the body
+    by low(0) - low(b), low(b) its exact lowest point at rest for the current PC values b: the
+    minimum over the few vertices that can be lowest for shapes within +-spread
+    (core.floor.lowest_candidates), each candidate's height a linear expression in the keys.
+
+    Drivers: per candidate and chunk of at most CHUNK PCs an element of the float array
+    FLOOR_PROP on the root's data (low(0) - z_i(b), split), and the offset = max over the
+    candidates of the sum of their elements: all simple expressions (no Python). Returns (the
+    candidate vertex indices, the largest miss of their min against the true lowest point on
+    fresh sample shapes, scene units). The mesh's own coordinates (and so the keys) are untouched."""
     from ..core import floor
     root = arm if arm is not None else obj
     if obj.data.shape_keys is None:
         raise ValueError(f"'{obj.name}' has no shape keys, so there is no shape to keep on the floor")
     basis, offs = _key_arrays(obj)
     M = np.array(obj.matrix_world, np.float64)
-    c, fit_spread = floor.floor_fit(basis @ M[2, :3] + M[2, 3], offs @ M[2, :3], spread)
+    z0, Dz = basis @ M[2, :3] + M[2, 3], offs @ M[2, :3]
+    cand, miss = floor.lowest_candidates(z0, Dz, spread)
     try:
         root.driver_remove("delta_location", 2)
     except TypeError:
         pass
-    root[FLOOR_PROP] = c.tolist()
+    data = root.data
+    if data.animation_data is not None:
+        for fc in [f for f in data.animation_data.drivers if f.data_path == f'["{FLOOR_PROP}"]']:
+            data.animation_data.drivers.remove(fc)
     keys = meshdata.pc_keys(obj)
-    scale = float(np.ptp(basis @ M[:3, :3].T, axis=0).max()) or 1.0
-    order = [j for j in np.argsort(-np.abs(c)) if abs(c[j]) * spread > 1e-6 * scale]
-    if not order:
-        root.delta_location[2] = 0.0
-        return c, fit_spread
-    drv = root.driver_add("delta_location", 2).driver
-    drv.type = "SCRIPTED"
-    parts, expr = [], "0"
-    for n, j in enumerate(order):
-        term = f"{_num(-float(c[j]))}*a{n}"
-        cand = "+".join(parts + [term]).replace("+-", "-")
-        if len(cand) > 250:   # Blender's 256-character expressions: the smallest terms go
+    t = len(keys)
+    low0 = float(z0.min())
+    # per candidate: the PCs that move it (the rest of its expression is its constant)
+    scale = float(np.ptp(z0)) or 1.0
+    used = [[j for j in range(t) if abs(Dz[j, i]) * spread > 1e-9 * scale] for i in cand]
+    chunks = [[u[c:c + CHUNK] for c in range(0, len(u), CHUNK)] or [[]] for u in used]
+    # keep the expression of the max within Blender's 256 characters: candidates in the order of
+    # how often they are the lowest, as many as fit (all of them in practice: 2-10)
+    order = list(range(len(cand)))
+    B = floor.sample_coefficients(t, spread, 200, seed=99)
+    wins = np.bincount(np.argmin(floor.heights(z0[cand], Dz[:, cand], B), axis=1), minlength=len(cand))
+    order.sort(key=lambda i: -wins[i])
+    n_el, terms, kept = 0, [], []
+    for i in order:
+        names = [f"e{n_el + c}" for c in range(len(chunks[i]))]
+        cand_expr = "max(" + ",".join(terms + ["+".join(names)]) + ")"
+        if len(cand_expr) > 250 and kept:
             break
-        _single_prop(drv, f"a{n}", "KEY", obj.data.shape_keys, f'key_blocks["{keys[j].name}"].value')
-        parts.append(term)
-        expr = cand
-    drv.expression = expr
-    return c, fit_spread
+        terms.append("+".join(names))
+        kept.append(i)
+        n_el += len(names)
+    root.delta_location[2] = 0.0
+    data[FLOOR_PROP] = [0.0] * max(n_el, 1)
+    el = 0
+    top = root.driver_add("delta_location", 2).driver
+    top.type = "SCRIPTED"
+    for i in kept:
+        vi = int(cand[i])
+        for c, chunk in enumerate(chunks[i]):
+            const = low0 - float(z0[vi]) if c == 0 else 0.0
+            parts = []
+            if chunk:
+                d = data.driver_add(f'["{FLOOR_PROP}"]', el).driver
+                d.type = "SCRIPTED"
+                for n, j in enumerate(chunk):
+                    _single_prop(d, f"a{n}", "KEY", obj.data.shape_keys, f'key_blocks["{keys[j].name}"].value')
+                    parts.append(f"{_num(-float(Dz[j, vi]))}*a{n}")
+                if const != 0.0:
+                    parts.append(_num(const))
+                d.expression = "+".join(parts).replace("+-", "-")
+            else:
+                data[FLOOR_PROP][el] = const
+            kind = "ARMATURE" if root.type == "ARMATURE" else "MESH"
+            _single_prop(top, f"e{el}", kind, data, f'["{FLOOR_PROP}"][{el}]')
+            el += 1
+    top.expression = "max(" + ",".join(terms) + ")" if len(terms) > 1 else terms[0]
+    if len(kept) < len(cand):   # what the left-out candidates cost, on the samples
+        Z = floor.heights(z0, Dz, B)
+        miss = max(miss, float((Z[:, cand[kept]].min(axis=1) - Z.min(axis=1)).max()))
+    return cand[kept], miss
 
 
 def lowest_point(obj, depsgraph=None) -> float:
