@@ -76,10 +76,31 @@ def test_one_sided_weights_leave_the_torso_and_stretch_little(mannequin):
           f"{100 * one[:, 0].max():.2f} %, stretched > 3x worst {100 * plain[:, 1].max():.2f} % -> "
           f"{100 * one[:, 1].max():.2f} %")
     # the mannequin's legs touch: the inner thigh of one leg is nearest the other's bone, so the
-    # "moved" figure has a floor here (~1.2 %) that no weights lower; on the population model
-    # (bench-addon --rig-model) the one-sided weights give 0.1-0.2 % moved, ~0.25 % stretched
-    assert one[:, 0].max() <= plain[:, 0].max() + 1e-12
-    assert one[:, 1].max() <= 0.5 * plain[:, 1].max() and one[:, 1].max() <= 0.004
+    # "moved" figure has a floor here (~1.2 %) that no weights lower (the seam's short diffusion
+    # adds ~0.1 point there); on the population model (bench-addon --rig-model) the one-sided
+    # weights give < 0.1 % moved, ~0.12 % stretched (LBS)
+    assert one[:, 0].max() <= 1.15 * plain[:, 0].max()
+    assert one[:, 1].max() <= 0.3 * plain[:, 1].max() and one[:, 1].max() <= 0.0025
+
+
+def test_the_seam_smooths_the_step_where_a_limb_meets_the_trunk(mannequin):
+    """The one-sided cut alone leaves a step of weight across single edges (armpit, hip); the
+    seam's diffusion (cut held) fades it: fewer stretched faces, no more weight of a limb on
+    the torso (other bones' vertices moved stays within the contact floor, test above)."""
+    V, F, bones = mannequin
+    names = [b.name for b in bones]
+    parents = [names.index(b.parent) if b.parent else -1 for b in bones]
+    H = np.array([b.head for b in bones])
+    T = np.array([b.tail for b in bones])
+    cut = skinning.bone_weights(V, F, H, T, blend=0.08, max_iterations=400, parents=parents, seam=0.0)
+    W = skinning.bone_weights(V, F, H, T, blend=0.08, max_iterations=400, parents=parents)
+    ea, eb = skinning.mesh_edges(F, len(V))
+    step = lambda X: np.abs(X[ea] - X[eb]).max(axis=1)  # noqa: E731
+    assert np.percentile(step(W), 99.9) < 0.85 * np.percentile(step(cut), 99.9)  # measured 0.78
+    s_cut = _turn_figures(V, F, bones, cut)[:, 1].max()
+    s_seam = _turn_figures(V, F, bones, W)[:, 1].max()
+    print(f"\nstretched > 3x worst: cut {100 * s_cut:.2f} %, with the seam {100 * s_seam:.2f} %")
+    assert s_seam < s_cut
 
 
 def test_lowest_candidates_give_the_exact_lowest_point():

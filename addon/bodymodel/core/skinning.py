@@ -184,13 +184,15 @@ def descendants(parents) -> np.ndarray:
 
 
 def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80,
-                 parents=None) -> np.ndarray:
+                 parents=None, seam: float = 0.5) -> np.ndarray:
     """parents (B,): one-sided blends. The labels of each child bone next to its parent's region
     are given to the parent first (_erode_children), then after the diffusion a vertex whose
     nearest bone (after step 2) is p takes no weight from the bones below p: a raised thigh or arm
     does not pull the pelvis or the chest with it, and the blend across the joint lies on the
     limb's side, so it can be wide (few stretched faces) without dragging the torso. The add-on's
-    rig uses it (model_object.build_rig, blend 0.08); the registration's pre-alignment does not."""
+    rig uses it (model_object.build_rig, blend 0.08); the registration's pre-alignment does not.
+    The step the cut leaves where a limb meets the trunk is then smoothed by diffusing the
+    weights over seam * blend (0 leaves it)."""
     V = np.asarray(vertices, np.float64).reshape(-1, 3)
     H = np.asarray(heads, np.float64).reshape(-1, 3)
     T = np.asarray(tails, np.float64).reshape(-1, 3)
@@ -228,10 +230,11 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
         labels = _erode_children(labels, np.asarray(parents, np.int64), ea, eb, V, blend)
 
     # 3. diffuse the one-hot labels over the edges
+    extent = float(np.ptp(V, axis=0).max()) or 1.0
+    mean_edge = 1.0
     if len(ea):
         lens = np.linalg.norm(V[ea] - V[eb], axis=1)
         mean_edge = float(np.median(lens)) or 1.0
-        extent = float(np.ptp(V, axis=0).max()) or 1.0
         iters = int(min(max_iterations, max(2, (blend * extent / mean_edge) ** 2 / 4)))
         lib = _native()
         if lib is not None:
@@ -247,6 +250,15 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
         below = descendants(parents)
         W = np.where(below[owner], np.float32(0.0), W)
         W[np.arange(n), owner] = np.maximum(W[np.arange(n), owner], 1e-3)
+        if len(ea) and seam > 0:
+            # the cut leaves a step where a limb's vertices meet a trunk bone's that is not the
+            # limb's parent (the armpit: upper arm against spine), where the erosion above does
+            # not reach: a short diffusion of the weights themselves, over seam * the blend
+            # width, with the cut held in every step (a vertex keeps no weight of the bones
+            # below its own), so the step fades on the limb's side and the trunk stays put
+            W /= W.sum(axis=1, keepdims=True)
+            seam_iters = int(max(1, (seam * blend * extent / mean_edge) ** 2 / 4))
+            W = _diffuse_weights(W, ea, eb, seam_iters, zero=below[owner])
     W[W < 1e-3] = 0.0
     W /= W.sum(axis=1, keepdims=True)
     return W
@@ -286,6 +298,14 @@ def _diffuse_numpy(labels, B: int, ea, eb, iters: int) -> np.ndarray:
     n = len(labels)
     W = np.zeros((n, B), np.float32)
     W[np.arange(n), labels] = 1.0
+    return _diffuse_weights(W, ea, eb, iters)
+
+
+def _diffuse_weights(W, ea, eb, iters: int, zero=None) -> np.ndarray:
+    """(n,B) float32: iters steps of W_i <- W_i / 2 + (sum of the neighbours' W) / (2 deg_i);
+    zero (n,B) bool: entries held at 0 after every step."""
+    W = np.array(W, np.float32)
+    n = len(W)
     src = np.concatenate([ea, eb])
     dst = np.concatenate([eb, ea])
     order = np.argsort(src, kind="stable")
@@ -298,4 +318,6 @@ def _diffuse_numpy(labels, B: int, ea, eb, iters: int) -> np.ndarray:
     for _ in range(iters):
         acc = np.add.reduceat(W[dst], st, axis=0)
         W[has] = 0.5 * W[has] + acc * inv_deg
+        if zero is not None:
+            W[zero] = 0.0
     return W
