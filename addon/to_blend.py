@@ -189,7 +189,8 @@ def render_variants(bpy, obj, png: Path, samples: int = 16):
         scene.collection.objects.link(o)
         a = None
         if arm is not None:
-            a = arm.copy()  # shares the armature data; the pose is per object
+            a = arm.copy()
+            a.data = arm.data.copy()  # its own: the copy's floor drivers read the copy's keys
             a.animation_data_clear()  # the pose of this copy is set below, not by keyframes
             scene.collection.objects.link(a)
             o.parent = a
@@ -227,11 +228,14 @@ def render_variants(bpy, obj, png: Path, samples: int = 16):
 
 
 def _relink_live_joints(o, a, arm):
-    """The copy's joints follow the copy's keys (the drivers were cleared with its animation)."""
+    """The copy's joints and floor offset follow the copy's keys (the drivers were cleared with
+    its animation). a has its own armature data (the floor drivers live there)."""
     from bodymodel.blender import live_joints
     reg = live_joints.stored(arm)
     if reg is not None and o.data.shape_keys is not None:
         live_joints.install(o, a, reg=reg)
+    if live_joints.FLOOR_PROP in arm.data and o.data.shape_keys is not None:
+        live_joints.install_floor_offset(o, a)
 
 
 def _copy_posed(bpy, obj, arm, offset, value, pose):
@@ -243,6 +247,7 @@ def _copy_posed(bpy, obj, arm, offset, value, pose):
         o.data.shape_keys.animation_data_clear()
     bpy.context.scene.collection.objects.link(o)
     a = arm.copy()
+    a.data = arm.data.copy()  # its own: the copy's floor drivers read the copy's keys
     a.animation_data_clear()
     bpy.context.scene.collection.objects.link(a)
     o.parent = a

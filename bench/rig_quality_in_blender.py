@@ -2,7 +2,7 @@
 and bpy 4.5) on a model file:
 
   1. joints: the rest heads against J(b) after the sliders moved (PC01 -3/+3 sigma, a random body)
-     and the drawn (posed) heads against the posed J(b);
+     and the drawn (posed) heads against the posed J(b), also over 9 frames of keyframed PC keys;
   2. floor: the lowest point's height spread over shapes (each PC at +-3 sigma up to 10 PCs,
      10 random bodies), with and without the root offset;
   3. weights: each limb bone turned 60 degrees about its local X and Z, both signs, at PC01
@@ -63,6 +63,27 @@ def joints_and_floor(model) -> dict:
         drawn_err = max(drawn_err, float(np.abs(drawn - eff).max()))
         for pb in arm.pose.bones:
             pb.rotation_euler = (0.0, 0.0, 0.0)
+    # animated PC keys (PC01 -3 -> +3 sigma over 9 frames, a mixed body at the end), posed: the
+    # drawn heads (control rig) against the posed J(b) of the deform rig, frame by frame
+    keys = model_object.model_keys(obj)
+    mix = np.clip(rng.standard_normal(t), -3, 3)
+    for f, v in ((1, -3.0), (9, 3.0)):
+        for j, kb in enumerate(keys):
+            kb.value = v if j == 0 else (mix[j] if f == 9 else 0.0)
+            kb.keyframe_insert("value", frame=f)
+    for pb in arm.pose.bones:
+        pb.rotation_mode = "XYZ"
+        pb.rotation_euler = tuple(rng.uniform(-0.5, 0.5, 3))
+    animated_err = 0.0
+    for f in range(1, 10):
+        bpy.context.scene.frame_set(f)
+        eff, _ = live_joints.effective_joints(obj, arm)
+        ae = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        drawn = np.array([tuple(ae.pose.bones[n].head) for n in reg.bone_names])
+        animated_err = max(animated_err, float(np.abs(drawn - eff).max()))
+    obj.data.shape_keys.animation_data_clear()
+    for pb in arm.pose.bones:
+        pb.rotation_euler = (0.0, 0.0, 0.0)
     shapes = [np.zeros(t)] + [v * np.eye(t)[j] for j in range(min(t, 10)) for v in (-3.0, 3.0)] + \
         [np.clip(rng.standard_normal(t), -3, 3) for _ in range(10)]
     lows, raws = [], []
@@ -73,6 +94,7 @@ def joints_and_floor(model) -> dict:
         lows.append(low)
         raws.append(low - arm.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world[2][3])
     return {"rest_heads_vs_J_mm": rest_err, "drawn_heads_vs_posed_J_mm": drawn_err,
+            "animated_drawn_heads_vs_posed_J_mm": animated_err,
             "floor_shapes": len(shapes), "floor_spread_mm": float(np.ptp(lows)),
             "floor_spread_without_offset_mm": float(np.ptp(raws))}
 
