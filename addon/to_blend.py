@@ -407,6 +407,9 @@ def render_front(bpy, corners, png: Path, samples: int, *, width_px: int, margin
 def _remove_template(bpy, template, obj):
     from bodymodel.blender import model_object
     arm = model_object._find_armature(template)
+    if arm is not None and arm != obj.parent:
+        from bodymodel.blender import live_joints
+        live_joints.remove_deform_rig(arm)
     for o in [template] + ([arm] if arm is not None and arm != obj.parent else []):
         for child in list(o.children):
             if child != obj and child.bodymodel.role == "LANDMARK":

@@ -647,7 +647,9 @@ def test_to_blend_builds_and_saves_the_rigged_model(scene, humanoid_model, tmp_p
     bpy.ops.wm.open_mainfile(filepath=str(out2))
     obj = bpy.data.objects["BodyModel"]
     assert len(obj.data.shape_keys.key_blocks) == 6 and obj.parent.name == "BodyModel.Rig"
-    assert sorted(o.name for o in bpy.data.objects) == ["BodyModel", "BodyModel.Rig"]
+    # the template's objects are gone; the rig's hidden deform armature stays (live_joints)
+    assert sorted(o.name for o in bpy.data.objects) == ["BodyModel", "BodyModel.Rig", "BodyModel.Rig.deform"]
+    assert obj.modifiers["Armature"].object == bpy.data.objects["BodyModel.Rig.deform"]
     assert tb.main(["x", "--", "--model", str(tmp_path / "none.npz"), "--out", str(out)]) == 1
 
 

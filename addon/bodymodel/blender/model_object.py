@@ -7,7 +7,9 @@ landmark_names, template_landmarks (n,3), metadata) and builds:
   mean + sigma_j * p_j (sigma_j = sqrt(variance_j)), computed in float64 and stored as float32;
   slider -3..+3 so a value reads in standard deviations;
 - an armature "BodyModel.Rig" (the rigged template's, carried over, or a humanoid placed from the
-  landmarks and skinned with bodymodel.core.skinning), an Armature modifier, vertex groups.
+  landmarks and skinned with bodymodel.core.skinning), an Armature modifier, vertex groups; with
+  live joints the rig is a control rig and the modifier deforms by its hidden deform armature
+  "BodyModel.Rig.deform" (bodymodel.blender.live_joints).
 """
 from __future__ import annotations
 
@@ -85,6 +87,9 @@ def _remove_existing(name: str, keep=None) -> None:
         arm = _find_armature(keep)
         if arm is not None and arm.name == name + RIG_SUFFIX:
             arm.name = keep.name + RIG_SUFFIX
+            deform = live_joints.deform_rig(arm)
+            if deform is not None:   # the new rig's deform armature takes the plain name
+                deform.name = arm.name + live_joints.DEFORM_SUFFIX
         return
     arm = _find_armature(old) if old.type == "MESH" else None
     for child in list(old.children):
