@@ -149,6 +149,36 @@ def test_bones_follow_animated_pc_keys_with_the_artists_pose(body):
     assert mesh_err <= TOL_MM
 
 
+def test_refits_keep_the_users_constraints_after_ours(body):
+    """A refit rewrites our drivers in place (same layout) and keeps the artist's constraints,
+    after ours in the stack; an older file's pivots are replaced."""
+    from bodymodel.blender import live_joints, model_object
+    obj, arm, _ = body
+    pb = arm.pose.bones["lower_arm_l"]
+    user = pb.constraints.new("LIMIT_ROTATION")
+    user.name = "artist limit"
+    n_drivers = len(live_joints.our_drivers(arm))
+    for b in (np.array([2.0, -1.0, 0.5, 0.0, 1.0]), np.array([-3.0, 0.0, 1.0, -2.0, 0.0])):
+        model_object.set_coefficients(obj, b)
+        assert live_joints.fit_rest_to_shape(obj, arm) is True
+        names = [c.name for c in pb.constraints]
+        assert names[-1] == "artist limit" and all(n.startswith(live_joints.PREFIX) for n in names[:-1])
+        assert len(live_joints.our_drivers(arm)) == n_drivers
+    # the drivers carry the new rest: heads at J(b) for another body on it
+    model_object.set_coefficients(obj, np.array([1.0, 1.0, -1.0, 0.5, 2.0]))
+    bpy.context.view_layer.update()
+    reg, rig = live_joints.stored(arm), rig_arrays(obj, arm)
+    V, heads, A, t = reference_pose(obj, arm, reg, rig, live_joints.coefficients(obj))
+    ae = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    drawn = np.array([tuple(ae.pose.bones[n].head) for n in rig[0]])
+    assert np.abs(drawn - (np.einsum("kij,kj->ki", A, heads) + t)).max() <= TOL_MM
+    # an older file's pivot constraints (same prefix, another kind) give way on install
+    old = arm.pose.bones["shin_r"].constraints.new("PIVOT")
+    old.name = live_joints.PREFIX + "0"
+    live_joints.install(obj, arm)
+    assert live_joints.PREFIX + "0" not in arm.pose.bones["shin_r"].constraints
+
+
 def test_bones_at_the_joints_inside_the_body_at_pm3_sigma(body):
     """The issue's symptom: at PC01 -3 / +3 sigma the rest heads stayed at the mean's (45 % outside
     the body). Fitted, each head is the regressed joint of that body: inside it."""

@@ -493,7 +493,7 @@ def _ensure_deform_rig(obj, arm):
         d.hide_select = True
         d.hide_render = True
     for pb in d.pose.bones:
-        for con in list(pb.constraints):
+        for con in [c for c in pb.constraints if not c.name.startswith(PREFIX)]:
             _remove_constraint(pb, con)
         pb.location = (0.0, 0.0, 0.0)
         pb.scale = (1.0, 1.0, 1.0)
@@ -524,7 +524,11 @@ def _driven_offsets(pb, tag, C, const, keys, key_id, source) -> None:
     used = [j for j in range(t) if np.any(C[:, j] != 0.0)]
     chunks = [used[i:i + CHUNK] for i in range(0, len(used), CHUNK)] or [[]]
     if not used and not np.any(const != 0.0):
-        return
+        chunks = []
+    if _update_offsets(pb, tag, C, const, chunks, keys):
+        return   # the same drivers: only their coefficients changed (a refit of the rest)
+    for con in [c for c in pb.constraints if c.name.startswith(PREFIX + tag)]:
+        _remove_constraint(pb, con)
     for ci, chunk in enumerate(chunks):
         con = pb.constraints.new("TRANSFORM")
         con.name = f"{PREFIX}{tag}{ci}"
@@ -556,6 +560,38 @@ def _driven_offsets(pb, tag, C, const, keys, key_id, source) -> None:
             drv.expression = "+".join(parts).replace("+-", "-")
 
 
+def _update_offsets(pb, tag, C, const, chunks, keys) -> bool:
+    """Rewrites the expressions of pb's offset drivers for new coefficients when their layout
+    (constraints, drivers and the keys each reads) is the one _driven_offsets would build;
+    False (nothing changed) otherwise. A refit of the rest changes coefficients only, and
+    rewriting a few hundred expressions is much cheaper than rebuilding the drivers."""
+    ours = [c for c in pb.constraints if c.name.startswith(PREFIX + tag)]
+    if [c.name for c in ours] != [f"{PREFIX}{tag}{ci}" for ci in range(len(chunks))]:
+        return False
+    ad = pb.id_data.animation_data
+    plan = []
+    for ci, (con, chunk) in enumerate(zip(ours, chunks)):
+        for c, axis in enumerate("xyz"):
+            terms = [j for j in chunk if C[c, j] != 0.0]
+            fc = ad.drivers.find(con.path_from_id(f"to_min_{axis}")) if ad is not None else None
+            if (fc is None) != (not terms):
+                return False
+            if fc is not None:
+                paths = [v.targets[0].data_path for v in fc.driver.variables]
+                if paths != [f'key_blocks["{keys[j].name}"].value' for j in terms]:
+                    return False
+            plan.append((con, axis, fc, terms, float(const[c]) if ci == 0 else 0.0, c))
+    for con, axis, fc, terms, k0, c in plan:
+        if fc is None:
+            setattr(con, f"to_min_{axis}", k0)
+            continue
+        parts = [f"{_num(C[c, j])}*a{n}" for n, j in enumerate(terms)]
+        if k0 != 0.0:
+            parts.append(_num(k0))
+        fc.driver.expression = "+".join(parts).replace("+-", "-")
+    return True
+
+
 def install(obj, arm, model=None, reg: core_joints.JointRegressor | None = None) -> core_joints.JointRegressor:
     """A control rig at J(b) that drives a deform rig, for obj's PC keys b (hand-set, keyframed
     or driven), as Rigify separates controls from deform bones:
@@ -577,8 +613,11 @@ def install(obj, arm, model=None, reg: core_joints.JointRegressor | None = None)
     arm = control_rig(arm)
     reg = reg or regressor(obj, arm, model)
     disconnect_bones(arm)
-    remove_drivers(arm)
     deform = _ensure_deform_rig(obj, arm)
+    for pb in arm.pose.bones:   # ours of another kind (the pivots of older files) go
+        for con in [c for c in pb.constraints if c.name.startswith(PREFIX)
+                    and not c.name.startswith(PREFIX + "c")]:
+            _remove_constraint(pb, con)
     keys = meshdata.pc_keys(obj)
     key_id = obj.data.shape_keys
     t = reg.Q.shape[2]
@@ -594,15 +633,22 @@ def install(obj, arm, model=None, reg: core_joints.JointRegressor | None = None)
         C = B.T @ (Qk - Qp)
         pb = arm.pose.bones[bone.name]
         _driven_offsets(pb, "c", C, -(C @ b0), keys, key_id, deform)
-        n_ours = sum(1 for c in pb.constraints if c.name.startswith(PREFIX))
-        for i in range(n_ours):   # first in the stack: the user's constraints act on the result
-            pb.constraints.move(len(pb.constraints) - n_ours + i, i)
+        ours = [c.name for c in pb.constraints if c.name.startswith(PREFIX)]
+        for i, name in enumerate(ours):   # first in the stack: the user's act on the result
+            at = [c.name for c in pb.constraints].index(name)
+            if at != i:
+                pb.constraints.move(at, i)
         # the deform bone: [B^T | -B^T head_k(b)], then the control bone's pose before it
         db = deform.pose.bones[bone.name]
         db.rotation_quaternion = Matrix(B.T.tolist()).to_quaternion()
         _driven_offsets(db, "d", -(B.T @ Qk), -(B.T @ reg.mean[reg.rows[bi, 0]]), keys, key_id,
                         deform)
-        con = db.constraints.new("COPY_TRANSFORMS")
+        con = db.constraints.get(f"{PREFIX}copy")
+        if con is not None and db.constraints[-1] != con:
+            _remove_constraint(db, con)
+            con = None
+        if con is None:
+            con = db.constraints.new("COPY_TRANSFORMS")
         con.name = f"{PREFIX}copy"
         con.target = arm
         con.subtarget = bone.name
