@@ -256,7 +256,8 @@ def test_imported_scan_markers_are_small_in_scene_units(scene, scan_dir):
 
 def test_feet_stay_on_the_floor_over_shapes(body):
     """The lowest point (mesh after shape keys, pose at rest, root offset) stays at the mean's
-    height within 5 mm for single PCs at +-3 sigma and random bodies; the bones move with it."""
+    height within 5 mm for single PCs at +-3 sigma and random bodies; the bones move with it.
+    Also with the PC keys animated (frame_set), the offset is the exact lowest point's."""
     from bodymodel.blender import live_joints, model_object
     obj, arm, _ = body
     assert arm.animation_data is not None and any(
@@ -274,3 +275,22 @@ def test_feet_stay_on_the_floor_over_shapes(body):
           f"root offset, {np.ptp(lows):.2f} mm with it")
     assert np.ptp(lows) <= 5.0
     assert np.ptp(raws) > np.ptp(lows)
+    # every driver of the floor is one Blender evaluates without Python
+    from bodymodel.blender import live_joints as lj
+    fcs = [fc for idb in (arm, arm.data) for fc in idb.animation_data.drivers
+           if "floor" in fc.data_path or fc.data_path == "delta_location"]
+    assert len(fcs) >= 3 and all(fc.driver.is_valid for fc in fcs)
+    assert all(fc.driver.type in ("SUM", "MAX") or fc.driver.is_simple_expression for fc in fcs)
+    assert len(arm[lj.FLOOR_SUM_PROP]) >= 1
+    # animated: PC01 -3 -> +3 and PC02 +3 -> -3 sigma keyed, evaluated per frame
+    keys = model_object.model_keys(obj)
+    for f, v in ((1, -3.0), (11, 3.0)):
+        keys[0].value, keys[1].value = v, -v
+        keys[0].keyframe_insert("value", frame=f)
+        keys[1].keyframe_insert("value", frame=f)
+    animated = []
+    for f in range(1, 12, 2):
+        bpy.context.scene.frame_set(f)
+        animated.append(live_joints.lowest_point(obj))
+    print(f"keyed over 6 frames: lowest point spread {np.ptp(animated):.3f} mm")
+    assert np.ptp(animated) <= 5.0 and abs(animated[0] - lows[0]) <= 5.0

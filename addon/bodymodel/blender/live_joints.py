@@ -263,6 +263,7 @@ def pending_refits(keys=None) -> list:
 
 
 FLOOR_PROP = "bodymodel_floor_drops"   # on the root's data: per candidate and chunk, driven
+FLOOR_SUM_PROP = "bodymodel_floor_candidates"   # on the root: per candidate its drop, driven
 
 
 def install_floor_offset(obj, arm=None, *, spread: float = 3.0) -> tuple[np.ndarray, float]:
@@ -272,9 +273,10 @@ def install_floor_offset(obj, arm=None, *, spread: float = 3.0) -> tuple[np.ndar
     minimum over the few vertices that can be lowest for shapes within +-spread
     (core.floor.lowest_candidates), each candidate's height a linear expression in the keys.
 
-    Drivers: per candidate and chunk of at most CHUNK PCs an element of the float array
-    FLOOR_PROP on the root's data (low(0) - z_i(b), split), and the offset = max over the
-    candidates of the sum of their elements: all simple expressions (no Python). Returns (the
+    Drivers (no Python, any number of PCs and candidates): per candidate and chunk of at most
+    CHUNK PCs a simple expression, an element of the float array FLOOR_PROP on the root's data
+    (low(0) - z_i(b), split); per candidate their SUM, an element of FLOOR_SUM_PROP on the root;
+    the offset is the MAX of those. Returns (the
     candidate vertex indices, the largest miss of their min against the true lowest point on
     fresh sample shapes, scene units). The mesh's own coordinates (and so the keys) are untouched."""
     from ..core import floor
@@ -290,9 +292,6 @@ def install_floor_offset(obj, arm=None, *, spread: float = 3.0) -> tuple[np.ndar
     except TypeError:
         pass
     data = root.data
-    if data.animation_data is not None:
-        for fc in [f for f in data.animation_data.drivers if f.data_path == f'["{FLOOR_PROP}"]']:
-            data.animation_data.drivers.remove(fc)
     keys = meshdata.pc_keys(obj)
     t = len(keys)
     low0 = float(z0.min())
@@ -300,34 +299,26 @@ def install_floor_offset(obj, arm=None, *, spread: float = 3.0) -> tuple[np.ndar
     scale = float(np.ptp(z0)) or 1.0
     used = [[j for j in range(t) if abs(Dz[j, i]) * spread > 1e-9 * scale] for i in cand]
     chunks = [[u[c:c + CHUNK] for c in range(0, len(u), CHUNK)] or [[]] for u in used]
-    # keep the expression of the max within Blender's 256 characters: candidates in the order of
-    # how often they are the lowest, as many as fit (all of them in practice: 2-10)
-    order = list(range(len(cand)))
-    B = floor.sample_coefficients(t, spread, 200, seed=99)
-    wins = np.bincount(np.argmin(floor.heights(z0[cand], Dz[:, cand], B), axis=1), minlength=len(cand))
-    order.sort(key=lambda i: -wins[i])
-    n_el, terms, kept = 0, [], []
-    for i in order:
-        names = [f"e{n_el + c}" for c in range(len(chunks[i]))]
-        cand_expr = "max(" + ",".join(terms + ["+".join(names)]) + ")"
-        if len(cand_expr) > 250 and kept:
-            break
-        terms.append("+".join(names))
-        kept.append(i)
-        n_el += len(names)
     root.delta_location[2] = 0.0
-    data[FLOOR_PROP] = [0.0] * max(n_el, 1)
+    for idb, prop in ((root, FLOOR_SUM_PROP), (data, FLOOR_PROP)):
+        ad = idb.animation_data
+        if ad is not None:
+            for fc in [f for f in ad.drivers if f.data_path == f'["{prop}"]']:
+                ad.drivers.remove(fc)
+    n_el = sum(len(ch) for ch in chunks)
+    data[FLOOR_PROP] = [0.0] * n_el
+    root[FLOOR_SUM_PROP] = [0.0] * len(cand)
+    kind = "ARMATURE" if root.type == "ARMATURE" else "MESH"
     el = 0
-    top = root.driver_add("delta_location", 2).driver
-    top.type = "SCRIPTED"
-    for i in kept:
-        vi = int(cand[i])
+    for i, vi in enumerate(int(v) for v in cand):
+        total = root.driver_add(f'["{FLOOR_SUM_PROP}"]', i).driver
+        total.type = "SUM"
         for c, chunk in enumerate(chunks[i]):
             const = low0 - float(z0[vi]) if c == 0 else 0.0
-            parts = []
             if chunk:
                 d = data.driver_add(f'["{FLOOR_PROP}"]', el).driver
                 d.type = "SCRIPTED"
+                parts = []
                 for n, j in enumerate(chunk):
                     _single_prop(d, f"a{n}", "KEY", obj.data.shape_keys, f'key_blocks["{keys[j].name}"].value')
                     parts.append(f"{_num(-float(Dz[j, vi]))}*a{n}")
@@ -336,14 +327,13 @@ def install_floor_offset(obj, arm=None, *, spread: float = 3.0) -> tuple[np.ndar
                 d.expression = "+".join(parts).replace("+-", "-")
             else:
                 data[FLOOR_PROP][el] = const
-            kind = "ARMATURE" if root.type == "ARMATURE" else "MESH"
-            _single_prop(top, f"e{el}", kind, data, f'["{FLOOR_PROP}"][{el}]')
+            _single_prop(total, f"e{c}", kind, data, f'["{FLOOR_PROP}"][{el}]')
             el += 1
-    top.expression = "max(" + ",".join(terms) + ")" if len(terms) > 1 else terms[0]
-    if len(kept) < len(cand):   # what the left-out candidates cost, on the samples
-        Z = floor.heights(z0, Dz, B)
-        miss = max(miss, float((Z[:, cand[kept]].min(axis=1) - Z.min(axis=1)).max()))
-    return cand[kept], miss
+    top = root.driver_add("delta_location", 2).driver
+    top.type = "MAX"
+    for i in range(len(cand)):
+        _single_prop(top, f"d{i}", "OBJECT", root, f'["{FLOOR_SUM_PROP}"][{i}]')
+    return cand, miss
 
 
 def lowest_point(obj, depsgraph=None) -> float:
