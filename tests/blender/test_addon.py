@@ -370,7 +370,9 @@ def test_rig_deforms_the_body_plausibly(scene, humanoid_model):
     assert arm is not None and arm.type == "ARMATURE"
     assert set(rig_layout.BONE_NAMES) <= set(arm.data.bones.keys())
     mods = [m for m in obj.modifiers if m.type == "ARMATURE"]
-    assert len(mods) == 1 and mods[0].object == arm
+    # the mesh deforms by the hidden deform rig the control rig drives (live_joints)
+    from bodymodel.blender import live_joints
+    assert len(mods) == 1 and mods[0].object == live_joints.deform_rig(arm) is not None
     assert set(rig_layout.BONE_NAMES) <= set(obj.vertex_groups.keys())
     rest = _ev(obj)
     assert np.allclose(rest, humanoid_model.mean, atol=1e-2)  # rest pose = the mean
@@ -645,7 +647,9 @@ def test_to_blend_builds_and_saves_the_rigged_model(scene, humanoid_model, tmp_p
     bpy.ops.wm.open_mainfile(filepath=str(out2))
     obj = bpy.data.objects["BodyModel"]
     assert len(obj.data.shape_keys.key_blocks) == 6 and obj.parent.name == "BodyModel.Rig"
-    assert sorted(o.name for o in bpy.data.objects) == ["BodyModel", "BodyModel.Rig"]
+    # the template's objects are gone; the rig's hidden deform armature stays (live_joints)
+    assert sorted(o.name for o in bpy.data.objects) == ["BodyModel", "BodyModel.Rig", "BodyModel.Rig.deform"]
+    assert obj.modifiers["Armature"].object == bpy.data.objects["BodyModel.Rig.deform"]
     assert tb.main(["x", "--", "--model", str(tmp_path / "none.npz"), "--out", str(out)]) == 1
 
 

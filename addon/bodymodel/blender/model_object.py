@@ -7,7 +7,9 @@ landmark_names, template_landmarks (n,3), metadata) and builds:
   mean + sigma_j * p_j (sigma_j = sqrt(variance_j)), computed in float64 and stored as float32;
   slider -3..+3 so a value reads in standard deviations;
 - an armature "BodyModel.Rig" (the rigged template's, carried over, or a humanoid placed from the
-  landmarks and skinned with bodymodel.core.skinning), an Armature modifier, vertex groups.
+  landmarks and skinned with bodymodel.core.skinning), an Armature modifier, vertex groups; with
+  live joints the rig is a control rig and the modifier deforms by its hidden deform armature
+  "BodyModel.Rig.deform" (bodymodel.blender.live_joints).
 """
 from __future__ import annotations
 
@@ -51,9 +53,10 @@ def _check_model(model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 def _find_armature(obj):
+    """obj's rig: the control rig when its Armature modifier points at a live-joints deform rig."""
     for mod in obj.modifiers:
         if mod.type == "ARMATURE" and mod.object is not None:
-            return mod.object
+            return live_joints.control_rig(mod.object)
     if obj.parent is not None and obj.parent.type == "ARMATURE":
         return obj.parent
     return None
@@ -84,12 +87,16 @@ def _remove_existing(name: str, keep=None) -> None:
         arm = _find_armature(keep)
         if arm is not None and arm.name == name + RIG_SUFFIX:
             arm.name = keep.name + RIG_SUFFIX
+            deform = live_joints.deform_rig(arm)
+            if deform is not None:   # the new rig's deform armature takes the plain name
+                deform.name = arm.name + live_joints.DEFORM_SUFFIX
         return
     arm = _find_armature(old) if old.type == "MESH" else None
     for child in list(old.children):
         bpy.data.objects.remove(child, do_unlink=True)
     bpy.data.objects.remove(old, do_unlink=True)
     if arm is not None and arm.name == name + RIG_SUFFIX:
+        live_joints.remove_deform_rig(arm)
         bpy.data.objects.remove(arm, do_unlink=True)
 
 
@@ -248,6 +255,8 @@ def _carry_rig(obj, template_obj) -> None:
     arm.data = src_arm.data.copy()
     arm.name = obj.name + RIG_SUFFIX
     arm.animation_data_clear()
+    live_joints.remove_drivers(arm)   # a BodyModel template's: they drove the template's rig
+    arm.pop(live_joints.DEFORM_PROP, None)
     for coll in obj.users_collection:
         coll.objects.link(arm)
     arm.bodymodel.role = "RIG"
