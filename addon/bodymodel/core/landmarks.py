@@ -322,6 +322,9 @@ def _load_json(path: Path):
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise FileNotFoundError(f"landmark file not found: {path}") from None
+    except UnicodeDecodeError as exc:
+        raise LandmarkError(f"{path}: not a UTF-8 text file (byte {exc.start} cannot be decoded); "
+                            f"a landmark file is JSON text") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

@@ -317,6 +317,9 @@ def _parse_ply_header(path: Path, data: bytes):
                 raise _err(path, f"bad element count in PLY header line {lineno}: {raw.strip()!r}") from None
             if count < 0:
                 raise _err(path, f"negative element count in PLY header line {lineno}")
+            if count > len(data):  # every row takes at least a byte
+                raise _err(path, f"PLY header line {lineno} declares {count} '{words[1]}' rows, more than "
+                                 f"the file's {len(data)} bytes can hold (truncated or damaged)")
             elements.append(_PlyElement(words[1], count, []))
         elif key == "property":
             if not elements:
@@ -496,6 +499,13 @@ def _read_binary_element(path: Path, data: bytes, buf: np.ndarray, offset: int,
     return out, pos
 
 
+def _ascii_list_length(path: Path, el: _PlyElement, value: float) -> int:
+    """A list length read as text: a whole number >= 0 (nan, inf, 2.5 or -1 are damage)."""
+    if not (np.isfinite(value) and value == int(value) and value >= 0):
+        raise _err(path, f"bad list length {value!r} in element '{el.name}' (not a whole number >= 0)")
+    return int(value)
+
+
 def _read_ascii_elements(path: Path, data: bytes, offset: int, elements: list) -> dict:
     try:
         vals = np.array(data[offset:].split(), dtype=np.float64)
@@ -528,7 +538,7 @@ def _read_ascii_elements(path: Path, data: bytes, offset: int, elements: list) -
             if q >= vals.size:
                 raise _truncated(path, el)
             if p.is_list:
-                c = int(vals[q])
+                c = _ascii_list_length(path, el, vals[q])
                 layout.append((q - pos, c))
                 q += 1 + c
             else:
@@ -554,8 +564,8 @@ def _read_ascii_elements(path: Path, data: bytes, offset: int, elements: list) -
                     if pos >= vals.size:
                         raise _truncated(path, el)
                     if p.is_list:
-                        c = int(vals[pos])
-                        if c < 0 or pos + 1 + c > vals.size:
+                        c = _ascii_list_length(path, el, vals[pos])
+                        if pos + 1 + c > vals.size:
                             raise _truncated(path, el)
                         lists[p.name][0].append(vals[pos + 1:pos + 1 + c])
                         lists[p.name][1].append(c)
@@ -664,6 +674,8 @@ def _read_obj(path: Path) -> PolygonMesh:
                     i = int(s)
                 except ValueError:
                     raise _err(path, f"line {lineno}: bad face index {tok!r}") from None
+                if abs(i) >= 2 ** 31:  # no mesh has that many vertices (and it would not fit an int64 array)
+                    raise _err(path, f"line {lineno}: face index {i} out of range")
                 if i > 0:  # may refer forward; checked against the final count below
                     flat.append(i - 1)
                 elif i < 0:
@@ -694,7 +706,8 @@ _STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "
 
 def _merge_corners(path: Path, corners: np.ndarray) -> PolygonMesh:
     """(3T,3) triangle corners -> triangles with exactly equal corners merged, first-seen order."""
-    corners = np.asarray(corners, dtype=np.float64)
+    with np.errstate(invalid="ignore"):  # a signalling NaN in the file: refused just below, no warning
+        corners = np.asarray(corners, dtype=np.float64)
     if corners.shape[0] == 0:
         raise _err(path, "empty mesh: the file contains no triangles")
     _check_finite_corners(path, corners)
