@@ -155,3 +155,54 @@ def test_mutation_fuzz_is_deterministic_and_mutates():
     b = [_mutate(data, rng_b) for _ in range(50)]
     assert a == b
     assert sum(m != data for m in a) >= 45
+
+
+# ---- what the fuzz found, each as its own case (were raw ValueError / OverflowError / UnicodeDecodeError)
+
+def test_found_ascii_ply_list_length_that_is_not_a_whole_number(tmp_path):
+    V, F = _octahedron()
+    for bad in (b"nan", b"inf", b"2.5", b"-1"):
+        p = tmp_path / "a.ply"
+        write_mesh(p, V, F, binary=False)
+        text = p.read_bytes().replace(b"\n3 2 0 5\n", b"\n" + bad + b" 2 0 5\n")
+        p.write_bytes(text)
+        with pytest.raises(MeshFormatError, match=f"{p}: bad list length .* in element 'face'"):
+            read_mesh(p)
+
+
+def test_found_obj_face_index_beyond_any_mesh(tmp_path):
+    p = tmp_path / "a.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 99999999999999999999\n")
+    with pytest.raises(MeshFormatError, match=f"{p}: line 4: face index 99999999999999999999 out of range"):
+        read_mesh(p)
+
+
+def test_found_ply_element_count_larger_than_the_file(tmp_path):
+    V, F = _octahedron()
+    p = tmp_path / "a.ply"
+    write_mesh(p, V, F)
+    p.write_bytes(p.read_bytes().replace(b"element face 8\n", b"element face 99999999999999999999\n"))
+    with pytest.raises(MeshFormatError, match=f"{p}: PLY header line .* declares 99999999999999999999 'face' rows"):
+        read_mesh(p)
+
+
+def test_found_landmark_file_that_is_not_utf8(tmp_path):
+    p = tmp_path / "a.landmarks.json"
+    write_landmarks(p, {"vertex": [0.0, 0.0, 1.0]})
+    p.write_bytes(p.read_bytes().replace(b"vertex", b"vert\xf7x"))
+    with pytest.raises(LandmarkError, match=f"{p}: not a UTF-8 text file"):
+        read_landmarks(p)
+
+
+def test_found_signalling_nan_in_a_binary_stl_is_refused_without_a_warning(tmp_path):
+    import warnings
+    V, F = _octahedron()
+    p = tmp_path / "a.stl"
+    write_mesh(p, V, F)
+    data = bytearray(p.read_bytes())
+    data[84 + 12:84 + 16] = (0x7F818899).to_bytes(4, "little")  # triangle 0, corner 0, x: a signalling NaN
+    p.write_bytes(bytes(data))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(MeshFormatError, match=f"{p}: non-finite coordinate in triangle 0"):
+            read_mesh(p)
