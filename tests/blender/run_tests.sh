@@ -61,17 +61,19 @@ case "$which" in
   ui)
     BLENDER="${BLENDER:-$(command -v blender || true)}"
     command -v xvfb-run >/dev/null || { echo "xvfb-run not found (Debian package xvfb): UI smoke test skipped" >&2; exit 77; }
-    for cancel in 0 1; do
-      RESULT="$USER_SCRIPTS/ui-result-$cancel.txt"; LOG="$USER_SCRIPTS/ui-$cancel.log"
-      CANCEL=$cancel BODYMODEL_UI_RESULT="$RESULT" timeout 300 xvfb-run -a -s "-screen 0 1600x2600x24" \
+    # three runs: the job to the end; cancelled with ESC; undo and redo as it starts, while it runs and after it
+    for mode in run cancel undo; do
+      RESULT="$USER_SCRIPTS/ui-result-$mode.txt"; LOG="$USER_SCRIPTS/ui-$mode.log"
+      CANCEL=$([ $mode = cancel ] && echo 1 || echo 0) UNDO=$([ $mode = undo ] && echo 1 || echo 0) \
+        BODYMODEL_UI_RESULT="$RESULT" timeout 300 xvfb-run -a -s "-screen 0 1600x2600x24" \
         "$BLENDER" --factory-startup --window-geometry 0 0 1600 2600 --enable-event-simulate \
         --python "$ROOT/tests/blender/ui_smoke.py" >"$LOG" 2>&1 || true
       if grep -q "Traceback" "$LOG" || [ "$(cat "$RESULT" 2>/dev/null)" != "OK" ]; then
-        cat "$LOG" >&2; echo "UI smoke test (CANCEL=$cancel) failed: $(cat "$RESULT" 2>/dev/null)" >&2; exit 1
+        cat "$LOG" >&2; echo "UI smoke test ($mode) failed: $(cat "$RESULT" 2>/dev/null)" >&2; exit 1
       fi
       grep "^UI:" "$LOG" || true
     done
-    echo "UI smoke test passed (job run to the end, and cancelled with ESC)"
+    echo "UI smoke test passed (job run to the end, cancelled with ESC, undone and redone across it)"
     ;;
   *) echo "run_tests.sh: first argument must be 'blender', 'bpy', 'bpy5' or 'ui'" >&2; exit 2 ;;
 esac

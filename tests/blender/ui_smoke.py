@@ -1,7 +1,8 @@
 """UI smoke test for Blender with a window (run under Xvfb by `run_tests.sh ui`).
 
 Installs the zip, imports scans (BODYMODEL_UI_SCANS, default: made here), invokes
-Register Scans as the modal job from the 3D Viewport, sends ESC when CANCEL=1, builds the model,
+Register Scans as the modal job from the 3D Viewport, sends ESC when CANCEL=1 (with UNDO=1: undo
+and redo as the job starts, while it runs and after it, a save while it runs reopened at the end), builds the model,
 and draws every Body Model panel (moved to the sidebar's default "Item" tab, as Blender 3.4 has no
 API to switch tabs). Writes "OK" or the failure into $BODYMODEL_UI_RESULT and quits; a Python
 error in a panel's draw() shows as a traceback in the log, which run_tests.sh checks.
@@ -51,10 +52,37 @@ if not SCANS:
         mesh_io.write_mesh(os.path.join(SCANS, f"u{i}.ply"), V, F)
         landmarks.write_landmarks(os.path.join(SCANS, f"u{i}.landmarks.json"), L)
 CANCEL = os.environ.get("CANCEL") == "1"
+UNDO = os.environ.get("UNDO") == "1"   # ed.undo / ed.redo while the job runs and after it
 SHOT = os.environ.get("BODYMODEL_UI_SCREENSHOT")   # a PNG of the window once the panels are drawn
 if SHOT:
     SHOT = SHOT.replace(".png", f"-{int(CANCEL)}.png")
 state = {"t0": time.time(), "step": 0}
+
+
+def _all_landmarks():
+    """{scan: {landmark: (x, y, z)}} of every scan (fresh objects: undo replaces them all)."""
+    return {o.name: {lm.name: tuple(round(c, 6) for c in lm.co) for lm in o.bodymodel.landmarks}
+            for o in bpy.data.objects if o.bodymodel.role == "SCAN"}
+
+
+def _n_registered():
+    return len(bpy.data.collections["Registered"].objects) if "Registered" in bpy.data.collections else 0
+
+
+def _undo_redo(when, landmarks_kept_by_undo=True):
+    """Ctrl+Z then Shift+Ctrl+Z: after the redo everything is as before (landmarks, registrations);
+    after the undo too where the last undo step is a registration (the job pushes one per result)."""
+    before, n = _all_landmarks(), _n_registered()
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    after_undo, n_undo = _all_landmarks(), _n_registered()
+    assert bpy.ops.ed.redo() == {"FINISHED"}
+    after_redo, n_redo = _all_landmarks(), _n_registered()
+    print(f"UI: undo/redo {when}: registered {n} -> undo {n_undo} -> redo {n_redo}; "
+          f"landmarks after undo {'unchanged' if after_undo == before else 'changed'}")
+    if landmarks_kept_by_undo:
+        assert after_undo == before, f"undo {when} changed the landmarks"
+    assert after_redo == before, f"redo {when} changed the landmarks"
+    return n, n_undo, n_redo
 
 
 def _ctx():
@@ -121,12 +149,32 @@ def step():
                 if CANCEL:
                     win.event_simulate(type="ESC", value="PRESS")
                     win.event_simulate(type="ESC", value="RELEASE")
+                if UNDO:
+                    # before the job stored anything: the undo takes back the artist's last step
+                    # (placing suprasternale) and the tags the job gave the scans; the redo restores it
+                    n, n_undo, n_redo = _undo_redo("as the job starts", landmarks_kept_by_undo=False)
+                    assert n == n_undo == n_redo == 0, (n, n_undo, n_redo)
             elif s == 4:
                 from bodymodel.blender.ops_register import job_running
                 if job_running():
+                    if UNDO and "undo_during" not in state and _n_registered() >= 1:
+                        state["undo_during"] = n, n_undo, n_redo = _undo_redo("while the job runs")
+                        assert n_undo == n - 1 and n_redo == n, (n, n_undo, n_redo)
+                    elif UNDO and "saved" not in state and "undo_during" in state:
+                        # a save while the job runs holds what is stored so far and no running job
+                        path = os.path.join(tempfile.mkdtemp(prefix="bodymodel-ui-"), "mid-job.blend")
+                        assert bpy.ops.wm.save_as_mainfile(filepath=path, copy=True) == {"FINISHED"}
+                        state["saved"] = path, _all_landmarks(), _n_registered()
+                        print(f"UI: saved while the job runs, {state['saved'][2]} registered")
                     return 0.1 if time.time() - state["t0"] < 120 else _fail("the job never ended")
-                n = len(bpy.data.collections["Registered"].objects) if "Registered" in bpy.data.collections else 0
+                n = _n_registered()
                 print(f"UI: job '{sp.job_status}', {n} registered")
+                if UNDO:
+                    assert "undo_during" in state, "the job ended before undo could be tried while it ran"
+                    n, n_undo, n_redo = _undo_redo("after the job")
+                    assert n == 4 and n_undo == 3 and n_redo == 4, (n, n_undo, n_redo)
+                    sp = bpy.context.scene.bodymodel   # the old one is stale after an undo
+                    assert "failed" not in sp.job_status, sp.job_status
                 if CANCEL:
                     assert "cancelled" in sp.job_status, sp.job_status
                 else:
@@ -140,6 +188,14 @@ def step():
                 bpy.ops.screen.screenshot(filepath=SHOT)
                 print(f"UI: screenshot {SHOT}")
             else:
+                if UNDO:   # reopen the file saved while the job ran: landmarks and what was stored
+                    path, marks, n = state["saved"]
+                    bpy.ops.wm.open_mainfile(filepath=path)
+                    from bodymodel.blender.ops_register import job_running
+                    assert not job_running()
+                    assert _all_landmarks() == marks, "the file saved while the job ran lost landmarks"
+                    assert _n_registered() == n, (_n_registered(), n)
+                    print(f"UI: reopened the file saved while the job ran: landmarks and {n} registered")
                 _result("OK")
                 bpy.ops.wm.quit_blender()
                 return None

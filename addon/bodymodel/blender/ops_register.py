@@ -116,11 +116,10 @@ def _by_tag(tag):
 
 def find_scan(name: str):
     """The scan object a job was prepared for: by its tag (it may have been renamed since), else
-    by name; None when it was deleted."""
+    by name (an undo while the job runs can take the fresh tag away again); None when it was deleted."""
     tag = _JOB_IDS.get(name)
-    if tag is not None:
-        return _by_tag(tag)
-    return bpy.data.objects.get(name)
+    obj = _by_tag(tag) if tag is not None else None
+    return obj if obj is not None else bpy.data.objects.get(name)
 
 
 def store_result(context, template, faces, scan_name, result):
@@ -237,8 +236,9 @@ class RunningJob:
 
     def _store(self, context, items):
         sp = context.scene.bodymodel
-        template = _by_tag(self._template_id) if self._template_id is not None else \
-            bpy.data.objects.get(self.template_name)
+        template = _by_tag(self._template_id) if self._template_id is not None else None
+        if template is None:  # an undo while the job runs may have taken the tag away: by name
+            template = bpy.data.objects.get(self.template_name)
         for name, result, exc, _secs in items:
             if exc is not None:
                 self.failed.append(f"{name}: {sentence(exc)}")
@@ -359,12 +359,15 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
         running = _RUNNING
         if running is None:  # the job was dropped (file loaded)
             return self._end(context, cancelled=True)
+        stored = running.done
         if event.type == "ESC" and event.value == "PRESS":
             running.cancel_and_drain(context)
+            _push_undo_if_stored(running, stored)
             return self._end(context, cancelled=True)
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         finished = running.tick(context)
+        _push_undo_if_stored(running, stored)
         context.window_manager.progress_update(running.job.count)
         context.scene.bodymodel.job_progress, context.scene.bodymodel.job_status = running.job.progress()
         redraw_ui(context)
@@ -394,6 +397,14 @@ class BODYMODEL_OT_register_scans(BodyModelOperator, bpy.types.Operator):
         if self._timer is not None:
             context.window_manager.event_timer_remove(self._timer)
             self._timer = None
+
+
+def _push_undo_if_stored(running: RunningJob, stored_before: int) -> None:
+    """Each registration stored by the modal job is an undo step of its own: an undo while the job
+    runs (or after it) then takes back the last registration, not everything stored since the
+    artist's last step plus that step (Blender's undo restores the last step pushed)."""
+    if running.done != stored_before:
+        bpy.ops.ed.undo_push(message="Register Scans")
 
 
 @bpy.app.handlers.persistent
