@@ -19,16 +19,27 @@ else()
   set(_tests_default ON)
 endif()
 option(BODYMODEL_TESTS "the CTest suite (GoogleTest, pytest, Blender) and the benchmarks" ${_tests_default})
+# BODYMODEL_SANITIZE=ON: a tree of the core, the GoogleTest suite and the libFuzzer targets only,
+# built with clang under AddressSanitizer + UndefinedBehaviorSanitizer (cmake/BodymodelSanitized.cmake).
+# The main tree's CTest builds it once in build/sanitize (tests/native/sanitized.sh).
+option(BODYMODEL_SANITIZE "core + GoogleTest + libFuzzer targets under ASan+UBSan (clang), nothing else" OFF)
 # The interpreter we mean: the one Debian's Blender embeds (CPython 3.11).
 if(NOT Python_EXECUTABLE AND NOT SKBUILD)
   set(Python_EXECUTABLE /usr/bin/python3)
 endif()
-if(BODYMODEL_TESTS)
+if(BODYMODEL_SANITIZE)
+  # no Python module in this tree; sanitizer and coverage flags on everything compiled here
+  include(BodymodelSanitized)
+  bodymodel_sanitize_flags()
+  set(BODYMODEL_BLAS NONE CACHE STRING "" FORCE)  # Eigen's own kernels, instrumented like our code
+elseif(BODYMODEL_TESTS)
   find_package(Python 3.11 EXACT REQUIRED COMPONENTS Interpreter Development.Module)
 else()
   find_package(Python 3.11 REQUIRED COMPONENTS Interpreter Development.Module)
 endif()
-find_package(pybind11 CONFIG REQUIRED)
+if(NOT BODYMODEL_SANITIZE)
+  find_package(pybind11 CONFIG REQUIRED)
+endif()
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(embree 3 REQUIRED)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
@@ -52,6 +63,11 @@ bodymodel_use_blas(bodymodel_core "${BODYMODEL_BLAS}")
 target_link_libraries(bodymodel_core PRIVATE OpenSubdiv::osdCPU)
 if(NOT MSVC)
   target_compile_options(bodymodel_core PRIVATE -Wall -Wextra)
+endif()
+
+if(BODYMODEL_SANITIZE)
+  bodymodel_sanitized_targets()  # the GoogleTest suite and the fuzz targets against this core
+  return()
 endif()
 
 # --- Python module (thin bindings) ------------------------------------------
@@ -112,6 +128,31 @@ if(BODYMODEL_TEST_SOURCES)
   target_link_libraries(bodymodel_native_tests PRIVATE bodymodel_core GTest::gtest_main)
   gtest_discover_tests(bodymodel_native_tests TEST_PREFIX "native." DISCOVERY_TIMEOUT 60)
 endif()
+
+# --- the native core under ASan + UBSan, and its libFuzzer targets (tests/native/sanitized.sh) ---
+# native.sanitized.build   clang builds build/sanitize once (core + GoogleTest + fuzz targets,
+#                          cmake/BodymodelSanitized.cmake), incrementally afterwards
+# native.sanitized.gtest   the whole GoogleTest suite, sanitized: any ASan/UBSan/LSan finding fails it
+# native.fuzz.NAME         native/fuzz/fuzz_NAME.cpp for BODYMODEL_FUZZ_SECONDS (9 s each: 54 s for
+#                          the six targets) from its committed seeds
+# native.fuzz.NAME.regressions  fuzz_NAME once on each committed crasher (native/fuzz/regressions/NAME)
+# Skipped (77) where clang++ is not installed.
+set(BODYMODEL_FUZZ_SECONDS 9 CACHE STRING "seconds each libFuzzer target runs in the test suite")
+set(_sanitized "${CMAKE_CURRENT_SOURCE_DIR}/tests/native/sanitized.sh")
+add_test(NAME native.sanitized.build COMMAND ${_sanitized} build ${CMAKE_BINARY_DIR})
+set_tests_properties(native.sanitized.build PROPERTIES FIXTURES_SETUP sanitized TIMEOUT 2400)
+add_test(NAME native.sanitized.gtest COMMAND ${_sanitized} gtest ${CMAKE_BINARY_DIR})
+set(_sanitized_tests native.sanitized.gtest)
+file(GLOB _fuzz_sources CONFIGURE_DEPENDS native/fuzz/fuzz_*.cpp)
+foreach(_src IN LISTS _fuzz_sources)
+  get_filename_component(_name "${_src}" NAME_WE)
+  string(REGEX REPLACE "^fuzz_" "" _name "${_name}")
+  add_test(NAME native.fuzz.${_name} COMMAND ${_sanitized} fuzz ${CMAKE_BINARY_DIR} ${_name} ${BODYMODEL_FUZZ_SECONDS})
+  add_test(NAME native.fuzz.${_name}.regressions COMMAND ${_sanitized} regressions ${CMAKE_BINARY_DIR} ${_name})
+  list(APPEND _sanitized_tests native.fuzz.${_name} native.fuzz.${_name}.regressions)
+endforeach()
+set_tests_properties(native.sanitized.build ${_sanitized_tests} PROPERTIES SKIP_RETURN_CODE 77)
+set_tests_properties(${_sanitized_tests} PROPERTIES FIXTURES_REQUIRED sanitized TIMEOUT 900)
 
 add_test(NAME python.core
   COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/tests/python)
