@@ -135,7 +135,8 @@ endif()
 # native.sanitized.gtest   the whole GoogleTest suite, sanitized: any ASan/UBSan/LSan finding fails it
 # native.fuzz.NAME         native/fuzz/fuzz_NAME.cpp for BODYMODEL_FUZZ_SECONDS (9 s each: 54 s for
 #                          the six targets) from its committed seeds
-# native.fuzz.NAME.regressions  fuzz_NAME once on each committed crasher (native/fuzz/regressions/NAME)
+# native.fuzz.NAME.regressions  fuzz_NAME once on each committed crasher (native/fuzz/regressions/NAME;
+#                          the entry exists where that folder has one)
 # Skipped (77) where clang++ is not installed.
 set(BODYMODEL_FUZZ_SECONDS 9 CACHE STRING "seconds each libFuzzer target runs in the test suite")
 set(_sanitized "${CMAKE_CURRENT_SOURCE_DIR}/tests/native/sanitized.sh")
@@ -148,8 +149,12 @@ foreach(_src IN LISTS _fuzz_sources)
   get_filename_component(_name "${_src}" NAME_WE)
   string(REGEX REPLACE "^fuzz_" "" _name "${_name}")
   add_test(NAME native.fuzz.${_name} COMMAND ${_sanitized} fuzz ${CMAKE_BINARY_DIR} ${_name} ${BODYMODEL_FUZZ_SECONDS})
-  add_test(NAME native.fuzz.${_name}.regressions COMMAND ${_sanitized} regressions ${CMAKE_BINARY_DIR} ${_name})
-  list(APPEND _sanitized_tests native.fuzz.${_name} native.fuzz.${_name}.regressions)
+  list(APPEND _sanitized_tests native.fuzz.${_name})
+  file(GLOB _crashers CONFIGURE_DEPENDS native/fuzz/regressions/${_name}/*)
+  if(_crashers)  # only where a crasher was committed
+    add_test(NAME native.fuzz.${_name}.regressions COMMAND ${_sanitized} regressions ${CMAKE_BINARY_DIR} ${_name})
+    list(APPEND _sanitized_tests native.fuzz.${_name}.regressions)
+  endif()
 endforeach()
 set_tests_properties(native.sanitized.build ${_sanitized_tests} PROPERTIES SKIP_RETURN_CODE 77)
 set_tests_properties(${_sanitized_tests} PROPERTIES FIXTURES_REQUIRED sanitized TIMEOUT 900)
