@@ -133,12 +133,12 @@ endif()
 # native.sanitized.build   clang builds build/sanitize once (core + GoogleTest + fuzz targets,
 #                          cmake/BodymodelSanitized.cmake), incrementally afterwards
 # native.sanitized.gtest   the whole GoogleTest suite, sanitized: any ASan/UBSan/LSan finding fails it
-# native.fuzz.NAME         native/fuzz/fuzz_NAME.cpp for BODYMODEL_FUZZ_SECONDS (9 s each: 54 s for
-#                          the six targets) from its committed seeds
+# native.fuzz.NAME         native/fuzz/fuzz_NAME.cpp for BODYMODEL_FUZZ_SECONDS (7 s each; with start-up and
+#                          the leak check at exit under 60 s for the six) from its committed seeds
 # native.fuzz.NAME.regressions  fuzz_NAME once on each committed crasher (native/fuzz/regressions/NAME;
 #                          the entry exists where that folder has one)
 # Skipped (77) where clang++ is not installed.
-set(BODYMODEL_FUZZ_SECONDS 9 CACHE STRING "seconds each libFuzzer target runs in the test suite")
+set(BODYMODEL_FUZZ_SECONDS 7 CACHE STRING "seconds each libFuzzer target runs in the test suite")
 set(_sanitized "${CMAKE_CURRENT_SOURCE_DIR}/tests/native/sanitized.sh")
 add_test(NAME native.sanitized.build COMMAND ${_sanitized} build ${CMAKE_BINARY_DIR})
 set_tests_properties(native.sanitized.build PROPERTIES FIXTURES_SETUP sanitized TIMEOUT 2400)

@@ -4,8 +4,8 @@
 #                                        GoogleTest suite and the libFuzzer targets (incremental)
 #   sanitized.sh gtest BUILD             the GoogleTest suite, sanitized
 #   sanitized.sh fuzz BUILD NAME SECS    libFuzzer target fuzz_NAME for SECS seconds from its seed
-#                                        corpus (native/fuzz/corpus/NAME); what it learns is kept in
-#                                        BUILD/sanitize/corpus/NAME, a crasher in BUILD/sanitize/crashers/
+#                                        corpus (native/fuzz/corpus/NAME); what this run learned is
+#                                        left in BUILD/sanitize/corpus/NAME, a crasher in BUILD/sanitize/crashers/
 #   sanitized.sh regressions BUILD NAME  fuzz_NAME once on each committed crasher
 #                                        (native/fuzz/regressions/NAME/*): none may fail again
 # Exit 77 (CTest: skipped) where clang++ is not installed (./bodymodel installs it).
@@ -44,8 +44,11 @@ case "$what" in
   fuzz)
     command -v clang++ >/dev/null || exit 77
     name="$3"; secs="$4"; need_tree "fuzz_$name"
+    # each run starts from the committed seeds alone (a corpus kept from run to run grows, and
+    # libFuzzer reads all of it before the clock starts: the time would no longer be bounded);
+    # learned inputs go to the first folder (the build tree's, this run's), the seeds are only read
+    rm -rf "$TREE/corpus/$name"
     mkdir -p "$TREE/corpus/$name" "$TREE/crashers"
-    # learned inputs go to the first folder (the build tree's), the committed seeds are only read
     exec "$TREE/fuzz_$name" -max_total_time="$secs" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
       -artifact_prefix="$TREE/crashers/$name-" "$TREE/corpus/$name" "$ROOT/native/fuzz/corpus/$name"
     ;;
