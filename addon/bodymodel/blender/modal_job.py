@@ -210,18 +210,28 @@ class ModalJobOperator:
         store = _RUNNING.get(self.job_kind)
         if store is None:  # the job was dropped (file loaded)
             return self._end(context, cancelled=True)
+        stored = store.done
         if event.type == "ESC" and event.value == "PRESS":
             store.cancel_and_drain(context)
+            self._push_undo_if_stored(store, stored)
             return self._end(context, cancelled=True)
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         finished = store.tick(context)
+        self._push_undo_if_stored(store, stored)
         context.window_manager.progress_update(store.job.count)
         context.scene.bodymodel.job_progress, context.scene.bodymodel.job_status = store.job.progress()
         redraw_ui(context)
         if finished:
             return self._end(context, cancelled=False)
         return {"PASS_THROUGH"}
+
+    def _push_undo_if_stored(self, store: ResultStore, stored_before: int) -> None:
+        """Each result the modal job stores is an undo step of its own: an undo while the job runs
+        (or after it) then takes back the last result, not everything stored since the artist's
+        last step plus that step (Blender's undo restores the last step pushed)."""
+        if store.done != stored_before:
+            bpy.ops.ed.undo_push(message=self.bl_label)
 
     def _remove_timer(self, context):
         if self._timer is not None:

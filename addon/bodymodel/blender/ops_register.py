@@ -113,11 +113,10 @@ def _by_tag(tag):
 
 def find_scan(name: str):
     """The scan object a job was prepared for: by its tag (it may have been renamed since), else
-    by name; None when it was deleted."""
+    by name (an undo while the job runs can take the fresh tag away again); None when it was deleted."""
     tag = _JOB_IDS.get(name)
-    if tag is not None:
-        return _by_tag(tag)
-    return bpy.data.objects.get(name)
+    obj = _by_tag(tag) if tag is not None else None
+    return obj if obj is not None else bpy.data.objects.get(name)
 
 
 def store_result(context, template, faces, scan_name, result):
@@ -157,8 +156,9 @@ class RunningJob(ResultStore):
         self.faces = faces
 
     def store_one(self, context, name, result):
-        template = _by_tag(self._template_id) if self._template_id is not None else \
-            bpy.data.objects.get(self.template_name)
+        template = _by_tag(self._template_id) if self._template_id is not None else None
+        if template is None:  # an undo while the job runs may have taken the tag away: by name
+            template = bpy.data.objects.get(self.template_name)
         if template is None:
             return (f"the template '{self.template_name}' was deleted while the job ran, so its "
                     "registration was not stored.")
