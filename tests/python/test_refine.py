@@ -88,14 +88,15 @@ def test_stiffness_schedules_parse_and_must_go_from_stiff_to_soft():
 
 
 def test_nicp_round_one_takes_the_shorter_schedule_only_when_model_prior_rounds_follow():
-    from types import SimpleNamespace
+    """RegistrationOptions.resolve decides the NICP schedule (the CLI passes --rounds through)."""
+    from bodymodel.core.pipeline import RegistrationOptions
+    from bodymodel.core.refine import DEFAULT_STIFFNESS, ROUND_ONE_STIFFNESS
 
-    from bodymodel.core.cli import _round_one_stiffness
-    from bodymodel.core.refine import ROUND_ONE_STIFFNESS
-    nicp = dict(refine="nicp")
-    assert _round_one_stiffness(SimpleNamespace(nicp_stiffness=None, rounds=1, **nicp)) == ()   # single-pass default
-    assert _round_one_stiffness(SimpleNamespace(nicp_stiffness=None, rounds=3, **nicp)) == ROUND_ONE_STIFFNESS
-    assert _round_one_stiffness(SimpleNamespace(nicp_stiffness=(8.0, 2.0), rounds=3, **nicp)) == (8.0, 2.0)
+    def schedule(**kw):
+        return RegistrationOptions(**kw).resolve().nicp_stiffness
+    assert schedule(refine="nicp") == DEFAULT_STIFFNESS                 # single pass
+    assert schedule(refine="nicp", rounds=3) == ROUND_ONE_STIFFNESS
+    assert schedule(refine="nicp", rounds=3, nicp_stiffness=(8.0, 2.0)) == (8.0, 2.0)
     # the default refinement (the smooth fit) has no stiffness schedule to shorten
-    assert _round_one_stiffness(SimpleNamespace(nicp_stiffness=None, rounds=3, refine=None)) == ()
+    assert schedule(rounds=3) == ()
     assert len(ROUND_ONE_STIFFNESS) < len(nicp_options().stiffness)

@@ -39,25 +39,14 @@ def _registration_options(args):
                                max_distance=args.max_distance,
                                max_normal_angle_deg=args.max_normal_angle,
                                refine=getattr(args, "refine", None) or "auto",
-                               nicp_stiffness=_round_one_stiffness(args),
+                               nicp_stiffness=tuple(getattr(args, "nicp_stiffness", None) or ()),
+                               rounds=max(1, int(getattr(args, "rounds", 1) or 1)),
                                prealign=_prealign_choice(args)).validate()
 
 
 def _prealign_choice(args) -> str:
     """--prealign as given, else "auto" (RegistrationOptions decides: limbs in robust mode)."""
     return getattr(args, "prealign", None) or "auto"
-
-
-def _round_one_stiffness(args) -> tuple:
-    """--nicp-stiffness as given; else the shorter round-one schedule when model-prior rounds follow
-    (refine.py says why), () = the single-pass default otherwise."""
-    given = getattr(args, "nicp_stiffness", None)
-    if given:
-        return tuple(given)
-    if getattr(args, "rounds", 1) > 1 and getattr(args, "refine", None) == "nicp":
-        from .refine import ROUND_ONE_STIFFNESS
-        return ROUND_ONE_STIFFNESS
-    return ()
 
 
 def _stiffness_arg(text: str) -> tuple:

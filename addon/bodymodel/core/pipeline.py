@@ -65,6 +65,9 @@ class RegistrationOptions:
     # (core/articulate.py); "none" = the plain TPS (the paper's chain); "auto" = limbs in robust
     # mode on a triangle template, none in paper mode and for a subdivision cage
     prealign: str = "auto"
+    # model-prior rounds that follow this registration (register --rounds N): with rounds, round
+    # one's NICP takes the shorter schedule refine.ROUND_ONE_STIFFNESS (refine.py says why)
+    rounds: int = 1
 
     def validate(self) -> "RegistrationOptions":
         if self.kernel not in KERNELS:
@@ -118,6 +121,9 @@ class RegistrationOptions:
                              "pre-aligned (leave --prealign out)")
         if o.nicp_stiffness and o.refine != "nicp":
             raise ValueError("--nicp-stiffness sets the schedule of --refine nicp; add --refine nicp or leave it out")
+        if o.refine == "nicp" and not o.nicp_stiffness:
+            from .refine import DEFAULT_STIFFNESS, ROUND_ONE_STIFFNESS
+            o.nicp_stiffness = ROUND_ONE_STIFFNESS if o.rounds > 1 else DEFAULT_STIFFNESS
         return o
 
 
@@ -327,12 +333,12 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
                            "reverse_matched_fraction": fit.reverse_matched_fraction,
                            "steps": fit.steps, "seconds": fit.seconds}
     elif options.refine == "nicp":
-        from .refine import DEFAULT_STIFFNESS, LandmarkAnchors, nicp_options, refine_nicp, snap_to_surface
+        from .refine import LandmarkAnchors, nicp_options, refine_nicp, snap_to_surface
         t3 = time.perf_counter()
         anchors = LandmarkAnchors.on_mesh(template.mesh.vertices, template.mesh.faces, src_on_template, names)
         matched = (corr.status == 0) | (corr.status == 1)   # ray hits and closest-point fallbacks
         nicp = refine_nicp(scene, warped, template.mesh.faces, anchors, snap_to_surface(scene, dst),
-                           nicp_options(threads=options.threads, stiffness=options.nicp_stiffness or DEFAULT_STIFFNESS),
+                           nicp_options(threads=options.threads, stiffness=options.nicp_stiffness),
                            initial_targets=corr.positions, initial_weights=matched.astype(np.float64))
         vertices = nicp.vertices
         timings["refine_s"] = time.perf_counter() - t3
