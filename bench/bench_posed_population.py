@@ -100,6 +100,10 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=12)
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--pose-scale", type=float, default=1.0, help="multiplies every pose range (0 = A-pose)")
+    ap.add_argument("--arm-drop", type=float, default=0.0,
+                    help="degrees both upper arms are lowered towards the sides (adduction about the forward "
+                         "axis) on top of the sampled pose: MakeHuman's A-pose arms hang ~45 deg out, 35 brings "
+                         "them to the sides")
     ap.add_argument("--batch", type=int, default=6, help="meshes per Blender process")
     scansim.add_param_args(ap)
     a = ap.parse_args(argv)
@@ -120,11 +124,18 @@ def main(argv=None) -> int:
         V = model.synthesize(height=h, **mpar)                       # metres, +Y up, facing +Z
         P = 1000.0 * np.column_stack([V[:, 0], -V[:, 2], V[:, 1]])   # mm, +Z up, facing -Y
         angles = sample_pose(rng, a.pose_scale)
+        if a.arm_drop:      # + about y (backward) lowers the left arm (+X side), - the right one
+            angles["upper_arm_l"].append(("y", a.arm_drop))
+            angles["upper_arm_r"].append(("y", -a.arm_drop))
         Q = pose_body(P, model.faces, lv, angles)
         Vp = np.column_stack([Q[:, 0], Q[:, 2], -Q[:, 1]]) / 1000.0  # back to MakeHuman's frame
         s.update(id=f"mp{i:03d}", height_param=h, seed=a.seed * 100000 + i)
         items.append(dict(V_m=Vp, F=model.faces, seed=s["seed"], landmark_vertices=lv, hole_centres=hc, params=params))
-        poses.append({f"pose_{b}_{ax}": round(d, 2) for b, lst in angles.items() for ax, d in lst})
+        pose: dict = {}
+        for b, lst in angles.items():       # turns about the same axis add up (e.g. --arm-drop)
+            for ax, d in lst:
+                pose[f"pose_{b}_{ax}"] = pose.get(f"pose_{b}_{ax}", 0.0) + d
+        poses.append({k: round(d, 2) for k, d in pose.items()})
     print(f"synthesised and posed {len(items)} bodies in {time.time() - t0:.1f} s", flush=True)
     rows = []
     for b in range(0, len(items), a.batch):

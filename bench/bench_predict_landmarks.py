@@ -138,6 +138,7 @@ def main(argv=None) -> int:
     articulations: dict = {}
     per_lm: dict = {}
     seconds, cpu = [], []
+    stage_cpu: dict = {}
     detected_ok = {"units": 0, "up": 0, "n": 0}
     failures = []
     for i, sid in enumerate(test):
@@ -153,6 +154,9 @@ def main(argv=None) -> int:
             pred = predict_landmarks(model, moved, scan_label=sid)
             seconds.append(time.perf_counter() - t0)
             cpu.append(pred.seconds["cpu_s"])
+            for k, v in pred.seconds.items():
+                if k.endswith("_cpu_s"):
+                    stage_cpu.setdefault(k[:-len("_cpu_s")], []).append(v)
         except PredictionError as exc:
             failures.append(str(exc))
             print(f"{sid} [{label}]: FAILED {exc}")
@@ -207,7 +211,9 @@ def main(argv=None) -> int:
             "per_landmark_truth_mean": {n: float(np.mean(v)) for n, v in per_lm.items()},
             "confidence_high": stats(hi) if len(hi) else None, "confidence_low": stats(lo) if len(lo) else None,
             "confidence_error_spearman": float(_spearman(c[:, 0], c[:, 1])),
-            "seconds_per_scan": stats(seconds), "cpu_seconds_per_scan": stats(cpu), "detected": detected_ok, "rows": rows})
+            "seconds_per_scan": stats(seconds), "cpu_seconds_per_scan": stats(cpu),
+            "cpu_seconds_per_stage": {k: float(np.mean(v)) for k, v in stage_cpu.items()},
+            "detected": detected_ok, "rows": rows})
         print()
         print(f"model from {len(train)} subjects ({train[0]}..{train[-1]}, even ids); {len(rows)} held-out scans "
               f"predicted, {len(failures)} failed")
@@ -229,6 +235,8 @@ def main(argv=None) -> int:
         print("worst landmarks (mean vs truth): " + ", ".join(f"{n} {e:.1f}" for n, e in worst))
         print(f"seconds per scan (wall, on a shared machine): {fmt(result['seconds_per_scan']).replace(' mm', ' s')}")
         print(f"CPU seconds per scan (both cores counted):   {fmt(result['cpu_seconds_per_scan']).replace(' mm', ' s')}")
+        if stage_cpu:
+            print("  mean CPU s per stage: " + ", ".join(f"{k} {np.mean(v):.2f}" for k, v in stage_cpu.items()))
     out.mkdir(parents=True, exist_ok=True)
     (out / "predict_landmarks.json").write_text(json.dumps(result, indent=1) + "\n")
     return 1 if failures else 0

@@ -62,14 +62,19 @@ class PredictionError(ValueError):
 @dataclass
 class PredictOptions:
     scan_samples: int = 3000             # scan vertices matched back to the model in the coarse fits
+    align_vertices: int = 3000           # vertices of the model's decimated copy the coarse fit runs on
+    search_vertices: int = 800           # ... and the quick fits that score the placements
+    search_samples: int = 1000           # scan samples of those quick fits (the first of scan_samples)
     ambiguous_lateral: float = 1.25      # 2nd/3rd principal spread below this: try both as the lateral axis
     quick_iterations: int = 4            # closest-point rounds of the fit that scores each placement
     coarse_iterations: int = 40          # closest-point rounds of the chosen placement's coarse fit
     max_alignment_mm: float = 25.0       # a best coarse fit farther from the scan than this: not aligned
     refine: bool = True                  # the non-rigid refinement (step 4)
+    refine_steps_per_stage: int = 2      # match -> solve steps per stage of the refinement
     refine_schedule: str = "full"        # "full": the registration's smooth fit schedule; "prior": its last 4 stages
     articulation: str = "auto"           # with model_fit="fit_scan": its auto | rigid | limbs
     model_fit: str = "symmetric"         # "symmetric": closest points both ways; "fit_scan": fit.fit_scan's
+    shape_iterations: int = 1            # pose/shape alternations of each round's fit (prior.fit_shape)
     model_iterations: int = 4            # closest-point rounds of step 3 (from the coarse fit: close already)
     regularization: float = 1.0          # weight of the model's shape prior in the fits (prior.fit_shape)
     anneal: float = 1e4                  # the coarse fits start with the prior this many times stiffer
@@ -169,20 +174,23 @@ class _CoarseModel:
 _COARSE_CACHE: dict = {}
 
 
-def _coarse_model(model) -> _CoarseModel:
+def _coarse_model(model, n_vertices: int) -> _CoarseModel:
+    """The model on a decimated copy of its template with about n_vertices vertices (the model
+    itself when its template has no more), built once per model and size."""
     from .refine import CoarseLevel
-    key = id(model)
+    key = (id(model), int(n_vertices))
     hit = _COARSE_CACHE.get(key)
     if hit is not None and hit[0] is model:
         return hit[1]
-    level = CoarseLevel.of_template(model.mean, model.faces)
+    level = CoarseLevel.of_template(model.mean, model.faces, n_vertices)
     if level is None:       # a small template: the model itself
         cm = _CoarseModel(model.mean, model.components, model.variances, model.faces)
     else:
         comps = np.stack([level.restrict(c) for c in model.components]) if model.n_components else \
             np.zeros((0, len(level.vertices), 3))
         cm = _CoarseModel(level.restrict(model.mean), comps, model.variances, level.faces)
-    _COARSE_CACHE.clear()
+    if any(k[0] != key[0] for k in _COARSE_CACHE):     # another model: forget the old one's copies
+        _COARSE_CACHE.clear()
     _COARSE_CACHE[key] = (model, cm)
     return cm
 
@@ -206,22 +214,31 @@ def _reverse_targets(scan_pts, scan_normals, vertices, faces, bound):
     return pos, cnt
 
 
-def _coarse_fit(cm: _CoarseModel, scene, scan_pts, R, t, iterations, extra=None, bounds=(200.0, 20.0),
-                regularization=1.0, anneal=1.0, b0=None):
-    """Model fit (rigid pose + shape) on the model `cm` from the placement x -> x R^T + t, to
-    closest scan points both ways with compatible normals (scan_pts = (points, normals), a sample
-    of the scan), the distance bound shrinking over `bounds` (mm). extra: (vertex indices, targets,
-    weight) fixed point targets (given landmarks).
-    Returns (mean symmetric distance mm, ModelFit on `cm`)."""
+def _schedule(rounds, bounds=(200.0, 20.0), regularization=1.0, anneal=1.0):
+    """[(distance bound mm, prior weight)] of an ICP fit's rounds: the bound shrinking over `bounds`
+    and the shape prior annealed from `anneal` times stiffer (nearly rigid: early matches are poor
+    and would bend the shape into a wrong minimum) to `regularization`."""
+    n = max(2, int(rounds))
+    regs = np.geomspace(max(regularization, 1e-12) * anneal, regularization, n) if anneal > 1 else [regularization] * n
+    return list(zip(np.geomspace(bounds[0], bounds[1], n), regs))
+
+
+def _coarse_fit(cm: _CoarseModel, scene, scan_pts, R, t, schedule, extra=None, b0=None, shape_iterations=1,
+                score=True):
+    """Model fit (rigid pose + shape) on the model `cm` from the placement x -> x R^T + t (and the
+    shape b0), to closest scan points both ways with compatible normals (scan_pts = (points,
+    normals), a sample of the scan), one round per (distance bound mm, prior weight) of `schedule`
+    (_schedule), each round one pose/shape alternation continuing the last. extra: (points on the
+    model's mean (L,3), their targets (L,3), weight): fixed targets (given landmarks) for the vertex
+    nearest each point. Returns (mean symmetric distance mm, or None without `score`; ModelFit on `cm`)."""
     scan_pts, scan_normals = scan_pts
     start = cm.mean if b0 is None else cm.mean + np.einsum("i,ikd->kd", b0, cm.components[:len(b0)])
     v = start @ R.T + t
     fit = None
-    n = max(2, iterations)
-    # the shape prior annealed from stiff (nearly rigid: early matches are poor and would bend the
-    # shape into a wrong minimum) to `regularization`
-    regs = np.geomspace(max(regularization, 1e-12) * anneal, regularization, n) if anneal > 1 else [regularization] * n
-    for bound, reg in zip(np.geomspace(bounds[0], bounds[1], n), regs):
+    warm = b0
+    if extra is not None:
+        near = np.argmin(((cm.mean[None] - extra[0][:, None]) ** 2).sum(2), axis=1)
+    for bound, reg in schedule:
         cp = scene.closest_points(np.ascontiguousarray(v), float(bound))
         ok = np.asarray(cp["found"], bool)
         # no match where the normals disagree (the model's soles and crown over the scan's holes)
@@ -232,19 +249,20 @@ def _coarse_fit(cm: _CoarseModel, scene, scan_pts, R, t, iterations, extra=None,
         target += rpos
         weight += rcnt
         if extra is not None:
-            vi, ti, wi = extra
-            np.add.at(target, vi, wi * ti)
-            np.add.at(weight, vi, wi)
+            np.add.at(target, near, extra[2] * extra[1])
+            np.add.at(weight, near, extra[2])
         has = weight > 0
         target[has] /= weight[has, None]
         target[~has] = v[~has]
-        fit = fit_shape(cm.mean, cm.components, cm.variances, target, np.minimum(weight, 5.0), iterations=3,
-                        regularization=float(reg))
+        fit = fit_shape(cm.mean, cm.components, cm.variances, target, np.minimum(weight, 5.0),
+                        iterations=shape_iterations, regularization=float(reg), b0=warm)
+        warm = fit.b
         v = fit.vertices
+    if not score:
+        return None, fit
     d_fwd = scene.closest_points(np.ascontiguousarray(v))["distance"]
     d_rev = RayScene(v, cm.faces).closest_points(scan_pts)["distance"]   # scan_pts: the points alone here
-    score = 0.5 * (float(np.mean(np.minimum(d_fwd, 100.0))) + float(np.mean(np.minimum(d_rev, 100.0))))
-    return score, fit
+    return 0.5 * (float(np.mean(np.minimum(d_fwd, 100.0))) + float(np.mean(np.minimum(d_rev, 100.0)))), fit
 
 
 def _placements(scan_axes, model_frame, lateral_axes=(1, 2)):
@@ -274,14 +292,33 @@ def _neighbourhoods(model, anchors: LandmarkAnchors, radius):
 
 # ----------------------------------------------------------------------------------- main
 
+class _StageClock:
+    """Wall and CPU seconds (process time: every thread of the process, native ones included) of
+    each stage of a prediction, in order: {stage}_s, {stage}_cpu_s, total_s, cpu_s."""
+
+    def __init__(self):
+        self._t = [(None, time.perf_counter(), time.process_time())]
+
+    def stage(self, name):
+        self._t.append((name, time.perf_counter(), time.process_time()))
+
+    def seconds(self) -> dict:
+        out = {}
+        for (_, w0, c0), (name, w1, c1) in zip(self._t, self._t[1:]):
+            out[f"{name}_s"] = out.get(f"{name}_s", 0.0) + w1 - w0
+            out[f"{name}_cpu_s"] = out.get(f"{name}_cpu_s", 0.0) + c1 - c0
+        out["total_s"] = self._t[-1][1] - self._t[0][1]
+        out["cpu_s"] = self._t[-1][2] - self._t[0][2]
+        return out
+
+
 def predict_landmarks(model, scan, *, given: dict | None = None, options: PredictOptions | None = None,
                       scan_label: str = "scan", names=None) -> Prediction:
     """Predicts the model's landmarks (or `names` of them) on `scan` (a Mesh in any placement, units
     and up axis); see the module docstring. given: {name: (3,)} landmarks placed by hand, in the
     scan's frame and units (>= 3 of the model's, not all on a line), used for the alignment and kept."""
     o = options or PredictOptions()
-    t0 = time.perf_counter()
-    c0 = time.process_time()
+    clock = _StageClock()
     if not model.landmark_names:
         raise PredictionError("the model has no landmarks to predict; rebuild it from a register output "
                               "whose template has landmarks")
@@ -310,9 +347,11 @@ def predict_landmarks(model, scan, *, given: dict | None = None, options: Predic
     rng = np.random.default_rng(0)
     pick = rng.choice(len(V), size=min(len(V), o.scan_samples), replace=False)
     scan_pts = (np.ascontiguousarray(V[pick]), np.ascontiguousarray(vertex_normals(V, F)[pick]))
-    cm = _coarse_model(model)
+    cm = _coarse_model(model, o.align_vertices)
+    sm = _coarse_model(model, o.search_vertices)
+    coarse_schedule = _schedule(o.coarse_iterations, regularization=o.regularization, anneal=o.anneal)
     model_centre, _, _ = principal_axes(cm.mean, cm.faces)
-    t_align = time.perf_counter()
+    clock.stage("read_axes")
 
     given = {n: np.asarray(p, np.float64) * scale for n, p in (given or {}).items() if n in model.landmark_names}
     extra = None
@@ -328,27 +367,26 @@ def predict_landmarks(model, scan, *, given: dict | None = None, options: Predic
             raise PredictionError(f"{scan_label}: the given landmarks ({', '.join(gnames)}) lie on a line; "
                                   f"they cannot fix the model's rotation")
         R, t, _ = rigid_transform(src, dst)
-        # each given landmark pulls the coarse vertex nearest its anchor on the coarse mean
-        near = np.argmin(((cm.mean[None] - src[:, None]) ** 2).sum(2), axis=1)
-        extra = (near, dst, o.given_weight)
-        score, cfit = _coarse_fit(cm, scene, scan_pts, R, t, o.coarse_iterations, extra,
-                                  regularization=o.regularization, anneal=o.anneal)
+        extra = (src, dst, o.given_weight)     # each pulls the vertex nearest its anchor on the mean
+        score, cfit = _coarse_fit(cm, scene, scan_pts, R, t, coarse_schedule, extra,
+                                  shape_iterations=o.shape_iterations)
         alignment = f"aligned from {len(gnames)} given landmarks"
         chosen = None
     else:
         best = None
         lateral_axes = (1, 2) if spread[1] < o.ambiguous_lateral * spread[2] else (1,)
         placements = _placements(axes, model_frame, lateral_axes)
+        search_pts = (scan_pts[0][:o.search_samples], scan_pts[1][:o.search_samples])
+        quick = _schedule(o.quick_iterations, regularization=o.regularization, anneal=o.anneal)
         for key, R in placements:
             t = centre - model_centre @ R.T
-            score, cfit = _coarse_fit(cm, scene, scan_pts, R, t, o.quick_iterations,
-                                      regularization=o.regularization, anneal=o.anneal)
+            score, _ = _coarse_fit(sm, scene, search_pts, R, t, quick, shape_iterations=o.shape_iterations)
             if best is None or score < best[0]:
                 best = (score, key, R)
+        clock.stage("placements")
         score, chosen, R = best
         t = centre - model_centre @ R.T
-        score, cfit = _coarse_fit(cm, scene, scan_pts, R, t, o.coarse_iterations,
-                                      regularization=o.regularization, anneal=o.anneal)
+        score, cfit = _coarse_fit(cm, scene, scan_pts, R, t, coarse_schedule, shape_iterations=o.shape_iterations)
         # the head/feet asymmetry of the scan's own shape, reported beside the fitted choice
         area, c = _face_areas_centroids(V, F)
         h = (c - centre) @ axes[0]
@@ -361,7 +399,7 @@ def predict_landmarks(model, scan, *, given: dict | None = None, options: Predic
         raise PredictionError(f"{scan_label}: cannot be aligned to the model: the best placement leaves the model "
                               f"{score:.0f} mm from the scan on average (at most {o.max_alignment_mm:.0f} mm); "
                               f"is it one whole standing body?")
-    t_fit = time.perf_counter()
+    clock.stage("coarse_fit")
 
     v_coarse = model.reconstruct(cfit.b) @ cfit.rotation.T + cfit.translation
     # 3. the model's shape and pose, from the coarse fit's landmarks (and the given ones)
@@ -371,18 +409,16 @@ def predict_landmarks(model, scan, *, given: dict | None = None, options: Predic
     work_scan = Mesh(V, F)
     if o.model_fit == "symmetric":
         full = _CoarseModel(model.mean, model.components, model.variances, model.faces)
-        fine_extra = None
-        if given:
-            near = np.argmin(((model.mean[None] - src[:, None]) ** 2).sum(2), axis=1)
-            fine_extra = (near, dst, o.given_weight)
-        _, ffit = _coarse_fit(full, scene, scan_pts, cfit.rotation, cfit.translation, o.model_iterations,
-                              fine_extra, bounds=(40.0, 10.0), regularization=o.regularization, b0=cfit.b)
+        fine = _schedule(o.model_iterations, bounds=(40.0, 10.0), regularization=o.regularization)
+        _, ffit = _coarse_fit(full, scene, scan_pts, cfit.rotation, cfit.translation, fine,
+                              (src, dst, o.given_weight) if given else None, b0=cfit.b,
+                              shape_iterations=o.shape_iterations, score=False)
         from .fit import FitResult
         res = FitResult(fit=ffit, refined=None, residual={"articulation": "rigid"})
     else:
         res = fit_scan(model, work_scan, coarse_lms, articulation=o.articulation, iterations=o.model_iterations)
     v_model = res.fit.vertices
-    t_refine = time.perf_counter()
+    clock.stage("model_fit")
 
     # 4. non-rigid refinement without landmark terms (the given ones kept)
     v_final = v_model
@@ -395,9 +431,11 @@ def predict_landmarks(model, scan, *, given: dict | None = None, options: Predic
             ga = LandmarkAnchors(np.zeros(0, np.int64), np.zeros((0, 3)))
             gt = np.zeros((0, 3))
         sched = {} if o.refine_schedule == "full" else PRIOR_SMOOTHING
-        sf = fit_surface(scene, v_model, model.faces, ga, gt, surface_fit_options(**sched),
+        sf = fit_surface(scene, v_model, model.faces, ga, gt,
+                         surface_fit_options(iterations_per_stage=o.refine_steps_per_stage, **sched),
                          template_vertices=model.mean)
         v_final, weights = sf.vertices, sf.weights
+    clock.stage("refine")
 
     # 5. landmarks off the fitted template, snapped to the scan; confidences
     anchors = all_anchors.subset(names)
@@ -423,16 +461,14 @@ def predict_landmarks(model, scan, *, given: dict | None = None, options: Predic
     up_scan = model_frame[2] @ np.asarray(res.fit.rotation).T
     up_scan = up_scan / np.linalg.norm(up_scan)
     up_name, tilt = _up_axis_name(up_scan)
-    t_end = time.perf_counter()
+    clock.stage("landmarks")
     return Prediction(landmarks=lms, confidence=conf, given=[n for n in names if n in given], units=units,
                       up_axis=up_name, tilt_deg=tilt, alignment=alignment,
                       fit_distance_mm=float(np.mean(d[np.isfinite(d)])), vertices=v_final / scale,
                       model_landmarks={n: snap_to_surface(scene, on_model[i:i + 1])[0] / scale
                                        for i, n in enumerate(names)},
                       articulation=res.residual.get("articulation", "rigid"),
-                      seconds={"read_axes_s": t_align - t0, "align_s": t_fit - t_align,
-                               "model_fit_s": t_refine - t_fit, "refine_s": t_end - t_refine,
-                               "total_s": t_end - t0, "cpu_s": time.process_time() - c0})
+                      seconds=clock.seconds())
 
 
 # ----------------------------------------------------------------------------------- default model

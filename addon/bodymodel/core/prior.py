@@ -60,8 +60,10 @@ def _solve_b(P, var, resid, w, regularization):
 
 
 def fit_shape(mean, components, variances, target, weights=None, *, n_components=None,
-              regularization: float = 1.0, iterations: int = 5) -> ModelFit:
-    """Fits b and a rigid pose so that the model's vertices match `target` (k,3) point for point."""
+              regularization: float = 1.0, iterations: int = 5, b0=None) -> ModelFit:
+    """Fits b and a rigid pose so that the model's vertices match `target` (k,3) point for point.
+    b0: the shape the alternation starts from (default the mean), e.g. the previous round's b of
+    an ICP loop, so that one alternation per round continues the fit instead of restarting it."""
     mean, P, var = _check_model(mean, components, variances, n_components)
     y = np.asarray(target, dtype=np.float64)
     if y.shape != mean.shape:
@@ -73,6 +75,11 @@ def fit_shape(mean, components, variances, target, weights=None, *, n_components
         raise ValueError(f"regularization must be >= 0, got {regularization}")
     b = np.zeros(P.shape[0])
     x = mean.copy()
+    if b0 is not None:
+        b0 = np.asarray(b0, np.float64)[:P.shape[0]]
+        if not np.all(np.isfinite(b0)):
+            raise ValueError("b0 must be finite")
+        x = mean + np.einsum("i,ikd->kd", b0, P[:len(b0)])
     for _ in range(max(1, int(iterations))):
         r, t, _ = rigid_transform(x, y, weights=w)
         y_model = (y - t) @ r          # targets in the model frame (R orthonormal: inverse = R^T)

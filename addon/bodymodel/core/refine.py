@@ -265,16 +265,23 @@ class CoarseLevel:
     template_faces: np.ndarray
 
     @classmethod
-    def of_template(cls, vertices, faces) -> "CoarseLevel | None":
+    def of_template(cls, vertices, faces, n_vertices: int | None = None) -> "CoarseLevel | None":
         """The template's coarse level (built once, shared by every scan of a run), or None when
-        the template is already too coarse for one."""
+        the template is already too coarse for one. n_vertices: the coarse level's size (default a
+        COARSE_FRACTION of the template's, at least COARSE_MIN_VERTICES); None also when the
+        template has no more than that."""
         import hashlib
         V = np.ascontiguousarray(vertices, np.float64)
         F = np.ascontiguousarray(faces, np.int32)
-        target = int(len(V) * COARSE_FRACTION)
-        if target < COARSE_MIN_VERTICES:
-            return None
-        key = hashlib.sha1(V.tobytes() + F.tobytes()).hexdigest()
+        if n_vertices is None:
+            target = int(len(V) * COARSE_FRACTION)
+            if target < COARSE_MIN_VERTICES:
+                return None
+        else:
+            target = int(n_vertices)
+            if target >= len(V):
+                return None
+        key = hashlib.sha1(V.tobytes() + F.tobytes()).hexdigest() + f":{target}"
         with _LEVELS_LOCK:
             level = _LEVELS.get(key)
             if level is None:
