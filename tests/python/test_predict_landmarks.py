@@ -163,3 +163,33 @@ def test_caesar_landmark_set():
     assert sum(d.mirror is None for d in CAESAR_LANDMARKS) == 9 and all(d.description for d in CAESAR_LANDMARKS)
     with pytest.raises(ValueError, match="no landmark set named 'smpl'"):
         landmark_set("smpl")
+
+
+def test_other_arm_postures_are_fitted_with_the_limbs_posed(held_out):
+    """The held-out mannequin re-posed with the add-on's own rig (left arm lowered 20 deg towards the
+    side, right arm raised 15 deg): the rigid model fit leaves the arms where the model has them; the
+    articulated fit (pose_limbs="auto", the default) turns them and the arm landmarks follow."""
+    from bodymodel.core.articulate import LimbRig
+    from bodymodel.core.predict_landmarks import PredictOptions
+    model, scan_path, _ = held_out
+    scan = read_mesh(scan_path)
+    given = read_landmarks(scan_path.with_name(scan_path.stem + ".landmarks.json"))
+    rig = LimbRig.from_template(scan.vertices, scan.faces, given)
+    down = np.array([0.0, 0.0, -1.0])
+    local = {}
+    for name, deg in (("upper_arm_l", 20.0), ("upper_arm_r", -15.0)):
+        bone = next(b for b in rig.bones if b.name == name)
+        local[name] = axis_rotation(np.cross(bone.tail - bone.head, down), deg)
+    R, t = rig.transforms_from_local(local)
+    posed = Mesh(rig.pose(R, t), scan.faces)
+    posed_lms = dict(zip(given, rig.pose_points(np.array(list(given.values())), R, t)))
+    arms = [n for n in given if n.startswith(("olecranon", "radial_styloid", "dactylion"))]
+
+    def arm_error(pose_limbs):
+        pred = predict_landmarks(model, posed, options=PredictOptions(pose_limbs=pose_limbs))
+        return float(np.mean([np.linalg.norm(pred.landmarks[n] - posed_lms[n]) for n in arms])), pred
+
+    rigid, _ = arm_error("rigid")
+    limbs, pred = arm_error("auto")
+    assert "the limbs posed" in pred.alignment and pred.articulation == "limbs"
+    assert limbs < 0.7 * rigid, f"arm landmarks {limbs:.1f} mm with the limbs posed, {rigid:.1f} mm rigid"

@@ -13,15 +13,23 @@ Steps (bpy-free; the closest points and the surface fit are the native core's):
      body's vertical, the second the shoulder-to-shoulder axis. That leaves the signs (head or feet
      up; facing one way or the other) and, for a stocky body (horizontal spreads within 1.25x),
      which horizontal axis is the lateral one: each of these placements (4 or 8) is tried with a
-     quick model fit on a quarter-size copy of the model, and the one nearest the scan wins; the
-     head/feet asymmetry (the area-weighted centroid lies nearer the head's end) is reported beside
-     it. The chosen placement is then fitted for 40 rounds: rigid pose and the model's shape
-     (prior.fit_shape) to closest points both ways (scan -> model pins the hands, feet and head,
-     where model -> scan matches only slide along a limb), matches with incompatible normals
-     rejected, the distance bound shrinking 200 -> 20 mm and the shape prior annealed from stiff.
+     quick model fit (4 rounds) on an 800-vertex copy of the model against 1000 scan samples, and
+     the one nearest the scan wins; the head/feet asymmetry (the area-weighted centroid lies nearer
+     the head's end) is reported beside it. The chosen placement is then fitted for 40 rounds on a
+     3000-vertex copy: rigid pose and the model's shape (prior.fit_shape, one pose/shape
+     alternation a round, continuing the last) to closest points both ways (scan -> model pins the
+     hands, feet and head, where model -> scan matches only slide along a limb), matches with
+     incompatible normals rejected, the distance bound shrinking 200 -> 20 mm and the shape prior
+     annealed from stiff.
+  2b. The limbs' posture (PredictOptions.pose_limbs, "auto"): on the 800-vertex copy, the
+     add-on's rig (core/articulate.py) with both upper arms lowered by the best of 0..40 deg
+     towards hanging down, then 15 rounds that turn each upper arm, forearm, thigh and shin about
+     its joint to its matches and fit the shape to the matches unposed; kept when it is 10 %
+     nearer the scan than the rigid fit, and carried to the full model (CoarseLevel.prolong).
      With given landmarks (>= 3) the alignment is instead the rigid fit of the model's landmarks
      onto them, and they stay in every fit as targets.
-  3. The model's shape and pose on the full model, the same way (bounds 40 -> 10 mm); or, with
+  3. The model's shape and pose on the full model, the same way (bounds 40 -> 10 mm; skipped when
+     the limbs were posed, the rigid fit would undo them); or, with
      PredictOptions(model_fit="fit_scan"), fit.fit_scan from the coarse fit's landmarks (rigid or
      the limbs posed like the scan, core/articulate.py).
   4. A non-rigid refinement without landmark terms (with the given ones, if any): the
@@ -43,7 +51,7 @@ import numpy as np
 from .correspondence import RayScene
 from .fit import fit_scan, model_anchors
 from .pca import rigid_transform
-from .prior import fit_shape
+from .prior import ModelFit, fit_shape
 from .refine import PRIOR_SMOOTHING, LandmarkAnchors, fit_surface, surface_fit_options, snap_to_surface
 from .tps import vertex_normals
 
@@ -68,6 +76,11 @@ class PredictOptions:
     ambiguous_lateral: float = 1.25      # 2nd/3rd principal spread below this: try both as the lateral axis
     quick_iterations: int = 4            # closest-point rounds of the fit that scores each placement
     coarse_iterations: int = 40          # closest-point rounds of the chosen placement's coarse fit
+    pose_limbs: str = "auto"             # after the rigid coarse fit: "auto" the limbs posed when that fits
+                                         # limb_gain closer, "limbs" always, "rigid" never
+    limb_rounds: int = 15                # rounds of the articulated fit
+    limb_bound_mm: float = 150.0         # its first rounds' match distance (shrinking to 20 mm)
+    limb_gain: float = 0.1               # "auto": posed limbs kept when the fit is this much closer
     max_alignment_mm: float = 25.0       # a best coarse fit farther from the scan than this: not aligned
     refine: bool = True                  # the non-rigid refinement (step 4)
     refine_steps_per_stage: int = 2      # match -> solve steps per stage of the refinement
@@ -214,6 +227,29 @@ def _reverse_targets(scan_pts, scan_normals, vertices, faces, bound):
     return pos, cnt
 
 
+def _two_way_targets(faces, v, scene, scan_pts, scan_normals, bound, extra=None):
+    """Per vertex of the mesh (v, faces): the blended target (k,3) of its closest scan point (within
+    `bound`, compatible normals) and of the scan samples whose closest point on the mesh is
+    nearest it, and the number of matches (k,) (its own position and 0 where none). extra: (vertex
+    indices, targets, weight) fixed targets."""
+    cp = scene.closest_points(np.ascontiguousarray(v), float(bound))
+    ok = np.asarray(cp["found"], bool)
+    # no match where the normals disagree (the model's soles and crown over the scan's holes)
+    ok &= np.einsum("ij,ij->i", np.nan_to_num(cp["normals"]), vertex_normals(v, faces)) > MIN_NORMAL_COS
+    target = np.where(ok[:, None], np.nan_to_num(cp["points"]), 0.0)
+    weight = ok.astype(np.float64)
+    rpos, rcnt = _reverse_targets(scan_pts, scan_normals, v, faces, bound)
+    target += rpos
+    weight += rcnt
+    if extra is not None:
+        np.add.at(target, extra[0], extra[2] * extra[1])
+        np.add.at(weight, extra[0], extra[2])
+    has = weight > 0
+    target[has] /= weight[has, None]
+    target[~has] = v[~has]
+    return target, weight
+
+
 def _schedule(rounds, bounds=(200.0, 20.0), regularization=1.0, anneal=1.0):
     """[(distance bound mm, prior weight)] of an ICP fit's rounds: the bound shrinking over `bounds`
     and the shape prior annealed from `anneal` times stiffer (nearly rigid: early matches are poor
@@ -239,30 +275,141 @@ def _coarse_fit(cm: _CoarseModel, scene, scan_pts, R, t, schedule, extra=None, b
     if extra is not None:
         near = np.argmin(((cm.mean[None] - extra[0][:, None]) ** 2).sum(2), axis=1)
     for bound, reg in schedule:
-        cp = scene.closest_points(np.ascontiguousarray(v), float(bound))
-        ok = np.asarray(cp["found"], bool)
-        # no match where the normals disagree (the model's soles and crown over the scan's holes)
-        ok &= np.einsum("ij,ij->i", np.nan_to_num(cp["normals"]), vertex_normals(v, cm.faces)) > MIN_NORMAL_COS
-        target = np.where(ok[:, None], np.nan_to_num(cp["points"]), 0.0)
-        weight = ok.astype(np.float64)
-        rpos, rcnt = _reverse_targets(scan_pts, scan_normals, v, cm.faces, bound)
-        target += rpos
-        weight += rcnt
-        if extra is not None:
-            np.add.at(target, near, extra[2] * extra[1])
-            np.add.at(weight, near, extra[2])
-        has = weight > 0
-        target[has] /= weight[has, None]
-        target[~has] = v[~has]
+        target, weight = _two_way_targets(cm.faces, v, scene, scan_pts, scan_normals, bound,
+                                          None if extra is None else (near, extra[1], extra[2]))
         fit = fit_shape(cm.mean, cm.components, cm.variances, target, np.minimum(weight, 5.0),
                         iterations=shape_iterations, regularization=float(reg), b0=warm)
         warm = fit.b
         v = fit.vertices
-    if not score:
-        return None, fit
+    return (_fit_distance(scene, v, cm.faces, scan_pts) if score else None), fit
+
+
+def _fit_distance(scene, v, faces, scan_pts):
+    """Mean symmetric distance (mm, each side's distances capped at 100) of the mesh (v, faces) and
+    the scan (scene; scan_pts (n,3) a sample of its points)."""
     d_fwd = scene.closest_points(np.ascontiguousarray(v))["distance"]
-    d_rev = RayScene(v, cm.faces).closest_points(scan_pts)["distance"]   # scan_pts: the points alone here
-    return 0.5 * (float(np.mean(np.minimum(d_fwd, 100.0))) + float(np.mean(np.minimum(d_rev, 100.0)))), fit
+    d_rev = RayScene(v, faces).closest_points(scan_pts)["distance"]
+    return 0.5 * (float(np.mean(np.minimum(d_fwd, 100.0))) + float(np.mean(np.minimum(d_rev, 100.0))))
+
+
+# the limb bones the articulated fit turns (each carries its children), parents first
+POSED_LIMBS = ("upper_arm_l", "lower_arm_l", "upper_arm_r", "lower_arm_r",
+               "thigh_l", "shin_l", "thigh_r", "shin_r")
+MAX_TURN_PER_ROUND_DEG = 15.0
+
+
+@dataclass
+class LimbPose:
+    """The limbs' posture found by the articulated fit: the rig on the model copy and its per-bone
+    transforms (model frame, articulate.LimbRig.pose), with the turn of each posed limb (degrees)."""
+    rig: object
+    rotations: np.ndarray
+    translations: np.ndarray
+    turn_deg: dict
+
+
+def _limb_rig(model, cm, anchors):
+    """articulate.LimbRig on the model copy `cm` (skeleton from the model's landmarks on its mean),
+    or None when the model lacks the landmarks the rig needs."""
+    from .articulate import LimbRig
+    lms = dict(zip(anchors.names, anchors.positions(model.mean, model.faces)))
+    try:
+        return LimbRig.from_template(cm.mean, cm.faces, lms)
+    except ValueError:
+        return None
+
+
+ARM_DROPS_DEG = (0.0, 10.0, 20.0, 30.0, 40.0)
+
+
+def _arms_lowered(cm, rig, scene, scan_pts, start, up):
+    """(Rb, tb): the rig's transforms with both upper arms lowered towards hanging straight down
+    (about the axis across the arm and the vertical) by the one of ARM_DROPS_DEG (at most to 5 deg
+    short of vertical) that brings the rigid fit `start` nearest the scan: the usual standing
+    postures, from the model's own (A-pose to arms at the sides), where closest points alone would
+    pull a far-off arm onto the flank instead."""
+    from .articulate import _angle_deg, _swing, axis_rotation
+    index = {b.name: i for i, b in enumerate(rig.bones)}
+    x = cm.mean + np.einsum("i,ikd->kd", start.b, cm.components[:len(start.b)])
+    best = None
+    for drop in ARM_DROPS_DEG:
+        local = {}
+        for side in ("l", "r"):
+            bone = rig.bones[index[f"upper_arm_{side}"]]
+            d = bone.tail - bone.head
+            room = _angle_deg(_swing(d, -up)) - 5.0
+            axis = np.cross(d, -up)
+            if np.linalg.norm(axis) > 1e-9 and room > 0:
+                local[bone.name] = axis_rotation(axis, min(drop, room))
+        Rb, tb = rig.transforms_from_local(local)
+        v = rig.pose(Rb, tb, vertices=x) @ start.rotation.T + start.translation
+        d = _fit_distance(scene, v, cm.faces, scan_pts[0])
+        if best is None or d < best[0]:
+            best = (d, Rb, tb)
+    return best[1], best[2]
+
+
+def _articulated_fit(cm, rig, scene, scan_pts, start, schedule, extra=None, shape_iterations=1, pose=None):
+    """The coarse fit continued with the limbs free (POSED_LIMBS): each round matches both ways
+    (as _coarse_fit), turns each limb about its joint to its matches (weighted Kabsch about the
+    joint, its children carried along, at most MAX_TURN_PER_ROUND_DEG a round), then fits pose and
+    shape to the matches unposed (the rig's inverse skinning). start: the rigid fit's ModelFit on
+    `cm`. Returns (mean symmetric distance mm, ModelFit (trunk pose, shape, posed vertices), LimbPose)."""
+    from .articulate import ScanPose, _angle_deg, axis_rotation
+    pts, normals = scan_pts
+    index = {b.name: i for i, b in enumerate(rig.bones)}
+    children = {i: [] for i in range(len(rig.bones))}
+    for i, b in enumerate(rig.bones):
+        if b.parent is not None:
+            children[index[b.parent]].append(i)
+
+    def subtree(i):
+        out = [i]
+        for c in children[i]:
+            out += subtree(c)
+        return out
+
+    limbs = [(index[n], np.array(subtree(index[n]))) for n in POSED_LIMBS if n in index]
+    dominant = np.argmax(rig.weights, axis=1)
+    carried = [np.isin(dominant, sub) for _, sub in limbs]
+    B = len(rig.bones)
+    Rb, tb = (np.repeat(np.eye(3)[None], B, axis=0), np.zeros((B, 3))) if pose is None else pose
+    R0, t0, b = start.rotation, start.translation, start.b
+    near = None if extra is None else np.argmin(((cm.mean[None] - extra[0][:, None]) ** 2).sum(2), axis=1)
+    shape = lambda coeffs: cm.mean + np.einsum("i,ikd->kd", coeffs, cm.components[:len(coeffs)])  # noqa: E731
+    for bound, reg in schedule:
+        xp = rig.pose(Rb, tb, vertices=shape(b))            # posed, model frame
+        v = xp @ R0.T + t0
+        target, weight = _two_way_targets(cm.faces, v, scene, pts, normals, bound,
+                                          None if extra is None else (near, extra[1], extra[2]))
+        y = (target - t0) @ R0                              # the matches in the model frame
+        for (i, sub), sel in zip(limbs, carried):
+            m = sel & (weight > 0)
+            if m.sum() < 10:
+                continue
+            h = Rb[i] @ rig.bones[i].head + tb[i]
+            A, Y, w = xp[m] - h, y[m] - h, np.minimum(weight[m], 5.0)
+            U, _, Vt = np.linalg.svd((A * w[:, None]).T @ Y)
+            dR = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+            ang = _angle_deg(dR)
+            if ang > MAX_TURN_PER_ROUND_DEG:        # the same axis, a shorter turn
+                axis = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]])
+                if np.linalg.norm(axis) < 1e-9:
+                    continue
+                dR = axis_rotation(axis, MAX_TURN_PER_ROUND_DEG)
+            Rb[sub] = np.einsum("ij,bjk->bik", dR, Rb[sub])
+            tb[sub] = tb[sub] @ dR.T + (h - dR @ h)
+            xp[sel] = (xp[sel] - h) @ dR.T + h
+        pose = ScanPose(R0=np.eye(3), t0=np.zeros(3), rotations=Rb, translations=tb, swing_deg={}, skipped=[])
+        fit = fit_shape(cm.mean, cm.components, cm.variances, rig.unpose(y, pose), np.minimum(weight, 5.0),
+                        iterations=shape_iterations, regularization=float(reg), b0=b)
+        R0, t0, b = R0 @ fit.rotation, fit.translation @ R0.T + t0, fit.b
+    v = rig.pose(Rb, tb, vertices=shape(b)) @ R0.T + t0
+    turn = {rig.bones[i].name: _angle_deg(Rb[i] @ (np.eye(3) if rig.bones[i].parent is None else
+                                                   Rb[index[rig.bones[i].parent]].T)) for i, _ in limbs}
+    return (_fit_distance(scene, v, cm.faces, pts),
+            ModelFit(b=b, rotation=R0, translation=t0, vertices=v, residual_rms=float("nan")),
+            LimbPose(rig=rig, rotations=Rb, translations=tb, turn_deg=turn))
 
 
 def _placements(scan_axes, model_frame, lateral_axes=(1, 2)):
@@ -395,11 +542,29 @@ def predict_landmarks(model, scan, *, given: dict | None = None, options: Predic
         agree = "agrees" if head_by_shape == chosen[0] else "disagrees"
         alignment = (f"aligned from the scan's shape (best of {len(placements)} placements, {score:.1f} mm; the head/feet "
                      f"asymmetry {agree})")
+    clock.stage("coarse_fit")
+    limb_pose = None
+    if o.pose_limbs != "rigid":
+        # on the placements' small copy of the model (the posture is a coarse thing; the refinement
+        # fits the detail), scored against the rigid fit on the same copy and scan samples
+        rig = _limb_rig(model, sm, all_anchors)
+        if rig is not None:
+            search_pts = (scan_pts[0][:o.search_samples], scan_pts[1][:o.search_samples])
+            rigid_score = _fit_distance(scene, (sm.mean + np.einsum("i,ikd->kd", cfit.b, sm.components[:len(cfit.b)]))
+                                        @ cfit.rotation.T + cfit.translation, sm.faces, search_pts[0])
+            sched = _schedule(o.limb_rounds, bounds=(o.limb_bound_mm, 20.0), regularization=o.regularization)
+            arms = _arms_lowered(sm, rig, scene, search_pts, cfit, model_frame[2])
+            a_score, afit, lp = _articulated_fit(sm, rig, scene, search_pts, cfit, sched, extra, o.shape_iterations,
+                                                 pose=arms)
+            if o.pose_limbs == "limbs" or a_score < (1.0 - o.limb_gain) * rigid_score:
+                alignment += (f"; the limbs posed ({a_score:.1f} mm against {rigid_score:.1f} rigid; turned "
+                              + ", ".join(f"{n} {d:.0f}" for n, d in lp.turn_deg.items() if d >= 5.0) + " deg)")
+                score, cfit, limb_pose = a_score, afit, lp
+    clock.stage("limbs")
     if not score <= o.max_alignment_mm:
         raise PredictionError(f"{scan_label}: cannot be aligned to the model: the best placement leaves the model "
                               f"{score:.0f} mm from the scan on average (at most {o.max_alignment_mm:.0f} mm); "
                               f"is it one whole standing body?")
-    clock.stage("coarse_fit")
 
     v_coarse = model.reconstruct(cfit.b) @ cfit.rotation.T + cfit.translation
     # 3. the model's shape and pose, from the coarse fit's landmarks (and the given ones)
@@ -407,7 +572,19 @@ def predict_landmarks(model, scan, *, given: dict | None = None, options: Predic
     coarse_lms.update(given)
     from .mesh_io import Mesh
     work_scan = Mesh(V, F)
-    if o.model_fit == "symmetric":
+    if limb_pose is not None:
+        # the limbs' posture carried to the full model: the coarse copy's skinning displacement,
+        # read at every template vertex (refine.CoarseLevel.prolong); the refinement fits on from it
+        from .fit import FitResult
+        from .refine import CoarseLevel
+        xc = sm.mean + np.einsum("i,ikd->kd", cfit.b, sm.components[:len(cfit.b)])
+        disp = limb_pose.rig.pose(limb_pose.rotations, limb_pose.translations, vertices=xc) - xc
+        level = CoarseLevel.of_template(model.mean, model.faces, o.search_vertices)
+        x_full = model.reconstruct(cfit.b) + (disp if level is None else level.prolong(disp))
+        ffit = ModelFit(b=cfit.b, rotation=cfit.rotation, translation=cfit.translation,
+                        vertices=x_full @ cfit.rotation.T + cfit.translation, residual_rms=float("nan"))
+        res = FitResult(fit=ffit, refined=None, residual={"articulation": "limbs"})
+    elif o.model_fit == "symmetric":
         full = _CoarseModel(model.mean, model.components, model.variances, model.faces)
         fine = _schedule(o.model_iterations, bounds=(40.0, 10.0), regularization=o.regularization)
         _, ffit = _coarse_fit(full, scene, scan_pts, cfit.rotation, cfit.translation, fine,
