@@ -81,6 +81,8 @@ class PredictOptions:
     limb_rounds: int = 15                # rounds of the articulated fit
     limb_bound_mm: float = 150.0         # its first rounds' match distance (shrinking to 20 mm)
     limb_gain: float = 0.1               # "auto": posed limbs kept when the fit is this much closer
+    limb_far_share: float = 0.03         # "auto": tried only when the rigid fit leaves more of the scan than
+                                         # this (a forearm and hand's share of the surface) beyond FAR_MM
     max_alignment_mm: float = 25.0       # a best coarse fit farther from the scan than this: not aligned
     refine: bool = True                  # the non-rigid refinement (step 4)
     refine_steps_per_stage: int = 2      # match -> solve steps per stage of the refinement
@@ -296,6 +298,7 @@ def _fit_distance(scene, v, faces, scan_pts):
 POSED_LIMBS = ("upper_arm_l", "lower_arm_l", "upper_arm_r", "lower_arm_r",
                "thigh_l", "shin_l", "thigh_r", "shin_r")
 MAX_TURN_PER_ROUND_DEG = 15.0
+FAR_MM = 20.0     # the coarse fit's last distance bound (_schedule's default)
 
 
 @dataclass
@@ -550,9 +553,14 @@ def predict_landmarks(model, scan, *, given: dict | None = None, options: Predic
         rig = _limb_rig(model, sm, all_anchors)
         if rig is not None:
             search_pts = (scan_pts[0][:o.search_samples], scan_pts[1][:o.search_samples])
-            rigid_score = _fit_distance(scene, (sm.mean + np.einsum("i,ikd->kd", cfit.b, sm.components[:len(cfit.b)]))
-                                        @ cfit.rotation.T + cfit.translation, sm.faces, search_pts[0])
-            sched = _schedule(o.limb_rounds, bounds=(o.limb_bound_mm, 20.0), regularization=o.regularization)
+            v_rigid = (sm.mean + np.einsum("i,ikd->kd", cfit.b, sm.components[:len(cfit.b)])) @ cfit.rotation.T \
+                + cfit.translation
+            rigid_score = _fit_distance(scene, v_rigid, sm.faces, search_pts[0])
+            # the share of the scan the rigid fit leaves farther than its last round's bound: on the
+            # A-pose population <= 0.3 %, on scans in other postures 11-21 % (their arms and legs)
+            far = float(np.mean(RayScene(v_rigid, sm.faces).closest_points(search_pts[0])["distance"] > FAR_MM))
+        if rig is not None and (o.pose_limbs == "limbs" or far > o.limb_far_share):
+            sched = _schedule(o.limb_rounds, bounds=(o.limb_bound_mm, FAR_MM), regularization=o.regularization)
             arms = _arms_lowered(sm, rig, scene, search_pts, cfit, model_frame[2])
             a_score, afit, lp = _articulated_fit(sm, rig, scene, search_pts, cfit, sched, extra, o.shape_iterations,
                                                  pose=arms)
