@@ -9,6 +9,10 @@ scan's own given vertex, acromion_l/_r and lateral_malleolus_l). Errors are meas
 scan's original frame, mm, against the scan's given landmarks (placement noise ~2.5 mm) and the
 ground truth (truth/<id>.npy at truth/landmark_vertices.json). Prints every figure and writes
 bench-output/predict_landmarks.json.
+
+--test-population DIR predicts on every scan of DIR instead (e.g. one made by
+`./bodymodel bench-posed_population --out DIR`: other postures, with their own truth), with the
+same A-pose model, and writes bench-output/predict_landmarks.<DIR name>.json.
 """
 from __future__ import annotations
 
@@ -116,6 +120,9 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=0, help="only every k-th held-out scan, n of them (0: all 20)")
     ap.add_argument("--out", default="bench-output")
     ap.add_argument("--seed", type=int, default=16)
+    ap.add_argument("--test-population", default="",
+                    help="predict on every scan of this folder (same layout, e.g. one made by "
+                         "bench-posed_population) instead of the held-out subjects")
     args = ap.parse_args(argv)
     pop = Path(args.population)
     if not (pop / "scans").is_dir():
@@ -123,13 +130,16 @@ def main(argv=None) -> int:
         return 0
     ids = sorted(p.stem for p in (pop / "scans").glob("*.ply"))
     train, test = ids[0::2], ids[1::2]
+    tpop = Path(args.test_population) if args.test_population else pop
+    if args.test_population:
+        test = sorted(p.stem for p in (tpop / "scans").glob("*.ply"))
     if args.quick:
         test = test[::3][:6] if len(test) > 6 else test
     elif args.n:
         test = test[::max(1, len(test) // args.n)][:args.n]
     out = Path(args.out)
     model = load_model(build_training_model(pop, train, out / "predict_landmarks"))
-    lv = json.loads((pop / "truth" / "landmark_vertices.json").read_text())
+    lv = json.loads((tpop / "truth" / "landmark_vertices.json").read_text())
     rng = np.random.default_rng(args.seed)
     check = RegistrationCheck(pop, out / "predict_landmarks", train[0])
     reg_given, reg_pred = [], []
@@ -142,9 +152,9 @@ def main(argv=None) -> int:
     detected_ok = {"units": 0, "up": 0, "n": 0}
     failures = []
     for i, sid in enumerate(test):
-        scan = read_mesh(pop / "scans" / f"{sid}.ply")
-        given = read_landmarks(pop / "scans" / f"{sid}.landmarks.json")
-        truth_v = np.load(pop / "truth" / f"{sid}.npy").astype(np.float64)
+        scan = read_mesh(tpop / "scans" / f"{sid}.ply")
+        given = read_landmarks(tpop / "scans" / f"{sid}.landmarks.json")
+        truth_v = np.load(tpop / "truth" / f"{sid}.npy").astype(np.float64)
         truth = {n: truth_v[j] for n, j in lv.items()}
         A, t, s, label = placement(rng, i % 4)
         moved = Mesh(s * (scan.vertices @ A.T + t), scan.faces)
@@ -238,7 +248,8 @@ def main(argv=None) -> int:
         if stage_cpu:
             print("  mean CPU s per stage: " + ", ".join(f"{k} {np.mean(v):.2f}" for k, v in stage_cpu.items()))
     out.mkdir(parents=True, exist_ok=True)
-    (out / "predict_landmarks.json").write_text(json.dumps(result, indent=1) + "\n")
+    (out / ("predict_landmarks.json" if not args.test_population else
+            f"predict_landmarks.{tpop.name}.json")).write_text(json.dumps(result, indent=1) + "\n")
     return 1 if failures else 0
 
 

@@ -45,6 +45,22 @@ def test_fit_shape_recovers_planted_coefficients_and_pose():
     assert np.all(np.abs(shrunk.b) <= np.abs(fit.b) + 1e-9)   # the prior shrinks towards the mean
 
 
+def test_fit_shape_continues_from_b0():
+    """One alternation from the right shape (b0) lands on it; from the mean, one does not: each
+    round of an ICP loop can continue the last instead of restarting."""
+    mean, comps, var = planted()
+    b = np.array([15.0, -8.0, 4.0, 1.0])
+    r, t = rotation(0.6, (0.2, 0.1, 1.0)), np.array([50.0, -20.0, 10.0])
+    target = (mean + np.einsum("i,ikd->kd", b, comps)) @ r.T + t
+    warm = fit_shape(mean, comps, var, target, regularization=0.0, iterations=1, b0=b)
+    np.testing.assert_allclose(warm.b, b, atol=1e-6)
+    np.testing.assert_allclose(warm.vertices, target, atol=1e-6)
+    cold = fit_shape(mean, comps, var, target, regularization=0.0, iterations=1)
+    assert cold.residual_rms > 100 * max(warm.residual_rms, 1e-9)
+    with pytest.raises(ValueError, match="b0 must be finite"):
+        fit_shape(mean, comps, var, target, b0=np.array([np.nan, 0, 0, 0]))
+
+
 def test_fit_landmarks_recovers_a_planted_shape_from_enough_landmarks():
     mean, comps, var = planted(k=60)
     faces = np.array([[i, i + 1, i + 2] for i in range(0, 57, 3)], np.int32)

@@ -21,7 +21,8 @@ Steps (bpy-free; the closest points and the surface fit are the native core's):
      hands, feet and head, where model -> scan matches only slide along a limb), matches with
      incompatible normals rejected, the distance bound shrinking 200 -> 20 mm and the shape prior
      annealed from stiff.
-  2b. The limbs' posture (PredictOptions.pose_limbs, "auto"): on the 800-vertex copy, the
+  2b. The limbs' posture (PredictOptions.pose_limbs, "auto"; tried when the rigid fit leaves more
+     than 3 % of the scan samples beyond 20 mm, a forearm and hand's share): on the 800-vertex copy, the
      add-on's rig (core/articulate.py) with both upper arms lowered by the best of 0..40 deg
      towards hanging down, then 15 rounds that turn each upper arm, forearm, thigh and shin about
      its joint to its matches and fit the shape to the matches unposed; kept when it is 10 %
