@@ -193,3 +193,38 @@ def test_other_arm_postures_are_fitted_with_the_limbs_posed(held_out):
     limbs, pred = arm_error("auto")
     assert "the limbs posed" in pred.alignment and pred.articulation == "limbs"
     assert limbs < 0.7 * rigid, f"arm landmarks {limbs:.1f} mm with the limbs posed, {rigid:.1f} mm rigid"
+
+
+def test_arms_at_the_sides_are_fitted_with_the_limbs_posed(held_out):
+    """The held-out mannequin with both arms lowered to the sides (3 deg short of hanging straight
+    down, with the add-on's own rig). The model fit alone (no refinement, which on a smooth
+    mannequin slides a misplaced arm part of the way): the rigid fit leaves the model's arms out and
+    bends its shape space towards the posture; the posture step, starting again from the model's
+    mean shape, puts every arm landmark within 15 mm (it was 26 mm when it started from the rigid
+    fit's shape) and their mean under half the rigid fit's."""
+    from bodymodel.core.articulate import LimbRig, _angle_deg, _swing
+    from bodymodel.core.predict_landmarks import PredictOptions
+    model, scan_path, _ = held_out
+    scan = read_mesh(scan_path)
+    given = read_landmarks(scan_path.with_name(scan_path.stem + ".landmarks.json"))
+    rig = LimbRig.from_template(scan.vertices, scan.faces, given)
+    down = np.array([0.0, 0.0, -1.0])
+    local = {}
+    for side in "lr":
+        bone = next(b for b in rig.bones if b.name == f"upper_arm_{side}")
+        d = bone.tail - bone.head
+        local[bone.name] = axis_rotation(np.cross(d, down), _angle_deg(_swing(d, down)) - 3.0)
+    R, t = rig.transforms_from_local(local)
+    posed = Mesh(rig.pose(R, t), scan.faces)
+    posed_lms = dict(zip(given, rig.pose_points(np.array(list(given.values())), R, t)))
+    arms = [n for n in given if n.startswith(("olecranon", "radial_styloid", "dactylion"))]
+
+    def arm_errors(pose_limbs):
+        pred = predict_landmarks(model, posed, options=PredictOptions(pose_limbs=pose_limbs, refine=False))
+        return np.array([np.linalg.norm(pred.model_landmarks[n] - posed_lms[n]) for n in arms]), pred
+
+    rigid, _ = arm_errors("rigid")
+    limbs, pred = arm_errors("auto")
+    assert pred.articulation == "limbs", pred.alignment
+    assert limbs.mean() < 0.5 * rigid.mean() and limbs.max() < 15.0, \
+        f"arm landmarks {np.round(limbs)} mm with the limbs posed, {np.round(rigid)} mm rigid"

@@ -25,7 +25,9 @@ Steps (bpy-free; the closest points and the surface fit are the native core's):
      than 3 % of the scan samples beyond 20 mm, a forearm and hand's share): on the 800-vertex copy, the
      add-on's rig (core/articulate.py) with both upper arms lowered by the best of 0..40 deg
      towards hanging down, then 15 rounds that turn each upper arm, forearm, thigh and shin about
-     its joint to its matches and fit the shape to the matches unposed; kept when it is 10 %
+     its joint to its matches and fit the shape to the matches unposed, the shape starting again
+     from the model's mean with the prior annealed (the rigid fit's shape has taken up what it
+     could of the posture: an arm shortened by 40 % on arms at the sides); kept when it is 10 %
      nearer the scan than the rigid fit, and carried to the full model (CoarseLevel.prolong).
      With given landmarks (>= 3) the alignment is instead the rigid fit of the model's landmarks
      onto them, and they stay in every fit as targets.
@@ -329,12 +331,13 @@ ARM_DROPS_DEG = (0.0, 10.0, 20.0, 30.0, 40.0)
 def _arms_lowered(cm, rig, scene, scan_pts, start, up):
     """(Rb, tb): the rig's transforms with both upper arms lowered towards hanging straight down
     (about the axis across the arm and the vertical) by the one of ARM_DROPS_DEG (at most to 5 deg
-    short of vertical) that brings the rigid fit `start` nearest the scan: the usual standing
-    postures, from the model's own (A-pose to arms at the sides), where closest points alone would
-    pull a far-off arm onto the flank instead."""
+    short of vertical) that brings the model's mean shape at the rigid fit's placement `start`
+    nearest the scan: the usual standing postures, from the model's own (A-pose to arms at the
+    sides), where closest points alone would pull a far-off arm onto the flank instead. The mean
+    shape, not the rigid fit's: that one has absorbed the posture (see _articulated_fit)."""
     from .articulate import _angle_deg, _swing, axis_rotation
     index = {b.name: i for i, b in enumerate(rig.bones)}
-    x = cm.mean + np.einsum("i,ikd->kd", start.b, cm.components[:len(start.b)])
+    x = cm.mean
     best = None
     for drop in ARM_DROPS_DEG:
         local = {}
@@ -358,7 +361,11 @@ def _articulated_fit(cm, rig, scene, scan_pts, start, schedule, extra=None, shap
     (as _coarse_fit), turns each limb about its joint to its matches (weighted Kabsch about the
     joint, its children carried along, at most MAX_TURN_PER_ROUND_DEG a round), then fits pose and
     shape to the matches unposed (the rig's inverse skinning). start: the rigid fit's ModelFit on
-    `cm`. Returns (mean symmetric distance mm, ModelFit (trunk pose, shape, posed vertices), LimbPose)."""
+    `cm`: its placement is kept, its shape is not -- the shape starts again from the model's mean
+    (schedule: the prior annealed from stiff again), because a rigid fit against a scan in another
+    posture bends the shape space to take up the posture (on a scan with the arms at the sides:
+    PC scores up to 8.6 sigma, the upper arm shortened from 293 to 180 mm, which no turn of the
+    limbs undoes; the arm landmarks stayed 180-260 mm off with the arms turned right). Returns (mean symmetric distance mm, ModelFit (trunk pose, shape, posed vertices), LimbPose)."""
     from .articulate import ScanPose, _angle_deg, axis_rotation
     pts, normals = scan_pts
     index = {b.name: i for i, b in enumerate(rig.bones)}
@@ -378,7 +385,7 @@ def _articulated_fit(cm, rig, scene, scan_pts, start, schedule, extra=None, shap
     carried = [np.isin(dominant, sub) for _, sub in limbs]
     B = len(rig.bones)
     Rb, tb = (np.repeat(np.eye(3)[None], B, axis=0), np.zeros((B, 3))) if pose is None else pose
-    R0, t0, b = start.rotation, start.translation, start.b
+    R0, t0, b = start.rotation, start.translation, np.zeros_like(start.b)
     near = None if extra is None else np.argmin(((cm.mean[None] - extra[0][:, None]) ** 2).sum(2), axis=1)
     shape = lambda coeffs: cm.mean + np.einsum("i,ikd->kd", coeffs, cm.components[:len(coeffs)])  # noqa: E731
     for bound, reg in schedule:
@@ -561,7 +568,8 @@ def predict_landmarks(model, scan, *, given: dict | None = None, options: Predic
             # A-pose population <= 0.3 %, on scans in other postures 11-21 % (their arms and legs)
             far = float(np.mean(RayScene(v_rigid, sm.faces).closest_points(search_pts[0])["distance"] > FAR_MM))
         if rig is not None and (o.pose_limbs == "limbs" or far > o.limb_far_share):
-            sched = _schedule(o.limb_rounds, bounds=(o.limb_bound_mm, FAR_MM), regularization=o.regularization)
+            sched = _schedule(o.limb_rounds, bounds=(o.limb_bound_mm, FAR_MM), regularization=o.regularization,
+                              anneal=o.anneal)
             arms = _arms_lowered(sm, rig, scene, search_pts, cfit, model_frame[2])
             a_score, afit, lp = _articulated_fit(sm, rig, scene, search_pts, cfit, sched, extra, o.shape_iterations,
                                                  pose=arms)
