@@ -163,27 +163,3 @@ def test_bone_weights_native_and_numpy_agree(body, monkeypatch):
         return np.einsum("kij,kj->ki", np.einsum("kb,bij->kij", W.astype(np.float64), R), V) + W @ t
     size = np.ptp(V, axis=0).max()
     assert np.abs(pose(fast) - pose(slow)).max() <= 1e-3 * size * WEIGHT_ATOL * 10
-
-
-def test_a_thigh_weighs_nothing_above_its_hip_joint(body):
-    """The add-on's one-sided weights (parents, blend 0.08 as model_object.build_rig): a vertex
-    more than one blend width on the trunk's side of a thigh's head plane (normal to the bone)
-    takes no weight from that thigh or the bones below it. On the mannequins the side of the wide
-    pelvis is nearest the thigh segment; before a limb's vertices behind its head joint went to
-    the parent, the thigh's weight reached the waist (~0.1 there), and a swung thigh moved it."""
-    V, F, H, T = body
-    scans = sorted(SAMPLES.glob("*.ply"))
-    bones = joints_from_landmarks(read_landmarks(scans[0].with_name(scans[0].stem + ".landmarks.json")))
-    order = {b.name: i for i, b in enumerate(bones)}
-    parents = np.array([order[b.parent] if b.parent else -1 for b in bones])
-    blend = 0.08
-    W = skinning.bone_weights(V, F, H, T, blend=blend, max_iterations=400, parents=parents)
-    width = blend * float(np.ptp(V, axis=0).max())
-    below = skinning.descendants(parents)
-    for name in ("thigh_l", "thigh_r"):
-        k = order[name]
-        chain = np.flatnonzero(below[k]).tolist() + [k]
-        d = (T[k] - H[k]) / np.linalg.norm(T[k] - H[k])
-        far_behind = (V - H[k]) @ d < -width
-        assert far_behind.sum() > 100
-        assert float(W[far_behind][:, chain].sum(axis=1).max()) == 0.0, name

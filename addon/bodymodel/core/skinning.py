@@ -223,8 +223,6 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
     unfilled = labels < 0
     labels[unfilled] = np.argmin(D[unfilled], axis=1)
 
-    if parents is not None and len(parents) == B:
-        labels = _behind_branch_joints_to_parent(labels, np.asarray(parents, np.int64), V, H, T)
     owner = labels
     if parents is not None and len(parents) == B and len(ea):
         # one-sided: the child's band next to its parent's region becomes the parent's before the
@@ -264,25 +262,6 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
     W[W < 1e-3] = 0.0
     W /= W.sum(axis=1, keepdims=True)
     return W
-
-
-def _behind_branch_joints_to_parent(labels, parents, V, H, T) -> np.ndarray:
-    """Labels with each vertex of a limb that branches off the trunk (its parent has several
-    children: thighs off the pelvis, clavicles and neck off the chest) that lies behind the limb's
-    head joint (on the parent's side of the plane through the head, normal to the bone) given to
-    the parent. Nearest-segment labels put the side of a wide pelvis, above the hip joint, on the
-    thigh (the pelvis segment is short and central, the hip's surface far from it); the thigh's
-    blend then reached the waist, so a swung thigh moved it. Behind the joint the limb's own
-    segment is nearest only at its head point, which says nothing about which side the vertex is on."""
-    out = labels.copy()
-    branch = np.bincount(parents[parents >= 0], minlength=len(parents)) > 1
-    for c in range(len(parents)):
-        p = parents[c]
-        if p < 0 or not branch[p]:
-            continue
-        behind = (labels == c) & (((V - H[c]) @ (T[c] - H[c])) < 0)
-        out[behind] = p
-    return out
 
 
 def _erode_children(labels, parents, ea, eb, V, blend: float, share: float = 0.5,
