@@ -99,7 +99,10 @@ def test_export_round_trip(model_path, tmp_path, monkeypatch, kind):  # noqa: F8
         errs.append(np.abs(V1 - V0).max())
     print(f"\n{kind} round trip over {len(PAIRS)} (shape, pose) pairs: max vertex difference "
           f"{max(errs) * 1000:.3f} mm (body {scale:.2f} m; Blender {bpy.app.version_string})")
-    assert max(errs) <= 1e-3 * scale, errs
+    # float32 rounding of the files: 0.009 mm (Blender 3.4), 0.034 mm (bpy 4.5). The rig's weights
+    # hold at most 4 bones a vertex (what a glTF skin holds), so the exporter drops nothing; with a
+    # fifth bone it kept the 4 largest, and the glTF body differed by 0.66 / 0.67 mm
+    assert max(errs) <= 5e-5 * scale, errs
 
 
 def test_to_blend_fbx_at_a_shape(humanoid_model, tmp_path):

@@ -163,3 +163,27 @@ def test_bone_weights_native_and_numpy_agree(body, monkeypatch):
         return np.einsum("kij,kj->ki", np.einsum("kb,bij->kij", W.astype(np.float64), R), V) + W @ t
     size = np.ptp(V, axis=0).max()
     assert np.abs(pose(fast) - pose(slow)).max() <= 1e-3 * size * WEIGHT_ATOL * 10
+
+
+def test_max_influences_keeps_the_largest_weights_renormalised(body):
+    """As the add-on's rig (model_object.build_rig) skins: one-sided, blend 0.08."""
+    V, F, H, T = body
+    scans = sorted(SAMPLES.glob("*.ply"))
+    bones = joints_from_landmarks(read_landmarks(scans[0].with_name(scans[0].stem + ".landmarks.json")))
+    order = {b.name: i for i, b in enumerate(bones)}
+    parents = np.array([order[b.parent] if b.parent else -1 for b in bones])
+    kw = dict(blend=0.08, max_iterations=400, parents=parents)
+    W = skinning.bone_weights(V, F, H, T, **kw)
+    W4 = skinning.bone_weights(V, F, H, T, max_influences=4, **kw)
+    assert int((W > 0).sum(axis=1).max()) > 4  # the case arises on the mannequin
+    assert int((W4 > 0).sum(axis=1).max()) <= 4
+    assert np.allclose(W4.sum(axis=1), 1.0, atol=1e-6)
+    # where at most 4 bones had weight nothing changed; elsewhere the kept ones are the 4 largest,
+    # in the same proportions
+    few = (W > 0).sum(axis=1) <= 4
+    assert np.array_equal(W4[few], W[few])
+    many = np.flatnonzero(~few)
+    top = np.argsort(-W[many], axis=1, kind="stable")[:, :4]
+    kept = np.take_along_axis(W[many], top, axis=1)
+    assert np.allclose(np.take_along_axis(W4[many], top, axis=1),
+                       kept / kept.sum(axis=1, keepdims=True), atol=1e-6)

@@ -26,6 +26,7 @@ MODEL_NAME = "BodyModel"
 RIG_SUFFIX = ".Rig"
 SLIDER_RANGE = 3.0
 RIG_BLEND = 0.08  # skin-weight blend width, a fraction of the body's extent (core.skinning)
+RIG_MAX_INFLUENCES = 4  # bones per vertex: what a glTF skin (and most engines) holds
 
 
 def key_name(j: int, t: int) -> str:
@@ -302,7 +303,7 @@ def build_rig(obj, landmarks, *, weights: str = "core"):
         parents = [order[b.parent] if b.parent else -1 for b in bones]
         # one-sided, wider blends: a raised arm or thigh leaves the torso in place (issue 11)
         W = skinning.bone_weights(V, F, heads, tails, blend=RIG_BLEND, max_iterations=400,
-                                  parents=parents)
+                                  parents=parents, max_influences=RIG_MAX_INFLUENCES)
         set_vertex_group_weights(obj, [b.name for b in bones], W)
         _attach(obj, arm)
     return arm

@@ -184,7 +184,7 @@ def descendants(parents) -> np.ndarray:
 
 
 def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80,
-                 parents=None, seam: float = 0.5) -> np.ndarray:
+                 parents=None, seam: float = 0.5, max_influences: int | None = None) -> np.ndarray:
     """parents (B,): one-sided blends. The labels of each child bone next to its parent's region
     are given to the parent first (_erode_children), then after the diffusion a vertex whose
     nearest bone (after step 2) is p takes no weight from the bones below p: a raised thigh or arm
@@ -192,7 +192,11 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
     limb's side, so it can be wide (few stretched faces) without dragging the torso. The add-on's
     rig uses it (model_object.build_rig, blend 0.08); the registration's pre-alignment does not.
     The step the cut leaves where a limb meets the trunk is then smoothed by diffusing the
-    weights over seam * blend (0 leaves it)."""
+    weights over seam * blend (0 leaves it).
+    max_influences: each vertex keeps only its that many largest weights (renormalised), as a
+    glTF file (and most engines) skins: 4. The rig uses it, so the body Blender deforms is the
+    one an engine reads; without it the exporter drops the rest itself, and the re-imported
+    glTF differed from Blender's body by 0.66 mm where five bones meet (tests/blender/test_exports)."""
     V = np.asarray(vertices, np.float64).reshape(-1, 3)
     H = np.asarray(heads, np.float64).reshape(-1, 3)
     T = np.asarray(tails, np.float64).reshape(-1, 3)
@@ -260,6 +264,9 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
             seam_iters = int(max(1, (seam * blend * extent / mean_edge) ** 2 / 4))
             W = _diffuse_weights(W, ea, eb, seam_iters, zero=below[owner])
     W[W < 1e-3] = 0.0
+    if max_influences is not None and 0 < max_influences < B:
+        drop = np.argsort(-W, axis=1, kind="stable")[:, max_influences:]
+        np.put_along_axis(W, drop, np.float32(0.0), axis=1)
     W /= W.sum(axis=1, keepdims=True)
     return W
 
