@@ -223,6 +223,44 @@ def test_handler_follows_hand_set_sliders_not_animated_ones(body):
     assert not live_joints.follows_shape(obj, arm) and live_joints.pending_refits() == []
 
 
+def _delete_as_the_artist(o):
+    for x in bpy.context.view_layer.objects:
+        x.select_set(False)
+    o.select_set(True)
+    bpy.context.view_layer.objects.active = o
+    with bpy.context.temp_override(selected_objects=[o], selected_editable_objects=[o],
+                                   active_object=o, object=o):
+        assert bpy.ops.object.delete() == {"FINISHED"}
+    bpy.context.view_layer.update()
+
+
+def test_deleting_the_control_rig_removes_its_deform_rig(body):
+    from bodymodel.blender import live_joints, model_object
+    obj, arm, model = body
+    deform = live_joints.deform_rig(arm)
+    assert deform is not None and live_joints.orphaned_deform_rigs() == []
+    model_object.set_coefficients(obj, np.array([2.0, 0.0, -1.0, 0.0, 0.0]))
+    bpy.context.view_layer.update()
+    M = np.array(obj.matrix_world)
+    name = deform.name
+    _delete_as_the_artist(arm)
+    # the deleted rig is out of every scene, but its deform rig stays, hidden, holding the body
+    assert name in bpy.data.objects and live_joints.orphaned_deform_rigs() == [bpy.data.objects[name]]
+    # the handler schedules the removal (in the UI); in background it does not run: by hand
+    live_joints._remove_orphans_timer()
+    assert name not in bpy.data.objects and live_joints.orphaned_deform_rigs() == []
+    assert obj.parent is None and np.allclose(np.array(obj.matrix_world), M)
+    assert all(m.object is None for m in obj.modifiers if m.type == "ARMATURE")
+    # reloading the model clears one left behind too, and builds a fresh pair
+    obj = model_object.create_body_model(model)
+    _delete_as_the_artist(obj.parent)
+    assert len(live_joints.orphaned_deform_rigs()) == 1
+    obj = model_object.create_body_model(model)
+    assert live_joints.orphaned_deform_rigs() == []
+    assert [o.name for o in bpy.data.objects if live_joints.CONTROL_PROP in o] == \
+        [live_joints.deform_rig(obj.parent).name]
+
+
 def test_save_reload_keeps_the_fitted_rest(body, tmp_path):
     from bodymodel.blender import live_joints, model_object
     obj, arm, _ = body

@@ -374,8 +374,13 @@ def _on_depsgraph_update(scene, depsgraph=None):
     screen = getattr(bpy.context, "screen", None)
     if screen is not None and screen.is_animation_playing:
         return
-    keys = [u.id.original for u in (depsgraph.updates if depsgraph is not None else [])
-            if isinstance(u.id, bpy.types.Key)]
+    updates = list(depsgraph.updates) if depsgraph is not None else []
+    # an object deleted: its collections update; a deform rig left without its control rig is
+    # removed from a timer (no data removed inside the depsgraph update)
+    if any(isinstance(u.id, bpy.types.Collection) for u in updates) and orphaned_deform_rigs() \
+            and not bpy.app.timers.is_registered(_remove_orphans_timer):
+        bpy.app.timers.register(_remove_orphans_timer, first_interval=0.05)
+    keys = [u.id.original for u in updates if isinstance(u.id, bpy.types.Key)]
     if not keys:
         return
     for o, a in pending_refits(keys):
@@ -394,6 +399,8 @@ def unregister_handlers() -> None:
         bpy.app.handlers.depsgraph_update_post.remove(_on_depsgraph_update)
     if bpy.app.timers.is_registered(_refit_pending):
         bpy.app.timers.unregister(_refit_pending)
+    if bpy.app.timers.is_registered(_remove_orphans_timer):
+        bpy.app.timers.unregister(_remove_orphans_timer)
 
 
 def remove_drivers(arm) -> None:
@@ -445,6 +452,50 @@ def remove_deform_rig(arm) -> None:
             bpy.data.armatures.remove(data)
     if DEFORM_PROP in arm:
         del arm[DEFORM_PROP]
+
+
+def orphaned_deform_rigs(objects=None) -> list:
+    """The deform armatures install() made whose control rig is gone: removed from the file, or
+    deleted by the artist (bpy.ops.object.delete unlinks it from every scene; the deform rig's
+    pointers keep it in bpy.data)."""
+    out = []
+    for d in (bpy.data.objects if objects is None else objects):
+        if d.type != "ARMATURE" or CONTROL_PROP not in d:
+            continue
+        ctrl = d.get(CONTROL_PROP)
+        if not isinstance(ctrl, bpy.types.Object) or not ctrl.users_scene:
+            out.append(d)
+    return out
+
+
+def remove_orphaned_deform_rigs() -> int:
+    """Removes the deform armatures whose control rig is gone (orphaned_deform_rigs), so none
+    stays behind hidden in the scene, holding the body posed. The bodies they skinned keep their
+    world placement: a body still parented to the deleted control rig is unparented, its Armature
+    modifier loses its target (the body at rest, as with any deleted rig). Returns how many."""
+    gone = orphaned_deform_rigs()
+    for d in gone:
+        ctrl = d.get(CONTROL_PROP)
+        for o in bpy.data.objects:
+            if o.type != "MESH":
+                continue
+            if isinstance(ctrl, bpy.types.Object) and o.parent == ctrl:
+                M = o.matrix_world.copy()
+                o.parent = None
+                o.matrix_world = M
+            for m in o.modifiers:
+                if m.type == "ARMATURE" and m.object == d:
+                    m.object = None
+        data = d.data
+        bpy.data.objects.remove(d, do_unlink=True)
+        if data.users == 0:
+            bpy.data.armatures.remove(data)
+    return len(gone)
+
+
+def _remove_orphans_timer():
+    remove_orphaned_deform_rigs()
+    return None
 
 
 def _ensure_deform_rig(obj, arm):

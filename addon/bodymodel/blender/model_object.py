@@ -116,6 +116,7 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
     mean, comps, var, faces = _check_model(model)
     k, t = mean.shape[0], comps.shape[0]
     _remove_existing(name, keep=template_obj)
+    live_joints.remove_orphaned_deform_rigs()  # one an artist's deleted control rig left behind
     collection = collection or bpy.context.scene.collection
     carry = template_obj is not None and is_rigged(template_obj) and \
         _same_topology(template_obj.data, faces, k)
