@@ -243,7 +243,17 @@ def test_deleting_the_control_rig_removes_its_deform_rig(body):
     bpy.context.view_layer.update()
     M = np.array(obj.matrix_world)
     name = deform.name
-    _delete_as_the_artist(arm)
+    triggers = []
+
+    def seen(scene, depsgraph):
+        triggers.append(live_joints.may_have_deleted_objects(depsgraph.updates))
+    bpy.context.view_layer.update()
+    bpy.app.handlers.depsgraph_update_post.append(seen)
+    try:
+        _delete_as_the_artist(arm)
+    finally:
+        bpy.app.handlers.depsgraph_update_post.remove(seen)
+    assert any(triggers)  # the handler (UI) sees the deletion
     # the deleted rig is out of every scene, but its deform rig stays, hidden, holding the body
     assert name in bpy.data.objects and live_joints.orphaned_deform_rigs() == [bpy.data.objects[name]]
     # the handler schedules the removal (in the UI); in background it does not run: by hand

@@ -375,9 +375,9 @@ def _on_depsgraph_update(scene, depsgraph=None):
     if screen is not None and screen.is_animation_playing:
         return
     updates = list(depsgraph.updates) if depsgraph is not None else []
-    # an object deleted: its collections update; a deform rig left without its control rig is
-    # removed from a timer (no data removed inside the depsgraph update)
-    if any(isinstance(u.id, bpy.types.Collection) for u in updates) and orphaned_deform_rigs() \
+    # a deform rig left without its control rig is removed from a timer (no data removed inside
+    # the depsgraph update)
+    if may_have_deleted_objects(updates) and orphaned_deform_rigs() \
             and not bpy.app.timers.is_registered(_remove_orphans_timer):
         bpy.app.timers.register(_remove_orphans_timer, first_interval=0.05)
     keys = [u.id.original for u in updates if isinstance(u.id, bpy.types.Key)]
@@ -491,6 +491,12 @@ def remove_orphaned_deform_rigs() -> int:
         if data.users == 0:
             bpy.data.armatures.remove(data)
     return len(gone)
+
+
+def may_have_deleted_objects(updates) -> bool:
+    """Whether a depsgraph update (its .updates) can follow an object's deletion: deleting one
+    updates the scene (Blender 3.4 to 5.x; no collection update comes)."""
+    return any(isinstance(u.id, (bpy.types.Scene, bpy.types.Collection)) for u in updates)
 
 
 def _remove_orphans_timer():
