@@ -26,6 +26,7 @@ MODEL_NAME = "BodyModel"
 RIG_SUFFIX = ".Rig"
 SLIDER_RANGE = 3.0
 RIG_BLEND = 0.08  # skin-weight blend width, a fraction of the body's extent (core.skinning)
+RIG_MAX_INFLUENCES = 4  # bones per vertex: what a glTF skin (and most engines) holds
 
 
 def key_name(j: int, t: int) -> str:
@@ -115,6 +116,7 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
     mean, comps, var, faces = _check_model(model)
     k, t = mean.shape[0], comps.shape[0]
     _remove_existing(name, keep=template_obj)
+    live_joints.remove_orphaned_deform_rigs()  # one an artist's deleted control rig left behind
     collection = collection or bpy.context.scene.collection
     carry = template_obj is not None and is_rigged(template_obj) and \
         _same_topology(template_obj.data, faces, k)
@@ -302,7 +304,7 @@ def build_rig(obj, landmarks, *, weights: str = "core"):
         parents = [order[b.parent] if b.parent else -1 for b in bones]
         # one-sided, wider blends: a raised arm or thigh leaves the torso in place (issue 11)
         W = skinning.bone_weights(V, F, heads, tails, blend=RIG_BLEND, max_iterations=400,
-                                  parents=parents)
+                                  parents=parents, max_influences=RIG_MAX_INFLUENCES)
         set_vertex_group_weights(obj, [b.name for b in bones], W)
         _attach(obj, arm)
     return arm
