@@ -4,7 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bodymodel.core.articulate import LimbRig, _swing, axis_rotation
+from bodymodel.core.articulate import LimbRig, rotation_between, axis_rotation
 from bodymodel.core.landmarks import read_landmarks
 from bodymodel.core.mesh_io import Mesh, read_mesh
 from bodymodel.core.pipeline import RegistrationOptions, Template, register_scan
@@ -44,11 +44,11 @@ def test_swing_is_the_smallest_rotation_between_two_directions():
     rng = np.random.default_rng(3)
     for _ in range(20):
         a, b = rng.normal(size=3), rng.normal(size=3)
-        S = _swing(a, b)
+        S = rotation_between(a, b)
         np.testing.assert_allclose(S @ S.T, np.eye(3), atol=1e-12)
         np.testing.assert_allclose(S @ (a / np.linalg.norm(a)), b / np.linalg.norm(b), atol=1e-12)
         assert abs(np.dot(np.cross(a, b), S @ np.cross(a, b)) - np.dot(np.cross(a, b), np.cross(a, b))) < 1e-9
-    np.testing.assert_allclose(_swing(np.array([0, 0, 1.0]), np.array([0, 0, -1.0])) @ [0, 0, 1.0], [0, 0, -1.0],
+    np.testing.assert_allclose(rotation_between(np.array([0, 0, 1.0]), np.array([0, 0, -1.0])) @ [0, 0, 1.0], [0, 0, -1.0],
                                atol=1e-12)
 
 

@@ -202,7 +202,7 @@ def test_arms_at_the_sides_are_fitted_with_the_limbs_posed(held_out):
     bends its shape space towards the posture; the posture step, starting again from the model's
     mean shape, puts every arm landmark within 15 mm (it was 26 mm when it started from the rigid
     fit's shape) and their mean under half the rigid fit's."""
-    from bodymodel.core.articulate import LimbRig, _angle_deg, _swing
+    from bodymodel.core.articulate import LimbRig, rotation_angle_deg, rotation_between
     from bodymodel.core.predict_landmarks import PredictOptions
     model, scan_path, _ = held_out
     scan = read_mesh(scan_path)
@@ -213,7 +213,7 @@ def test_arms_at_the_sides_are_fitted_with_the_limbs_posed(held_out):
     for side in "lr":
         bone = next(b for b in rig.bones if b.name == f"upper_arm_{side}")
         d = bone.tail - bone.head
-        local[bone.name] = axis_rotation(np.cross(d, down), _angle_deg(_swing(d, down)) - 3.0)
+        local[bone.name] = axis_rotation(np.cross(d, down), rotation_angle_deg(rotation_between(d, down)) - 3.0)
     R, t = rig.transforms_from_local(local)
     posed = Mesh(rig.pose(R, t), scan.faces)
     posed_lms = dict(zip(given, rig.pose_points(np.array(list(given.values())), R, t)))

@@ -51,7 +51,7 @@ def axis_rotation(axis, degrees: float) -> np.ndarray:
     return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
 
 
-def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest rotation taking direction a to direction b (3x3)."""
     a = a / np.linalg.norm(a)
     b = b / np.linalg.norm(b)
@@ -69,7 +69,8 @@ def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.eye(3) + K + K @ K * ((1.0 - c) / (s * s))
 
 
-def _angle_deg(R: np.ndarray) -> float:
+def rotation_angle_deg(R: np.ndarray) -> float:
+    """The angle of rotation R (3x3), degrees."""
     return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
 
 
@@ -184,8 +185,8 @@ class LimbRig:
                 d_now = Rp @ (b.tail - b.head)
                 d_scan = sb.tail - sb.head
                 if np.linalg.norm(d_now) > 0 and np.linalg.norm(d_scan) > 0:
-                    S = _swing(d_now, d_scan)
-                    ang = _angle_deg(S)
+                    S = rotation_between(d_now, d_scan)
+                    ang = rotation_angle_deg(S)
                     if ang <= MAX_SWING_DEG:
                         Ri = S @ Rp
                         swing[b.name] = ang

@@ -335,7 +335,7 @@ def _arms_lowered(cm, rig, scene, scan_pts, start, up):
     nearest the scan: the usual standing postures, from the model's own (A-pose to arms at the
     sides), where closest points alone would pull a far-off arm onto the flank instead. The mean
     shape, not the rigid fit's: that one has absorbed the posture (see _articulated_fit)."""
-    from .articulate import _angle_deg, _swing, axis_rotation
+    from .articulate import rotation_angle_deg, rotation_between, axis_rotation
     index = {b.name: i for i, b in enumerate(rig.bones)}
     x = cm.mean
     best = None
@@ -344,7 +344,7 @@ def _arms_lowered(cm, rig, scene, scan_pts, start, up):
         for side in ("l", "r"):
             bone = rig.bones[index[f"upper_arm_{side}"]]
             d = bone.tail - bone.head
-            room = _angle_deg(_swing(d, -up)) - 5.0
+            room = rotation_angle_deg(rotation_between(d, -up)) - 5.0
             axis = np.cross(d, -up)
             if np.linalg.norm(axis) > 1e-9 and room > 0:
                 local[bone.name] = axis_rotation(axis, min(drop, room))
@@ -366,7 +366,7 @@ def _articulated_fit(cm, rig, scene, scan_pts, start, schedule, extra=None, shap
     posture bends the shape space to take up the posture (on a scan with the arms at the sides:
     PC scores up to 8.6 sigma, the upper arm shortened from 293 to 180 mm, which no turn of the
     limbs undoes; the arm landmarks stayed 180-260 mm off with the arms turned right). Returns (mean symmetric distance mm, ModelFit (trunk pose, shape, posed vertices), LimbPose)."""
-    from .articulate import ScanPose, _angle_deg, axis_rotation
+    from .articulate import ScanPose, rotation_angle_deg, axis_rotation
     pts, normals = scan_pts
     index = {b.name: i for i, b in enumerate(rig.bones)}
     children = {i: [] for i in range(len(rig.bones))}
@@ -402,7 +402,7 @@ def _articulated_fit(cm, rig, scene, scan_pts, start, schedule, extra=None, shap
             A, Y, w = xp[m] - h, y[m] - h, np.minimum(weight[m], 5.0)
             U, _, Vt = np.linalg.svd((A * w[:, None]).T @ Y)
             dR = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
-            ang = _angle_deg(dR)
+            ang = rotation_angle_deg(dR)
             if ang > MAX_TURN_PER_ROUND_DEG:        # the same axis, a shorter turn
                 axis = np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]])
                 if np.linalg.norm(axis) < 1e-9:
@@ -416,7 +416,7 @@ def _articulated_fit(cm, rig, scene, scan_pts, start, schedule, extra=None, shap
                         iterations=shape_iterations, regularization=float(reg), b0=b)
         R0, t0, b = R0 @ fit.rotation, fit.translation @ R0.T + t0, fit.b
     v = rig.pose(Rb, tb, vertices=shape(b)) @ R0.T + t0
-    turn = {rig.bones[i].name: _angle_deg(Rb[i] @ (np.eye(3) if rig.bones[i].parent is None else
+    turn = {rig.bones[i].name: rotation_angle_deg(Rb[i] @ (np.eye(3) if rig.bones[i].parent is None else
                                                    Rb[index[rig.bones[i].parent]].T)) for i, _ in limbs}
     return (_fit_distance(scene, v, cm.faces, pts),
             ModelFit(b=b, rotation=R0, translation=t0, vertices=v, residual_rms=float("nan")),
