@@ -255,6 +255,15 @@ def _two_way_targets(faces, v, scene, scan_pts, scan_normals, bound, extra=None)
     return target, weight
 
 
+def _fixed_targets(mean, extra):
+    """extra (points on the model's mean (L,3), their targets (L,3), weight) as _two_way_targets'
+    fixed targets: (the mean's vertex nearest each point, targets, weight); None for None."""
+    if extra is None:
+        return None
+    near = np.argmin(((mean[None] - extra[0][:, None]) ** 2).sum(2), axis=1)
+    return near, extra[1], extra[2]
+
+
 def _schedule(rounds, bounds=(200.0, 20.0), regularization=1.0, anneal=1.0):
     """[(distance bound mm, prior weight)] of an ICP fit's rounds: the bound shrinking over `bounds`
     and the shape prior annealed from `anneal` times stiffer (nearly rigid: early matches are poor
@@ -277,11 +286,9 @@ def _coarse_fit(cm: _CoarseModel, scene, scan_pts, R, t, schedule, extra=None, b
     v = start @ R.T + t
     fit = None
     warm = b0
-    if extra is not None:
-        near = np.argmin(((cm.mean[None] - extra[0][:, None]) ** 2).sum(2), axis=1)
+    fixed = _fixed_targets(cm.mean, extra)
     for bound, reg in schedule:
-        target, weight = _two_way_targets(cm.faces, v, scene, scan_pts, scan_normals, bound,
-                                          None if extra is None else (near, extra[1], extra[2]))
+        target, weight = _two_way_targets(cm.faces, v, scene, scan_pts, scan_normals, bound, fixed)
         fit = fit_shape(cm.mean, cm.components, cm.variances, target, np.minimum(weight, 5.0),
                         iterations=shape_iterations, regularization=float(reg), b0=warm)
         warm = fit.b
@@ -386,13 +393,12 @@ def _articulated_fit(cm, rig, scene, scan_pts, start, schedule, extra=None, shap
     B = len(rig.bones)
     Rb, tb = (np.repeat(np.eye(3)[None], B, axis=0), np.zeros((B, 3))) if pose is None else pose
     R0, t0, b = start.rotation, start.translation, np.zeros_like(start.b)
-    near = None if extra is None else np.argmin(((cm.mean[None] - extra[0][:, None]) ** 2).sum(2), axis=1)
+    fixed = _fixed_targets(cm.mean, extra)
     shape = lambda coeffs: cm.mean + np.einsum("i,ikd->kd", coeffs, cm.components[:len(coeffs)])  # noqa: E731
     for bound, reg in schedule:
         xp = rig.pose(Rb, tb, vertices=shape(b))            # posed, model frame
         v = xp @ R0.T + t0
-        target, weight = _two_way_targets(cm.faces, v, scene, pts, normals, bound,
-                                          None if extra is None else (near, extra[1], extra[2]))
+        target, weight = _two_way_targets(cm.faces, v, scene, pts, normals, bound, fixed)
         y = (target - t0) @ R0                              # the matches in the model frame
         for (i, sub), sel in zip(limbs, carried):
             m = sel & (weight > 0)
