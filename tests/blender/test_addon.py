@@ -655,34 +655,27 @@ def test_to_blend_builds_and_saves_the_rigged_model(scene, humanoid_model, tmp_p
 
 # ------------------------------------------------------------------------------ the job
 
-def test_registration_job_cancel_keeps_finished_work(addon):
-    import threading
+def test_registration_job_cancel_keeps_finished_work(addon, tmp_path):
     import time
     from bodymodel.blender.ops_register import RegistrationJob
-    gate = threading.Event()
-    calls = []
-
-    def fake(template, mesh, lms, options, name):
-        calls.append(name)
-        if name == "b":
-            gate.wait(5)
-        return name.upper()
-
-    job = RegistrationJob(None, [("a", None, {}), ("b", None, {}), ("c", None, {})], None, fake).start()
+    job = RegistrationJob(str(tmp_path), [("a", None, {}), ("b", None, {}), ("c", None, {})], ("b",),
+                          "job_work:upper_gated").start()
     got = []
-    t_end = time.time() + 5
+    t_end = time.time() + 20
     while not got and time.time() < t_end:
         got += job.poll()
         time.sleep(0.01)
     assert [g[1] for g in got] == ["A"]
-    job.cancel()
-    gate.set()
+    while not (tmp_path / "started-b").exists() and time.time() < t_end:
+        time.sleep(0.01)
+    job.cancel()   # b in flight: dropped; c never starts
+    (tmp_path / "open").touch()
     job.join(5)
     got += job.poll()
-    assert [g[1] for g in got] == ["A"] and job.finished and "c" not in calls
+    assert [g[1] for g in got] == ["A"] and job.finished and not (tmp_path / "started-c").exists()
 
 
-def test_registration_job_runs_off_the_main_thread(scene, scan_dir):
+def test_registration_job_keeps_the_timer_ticks_short(scene, scan_dir):
     import time
     from bodymodel.blender import ops_register
     bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
@@ -713,26 +706,20 @@ def _prepared_results(scene, scan_dir):
     return template, faces, jobs, done
 
 
-def test_esc_stores_the_results_already_finished(scene, scan_dir):
-    import threading
+def test_esc_stores_the_results_already_finished(scene, scan_dir, tmp_path):
     import time
     from bodymodel.blender import ops_register
     template, faces, jobs, done = _prepared_results(scene, scan_dir)
-    gate = threading.Event()
-
-    def fake(_t, _m, _l, _o, name):
-        if name not in done:
-            gate.wait(5)
-        return done.get(name)
-
-    job = ops_register.RegistrationJob(None, jobs, None, fake).start()
+    gate = tmp_path / "gate"
+    gate.mkdir()
+    job = ops_register.RegistrationJob(done, jobs, str(gate), "job_work:from_done").start()
     running = ops_register.RunningJob(job, template.name, faces)
-    t_end = time.time() + 5
-    while job._results.qsize() < 3 and time.time() < t_end:
+    t_end = time.time() + 20
+    while job._run.finished_count() < 3 and time.time() < t_end:
         time.sleep(0.01)
     assert running.tick(bpy.context) is False and running.done == 1  # one stored per tick
     running.cancel_and_drain(bpy.context)  # ESC: the two finished but not yet stored are kept
-    gate.set()
+    (gate / "open").touch()
     job.join(5)
     assert running.done == 3 and running.failed == []
     assert sorted(o.name for o in bpy.data.collections["Registered"].objects) == sorted(f"{n}.reg" for n in done)
@@ -744,7 +731,7 @@ def test_template_deleted_during_the_job_is_a_failure_sentence(scene, scan_dir):
     import time
     from bodymodel.blender import ops_register
     template, faces, jobs, done = _prepared_results(scene, scan_dir)
-    job = ops_register.RegistrationJob(None, jobs[:3], None, lambda _t, _m, _l, _o, n: done[n]).start()
+    job = ops_register.RegistrationJob(done, jobs[:3], None, "job_work:from_done").start()
     running = ops_register.RunningJob(job, template.name, faces)
     bpy.data.objects.remove(template, do_unlink=True)
     t_end = time.time() + 10
@@ -797,7 +784,10 @@ def test_missing_native_module_is_one_sentence(addon, tmp_path):
                "--python", str(script)]
     else:
         cmd = [sys.executable, str(script)]
-    env = dict(os.environ, ZIP=str(zip_path), BLENDER_USER_SCRIPTS=str(tmp_path / "user"))
+    # its own user resources too: a Blender 4.2+ starting on this session's would sync the extension
+    # wheels to its own (none enabled) and remove the native module this session loaded
+    env = dict(os.environ, ZIP=str(zip_path), BLENDER_USER_SCRIPTS=str(tmp_path / "user"),
+               BLENDER_USER_RESOURCES=str(tmp_path / "res"))
     env.pop("PYTHONPATH", None)
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr

@@ -79,7 +79,7 @@ def test_a_finished_jobs_status_line_goes_with_the_next_action(scene):
 def test_registration_progress_counts_the_workers_scans_not_the_stored_ones():
     from bodymodel.blender.ops_register import RegistrationJob
     jobs = [(f"s{i}", None, None) for i in range(5)]
-    job = RegistrationJob(None, jobs, None, register=lambda *a: "ok").start()
+    job = RegistrationJob(None, jobs, None, "job_work:ok").start()
     job.join(10)
     assert job.received == 0 and job.worked == 5            # nothing stored yet, all registered
     frac, text = job.progress()

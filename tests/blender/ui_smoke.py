@@ -7,7 +7,7 @@ and draws every Body Model panel (moved to the sidebar's default "Item" tab, as 
 API to switch tabs). Writes "OK" or the failure into $BODYMODEL_UI_RESULT and quits; a Python
 error in a panel's draw() shows as a traceback in the log, which run_tests.sh checks.
 Under Xvfb (software OpenGL) the event loop runs only about once a second, so this checks that
-things work, not how responsive they are (tests/blender/test_addon.py measures the worker thread).
+things work, not how responsive they are (tests/blender/test_addon.py measures the timer's ticks).
 """
 import importlib
 import os

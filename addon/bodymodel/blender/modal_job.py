@@ -1,20 +1,20 @@
 """The add-on's per-scan jobs (Register Scans, Predict Landmarks): one way of running them.
 
 The scans are worked on by the core's runner (core/jobs.run_per_scan: progress count, cancel
-between scans) on a worker thread that touches no Blender data (it gets arrays and returns
-arrays; the native calls release the GIL). The main thread stores each result into Blender data
-from a 0.1 s timer, one per tick, so the UI stays live; ESC stops after the scan in flight (its
-result is dropped) and stores every result already finished. With bpy.app.background (no window)
-the same runner works on the main thread and each result is stored as it comes.
+between scans) in a worker *process* (core/worker_process.py): Blender does not support Python
+threads, and one running Python while Blender undoes crashed it. The worker gets arrays and
+returns arrays; the main thread stores each result into Blender data from a 0.1 s timer, one per
+tick, so the UI stays live; ESC stops the worker (the scan in flight is dropped) and stores every
+result already finished. With bpy.app.background (no window) the same runner works in this process
+on the main thread and each result is stored as it comes.
 
-    job = WorkerJob(jobs, work, verb="registering")    # jobs [(name, ...)], work(name, ...) -> result
+    job = WorkerJob(jobs, ".core.pipeline:register_for_job", common=(template, options),
+                    verb="registering")                # work(*common, name, *rest) for (name, *rest)
     store = ResultStore(job, store_one)                # store_one(context, name, result) -> None | problem
     ModalJobOperator.start_job(context, store)         # in an operator's run(): modal or synchronous
 """
 from __future__ import annotations
 
-import queue
-import threading
 import time
 from typing import Callable
 
@@ -36,87 +36,115 @@ def running(kind: str | None = None) -> "ResultStore | None":
 
 
 class WorkerJob:
-    """Runs work(name, *rest) for every job (name, *rest) through core.jobs.run_per_scan on a worker
-    thread; the main thread polls the finished items (name, result, exception, seconds).
+    """Runs work(*common, name, *rest) for every job (name, *rest) through core.jobs.run_per_scan in
+    a worker process (start(), then poll() from the main thread's timer) or here (run_here()).
+    work is "module:function", a module starting with "." being in this add-on's package, so the
+    worker process can import it; common and the jobs go to it pickled.
 
-    cancel() stops after the scan in flight (its result is dropped); everything already polled or
-    still waiting in the queue is kept."""
+    cancel() stops the worker: the scan in flight is dropped; every result already finished is kept."""
 
-    def __init__(self, jobs, work: Callable, *, verb: str):
+    def __init__(self, jobs, work: str, *, common: tuple = (), verb: str):
         self.total = len(jobs)
         self.names = [j[0] for j in jobs]
         self.verb = verb               # the status line's word: "registering X (2/5)"
-        self._jobs = jobs
+        self._jobs = list(jobs)
         self._work = work
-        self._results: queue.Queue = queue.Queue()
-        self._cancel = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"bodymodel-{verb.split()[0]}", daemon=True)
+        self._common = tuple(common)
+        self._run = None               # core.worker_process.ProcessRun once started
+        self._cancelled = False
         self.received = 0
-        self.worked = 0        # scans the worker has finished (ahead of `received` while results wait to be stored)
+        self._worked = 0
         self.finished = False
 
-    def _one(self, i: int):
-        name, *rest = self._jobs[i]
-        t0 = time.perf_counter()
-        try:
-            return (name, self._work(name, *rest), None, time.perf_counter() - t0)
-        except Exception as exc:  # reported on the main thread
-            return (name, None, exc, time.perf_counter() - t0)
-
-    def _run(self, deliver: Callable | None = None):
-        from ..core.jobs import run_per_scan
-
-        def progress(done, _n, item):
-            if self._cancel.is_set():   # ESC came while this scan ran: its result is dropped
-                return
-            self.worked = done
-            if deliver is not None:
-                self.received += 1
-                deliver(item)
-            else:
-                self._results.put(item)
-        try:
-            run_per_scan(self._one, self.total, progress=progress, cancel=self._cancel)
-        finally:
-            self._results.put(None)
-
-    def start(self):
-        self._thread.start()
-        return self
+    @property
+    def worked(self) -> int:
+        """Scans the worker has finished (ahead of `received` while results wait to be stored)."""
+        if self._run is not None and not self.finished:
+            self._worked = max(self._worked, self._run.finished_count())
+        return self._worked
 
     def run_here(self, deliver: Callable) -> None:
-        """The same runner on this thread (background Blender): deliver(item) as each scan ends."""
-        self._run(deliver)
+        """The same runner in this process (background Blender): deliver(item) as each scan ends."""
+        from ..core.jobs import run_per_scan
+        from ..core.worker_process import resolve_work
+        work = resolve_work(self._work)
+
+        def one(i: int):
+            name, *rest = self._jobs[i]
+            t0 = time.perf_counter()
+            try:
+                return (name, work(*self._common, name, *rest), None, time.perf_counter() - t0)
+            except Exception as exc:  # reported as the scan's failure
+                return (name, None, exc, time.perf_counter() - t0)
+
+        def progress(done, _n, item):
+            self._worked = done
+            self.received += 1
+            deliver(item)
+        run_per_scan(one, self.total, progress=progress)
         self.finished = True
 
+    def start(self):
+        from ..core.worker_process import ProcessRun
+        self._run = ProcessRun(self._work, self._common, self._jobs)
+        self._run.start()
+        return self
+
     def cancel(self):
-        self._cancel.set()
+        self._cancelled = True
+        if self._run is not None:
+            self._run.kill()
 
     @property
     def cancelled(self) -> bool:
-        return self._cancel.is_set()
+        return self._cancelled
 
     def poll(self, budget_s: float = 0.05, max_items: int | None = None):
         """Finished items [(name, result, exception, seconds)] that arrived, within budget_s and
-        at most max_items (None: no limit)."""
+        at most max_items (None: no limit). A worker that stopped without finishing (it crashed)
+        gives its scan in flight and the ones after it as failures naming that."""
+        run = self._run
+        if self.finished or run is None:
+            return []
         out = []
         t_end = time.perf_counter() + budget_s
-        while not self.finished and (max_items is None or len(out) < max_items):
-            try:
-                item = self._results.get_nowait()
-            except queue.Empty:
+        while max_items is None or len(out) < max_items:
+            got = run.poll_files(1)
+            if not got:
                 break
-            if item is None:
-                self.finished = True
-                break
-            self.received += 1
-            out.append(item)
+            out += got
             if time.perf_counter() > t_end:
                 break
+        self.received += len(out)
+        if max_items is not None and len(out) >= max_items:
+            return out
+        if self._cancelled:
+            run.wait(5)
+            out += run.poll_files(None if max_items is None else max_items - len(out))
+            self.received = run.read
+            if run.finished_count() == run.read:
+                self._end()
+        elif run.read == self.total or run.completed() and run.finished_count() == run.read:
+            self._end()
+        elif run.ended() and run.finished_count() == run.read:   # it stopped without finishing
+            code = run.exit_code
+            for k, (name, *_rest) in enumerate(self._jobs[run.read:]):
+                why = (f"the worker process stopped (exit code {code}) while working on it" if k == 0 else
+                       f"it was not worked on: the worker process had stopped (exit code {code})")
+                out.append((name, None, RuntimeError(why), 0.0))
+            self.received = self.total
+            self._end()
         return out
 
+    def _end(self):
+        self._worked = max(self.worked, self.received)
+        self.finished = True
+        if self._run is not None:
+            self._run.cleanup()
+
     def join(self, timeout=None):
-        self._thread.join(timeout)
+        if self._run is not None:
+            self._run.wait(timeout)
 
     @property
     def count(self) -> int:

@@ -482,14 +482,6 @@ class BODYMODEL_OT_landmark_tool(bpy.types.Operator):
 
 # --------------------------------------------------------------------------- Predict Landmarks
 
-def predict_one(model, mesh, confirmed, options, label="scan"):
-    """The worker's step (no Blender data): the landmarks of one scan, its confirmed ones (>= 3)
-    used for the alignment and kept."""
-    from ..core.predict_landmarks import predict_landmarks
-    return predict_landmarks(model, mesh, given=confirmed if len(confirmed) >= 3 else None, options=options,
-                             scan_label=label)
-
-
 def prediction_jobs(context):
     """(model, jobs [(name, Mesh, confirmed landmarks)]) for the selected scans (main thread)."""
     from ..core import mesh_io
@@ -537,7 +529,7 @@ class BODYMODEL_OT_predict_landmarks(modal_job.ModalJobOperator, BodyModelOperat
         model, jobs = prediction_jobs(context)
         from ..core.predict_landmarks import PredictOptions
         options = PredictOptions()
-        job = modal_job.WorkerJob(jobs, lambda name, mesh, confirmed: predict_one(model, mesh, confirmed, options, name),
+        job = modal_job.WorkerJob(jobs, ".core.predict_landmarks:predict_for_job", common=(model, options),
                                   verb="predicting landmarks of")
         return self.start_job(context, modal_job.ResultStore(job, _store_one_prediction))
 

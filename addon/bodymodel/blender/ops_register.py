@@ -1,9 +1,9 @@
 """Register all scans onto the template: a modal job (blender/modal_job.py).
 
-The native work (TPS, rays) runs on a worker thread through the core's runner (the native calls
-release the GIL); Blender data is read before the job starts and written only on the main thread,
-from a 0.1 s timer. ESC cancels and keeps what is finished. With bpy.app.background the job runs
-synchronously.
+The registrations (TPS, rays, refinement) run in the job's worker process through the core's
+runner; Blender data is read before the job starts and written only on the main thread, from a
+0.1 s timer. ESC cancels and keeps what is finished. With bpy.app.background the job runs
+synchronously in Blender's own process.
 """
 from __future__ import annotations
 
@@ -135,12 +135,12 @@ def register_one(core_template, mesh, landmarks, options, label="scan"):
 
 
 class RegistrationJob(WorkerJob):
-    """Registers (name, mesh, landmarks) jobs on a worker thread (modal_job.WorkerJob); the main
-    thread polls. register(core_template, mesh, landmarks, options, name) -> RegistrationResult."""
+    """Registers (name, mesh, landmarks) jobs in the worker process (modal_job.WorkerJob); the main
+    thread polls. work: the core function, work(core_template, options, name, mesh, landmarks) ->
+    RegistrationResult, as "module:function" (tests give their own)."""
 
-    def __init__(self, core_template, jobs, options, register=register_one):
-        super().__init__(jobs, lambda name, mesh, lms: register(core_template, mesh, lms, options, name),
-                         verb="registering")
+    def __init__(self, core_template, jobs, options, work=".core.pipeline:register_for_job"):
+        super().__init__(jobs, work, common=(core_template, options), verb="registering")
 
 
 class RunningJob(ResultStore):

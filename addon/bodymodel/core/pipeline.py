@@ -141,6 +141,18 @@ class Template:
     _rig: object = field(default=None, init=False, repr=False, compare=False)
     _rig_lock: threading.Lock = field(default_factory=threading.Lock, init=False, repr=False, compare=False)
 
+    def __getstate__(self):
+        """Pickled (to the add-on's worker process) without its lock and its rig, which is built
+        again there on first use."""
+        state = dict(self.__dict__)
+        state.pop("_rig_lock", None)
+        state["_rig"] = None
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._rig_lock = threading.Lock()
+
     @property
     def vertex_count(self) -> int:
         return int(self.mesh.vertices.shape[0])
@@ -265,6 +277,13 @@ def prepare_template(template: Template, *, target_vertices: int | None = None) 
     if not changed:
         return template
     return Template(mesh=mesh, landmarks=lms, source=template.source, preparation=report)
+
+
+def register_for_job(template: Template, options: RegistrationOptions | None, name: str, scan: Mesh,
+                     scan_landmarks: dict[str, np.ndarray]) -> RegistrationResult:
+    """One scan of the add-on's Register Scans job (run in its worker process): register_scan()
+    with the scan's name in every sentence."""
+    return register_scan(template, scan, scan_landmarks, options, scan_label=name)
 
 
 def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.ndarray],

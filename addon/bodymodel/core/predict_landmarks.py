@@ -476,6 +476,13 @@ class _StageClock:
         return out
 
 
+def predict_for_job(model, options: PredictOptions | None, name: str, scan, confirmed: dict) -> Prediction:
+    """One scan of the add-on's Predict Landmarks job (run in its worker process): the scan's
+    confirmed landmarks (3 or more) guide the alignment and are kept."""
+    return predict_landmarks(model, scan, given=confirmed if len(confirmed) >= 3 else None, options=options,
+                             scan_label=name)
+
+
 def predict_landmarks(model, scan, *, given: dict | None = None, options: PredictOptions | None = None,
                       scan_label: str = "scan", names=None) -> Prediction:
     """Predicts the model's landmarks (or `names` of them) on `scan` (a Mesh in any placement, units
