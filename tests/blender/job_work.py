@@ -59,6 +59,14 @@ def exits_on_b(name):
     return name
 
 
+def segfaults_on_b(name):
+    """The worker process crashes on scan b (a segmentation fault, as a native bug would)."""
+    if name == "b":
+        import ctypes
+        ctypes.string_at(0)
+    return name
+
+
 def upper_gated(gate, held, name, _mesh, _landmarks):
     """A registration job's fake work (common: the gate and the held names)."""
     return gated(gate, held, name).upper()

@@ -71,6 +71,16 @@ def test_a_worker_process_that_dies_is_a_failure_sentence_not_a_crash(addon):
     assert "not worked on" in str(got[2][2])
 
 
+
+@pytest.mark.skipif(os.name == "nt", reason="a signal is how POSIX ends a crashed process")
+def test_a_worker_process_that_crashes_is_named_a_crash(addon):
+    from bodymodel.blender.modal_job import WorkerJob
+    job = WorkerJob([("a",), ("b",)], "job_work:segfaults_on_b", verb="checking").start()
+    got = _poll_all(job)
+    assert got[0][1] == "a" and got[1][1] is None
+    assert "the worker process was killed by signal 11 (a crash) while working on it" in str(got[1][2])
+
+
 def test_esc_drops_the_scan_in_flight_and_keeps_the_finished_ones(scene, tmp_path):
     from bodymodel.blender.modal_job import ResultStore, WorkerJob
     stored = []

@@ -117,3 +117,17 @@ def test_a_template_pickles_without_its_lock_and_builds_its_rig_again():
 def test_an_unknown_work_function_is_named():
     with pytest.raises(AttributeError, match="no_such_function"):
         worker_process.resolve_work(".core.pipeline:no_such_function")
+
+
+def test_a_worker_that_fails_to_start_says_why():
+    """A child that cannot begin (here: a work function that is not there) ends with exit code 2
+    and its error's last line, which the add-on's failure sentence quotes."""
+    run = worker_process.ProcessRun(".core.pipeline:no_such_function", (), [("a",)])
+    run.start()
+    try:
+        run.wait(60)
+        assert run.ended() and run.exit_code == 2 and run.finished_count() == 0
+        why = run.stop_reason()
+        assert why.startswith("stopped (exit code 2) after AttributeError") and "no_such_function" in why, why
+    finally:
+        run.cleanup()

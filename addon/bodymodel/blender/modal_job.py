@@ -127,10 +127,10 @@ class WorkerJob:
         elif run.read == self.total or run.completed() and run.finished_count() == run.read:
             self._end()
         elif run.ended() and run.finished_count() == run.read:   # it stopped without finishing
-            code = run.exit_code
+            how = run.stop_reason()
             for k, (name, *_rest) in enumerate(self._jobs[run.read:]):
-                why = (f"the worker process stopped (exit code {code}) while working on it" if k == 0 else
-                       f"it was not worked on: the worker process had stopped (exit code {code})")
+                why = (f"the worker process {how} while working on it" if k == 0 else
+                       f"it was not worked on: the worker process had {how.split(' after ')[0]}")
                 out.append((name, None, RuntimeError(why), 0.0))
             self.received = self.total
             self._end()

@@ -153,6 +153,18 @@ class ProcessRun:
         """Whether the child wrote its end marker (every scan worked on, or it stopped on cancel)."""
         return self.dir is not None and os.path.exists(os.path.join(self.dir, "done"))
 
+    def stop_reason(self) -> str:
+        """Why the child ended before finishing: its exit (a signal is a crash) and its last error."""
+        code = self.exit_code
+        how = f"was killed by signal {-code} (a crash)" if code is not None and code < 0 else f"stopped (exit code {code})"
+        path = os.path.join(self.dir, "error.txt") if self.dir is not None else None
+        if path and os.path.exists(path):
+            with open(path, encoding="utf-8", errors="replace") as f:
+                last = f.read().strip().splitlines()
+            if last:
+                how += f" after {last[-1]}"
+        return how
+
     def kill(self) -> None:
         if self.dir is not None:
             open(os.path.join(self.dir, "cancel"), "w").close()
@@ -275,6 +287,11 @@ if __name__ == "__main__":
     sys.path.pop(0)   # this file's folder (core/): its modules must not shadow top-level ones
     try:
         sys.exit(_child_main(sys.argv[1]))
-    except Exception:
+    except Exception as exc:   # the parent's failure sentence quotes the last line
         traceback.print_exc()
+        try:
+            with open(os.path.join(sys.argv[1], "error.txt"), "w", encoding="utf-8") as f:
+                f.write(f"{type(exc).__name__}: {exc}\n")
+        except OSError:
+            pass
         sys.exit(2)
