@@ -2,8 +2,10 @@
 
   1. BodyModel with 50 PC keys on a 50k-vertex mesh (no rig): create_body_model, best of 3;
   2. importing N population scans with their landmarks (Import Folder operator);
-  3. registering them as the modal operator does: a worker thread registers, the main thread
-     ticks (poll + store finished results); the longest tick is what the UI would freeze for.
+  3. registering them as the modal operator does: the worker process registers, the main thread
+     ticks (poll + store finished results); the longest tick is what the UI would freeze for;
+     then the same jobs registered in Blender's own process (the synchronous path of blender -b),
+     the baseline of the worker process's cost (its start, the pickles, the result files).
 Prints one JSON line 'ADDON_TIMINGS {...}'.
 """
 from __future__ import annotations
@@ -70,7 +72,14 @@ def import_and_register(scans_dir: Path, n: int) -> dict:
             break
         time.sleep(0.1)  # the modal operator's timer interval
     t_register = time.perf_counter() - t0
+    assert running.failed == [], running.failed
+    t0 = time.perf_counter()   # the baseline: the same jobs in this process, stored as they come
+    here = ops_register.RunningJob(ops_register.RegistrationJob(core_t, jobs, options), template.name, faces)
+    here.job.run_here(lambda item: here.store(bpy.context, [item]))
+    t_here = time.perf_counter() - t0
+    assert here.failed == [] and here.done == len(jobs), here.failed
     return {"scans": len(jobs), "import_s": t_import, "register_s": t_register,
+            "register_in_process_s": t_here, "worker_over_in_process": t_register / t_here,
             "ticks": len(ticks), "longest_tick_s": max(ticks), "median_tick_s": float(np.median(ticks))}
 
 

@@ -65,11 +65,14 @@ def main() -> int:
     if venv_py.exists():
         rows.append(run([str(venv_py), str(SCRIPT), "--", *extra]))
     rows = [r for r in rows if r]
-    print(f"{'Blender':<10} {'50 keys x 50k':>14} {'import':>10} {'register':>10} {'longest tick':>13}")
-    for r in rows:
+    nan = float("nan")
+    print(f"{'Blender':<10} {'50 keys x 50k':>14} {'import':>10} {'register':>10} {'in Blender':>11} "
+          f"{'ratio':>6} {'longest tick':>13}")
+    for r in rows:   # register: the worker process, ticked as the modal job is; in Blender: the baseline
         print(f"{r['blender']:<10} {r['keys_50x50k_s']:>12.3f} s "
-              f"{r.get('import_s', float('nan')):>8.2f} s {r.get('register_s', float('nan')):>8.2f} s "
-              f"{r.get('longest_tick_s', float('nan')):>11.3f} s   ({r.get('scans', 0)} scans)")
+              f"{r.get('import_s', nan):>8.2f} s {r.get('register_s', nan):>8.2f} s "
+              f"{r.get('register_in_process_s', nan):>9.2f} s {r.get('worker_over_in_process', nan):>5.2f}x "
+              f"{r.get('longest_tick_s', nan):>11.3f} s   ({r.get('scans', 0)} scans)")
     out = ROOT / "bench-output"
     out.mkdir(exist_ok=True)
     (out / "bench_addon.json").write_text(json.dumps(rows, indent=1) + "\n")

@@ -66,22 +66,14 @@ class WorkerJob:
     def run_here(self, deliver: Callable) -> None:
         """The same runner in this process (background Blender): deliver(item) as each scan ends."""
         from ..core.jobs import run_per_scan
-        from ..core.worker_process import resolve_work
+        from ..core.worker_process import resolve_work, work_one
         work = resolve_work(self._work)
-
-        def one(i: int):
-            name, *rest = self._jobs[i]
-            t0 = time.perf_counter()
-            try:
-                return (name, work(*self._common, name, *rest), None, time.perf_counter() - t0)
-            except Exception as exc:  # reported as the scan's failure
-                return (name, None, exc, time.perf_counter() - t0)
 
         def progress(done, _n, item):
             self._worked = done
             self.received += 1
             deliver(item)
-        run_per_scan(one, self.total, progress=progress)
+        run_per_scan(lambda i: work_one(work, self._common, self._jobs[i]), self.total, progress=progress)
         self.finished = True
 
     def start(self):

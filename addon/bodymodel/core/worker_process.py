@@ -28,7 +28,7 @@ import tempfile
 import time
 import traceback
 
-__all__ = ["ProcessRun", "python_executable", "resolve_work"]
+__all__ = ["ProcessRun", "python_executable", "resolve_work", "work_one"]
 
 _RESULT = "r{:05d}.pkl"
 
@@ -45,6 +45,17 @@ def resolve_work(work: str, package: str | None = None):
     if module.startswith("."):
         module = (package or _package_name()) + module
     return getattr(importlib.import_module(module), func)
+
+
+def work_one(work, common: tuple, item: tuple) -> tuple:
+    """(name, result, exception, seconds) of work(*common, name, *rest) for item (name, *rest): the
+    one step of a job, in the worker process and in Blender's own (blender -b) alike."""
+    name, *rest = item
+    t0 = time.perf_counter()
+    try:
+        return (name, work(*common, name, *rest), None, time.perf_counter() - t0)
+    except Exception as exc:   # the scan's failure, reported by the main thread
+        return (name, None, exc, time.perf_counter() - t0)
 
 
 def python_executable() -> str:
@@ -262,14 +273,6 @@ def _child_main(folder: str) -> int:
     from importlib import import_module
     run_per_scan = import_module(setup["package"] + ".core.jobs").run_per_scan
 
-    def one(i):
-        name, *rest = items[i]
-        t0 = time.perf_counter()
-        try:
-            return (name, work(*common, name, *rest), None, time.perf_counter() - t0)
-        except Exception as exc:
-            return (name, None, exc, time.perf_counter() - t0)
-
     def progress(done, _n, item):
         path = os.path.join(folder, _RESULT.format(done - 1))
         try:
@@ -278,7 +281,8 @@ def _child_main(folder: str) -> int:
             _write_atomic(path, (item[0], None, RuntimeError(f"{type(exc).__name__}: {exc}" if item[2] is None
                                                              else f"{type(item[2]).__name__}: {item[2]}"), item[3]))
 
-    run_per_scan(one, len(items), progress=progress, cancel=_CancelFile(os.path.join(folder, "cancel"), setup["parent_pid"]))
+    cancel = _CancelFile(os.path.join(folder, "cancel"), setup["parent_pid"])
+    run_per_scan(lambda i: work_one(work, common, items[i]), len(items), progress=progress, cancel=cancel)
     open(os.path.join(folder, "done"), "w").close()
     return 0
 
