@@ -702,7 +702,8 @@ def _prepared_results(scene, scan_dir):
     bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
     scene.bodymodel.template = bpy.data.objects["s00"]
     template, core_t, faces, jobs, options = ops_register.prepare(bpy.context, False)
-    done = {name: ops_register.register_one(core_t, mesh, lms, options, name) for name, mesh, lms in jobs[:3]}
+    from bodymodel.core.pipeline import register_for_job
+    done = {name: register_for_job(core_t, options, name, mesh, lms) for name, mesh, lms in jobs[:3]}
     return template, faces, jobs, done
 
 

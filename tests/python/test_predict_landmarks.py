@@ -165,25 +165,35 @@ def test_caesar_landmark_set():
         landmark_set("smpl")
 
 
-def test_other_arm_postures_are_fitted_with_the_limbs_posed(held_out):
-    """The held-out mannequin re-posed with the add-on's own rig (left arm lowered 20 deg towards the
-    side, right arm raised 15 deg): the rigid model fit leaves the arms where the model has them; the
-    articulated fit (pose_limbs="auto", the default) turns them and the arm landmarks follow."""
+def _held_out_with_upper_arms_turned(held_out, degrees):
+    """(model, posed scan, its posed landmarks, the arm landmarks' names): the held-out mannequin
+    with both upper arms turned towards straight down by the add-on's own rig, each by
+    degrees(bone name, bone direction, down) about the axis across the two."""
     from bodymodel.core.articulate import LimbRig
-    from bodymodel.core.predict_landmarks import PredictOptions
     model, scan_path, _ = held_out
     scan = read_mesh(scan_path)
     given = read_landmarks(scan_path.with_name(scan_path.stem + ".landmarks.json"))
     rig = LimbRig.from_template(scan.vertices, scan.faces, given)
     down = np.array([0.0, 0.0, -1.0])
     local = {}
-    for name, deg in (("upper_arm_l", 20.0), ("upper_arm_r", -15.0)):
-        bone = next(b for b in rig.bones if b.name == name)
-        local[name] = axis_rotation(np.cross(bone.tail - bone.head, down), deg)
+    for side in "lr":
+        bone = next(b for b in rig.bones if b.name == f"upper_arm_{side}")
+        d = bone.tail - bone.head
+        local[bone.name] = axis_rotation(np.cross(d, down), degrees(bone.name, d, down))
     R, t = rig.transforms_from_local(local)
     posed = Mesh(rig.pose(R, t), scan.faces)
     posed_lms = dict(zip(given, rig.pose_points(np.array(list(given.values())), R, t)))
     arms = [n for n in given if n.startswith(("olecranon", "radial_styloid", "dactylion"))]
+    return model, posed, posed_lms, arms
+
+
+def test_other_arm_postures_are_fitted_with_the_limbs_posed(held_out):
+    """The held-out mannequin re-posed with the add-on's own rig (left arm lowered 20 deg towards the
+    side, right arm raised 15 deg): the rigid model fit leaves the arms where the model has them; the
+    articulated fit (pose_limbs="auto", the default) turns them and the arm landmarks follow."""
+    from bodymodel.core.predict_landmarks import PredictOptions
+    turns = {"upper_arm_l": 20.0, "upper_arm_r": -15.0}
+    model, posed, posed_lms, arms = _held_out_with_upper_arms_turned(held_out, lambda name, _d, _down: turns[name])
 
     def arm_error(pose_limbs):
         pred = predict_landmarks(model, posed, options=PredictOptions(pose_limbs=pose_limbs))
@@ -202,22 +212,10 @@ def test_arms_at_the_sides_are_fitted_with_the_limbs_posed(held_out):
     bends its shape space towards the posture; the posture step, starting again from the model's
     mean shape, puts every arm landmark within 15 mm (it was 26 mm when it started from the rigid
     fit's shape) and their mean under half the rigid fit's."""
-    from bodymodel.core.articulate import LimbRig, rotation_angle_deg, rotation_between
+    from bodymodel.core.articulate import rotation_angle_deg, rotation_between
     from bodymodel.core.predict_landmarks import PredictOptions
-    model, scan_path, _ = held_out
-    scan = read_mesh(scan_path)
-    given = read_landmarks(scan_path.with_name(scan_path.stem + ".landmarks.json"))
-    rig = LimbRig.from_template(scan.vertices, scan.faces, given)
-    down = np.array([0.0, 0.0, -1.0])
-    local = {}
-    for side in "lr":
-        bone = next(b for b in rig.bones if b.name == f"upper_arm_{side}")
-        d = bone.tail - bone.head
-        local[bone.name] = axis_rotation(np.cross(d, down), rotation_angle_deg(rotation_between(d, down)) - 3.0)
-    R, t = rig.transforms_from_local(local)
-    posed = Mesh(rig.pose(R, t), scan.faces)
-    posed_lms = dict(zip(given, rig.pose_points(np.array(list(given.values())), R, t)))
-    arms = [n for n in given if n.startswith(("olecranon", "radial_styloid", "dactylion"))]
+    model, posed, posed_lms, arms = _held_out_with_upper_arms_turned(
+        held_out, lambda _name, d, down: rotation_angle_deg(rotation_between(d, down)) - 3.0)
 
     def arm_errors(pose_limbs):
         pred = predict_landmarks(model, posed, options=PredictOptions(pose_limbs=pose_limbs, refine=False))

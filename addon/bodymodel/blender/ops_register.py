@@ -129,11 +129,6 @@ def store_result(context, template, faces, scan_name, result):
                                    context.scene.bodymodel.outlier_threshold)
 
 
-def register_one(core_template, mesh, landmarks, options, label="scan"):
-    from ..core import pipeline
-    return pipeline.register_scan(core_template, mesh, landmarks, options, scan_label=label)
-
-
 class RegistrationJob(WorkerJob):
     """Registers (name, mesh, landmarks) jobs in the worker process (modal_job.WorkerJob); the main
     thread polls. work: the core function, work(core_template, options, name, mesh, landmarks) ->
