@@ -75,12 +75,36 @@ def test_one_sided_weights_leave_the_torso_and_stretch_little(mannequin):
     print(f"\nmannequin, {len(one)} turns of 60 deg: moved > 30 mm worst {100 * plain[:, 0].max():.2f} % -> "
           f"{100 * one[:, 0].max():.2f} %, stretched > 3x worst {100 * plain[:, 1].max():.2f} % -> "
           f"{100 * one[:, 1].max():.2f} %")
-    # the mannequin's legs touch: the inner thigh of one leg is nearest the other's bone, so the
-    # "moved" figure has a floor here (~1.2 %) that no weights lower (the seam's short diffusion
-    # adds ~0.1 point there); on the population model (bench-addon --rig-model) the one-sided
-    # weights give < 0.1 % moved, ~0.12 % stretched (LBS)
-    assert one[:, 0].max() <= 1.15 * plain[:, 0].max()
-    assert one[:, 1].max() <= 0.3 * plain[:, 1].max() and one[:, 1].max() <= 0.0025
+    # issue 11's targets, 0.5 % and 0.2 % (measured 0.04 / 0.11 %). Before the pelvis kept its
+    # buttock patch (the thighs took it), a raised thigh dragged the buttocks across the midline:
+    # 1.38 % moved; with the seam at half the blend width 0.22 % stretched
+    assert one[:, 0].max() <= 0.005 and one[:, 0].max() <= 0.1 * plain[:, 0].max()
+    assert one[:, 1].max() <= 0.002 and one[:, 1].max() <= 0.3 * plain[:, 1].max()
+
+
+def test_the_pelvis_keeps_its_buttocks_and_the_knee_blends_on_both_sides(mannequin):
+    """The mannequin's short central pelvis bone is nearest to two patches of skin, belly and
+    buttocks, that its wide hips keep apart: both are the pelvis's (each borders its children),
+    so no thigh weight reaches a vertex the pelvis owns. Along a limb the blend is centred: the
+    thigh's vertices next to the knee take some of the shin's weight, and none of the foot's."""
+    V, F, bones = mannequin
+    names = [b.name for b in bones]
+    parents = [names.index(b.parent) if b.parent else -1 for b in bones]
+    H = np.array([b.head for b in bones])
+    T = np.array([b.tail for b in bones])
+    W = skinning.bone_weights(V, F, H, T, blend=0.08, max_iterations=400, parents=parents)
+    owner = rig_quality.nearest_bone(V, H, T)
+    pelvis, thighs = names.index("pelvis"), [names.index("thigh_l"), names.index("thigh_r")]
+    # the buttocks: behind the pelvis bone (the body faces -y), owned by it
+    back = (owner == pelvis) & (V[:, 1] > H[pelvis, 1] + 80)
+    assert back.sum() > 20
+    assert W[back][:, thighs].max() < 0.02          # the thighs took them before: up to 0.78
+    cut = skinning.cut_weights(parents)
+    sh, th, ft = names.index("shin_l"), names.index("thigh_l"), names.index("foot_l")
+    assert cut[pelvis, th] and cut[names.index("chest"), names.index("clavicle_l")]
+    assert not cut[th, sh] and cut[th, ft]
+    near_knee = (owner == th) & (np.linalg.norm(V - H[sh], axis=1) < 60)
+    assert near_knee.sum() > 5 and W[near_knee, sh].max() > 0.2 and W[owner == th, ft].max() == 0.0
 
 
 def test_the_seam_smooths_the_step_where_a_limb_meets_the_trunk(mannequin):

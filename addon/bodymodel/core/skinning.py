@@ -5,11 +5,14 @@ bone_weights(vertices (n,3), faces (m,3), heads (B,3), tails (B,3)) -> (n,B) flo
 1. Each vertex gets the bone segment it is nearest to (Euclidean).
 2. Bleeding is removed: of each bone's vertices only the connected surface patch that contains
    its most clearly nearest vertex is kept (a hand hanging beside the hip does not capture
-   hip vertices); the others take the label of their surface neighbours.
+   hip vertices), and with the rig's parents also the patches that border one of the bone's
+   children (a short pelvis between wide hips has two: belly and buttocks); the others take the
+   label of their surface neighbours.
 3. The one-hot labels are diffused over the mesh's edges, so weights blend smoothly across the
    joints over about 4 % of the stature (`blend`).
-With the rig's parents, the blends are one-sided (on the limb's side of each joint, see
-bone_weights): the add-on's rig, where posing must not drag the torso.
+With the rig's parents, the blends are one-sided where a limb leaves the trunk (on the limb's
+side, see bone_weights and cut_weights) and centred at the joints along a limb: the add-on's rig,
+where posing must not drag the torso.
 Deterministic. The distances, edges and graph steps (components, label fill, diffusion) run in
 the native module when it is loaded (skinning.hpp: the same rules), otherwise in numpy: a
 97k-vertex template with 21 bones takes ~0.3 s instead of ~8 s on 2 cores. Labels, components and
@@ -183,16 +186,35 @@ def descendants(parents) -> np.ndarray:
     return out
 
 
+def cut_weights(parents) -> np.ndarray:
+    """(B,B) bool: [p, c] when a vertex whose own bone is p takes no weight of bone c: the bones
+    below p, except p's child where p is a bone along a limb (one child: thigh, shin, upper arm,
+    spine, ...). So the trunk's branch joints (pelvis to thighs and spine, chest to clavicles and
+    neck) are one-sided, and a raised arm or thigh leaves the torso in place, while a knee or an
+    elbow blends on both sides of the joint, as a bending knee's skin does (a blend on the shin's
+    side alone pinched the back of a knee bent 90 degrees)."""
+    P = np.asarray(parents, np.int64).reshape(-1)
+    out = descendants(P)
+    branch = np.bincount(P[P >= 0], minlength=len(P)) > 1
+    for c in np.flatnonzero(P >= 0):
+        if not branch[P[c]]:
+            out[P[c], c] = False
+    return out
+
+
 def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80,
-                 parents=None, seam: float = 0.5, max_influences: int | None = None) -> np.ndarray:
+                 parents=None, seam: float = 1.0, max_influences: int | None = None) -> np.ndarray:
     """parents (B,): one-sided blends. The labels of each child bone next to its parent's region
     are given to the parent first (_erode_children), then after the diffusion a vertex whose
-    nearest bone (after step 2) is p takes no weight from the bones below p: a raised thigh or arm
-    does not pull the pelvis or the chest with it, and the blend across the joint lies on the
-    limb's side, so it can be wide (few stretched faces) without dragging the torso. The add-on's
-    rig uses it (model_object.build_rig, blend 0.08); the registration's pre-alignment does not.
+    nearest bone (after step 2) is p takes no weight from the bones that cut_weights names
+    (those below p, but a limb bone's own child): a raised thigh or arm does not pull the pelvis
+    or the chest with it, and the blend across a branch joint lies on the limb's side, so it can
+    be wide (few stretched faces) without dragging the torso. The add-on's rig uses it
+    (model_object.build_rig, blend 0.08); the registration's pre-alignment does not.
     The step the cut leaves where a limb meets the trunk is then smoothed by diffusing the
-    weights over seam * blend (0 leaves it).
+    weights over seam * blend (0 leaves it). Measured on three models (the demo mannequins', two
+    of the shared population; 60-degree limb turns, bench/rig_quality_in_blender.py) seam 0.5 ->
+    1.0 took the worst stretched faces from 0.23 / 0.16 / 0.20 % to 0.08 / 0.07 / 0.13 %.
     max_influences: each vertex keeps only its that many largest weights (renormalised), as a
     glTF file (and most engines) skins: 4. The rig uses it, so the body Blender deforms is the
     one an engine reads; without it the exporter drops the rest itself, and the re-imported
@@ -217,6 +239,15 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
             continue
         core = idx[np.argmax(margin[idx])]
         keep |= comp == comp[core]
+    if parents is not None and len(parents) == B:
+        # a trunk bone's region can be split in two by its children's (a short pelvis between
+        # wide hips: the belly and the buttocks): a patch that borders a child bone's vertices
+        # is the bone's own too, not a bleed (a bleeding patch, a hand's on the hip, borders no
+        # child of its bone). Dropped, the buttocks went to the thighs and a raised thigh
+        # dragged them across the midline.
+        P = np.asarray(parents, np.int64)
+        la, lb = labels[ea], labels[eb]
+        keep |= np.isin(comp, np.concatenate([comp[ea][P[lb] == la], comp[eb][P[la] == lb]]))
     # keep whole disconnected mesh islands (fingers, fragments) that hold no core at all
     island = connected_components(n, ea, eb)
     has_core = np.zeros(n, bool)
@@ -251,7 +282,7 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
         W = np.zeros((n, B), np.float32)
         W[np.arange(n), labels] = 1.0
     if parents is not None and len(parents) == B:
-        below = descendants(parents)
+        below = cut_weights(parents)
         W = np.where(below[owner], np.float32(0.0), W)
         W[np.arange(n), owner] = np.maximum(W[np.arange(n), owner], 1e-3)
         if len(ea) and seam > 0:
@@ -272,7 +303,7 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
 
 
 def _erode_children(labels, parents, ea, eb, V, blend: float, share: float = 0.5,
-                    share_along: float = 0.25) -> np.ndarray:
+                    share_along: float = 0.1) -> np.ndarray:
     """Labels with each child bone's vertices next to its parent's region relabelled to the
     parent, over share * blend * extent (in edge hops) where a limb branches off the trunk (the
     parent has several children: thighs off the pelvis, clavicles and neck off the chest) and
