@@ -103,7 +103,9 @@ def rig_figures(model: Path, blender, venv_py) -> list:
                 x = f[mode]
                 print(f"  weights {w:<4} {mode}: moved >30 mm worst {x['moved_worst_pct']:.2f} % "
                       f"(mean {x['moved_mean_pct']:.2f}), stretched >3x worst {x['stretched_worst_pct']:.2f} % "
-                      f"(mean {x['stretched_mean_pct']:.2f}) over {x['turns']} turns")
+                      f"(mean {x['stretched_mean_pct']:.2f}), creased >45 deg worst "
+                      f"{x.get('creased_worst_pct', float('nan')):.2f} % (mean {x.get('creased_mean_pct', float('nan')):.2f}) "
+                      f"over {x['turns']} turns")
     out = ROOT / "bench-output"
     out.mkdir(exist_ok=True)
     (out / "bench_addon_rig.json").write_text(json.dumps(rows, indent=1) + "\n")

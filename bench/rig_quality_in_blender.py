@@ -7,7 +7,7 @@ and bpy 4.5) on a model file:
      10 random bodies), with and without the root offset;
   3. weights: each limb bone turned 60 degrees about its local X and Z, both signs, at PC01
      -3, 0, +3 sigma: the fraction of other bones' vertices moved > 30 mm and of faces stretched
-     > 3x (core.rig_quality), worst and mean over the turns, for the core weights and Blender's
+     > 3x and of edges whose fold angle changed > 45 degrees (core.rig_quality), worst and mean over the turns, for the core weights and Blender's
      bone-heat weights, linear blend and preserve volume.
   --model MODEL.npz (in mm). Prints one JSON line 'RIG_QUALITY {...}'.
 """
@@ -114,7 +114,7 @@ def weight_figures(model, weights: str) -> dict:
     out = {}
     for preserve in (False, True):
         mod.use_deform_preserve_volume = preserve
-        moved, stretched = [], []
+        moved, stretched, creased = [], [], []
         for v in (-3.0, 0.0, 3.0):
             b = np.zeros(t)
             b[0] = v
@@ -141,11 +141,14 @@ def weight_figures(model, weights: str) -> dict:
                         m, s = rig_quality.limb_pose_figures(rest, posed, F, owner, chain)
                         moved.append(m)
                         stretched.append(s)
+                        creased.append(rig_quality.creased_fraction(rest, posed, F))
                 pb.rotation_euler = (0.0, 0.0, 0.0)
         key = "dqs" if preserve else "lbs"
         out[key] = {"moved_worst_pct": 100 * max(moved), "moved_mean_pct": 100 * float(np.mean(moved)),
                     "stretched_worst_pct": 100 * max(stretched),
-                    "stretched_mean_pct": 100 * float(np.mean(stretched)), "turns": len(moved)}
+                    "stretched_mean_pct": 100 * float(np.mean(stretched)),
+                    "creased_worst_pct": 100 * max(creased), "creased_mean_pct": 100 * float(np.mean(creased)),
+                    "turns": len(moved)}
     out["build_s"] = build_s
     return out
 

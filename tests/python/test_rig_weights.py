@@ -148,3 +148,37 @@ def test_lowest_candidates_give_the_exact_lowest_point():
     c, *_ = np.linalg.lstsq(B, exact - exact[0], rcond=None)
     assert np.ptp(exact - B @ c) > 5.0
 
+
+
+def _strip(n=40):
+    """A flat strip of 2n triangles along x (unit squares), and its vertices bent about the
+    line x = n/2 by 90 degrees: in one edge (a crease) or over 10 edges (a smooth bend)."""
+    x = np.repeat(np.arange(n + 1.0), 2)
+    V = np.c_[x, np.tile([0.0, 1.0], n + 1), np.zeros(2 * (n + 1))]
+    F = np.array([[2 * i, 2 * i + 2, 2 * i + 1] for i in range(n)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(n)])
+
+    def bent(width):
+        P = V.copy()
+        # the fold angle grows linearly from 0 to 90 degrees over `width` units past the middle
+        s = np.clip((V[:, 0] - n / 2) / width, 0, 1) * np.pi / 2
+        # arc length kept: integrate the direction along x
+        xs = np.arange(n + 1.0)
+        ang = np.clip((xs - n / 2) / width, 0, 1) * np.pi / 2
+        cx = np.concatenate([[0.0], np.cumsum(np.cos(ang[:-1]))])
+        cz = np.concatenate([[0.0], np.cumsum(np.sin(ang[:-1]))])
+        P[:, 0], P[:, 2] = cx[V[:, 0].astype(int)], cz[V[:, 0].astype(int)]
+        return P, s
+    return V, F, bent
+
+
+def test_creased_fraction_sees_a_sharp_fold_not_a_smooth_bend():
+    V, F, bent = _strip()
+    sharp, _ = bent(1)
+    smooth, _ = bent(10)
+    assert rig_quality.creased_fraction(V, V, F) == 0.0
+    # every face pair shares one interior edge per triangle pair: 2n - 1 shared edges
+    assert rig_quality.creased_fraction(V, sharp, F) == pytest.approx(1 / 79)
+    assert rig_quality.creased_fraction(V, smooth, F) == 0.0
+    # a rigid turn of the whole strip changes no fold
+    R = _rot(np.array([0.3, 1.0, 0.2]), 1.0)
+    assert rig_quality.creased_fraction(V, V @ R.T + 5.0, F) == 0.0

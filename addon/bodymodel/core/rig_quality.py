@@ -5,6 +5,9 @@ limb_pose_figures(rest, posed, faces, owner, chain) for one posed limb bone:
     outside the rotated bone's chain: the bone and its descendants) displaced by more than
     `moved_mm` (the torso dragged by a raised arm);
   - stretched: the fraction of faces with an edge longer than `stretch` times its rest length.
+creased_fraction(rest, posed, faces): the fraction of the edges between two faces whose fold
+(dihedral) angle changed by more than 45 degrees: where the skin pinches or creases (a knee
+bent with a blend too narrow on one side), which neither figure above sees.
 The benchmark (bench/rig_quality_in_blender.py) rotates each limb bone by 60 degrees about its
 local X and Z, both signs, at PC01 -3, 0, +3 sigma, and reports the worst bone's figures.
 """
@@ -55,3 +58,33 @@ def limb_pose_figures(rest, posed, faces, owner, chain, *, moved_mm: float = 30.
     moved = float((d[others] > moved_mm).mean()) if others.any() else 0.0
     stretched = float((edge_stretch(R, P, faces) > stretch).mean()) if len(faces) else 0.0
     return moved, stretched
+
+
+def _face_pairs(faces) -> tuple[np.ndarray, np.ndarray]:
+    """The two faces on each side of every edge that two faces share."""
+    F = np.asarray(faces, np.int64)
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    fid = np.tile(np.arange(len(F)), 3)
+    key = E[:, 0] * (int(F.max()) + 1) + E[:, 1]
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    same = np.flatnonzero(k[1:] == k[:-1])
+    return fid[order][same], fid[order][same + 1]
+
+
+def _fold_angles(X, faces, fa, fb) -> np.ndarray:
+    F = np.asarray(faces, np.int64)
+    N = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
+    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-12)
+    return np.degrees(np.arccos(np.clip((N[fa] * N[fb]).sum(axis=1), -1.0, 1.0)))
+
+
+def creased_fraction(rest, posed, faces, *, degrees: float = 45.0) -> float:
+    """The fraction of shared edges whose fold angle changed by more than `degrees` (see above)."""
+    if len(faces) == 0:
+        return 0.0
+    fa, fb = _face_pairs(faces)
+    if len(fa) == 0:
+        return 0.0
+    R, P = np.asarray(rest, np.float64), np.asarray(posed, np.float64)
+    return float((np.abs(_fold_angles(P, faces, fa, fb) - _fold_angles(R, faces, fa, fb)) > degrees).mean())
