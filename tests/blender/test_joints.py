@@ -85,10 +85,13 @@ def local_rotation(pb):
     return euler_xyz_matrix(tuple(pb.rotation_euler))
 
 
-def reference_pose(obj, arm, reg, rig, b):
+def reference_pose(obj, arm, reg, rig, b, orientations=None):
     """Pure numpy: V(b) from the keys, joints J(b) regressed from V(b), and per bone the
     armature-space transform x -> A_k x + t_k of the bones' own pose channels about those joints
-    (rest orientations kept). Returns (V, heads J(b) (B,3), A (B,3,3), t (B,3))."""
+    (rest orientations kept). orientations (B,3,3): each bone's posed orientation in armature
+    space where something other than its channels sets it (an IK solution read from Blender);
+    positions still come from J(b) and the channels' locations only.
+    Returns (V, heads J(b) (B,3), A (B,3,3), t (B,3))."""
     from bodymodel.blender import meshdata
     names, rest, parents, W = rig
     keys = obj.data.shape_keys.key_blocks
@@ -104,14 +107,16 @@ def reference_pose(obj, arm, reg, rig, b):
         if A[k] is not None:
             return
         p = parents[k]
-        R = local_rotation(arm.pose.bones[names[k]])
         loc = rest[k] @ np.array(arm.pose.bones[names[k]].location, np.float64)  # the user's
         if p < 0:
             Ap, P = np.eye(3), heads[k] + loc
         else:
             solve(p)
             Ap, P = A[p], A[p] @ (heads[k] + loc) + t[p]
-        A[k] = Ap @ rest[k] @ R @ rest[k].T
+        if orientations is not None:
+            A[k] = orientations[k] @ rest[k].T
+        else:
+            A[k] = Ap @ rest[k] @ local_rotation(arm.pose.bones[names[k]]) @ rest[k].T
         t[k] = P - A[k] @ heads[k]
 
     for k in range(len(names)):
@@ -119,10 +124,10 @@ def reference_pose(obj, arm, reg, rig, b):
     return V, heads, np.array(A), np.array(t)
 
 
-def reference_mesh(obj, arm, reg, rig, b):
+def reference_mesh(obj, arm, reg, rig, b, orientations=None):
     """Pure numpy: linear-blend skinning of V(b) with the joints J(b) (reference_pose)."""
     names, rest, parents, W = rig
-    V, heads, A, t = reference_pose(obj, arm, reg, rig, b)
+    V, heads, A, t = reference_pose(obj, arm, reg, rig, b, orientations)
     out = np.zeros_like(V)
     for k in range(len(names)):
         out += W[:, k:k + 1] * (V @ A[k].T + t[k])

@@ -1,0 +1,195 @@
+"""IK on the control rig (issue 11): an artist's IK constraints (chain length 2, an empty as
+target, a pole on the leg) on lower_arm_l and shin_l work with the driven constraints that put the
+heads at J(b). The chain's end reaches its target at the mean and at PC01 +-3 sigma, hand-set or
+keyframed; the mesh is the numpy LBS reference with joints J(b) and the orientations the IK
+solved (the deform rig follows the control rig); ours stay first in each stack, and a refit or a
+model rebuild keeps the artist's constraints.
+
+Model: the 6-mannequin, 5-component model of test_joints (same fixtures, same reference).
+"""
+from __future__ import annotations
+
+import math
+
+import bpy
+import numpy as np
+import pytest
+
+from test_joints import _ev, body, model_path, reference_mesh, reference_pose, rig_arrays  # noqa: F401
+
+TOL_MM = 0.01     # the mesh and the drawn heads against the numpy reference (as test_rig_shape)
+IK_TOL_MM = 0.1   # the chain's end against its target (Blender's IK alone: ~0.02 mm here)
+CHAINS = {"lower_arm_l": ("upper_arm_l", "hand_l"), "shin_l": ("thigh_l", "foot_l")}
+
+
+def _ik_targets(reg, b) -> dict:
+    """Per IK bone: a reachable target (armature space) for the body b, from the numpy joints
+    J(b): 80 % of the way from the chain's root to its end, pushed sideways so the chain bends
+    (arm forward, knee forward). Linear in b, like J(b)."""
+    H, _ = reg.heads_tails(reg.joints(b))
+    at = {n: H[i] for i, n in enumerate(reg.bone_names)}
+    out = {}
+    for bone, (root, end) in CHAINS.items():
+        out[bone] = at[root] + 0.8 * (at[end] - at[root]) + np.array([0.0, -60.0, 0.0])
+    return out
+
+
+def _add_ik(arm, reg):
+    """The artist's IK: an empty per chain, children of the rig (the floor offset moves them
+    with it), an IK constraint (chain 2) after ours; the leg with a pole in front of the knee."""
+    targets = _ik_targets(reg, np.zeros(reg.Q.shape[2]))
+    empties = {}
+    for bone, at in targets.items():
+        e = bpy.data.objects.new(f"{bone} target", None)
+        bpy.context.scene.collection.objects.link(e)
+        e.parent = arm
+        e.matrix_parent_inverse.identity()
+        e.location = tuple(at)
+        con = arm.pose.bones[bone].constraints.new("IK")
+        con.name = "artist IK"
+        con.target = e
+        con.chain_count = 2
+        if bone == "shin_l":
+            p = bpy.data.objects.new("knee pole", None)
+            bpy.context.scene.collection.objects.link(p)
+            p.parent = arm
+            p.matrix_parent_inverse.identity()
+            p.location = tuple(np.array(arm.data.bones["shin_l"].head_local) + [0.0, -400.0, 0.0])
+            con.pole_target = p
+            con.pole_angle = -math.pi / 2
+        empties[bone] = e
+    return empties
+
+
+def _check_ik(obj, arm, reg, rig, empties) -> tuple[float, float, float, float]:
+    """(max |chain end - target|, max |mesh - numpy LBS|, max |drawn heads - posed J(b)|, the
+    smallest bend of an IK chain's upper bone away from its rest direction, degrees) now."""
+    from bodymodel.blender import live_joints
+    dg = bpy.context.evaluated_depsgraph_get()
+    ae = arm.evaluated_get(dg)
+    Minv = np.linalg.inv(np.array(ae.matrix_world, np.float64))
+    reach = 0.0
+    for bone, e in empties.items():
+        goal = Minv @ np.array(e.evaluated_get(dg).matrix_world, np.float64)[:, 3]
+        reach = max(reach, float(np.linalg.norm(np.array(ae.pose.bones[bone].tail) - goal[:3])))
+    b = live_joints.coefficients(obj)
+    # the reference: rotations as Blender's IK solved them, every position from the numpy J(b)
+    rot = np.array([np.array(ae.pose.bones[n].matrix, np.float64)[:3, :3] for n in rig[0]])
+    ref, _ = reference_mesh(obj, arm, reg, rig, b, rot)
+    mesh = float(np.abs(_ev(obj) - ref).max())
+    _, heads, A, t = reference_pose(obj, arm, reg, rig, b, rot)
+    drawn = np.array([tuple(ae.pose.bones[n].head) for n in rig[0]])
+    head = float(np.abs(drawn - (np.einsum("kij,kj->ki", A, heads) + t)).max())
+    bend = min(math.degrees(ae.pose.bones[root].y_axis.angle(arm.data.bones[root].y_axis))
+               for root, _ in CHAINS.values())
+    return reach, mesh, head, bend
+
+
+def _stack_ok(arm) -> None:
+    from bodymodel.blender import live_joints
+    for bone, e in _chain_targets(arm).items():
+        names = [c.name for c in arm.pose.bones[bone].constraints]
+        assert names[-1] == "artist IK" and all(n.startswith(live_joints.PREFIX) for n in names[:-1]), names
+        assert len(names) >= 2
+        con = arm.pose.bones[bone].constraints["artist IK"]
+        assert con.target == e and con.chain_count == 2 and not con.mute
+    assert arm.pose.bones["shin_l"].constraints["artist IK"].pole_target.name == "knee pole"
+
+
+def _chain_targets(arm) -> dict:
+    return {bone: bpy.data.objects[f"{bone} target"] for bone in CHAINS}
+
+
+def _place(empties, reg, b):
+    for bone, at in _ik_targets(reg, b).items():
+        empties[bone].location = tuple(at)
+
+
+def test_ik_reaches_its_target_with_hand_set_shapes(body):
+    """Mean, PC01 +3 and -3 sigma set by hand: first on the mean's rest (the driven offsets carry
+    the shape), then after fit_rest_to_shape (the rest at J(b), the offsets zero)."""
+    from bodymodel.blender import live_joints, model_object
+    obj, arm, _ = body
+    reg = live_joints.stored(arm)
+    empties = _add_ik(arm, reg)
+    reach, mesh, head, bend = [], [], [], []
+    for b in (np.zeros(5), np.eye(5)[0] * 3.0, np.eye(5)[0] * -3.0):
+        for refit in (False, True):
+            model_object.set_coefficients(obj, b)
+            _place(empties, reg, b)
+            if refit:
+                live_joints.fit_rest_to_shape(obj, arm)
+            bpy.context.view_layer.update()
+            r, m, h, g = _check_ik(obj, arm, reg, rig_arrays(obj, arm), empties)
+            reach.append(r), mesh.append(m), head.append(h), bend.append(g)
+            _stack_ok(arm)
+    print(f"\nIK, hand-set shapes (mean, PC01 +-3 sigma, with and without a refit): chain end vs "
+          f"target {max(reach):.1e} mm; max |Blender - numpy LBS| {max(mesh):.1e} mm; drawn heads "
+          f"vs posed J(b) {max(head):.1e} mm; chains bent >= {min(bend):.0f} deg "
+          f"(Blender {bpy.app.version_string})")
+    assert min(bend) > 5.0            # the IK really turned the chains
+    assert max(reach) <= IK_TOL_MM, reach
+    assert max(head) <= TOL_MM, head
+    assert max(mesh) <= TOL_MM, mesh
+
+
+def test_ik_reaches_its_target_with_keyframed_pc_keys(body):
+    """PC01 keyframed -3 -> +3 sigma (PC02 with it), the targets keyframed with it (linear, like
+    J(b)): at every checked frame, also between keys, the chain's end is on its target and the
+    mesh is the reference; the rest stays the mean's (animated keys are not refitted)."""
+    from bodymodel.blender import compat, live_joints, model_object
+    obj, arm, _ = body
+    scene = bpy.context.scene
+    reg = live_joints.stored(arm)
+    rig = rig_arrays(obj, arm)
+    empties = _add_ik(arm, reg)
+    keys = model_object.model_keys(obj)
+    for f, v in ((1, -3.0), (21, 3.0)):
+        b = np.zeros(5)
+        b[0], b[1] = v, -0.5 * v
+        model_object.set_coefficients(obj, b)
+        for kb in keys[:2]:
+            kb.keyframe_insert("value", frame=f)
+        _place(empties, reg, b)
+        for e in empties.values():
+            e.keyframe_insert("location", frame=f)
+    for idb in [obj.data.shape_keys] + list(empties.values()):
+        for fc in compat.animation_fcurves(idb):
+            for kp in fc.keyframe_points:
+                kp.interpolation = "LINEAR"
+    assert not live_joints.follows_shape(obj, arm)
+    reach, mesh, head, bend = [], [], [], []
+    for f in (1, 6, 11, 16, 21, 3):
+        scene.frame_set(f)
+        assert live_joints.coefficients(obj)[0] == pytest.approx(-3.0 + 0.3 * (f - 1), abs=1e-5)
+        r, m, h, g = _check_ik(obj, arm, reg, rig, empties)
+        reach.append(r), mesh.append(m), head.append(h), bend.append(g)
+    _stack_ok(arm)
+    print(f"\nIK, keyframed PC keys (6 frames, -3..+3 sigma): chain end vs target {max(reach):.1e} mm; "
+          f"max |Blender - numpy LBS| {max(mesh):.1e} mm; drawn heads vs posed J(b) {max(head):.1e} mm "
+          f"(Blender {bpy.app.version_string})")
+    assert min(bend) > 5.0
+    assert max(reach) <= IK_TOL_MM, reach
+    assert max(head) <= TOL_MM, head
+    assert max(mesh) <= TOL_MM, mesh
+
+
+def test_without_our_offsets_the_ik_chain_misses_the_joints(body):
+    """Sanity of the test itself: with our driven constraints muted at PC01 +3 sigma on the mean's
+    rest, the IK still reaches its target but the heads miss that body's posed joints and the
+    mesh the reference, by far more than the tolerances."""
+    from bodymodel.blender import live_joints, model_object
+    obj, arm, _ = body
+    reg = live_joints.stored(arm)
+    empties = _add_ik(arm, reg)
+    b = np.eye(5)[0] * 3.0
+    model_object.set_coefficients(obj, b)
+    _place(empties, reg, b)
+    for pb in arm.pose.bones:
+        for c in pb.constraints:
+            if c.name.startswith(live_joints.PREFIX):
+                c.mute = True
+    bpy.context.view_layer.update()
+    reach, mesh, head, _ = _check_ik(obj, arm, reg, rig_arrays(obj, arm), empties)
+    print(f"\nours muted at PC01 +3 sigma: heads off by {head:.0f} mm, mesh off by {mesh:.0f} mm")
+    assert head > 10.0 and mesh > 10.0
