@@ -193,3 +193,37 @@ def test_without_our_offsets_the_ik_chain_misses_the_joints(body):
     reach, mesh, head, _ = _check_ik(obj, arm, reg, rig_arrays(obj, arm), empties)
     print(f"\nours muted at PC01 +3 sigma: heads off by {head:.0f} mm, mesh off by {mesh:.0f} mm")
     assert head > 10.0 and mesh > 10.0
+
+
+@pytest.mark.parametrize("from_template", [False, True])
+def test_model_rebuild_keeps_the_artists_ik(body, from_template):
+    """A rebuilt BodyModel (a new model, or the same with the old BodyModel as its rigged
+    template) keeps the artist's IK constraints after ours, with their targets and pole, and the
+    IK works on the new body at PC01 +3 sigma. Without a template the old rig is replaced: its
+    constraints and the empties parented to it move to the new rig."""
+    from bodymodel.blender import live_joints, model_object
+    obj, arm, model = body
+    _add_ik(arm, live_joints.stored(arm))
+    new = model_object.create_body_model(model, template_obj=obj if from_template else None)
+    for mod in new.modifiers:
+        if mod.type == "ARMATURE":
+            mod.use_deform_preserve_volume = False
+    arm = new.parent
+    assert arm.name == "BodyModel.Rig" and live_joints.deform_rig(arm) is not None
+    _stack_ok(arm)
+    if not from_template:
+        assert "BodyModel.Rig.replaced" not in bpy.data.objects
+        assert all(e.parent == arm for e in _chain_targets(arm).values())
+    reg = live_joints.stored(arm)
+    b = np.eye(5)[0] * 3.0
+    model_object.set_coefficients(new, b)
+    empties = _chain_targets(arm)
+    # the targets' placement relative to the new rig (a template's rig stands where it stood)
+    M = np.linalg.inv(np.array(arm.matrix_world)) @ np.array(empties["shin_l"].parent.matrix_world)
+    for bone, at in _ik_targets(reg, b).items():
+        empties[bone].location = tuple(np.linalg.solve(M, np.r_[at, 1.0])[:3])
+    bpy.context.view_layer.update()
+    reach, mesh, head, bend = _check_ik(new, arm, reg, rig_arrays(new, arm), empties)
+    print(f"\nrebuilt ({'template' if from_template else 'new rig'}): chain end vs target "
+          f"{reach:.1e} mm, mesh {mesh:.1e} mm, heads {head:.1e} mm")
+    assert bend > 5.0 and reach <= IK_TOL_MM and head <= TOL_MM and mesh <= TOL_MM

@@ -410,6 +410,40 @@ def remove_drivers(arm) -> None:
             _remove_constraint(pb, con)
 
 
+def carry_artists_setup(src, dst) -> int:
+    """What the artist added to the rig src, onto dst (a rig of the same bone names that
+    replaces it, e.g. a rebuilt model's): each bone's own constraints (all but ours), appended
+    after dst's in the same order with their settings, and the objects parented to src (IK
+    targets, poles, props; bone-parented ones keep their bone when dst has it). Constraint
+    targets that were src become dst. Returns how many constraints were carried."""
+    n = 0
+    for pb in src.pose.bones:
+        to = dst.pose.bones.get(pb.name)
+        if to is None:
+            continue
+        for con in pb.constraints:
+            if con.name.startswith(PREFIX):
+                continue
+            new = to.constraints.copy(con)
+            for attr in ("target", "pole_target"):
+                if getattr(new, attr, None) == src:
+                    setattr(new, attr, dst)
+            for tgt in getattr(new, "targets", ()):   # the Armature constraint's list
+                if tgt.target == src:
+                    tgt.target = dst
+            n += 1
+    for child in list(src.children):
+        if child.get(CONTROL_PROP) is not None:
+            continue   # a deform rig: src's own
+        M = child.matrix_parent_inverse.copy()
+        kind, bone = child.parent_type, child.parent_bone
+        child.parent = dst
+        if kind == "BONE" and bone in dst.data.bones:
+            child.parent_type, child.parent_bone = kind, bone
+        child.matrix_parent_inverse = M
+    return n
+
+
 def _single_prop(drv, name, id_type, idb, path):
     v = drv.variables.new()
     v.name = name

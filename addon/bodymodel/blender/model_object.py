@@ -78,10 +78,14 @@ def _same_topology(me, faces: np.ndarray, n_vertices: int) -> bool:
     return F.shape == faces.shape and np.array_equal(F, faces)
 
 
-def _remove_existing(name: str, keep=None) -> None:
+def _remove_existing(name: str, keep=None):
+    """Removes the BodyModel `name` (or keeps it renamed when it is the template `keep`). Its rig
+    is not removed but handed back, renamed, without its deform rig, so the artist's constraints
+    and the objects parented to it can move to the new rig (live_joints.carry_artists_setup); the
+    caller removes it."""
     old = bpy.data.objects.get(name)
     if old is None:
-        return
+        return None
     if keep is not None and old == keep:
         # the template is an earlier BodyModel: keep it (renamed), it gives the rig and weights
         keep.name = name + ".template"
@@ -91,14 +95,16 @@ def _remove_existing(name: str, keep=None) -> None:
             deform = live_joints.deform_rig(arm)
             if deform is not None:   # the new rig's deform armature takes the plain name
                 deform.name = arm.name + live_joints.DEFORM_SUFFIX
-        return
+        return None
     arm = _find_armature(old) if old.type == "MESH" else None
     for child in list(old.children):
         bpy.data.objects.remove(child, do_unlink=True)
     bpy.data.objects.remove(old, do_unlink=True)
     if arm is not None and arm.name == name + RIG_SUFFIX:
         live_joints.remove_deform_rig(arm)
-        bpy.data.objects.remove(arm, do_unlink=True)
+        arm.name = name + RIG_SUFFIX + ".replaced"   # the new rig takes the plain name
+        return arm
+    return None
 
 
 def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, collection=None,
@@ -111,11 +117,29 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
     automatic weights, falling back to "core" when bone heat fails). live_joints_enabled: the
     rig's joints follow the PC keys (bodymodel.blender.live_joints; drivers, no Python).
     feet_on_floor: a driven root offset keeps the lowest point at the mean's height for any
-    shape (live_joints.install_floor_offset).
+    shape (live_joints.install_floor_offset). A BodyModel this one replaces hands its rig's
+    additions by the artist (bone constraints such as IK, objects parented to the rig) to the
+    new rig (live_joints.carry_artists_setup).
     """
+    _check_model(model)
+    replaced = _remove_existing(name, keep=template_obj)
+    try:
+        obj = _new_body_model(model, name, template_obj, collection, matrix_world, rig, weights,
+                              live_joints_enabled, feet_on_floor)
+        arm = _find_armature(obj)
+        if replaced is not None and arm is not None:
+            # a rebuild keeps what the artist added to the rig it replaces (IK, targets, props)
+            live_joints.carry_artists_setup(replaced, arm)
+    finally:
+        if replaced is not None:
+            bpy.data.objects.remove(replaced, do_unlink=True)
+    return obj
+
+
+def _new_body_model(model, name, template_obj, collection, matrix_world, rig, weights,
+                    live_joints_enabled, feet_on_floor):
     mean, comps, var, faces = _check_model(model)
     k, t = mean.shape[0], comps.shape[0]
-    _remove_existing(name, keep=template_obj)
     live_joints.remove_orphaned_deform_rigs()  # one an artist's deleted control rig left behind
     collection = collection or bpy.context.scene.collection
     carry = template_obj is not None and is_rigged(template_obj) and \
