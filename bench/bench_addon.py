@@ -93,6 +93,8 @@ def rig_figures(model: Path, blender, venv_py) -> list:
         print(f"  joints: rest heads vs J(b) {r['rest_heads_vs_J_mm']:.1e} mm, drawn heads vs posed "
               f"J(b) {r['drawn_heads_vs_posed_J_mm']:.1e} mm, with keyframed PC keys "
               f"{r.get('animated_drawn_heads_vs_posed_J_mm', float('nan')):.1e} mm")
+        print(f"  tails: parent tail vs child head {r.get('static_tail_vs_child_head_mm', float('nan')):.1e} mm "
+              f"static, {r.get('animated_tail_vs_child_head_mm', float('nan')):.1f} mm with keyframed PC keys")
         print(f"  floor: lowest point spread over {r['floor_shapes']} shapes {r['floor_spread_mm']:.1f} mm "
               f"(target 5; {r['floor_spread_without_offset_mm']:.0f} mm without the root offset)")
         for w in ("core", "auto"):

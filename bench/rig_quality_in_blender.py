@@ -3,6 +3,8 @@ and bpy 4.5) on a model file:
 
   1. joints: the rest heads against J(b) after the sliders moved (PC01 -3/+3 sigma, a random body)
      and the drawn (posed) heads against the posed J(b), also over 9 frames of keyframed PC keys;
+     the largest gap between a connected parent's drawn tail and its child's drawn head, static
+     (rest fitted) and animated (the tails keep the rest's direction and length);
   2. floor: the lowest point's height spread over shapes (each PC at +-3 sigma up to 10 PCs,
      10 random bodies), with and without the root offset;
   3. weights: each limb bone turned 60 degrees about its local X and Z, both signs, at PC01
@@ -46,7 +48,7 @@ def joints_and_floor(model) -> dict:
     reg = live_joints.stored(arm)
     t = len(model_object.model_keys(obj))
     rng = np.random.default_rng(1)
-    rest_err, drawn_err = 0.0, 0.0
+    rest_err, drawn_err, static_gap = 0.0, 0.0, 0.0
     for b in (np.eye(t)[0] * -3.0, np.eye(t)[0] * 3.0, np.clip(rng.standard_normal(t), -3, 3)):
         model_object.set_coefficients(obj, b)
         live_joints.fit_rest_to_shape(obj, arm)
@@ -61,6 +63,7 @@ def joints_and_floor(model) -> dict:
         ae = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
         drawn = np.array([tuple(ae.pose.bones[n].head) for n in reg.bone_names])
         drawn_err = max(drawn_err, float(np.abs(drawn - eff).max()))
+        static_gap = max(static_gap, float(live_joints.tail_gaps(arm)[1].max()))
         for pb in arm.pose.bones:
             pb.rotation_euler = (0.0, 0.0, 0.0)
     # animated PC keys (PC01 -3 -> +3 sigma over 9 frames, a mixed body at the end), posed: the
@@ -74,13 +77,14 @@ def joints_and_floor(model) -> dict:
     for pb in arm.pose.bones:
         pb.rotation_mode = "XYZ"
         pb.rotation_euler = tuple(rng.uniform(-0.5, 0.5, 3))
-    animated_err = 0.0
+    animated_err, animated_gap = 0.0, 0.0
     for f in range(1, 10):
         bpy.context.scene.frame_set(f)
         eff, _ = live_joints.effective_joints(obj, arm)
         ae = arm.evaluated_get(bpy.context.evaluated_depsgraph_get())
         drawn = np.array([tuple(ae.pose.bones[n].head) for n in reg.bone_names])
         animated_err = max(animated_err, float(np.abs(drawn - eff).max()))
+        animated_gap = max(animated_gap, float(live_joints.tail_gaps(arm)[1].max()))
     obj.data.shape_keys.animation_data_clear()
     for pb in arm.pose.bones:
         pb.rotation_euler = (0.0, 0.0, 0.0)
@@ -95,6 +99,7 @@ def joints_and_floor(model) -> dict:
         raws.append(low - arm.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world[2][3])
     return {"rest_heads_vs_J_mm": rest_err, "drawn_heads_vs_posed_J_mm": drawn_err,
             "animated_drawn_heads_vs_posed_J_mm": animated_err,
+            "static_tail_vs_child_head_mm": static_gap, "animated_tail_vs_child_head_mm": animated_gap,
             "floor_shapes": len(shapes), "floor_spread_mm": float(np.ptp(lows)),
             "floor_spread_without_offset_mm": float(np.ptp(raws))}
 

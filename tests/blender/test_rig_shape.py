@@ -179,6 +179,55 @@ def test_refits_keep_the_users_constraints_after_ours(body):
     assert live_joints.PREFIX + "0" not in arm.pose.bones["shin_r"].constraints
 
 
+def test_tails_meet_the_child_heads_for_a_static_shape(body):
+    """Each connected parent's drawn tail on its child's drawn head, after fit_rest_to_shape at
+    PC01 +-3 sigma and a random body, with an artist's rotation pose. With the same bodies
+    keyframed on the mean's rest the heads stay exact but the tails keep the rest's direction
+    and length: that gap is printed (the limitation live_joints.tail_gaps describes) and must be
+    the numpy one, B_p^T (J_c(b) - J_p(b)) - (0, L_p, 0), unposed."""
+    from bodymodel.blender import live_joints, model_object
+    obj, arm, _ = body
+    reg = live_joints.stored(arm)
+    rng = np.random.default_rng(41)
+    bodies = [np.eye(5)[0] * 3.0, np.eye(5)[0] * -3.0, np.clip(rng.standard_normal(5), -3, 3)]
+    static = 0.0
+    for b in bodies:
+        model_object.set_coefficients(obj, b)
+        live_joints.fit_rest_to_shape(obj, arm)
+        for pb in arm.pose.bones:
+            pb.rotation_mode = "XYZ"
+            pb.rotation_euler = tuple(rng.uniform(-0.5, 0.5, 3))
+        bpy.context.view_layer.update()
+        pairs, gaps = live_joints.tail_gaps(arm)
+        static = max(static, float(gaps.max()))
+    assert len(pairs) >= 8   # spine, neck, arms, legs
+    for pb in arm.pose.bones:
+        pb.rotation_euler = (0.0, 0.0, 0.0)
+    model_object.set_coefficients(obj, np.zeros(5))
+    live_joints.fit_rest_to_shape(obj, arm)
+    keys = model_object.model_keys(obj)
+    for f, b in zip((1, 11, 21), bodies):
+        model_object.set_coefficients(obj, b)
+        for kb in keys:
+            kb.keyframe_insert("value", frame=f)
+    index = {n: i for i, n in enumerate(reg.bone_names)}
+    animated, model_err = [], 0.0
+    for f, b in zip((1, 11, 21), bodies):
+        bpy.context.scene.frame_set(f)
+        pairs, gaps = live_joints.tail_gaps(arm)
+        H, _ = reg.heads_tails(reg.joints(live_joints.coefficients(obj)))
+        for (p, c), g in zip(pairs, gaps):
+            bone = arm.data.bones[p]
+            v = np.array(bone.matrix_local)[:3, :3].T @ (H[index[c]] - H[index[p]])
+            model_err = max(model_err, abs(g - float(np.linalg.norm(v - [0.0, bone.length, 0.0]))))
+        worst = int(np.argmax(gaps))
+        animated.append(f"{gaps[worst]:.1f} mm ({pairs[worst][0]})")
+    print(f"\nparent tail vs child head: static shapes {static:.1e} mm; keyframed on the mean's rest "
+          f"(PC01 +3, -3 sigma, a random body) {', '.join(animated)}")
+    assert static <= TOL_MM
+    assert model_err <= TOL_MM
+
+
 def test_bones_at_the_joints_inside_the_body_at_pm3_sigma(body):
     """The issue's symptom: at PC01 -3 / +3 sigma the rest heads stayed at the mean's (45 % outside
     the body). Fitted, each head is the regressed joint of that body: inside it."""

@@ -32,6 +32,21 @@ in playback, renders and blender -b. The offsets are mapped from a bone of the d
 never moves (ORIGIN), the source a Transformation constraint needs. Bones are disconnected (rest
 unchanged). The user's own bone locations add on top (exact too).
 
+The artist's constraints go after ours, and IK works with them (tests/blender/test_rig_ik.py):
+Blender's IK solver takes each chain bone's head from its constrained pose, so a chain (e.g.
+lower_arm_l, 2 bones, an empty as target, a pole) starts at the posed J(b) and its end reaches the
+target for hand-set, keyframed or driven PC keys; the deform rig copies the solved pose, so the
+mesh is the reference's with the orientations the IK chose.
+
+Tails. A bone's tail is its head plus its rest direction and length: for a rest fitted to the
+current shape it is on the child's head (tail_gaps: ~1e-4 mm), but while the PC keys are animated
+away from b0 a connected parent's drawn tail misses its child's head by |B_p^T (J_c(b) - J_p(b))
+- (0, L_p, 0)| (up to ~90 mm at PC01 +-3 sigma on the test model, mostly along the bone; with other
+PCs also sideways, a few degrees). The heads, the IK chain's start and the mesh stay exact; only
+the drawing and the end an IK chain puts on its target (the tail, not the child's head) show it.
+A driven Y scale would fix the length only, and any scale or turn of the control bones would be
+inherited by their children, copied by the deform rig and exported, so the tails are left as is.
+
 The rest follows the shape (issue 11). fit_rest_to_shape() moves the control rig's rest to J(b0)
 for the current slider values b0 (heads and tails; each bone's roll value and every pose channel
 and key kept) and re-installs the drivers relative to it, so for a hand-set shape the rest the
@@ -773,3 +788,23 @@ def effective_joints(obj, arm, depsgraph=None) -> tuple[np.ndarray, np.ndarray]:
         outh[i] = D[:3, :3] @ H[i] + D[:3, 3]
         outt[i] = D[:3, :3] @ T[i] + D[:3, 3]
     return outh, outt
+
+
+def tail_gaps(arm, depsgraph=None) -> tuple[list, np.ndarray]:
+    """([(parent, child) names], (n,) distances): for each bone whose head is its parent's tail
+    in the joint regressor (a connected pair of the layout), how far the parent's drawn tail is
+    from the child's drawn head in the evaluated control rig (armature space). Zero for a rest
+    fitted to the current shape (fit_rest_to_shape) with any rotation pose; with PC keys that
+    move away from the rest's b0 the tails keep their rest direction and length, so the gap is
+    the child's offset B_p^T (J_c(b) - J_p(b)) minus (0, L_p, 0)."""
+    arm = control_rig(arm)
+    reg = stored(arm)
+    if reg is None:
+        raise ValueError(f"'{arm.name}' has no joint regressor; run live_joints.install first")
+    ae = arm.evaluated_get(depsgraph or bpy.context.evaluated_depsgraph_get())
+    names = reg.bone_names
+    pairs = [(names[p], n) for n, p, row in zip(names, reg.parents, reg.rows[:, 0])
+             if p >= 0 and row == reg.rows[p, 1]]
+    gaps = np.array([np.linalg.norm(np.array(ae.pose.bones[p].tail) - np.array(ae.pose.bones[c].head))
+                     for p, c in pairs], np.float64)
+    return pairs, gaps
