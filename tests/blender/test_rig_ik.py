@@ -61,17 +61,20 @@ def _add_ik(arm, reg):
     return empties
 
 
-def _check_ik(obj, arm, reg, rig, empties) -> tuple[float, float, float, float]:
+def _check_ik(obj, arm, reg, rig, empties) -> tuple[float, float, float, float, float]:
     """(max |chain end - target|, max |mesh - numpy LBS|, max |drawn heads - posed J(b)|, the
-    smallest bend of an IK chain's upper bone away from its rest direction, degrees) now."""
+    smallest bend of an IK chain's upper bone away from its rest direction, degrees, max |the
+    chain's child head (hand, foot) - target|) now."""
     from bodymodel.blender import live_joints
     dg = bpy.context.evaluated_depsgraph_get()
     ae = arm.evaluated_get(dg)
     Minv = np.linalg.inv(np.array(ae.matrix_world, np.float64))
-    reach = 0.0
+    reach, child = 0.0, 0.0
     for bone, e in empties.items():
-        goal = Minv @ np.array(e.evaluated_get(dg).matrix_world, np.float64)[:, 3]
-        reach = max(reach, float(np.linalg.norm(np.array(ae.pose.bones[bone].tail) - goal[:3])))
+        goal = (Minv @ np.array(e.evaluated_get(dg).matrix_world, np.float64)[:, 3])[:3]
+        reach = max(reach, float(np.linalg.norm(np.array(ae.pose.bones[bone].tail) - goal)))
+        end = np.array(ae.pose.bones[CHAINS[bone][1]].head)
+        child = max(child, float(np.linalg.norm(end - goal)))
     b = live_joints.coefficients(obj)
     # the reference: rotations as Blender's IK solved them, every position from the numpy J(b)
     rot = np.array([np.array(ae.pose.bones[n].matrix, np.float64)[:3, :3] for n in rig[0]])
@@ -82,7 +85,7 @@ def _check_ik(obj, arm, reg, rig, empties) -> tuple[float, float, float, float]:
     head = float(np.abs(drawn - (np.einsum("kij,kj->ki", A, heads) + t)).max())
     bend = min(math.degrees(ae.pose.bones[root].y_axis.angle(arm.data.bones[root].y_axis))
                for root, _ in CHAINS.values())
-    return reach, mesh, head, bend
+    return reach, mesh, head, bend, child
 
 
 def _stack_ok(arm) -> None:
@@ -112,7 +115,7 @@ def test_ik_reaches_its_target_with_hand_set_shapes(body):
     obj, arm, _ = body
     reg = live_joints.stored(arm)
     empties = _add_ik(arm, reg)
-    reach, mesh, head, bend = [], [], [], []
+    reach, mesh, head, bend, fitted_child = [], [], [], [], []
     for b in (np.zeros(5), np.eye(5)[0] * 3.0, np.eye(5)[0] * -3.0):
         for refit in (False, True):
             model_object.set_coefficients(obj, b)
@@ -120,15 +123,18 @@ def test_ik_reaches_its_target_with_hand_set_shapes(body):
             if refit:
                 live_joints.fit_rest_to_shape(obj, arm)
             bpy.context.view_layer.update()
-            r, m, h, g = _check_ik(obj, arm, reg, rig_arrays(obj, arm), empties)
+            r, m, h, g, c = _check_ik(obj, arm, reg, rig_arrays(obj, arm), empties)
             reach.append(r), mesh.append(m), head.append(h), bend.append(g)
+            if refit:   # the rest at J(b): the tail is the child's head, the hand on the target
+                fitted_child.append(c)
             _stack_ok(arm)
     print(f"\nIK, hand-set shapes (mean, PC01 +-3 sigma, with and without a refit): chain end vs "
           f"target {max(reach):.1e} mm; max |Blender - numpy LBS| {max(mesh):.1e} mm; drawn heads "
-          f"vs posed J(b) {max(head):.1e} mm; chains bent >= {min(bend):.0f} deg "
-          f"(Blender {bpy.app.version_string})")
+          f"vs posed J(b) {max(head):.1e} mm; chains bent >= {min(bend):.0f} deg; refitted, hand/foot "
+          f"vs target {max(fitted_child):.1e} mm (Blender {bpy.app.version_string})")
     assert min(bend) > 5.0            # the IK really turned the chains
     assert max(reach) <= IK_TOL_MM, reach
+    assert max(fitted_child) <= IK_TOL_MM, fitted_child
     assert max(head) <= TOL_MM, head
     assert max(mesh) <= TOL_MM, mesh
 
@@ -158,16 +164,17 @@ def test_ik_reaches_its_target_with_keyframed_pc_keys(body):
             for kp in fc.keyframe_points:
                 kp.interpolation = "LINEAR"
     assert not live_joints.follows_shape(obj, arm)
-    reach, mesh, head, bend = [], [], [], []
+    reach, mesh, head, bend, child = [], [], [], [], []
     for f in (1, 6, 11, 16, 21, 3):
         scene.frame_set(f)
         assert live_joints.coefficients(obj)[0] == pytest.approx(-3.0 + 0.3 * (f - 1), abs=1e-5)
-        r, m, h, g = _check_ik(obj, arm, reg, rig, empties)
-        reach.append(r), mesh.append(m), head.append(h), bend.append(g)
+        r, m, h, g, c = _check_ik(obj, arm, reg, rig, empties)
+        reach.append(r), mesh.append(m), head.append(h), bend.append(g), child.append(c)
     _stack_ok(arm)
     print(f"\nIK, keyframed PC keys (6 frames, -3..+3 sigma): chain end vs target {max(reach):.1e} mm; "
-          f"max |Blender - numpy LBS| {max(mesh):.1e} mm; drawn heads vs posed J(b) {max(head):.1e} mm "
-          f"(Blender {bpy.app.version_string})")
+          f"max |Blender - numpy LBS| {max(mesh):.1e} mm; drawn heads vs posed J(b) {max(head):.1e} mm; "
+          f"hand/foot vs target {max(child):.1f} mm (the tails keep the rest's length: "
+          f"live_joints.tail_gaps) (Blender {bpy.app.version_string})")
     assert min(bend) > 5.0
     assert max(reach) <= IK_TOL_MM, reach
     assert max(head) <= TOL_MM, head
@@ -190,7 +197,7 @@ def test_without_our_offsets_the_ik_chain_misses_the_joints(body):
             if c.name.startswith(live_joints.PREFIX):
                 c.mute = True
     bpy.context.view_layer.update()
-    reach, mesh, head, _ = _check_ik(obj, arm, reg, rig_arrays(obj, arm), empties)
+    reach, mesh, head, _, _ = _check_ik(obj, arm, reg, rig_arrays(obj, arm), empties)
     print(f"\nours muted at PC01 +3 sigma: heads off by {head:.0f} mm, mesh off by {mesh:.0f} mm")
     assert head > 10.0 and mesh > 10.0
 
@@ -223,7 +230,7 @@ def test_model_rebuild_keeps_the_artists_ik(body, from_template):
     for bone, at in _ik_targets(reg, b).items():
         empties[bone].location = tuple(np.linalg.solve(M, np.r_[at, 1.0])[:3])
     bpy.context.view_layer.update()
-    reach, mesh, head, bend = _check_ik(new, arm, reg, rig_arrays(new, arm), empties)
+    reach, mesh, head, bend, _ = _check_ik(new, arm, reg, rig_arrays(new, arm), empties)
     print(f"\nrebuilt ({'template' if from_template else 'new rig'}): chain end vs target "
           f"{reach:.1e} mm, mesh {mesh:.1e} mm, heads {head:.1e} mm")
     assert bend > 5.0 and reach <= IK_TOL_MM and head <= TOL_MM and mesh <= TOL_MM
