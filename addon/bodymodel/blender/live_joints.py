@@ -32,6 +32,21 @@ in playback, renders and blender -b. The offsets are mapped from a bone of the d
 never moves (ORIGIN), the source a Transformation constraint needs. Bones are disconnected (rest
 unchanged). The user's own bone locations add on top (exact too).
 
+The artist's constraints go after ours, and IK works with them (tests/blender/test_rig_ik.py):
+Blender's IK solver takes each chain bone's head from its constrained pose, so a chain (e.g.
+lower_arm_l, 2 bones, an empty as target, a pole) starts at the posed J(b) and its end reaches the
+target for hand-set, keyframed or driven PC keys; the deform rig copies the solved pose, so the
+mesh is the reference's with the orientations the IK chose.
+
+Tails. A bone's tail is its head plus its rest direction and length: for a rest fitted to the
+current shape it is on the child's head (tail_gaps: ~1e-4 mm), but while the PC keys are animated
+away from b0 a connected parent's drawn tail misses its child's head by |B_p^T (J_c(b) - J_p(b))
+- (0, L_p, 0)| (up to ~90 mm at PC01 +-3 sigma on the test model, mostly along the bone; with other
+PCs also sideways, a few degrees). The heads, the IK chain's start and the mesh stay exact; only
+the drawing and the end an IK chain puts on its target (the tail, not the child's head) show it.
+A driven Y scale would fix the length only, and any scale or turn of the control bones would be
+inherited by their children, copied by the deform rig and exported, so the tails are left as is.
+
 The rest follows the shape (issue 11). fit_rest_to_shape() moves the control rig's rest to J(b0)
 for the current slider values b0 (heads and tails; each bone's roll value and every pose channel
 and key kept) and re-installs the drivers relative to it, so for a hand-set shape the rest the
@@ -410,6 +425,40 @@ def remove_drivers(arm) -> None:
             _remove_constraint(pb, con)
 
 
+def carry_artists_setup(src, dst) -> int:
+    """What the artist added to the rig src, onto dst (a rig of the same bone names that
+    replaces it, e.g. a rebuilt model's): each bone's own constraints (all but ours), appended
+    after dst's in the same order with their settings, and the objects parented to src (IK
+    targets, poles, props; bone-parented ones keep their bone when dst has it). Constraint
+    targets that were src become dst. Returns how many constraints were carried."""
+    n = 0
+    for pb in src.pose.bones:
+        to = dst.pose.bones.get(pb.name)
+        if to is None:
+            continue
+        for con in pb.constraints:
+            if con.name.startswith(PREFIX):
+                continue
+            new = to.constraints.copy(con)
+            for attr in ("target", "pole_target"):
+                if getattr(new, attr, None) == src:
+                    setattr(new, attr, dst)
+            for tgt in getattr(new, "targets", ()):   # the Armature constraint's list
+                if tgt.target == src:
+                    tgt.target = dst
+            n += 1
+    for child in list(src.children):
+        if child.get(CONTROL_PROP) is not None:
+            continue   # a deform rig: src's own
+        M = child.matrix_parent_inverse.copy()
+        kind, bone = child.parent_type, child.parent_bone
+        child.parent = dst
+        if kind == "BONE" and bone in dst.data.bones:
+            child.parent_type, child.parent_bone = kind, bone
+        child.matrix_parent_inverse = M
+    return n
+
+
 def _single_prop(drv, name, id_type, idb, path):
     v = drv.variables.new()
     v.name = name
@@ -739,3 +788,23 @@ def effective_joints(obj, arm, depsgraph=None) -> tuple[np.ndarray, np.ndarray]:
         outh[i] = D[:3, :3] @ H[i] + D[:3, 3]
         outt[i] = D[:3, :3] @ T[i] + D[:3, 3]
     return outh, outt
+
+
+def tail_gaps(arm, depsgraph=None) -> tuple[list, np.ndarray]:
+    """([(parent, child) names], (n,) distances): for each bone whose head is its parent's tail
+    in the joint regressor (a connected pair of the layout), how far the parent's drawn tail is
+    from the child's drawn head in the evaluated control rig (armature space). Zero for a rest
+    fitted to the current shape (fit_rest_to_shape) with any rotation pose; with PC keys that
+    move away from the rest's b0 the tails keep their rest direction and length, so the gap is
+    the child's offset B_p^T (J_c(b) - J_p(b)) minus (0, L_p, 0)."""
+    arm = control_rig(arm)
+    reg = stored(arm)
+    if reg is None:
+        raise ValueError(f"'{arm.name}' has no joint regressor; run live_joints.install first")
+    ae = arm.evaluated_get(depsgraph or bpy.context.evaluated_depsgraph_get())
+    names = reg.bone_names
+    pairs = [(names[p], n) for n, p, row in zip(names, reg.parents, reg.rows[:, 0])
+             if p >= 0 and row == reg.rows[p, 1]]
+    gaps = np.array([np.linalg.norm(np.array(ae.pose.bones[p].tail) - np.array(ae.pose.bones[c].head))
+                     for p, c in pairs], np.float64)
+    return pairs, gaps
