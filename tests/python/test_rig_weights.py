@@ -158,25 +158,23 @@ def _strip(n=40):
     F = np.array([[2 * i, 2 * i + 2, 2 * i + 1] for i in range(n)] + [[2 * i + 1, 2 * i + 2, 2 * i + 3] for i in range(n)])
 
     def bent(width):
-        P = V.copy()
-        # the fold angle grows linearly from 0 to 90 degrees over `width` units past the middle
-        s = np.clip((V[:, 0] - n / 2) / width, 0, 1) * np.pi / 2
-        # arc length kept: integrate the direction along x
-        xs = np.arange(n + 1.0)
-        ang = np.clip((xs - n / 2) / width, 0, 1) * np.pi / 2
+        # the strip's direction turns from 0 to 90 degrees over `width` units past the middle;
+        # each unit keeps its length (the columns are placed by summing the directions)
+        ang = np.clip((np.arange(n + 1.0) - n / 2) / width, 0, 1) * np.pi / 2
         cx = np.concatenate([[0.0], np.cumsum(np.cos(ang[:-1]))])
         cz = np.concatenate([[0.0], np.cumsum(np.sin(ang[:-1]))])
-        P[:, 0], P[:, 2] = cx[V[:, 0].astype(int)], cz[V[:, 0].astype(int)]
-        return P, s
+        P = V.copy()
+        col = V[:, 0].astype(int)
+        P[:, 0], P[:, 2] = cx[col], cz[col]
+        return P
     return V, F, bent
 
 
 def test_creased_fraction_sees_a_sharp_fold_not_a_smooth_bend():
     V, F, bent = _strip()
-    sharp, _ = bent(1)
-    smooth, _ = bent(10)
+    sharp, smooth = bent(1), bent(10)
     assert rig_quality.creased_fraction(V, V, F) == 0.0
-    # every face pair shares one interior edge per triangle pair: 2n - 1 shared edges
+    # 2n triangles share 2n - 1 edges; the sharp fold turns one of them by 90 degrees
     assert rig_quality.creased_fraction(V, sharp, F) == pytest.approx(1 / 79)
     assert rig_quality.creased_fraction(V, smooth, F) == 0.0
     # a rigid turn of the whole strip changes no fold
