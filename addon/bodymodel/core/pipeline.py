@@ -279,6 +279,23 @@ def prepare_template(template: Template, *, target_vertices: int | None = None) 
     return Template(mesh=mesh, landmarks=lms, source=template.source, preparation=report)
 
 
+def preparation_problem(template: Template, prepared: Template, height: float) -> str | None:
+    """Why prepared (prepare_template(template)) cannot stand in for template, or None when it
+    can: the preparation keeps the largest piece only, so a template in pieces whose landmarks lie
+    on the others (a body made of separate limbs) loses them; a landmark further from the prepared
+    surface than validate.OFF_SURFACE x height (the landmark check's bound) says so."""
+    rep = prepared.preparation or {}
+    snap = float(rep.get("landmark_snap_max", 0.0))
+    if snap <= validate.OFF_SURFACE * height:
+        return None
+    pts = np.array([template.landmarks[n] for n in template.landmarks], np.float64)
+    dist = RayScene(prepared.mesh.vertices, prepared.mesh.faces).closest_points(pts)["distance"]
+    names = [n for n, d in zip(template.landmarks, dist) if d > validate.OFF_SURFACE * height]
+    return (f"it is in pieces and the preparation keeps the largest only ({rep.get('largest_piece_vertices')} "
+            f"of {rep.get('input_vertices')} vertices), which lacks the landmark(s) {', '.join(names[:5])}"
+            f"{' ...' if len(names) > 5 else ''} (up to {snap:.3g} units away)")
+
+
 def register_for_job(template: Template, options: RegistrationOptions | None, name: str, scan: Mesh,
                      scan_landmarks: dict[str, np.ndarray]) -> RegistrationResult:
     """One scan of the add-on's Register Scans job (run in its worker process): register_scan()
