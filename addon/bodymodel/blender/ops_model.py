@@ -8,15 +8,16 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 
-from . import landmark_data, measure, model_object, scans
+from . import landmark_data, measure, model_object, prepared_template, scans
 from .common import BodyModelOperator, UserError, find_model
 
 
 def models_scans(context, *, skip_outliers: bool = True):
     """(registered meshes for the model, [(name, why left out)]): a mesh registered to another
     template (another topology) is always left out; a flagged one (failed QA or outlier) unless
-    the artist ticked "Include anyway" on it (or skip_outliers is off)."""
-    template = context.scene.bodymodel.template
+    the artist ticked "Include anyway" on it (or skip_outliers is off). The topology is the
+    registration's: the template's prepared object when the registration prepares it."""
+    template = prepared_template.model_template(context.scene.bodymodel)
     key = scans.template_key(template)
     k = len(template.data.vertices)
     kept, left_out = [], []
@@ -45,9 +46,9 @@ def build_model_data(context, *, skip_outliers: bool = True, left_out: list | No
     """PCA over the registered meshes -> BodyModelData (template topology). `left_out`, when
     given, receives [(name, why)] of the registered meshes that were not used."""
     sp = context.scene.bodymodel
-    template = sp.template
-    if template is None or template.type != "MESH":
+    if sp.template is None or sp.template.type != "MESH":
         raise UserError("Choose a template mesh first; the model is built in its topology")
+    template = prepared_template.model_template(sp)   # the registrations' topology
     regs, skipped = models_scans(context, skip_outliers=skip_outliers)
     if left_out is not None:
         left_out.extend(skipped)
@@ -85,7 +86,7 @@ class BODYMODEL_OT_build_model(BodyModelOperator, bpy.types.Operator):
     def run(self, context):
         left_out = []
         model = build_model_data(context, skip_outliers=self.skip_outliers, left_out=left_out)
-        template = context.scene.bodymodel.template
+        template = prepared_template.model_template(context.scene.bodymodel)
         obj = model_object.create_body_model(model, template_obj=template, weights=self.weights)
         measure.store_measurement_model(obj, model)
         _select(context, obj)

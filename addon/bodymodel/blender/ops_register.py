@@ -11,7 +11,7 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty
 
-from . import landmark_data, modal_job, scans
+from . import landmark_data, modal_job, prepared_template, scans
 from .common import BodyModelOperator, UserError, sentence
 from .modal_job import ModalJobOperator, ResultStore, WorkerJob
 
@@ -24,7 +24,10 @@ def job_running() -> bool:
 
 
 def prepare(context, only_selected: bool):
-    """Checks and arrays for the job (main thread): (template_obj, core_template, jobs, options)."""
+    """Checks and arrays for the job (main thread): (template_obj, core_template, faces, jobs,
+    options). In robust mode with Prepare Template on, core_template is the template prepared
+    (blender/prepared_template.py: made once, kept as the object '<template>.prepared') and faces
+    are its faces, the registered meshes' topology."""
     sp = context.scene.bodymodel
     template = sp.template
     if template is None:
@@ -54,7 +57,8 @@ def prepare(context, only_selected: bool):
     check_template_object(context, template)
     V, F = scans.object_mesh_arrays(template)
     try:   # the core's checks (core/validate.py): degenerate, point cloud, landmarks flat, swapped, off it
-        pipeline.check_template(mesh_io.Mesh(vertices=V, faces=F), t_lms, mesh_label=f"The template '{template.name}'")
+        facts = pipeline.check_template(mesh_io.Mesh(vertices=V, faces=F), t_lms,
+                                        mesh_label=f"The template '{template.name}'")
     except ValueError as exc:
         raise UserError(sentence(exc)) from None
     core_template = pipeline.Template(mesh=mesh_io.Mesh(vertices=V, faces=F), landmarks=t_lms,
@@ -65,6 +69,9 @@ def prepare(context, only_selected: bool):
             core_template, robust_steps_in_paper="drop")
     except ValueError as exc:
         raise UserError(sentence(exc)) from None
+    if prepared_template.prepares(sp):   # as the command line's default: fit for a model (cached)
+        core_template = prepared_template.registration_template(template, core_template, order, facts.height)
+        F = core_template.mesh.faces
     jobs = []
     for o in objs:
         sv, sf = scans.object_mesh_arrays(o)
@@ -120,7 +127,8 @@ def find_scan(name: str):
 
 
 def store_result(context, template, faces, scan_name, result):
-    """The registered object of one core RegistrationResult (its QA from result.stats)."""
+    """The registered object of one core RegistrationResult (its QA from result.stats). template:
+    the mesh object of the registration's topology (the template, or its prepared object)."""
     scan_obj = find_scan(scan_name)
     if scan_obj is None or scan_obj.bodymodel.role != "SCAN":  # deleted while the job ran
         return None
@@ -141,14 +149,16 @@ class RegistrationJob(WorkerJob):
 class RunningJob(ResultStore):
     """The main thread's side of a RegistrationJob: stores each registered object (its template
     found again by its tag, should it have been renamed meanwhile); a scan whose registration
-    failed is marked so in the scan list."""
+    failed is marked so in the scan list. core_template: the job's template when it was prepared
+    (prepare()'s), whose prepared object the results take their topology from."""
 
-    def __init__(self, job: RegistrationJob, template_name: str, faces):
+    def __init__(self, job: RegistrationJob, template_name: str, faces, core_template=None):
         super().__init__(job, on_failure=_mark_failed)
         self.template_name = template_name
         t = bpy.data.objects.get(template_name)
         self._template_id = _object_id(t) if t is not None else None
         self.faces = faces
+        self.core_template = core_template
 
     def store_one(self, context, name, result):
         template = _by_tag(self._template_id) if self._template_id is not None else None
@@ -157,7 +167,8 @@ class RunningJob(ResultStore):
         if template is None:
             return (f"the template '{self.template_name}' was deleted while the job ran, so its "
                     "registration was not stored.")
-        if store_result(context, template, self.faces, name, result) is None:
+        topology = prepared_template.topology_object(template, self.core_template)
+        if store_result(context, topology, self.faces, name, result) is None:
             return "the scan was deleted while the job ran."
         return None
 
@@ -201,7 +212,11 @@ class BODYMODEL_OT_register_scans(ModalJobOperator, BodyModelOperator, bpy.types
         if job_running():
             raise UserError("A registration job is already running; wait for it or press Esc")
         template, core_t, faces, jobs, options = prepare(context, self.only_selected)
-        return self.start_job(context, RunningJob(RegistrationJob(core_t, jobs, options), template.name, faces))
+        self._template_note = prepared_template.describe(core_t)
+        return self.start_job(context, RunningJob(RegistrationJob(core_t, jobs, options), template.name, faces,
+                                                  core_t))
+
+    _template_note = ""
 
     def finish(self, context, done, total, failed, cancelled):
         sp = context.scene.bodymodel
@@ -214,6 +229,9 @@ class BODYMODEL_OT_register_scans(ModalJobOperator, BodyModelOperator, bpy.types
         sp.job_status = f"{word}: {done} of {total} registered" + (f", {len(failed)} failed" if failed else "") \
             + (f", {len(flagged)} flagged" if flagged else "")
         level, text = summary(done, total, failed, cancelled, flagged)
+        if done and self._template_note:   # the template the results have the topology of
+            sp.job_status += f" {self._template_note}"
+            text += f" ({self._template_note})"
         self.report({level}, text)
         if level == "ERROR" or cancelled:
             return {"CANCELLED"}
@@ -234,8 +252,9 @@ class BODYMODEL_OT_prior_rounds(BodyModelOperator, bpy.types.Operator):
         template = sp.template
         if template is None or template.type != "MESH":
             raise UserError("Choose the template the scans were registered to first")
-        t_lms = landmark_data.get_landmarks(template)
-        tv, tf = scans.object_mesh_arrays(template)
+        topology = prepared_template.model_template(sp)   # the registrations' (the prepared template's)
+        t_lms = landmark_data.get_landmarks(topology)
+        tv, tf = scans.object_mesh_arrays(topology)
         regs = [o for o in scans.registered_objects()
                 if o.bodymodel.scan is not None and len(o.data.vertices) == len(tv)]
         if len(regs) < 3:
@@ -245,7 +264,7 @@ class BODYMODEL_OT_prior_rounds(BodyModelOperator, bpy.types.Operator):
         from ..core.mesh_io import Mesh
         from ..core.pipeline import Template
         from . import meshdata
-        core_template = Template(mesh=Mesh(vertices=tv, faces=tf), landmarks=t_lms, source=template.name)
+        core_template = Template(mesh=Mesh(vertices=tv, faces=tf), landmarks=t_lms, source=topology.name)
         meshes, lms = [], []
         for o in regs:
             sv, sf = scans.object_mesh_arrays(o.bodymodel.scan)

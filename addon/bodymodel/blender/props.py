@@ -12,6 +12,8 @@ ROLES = [
     ("MODEL", "Model", "The statistical body model"),
     ("LANDMARK", "Landmark", "A landmark marker (display only)"),
     ("RIG", "Rig", "The body model's armature"),
+    ("PREPARED", "Prepared template", "The template made fit for a model (holes closed, even density): "
+                                      "the topology the robust registration gives the registered meshes"),
 ]
 
 
@@ -75,6 +77,12 @@ class BODYMODEL_PG_object(bpy.types.PropertyGroup):
                                                               "topology) it was registered to")
     scan: PointerProperty(name="Scan", type=bpy.types.Object,
                           description="For a registered mesh: the scan it came from")
+    prepared: PointerProperty(name="Prepared template", type=bpy.types.Object,
+                              description="For a template: the mesh the robust registration made of it (holes "
+                                          "closed, even density), whose topology the registered meshes have")
+    prepared_key: StringProperty(name="Prepared from", options={"HIDDEN"},
+                                 description="The hash of the template mesh and landmarks this mesh was prepared "
+                                             "from (on a template that needed no preparation: its own)")
     components: CollectionProperty(type=BODYMODEL_PG_component)
     measurements: CollectionProperty(type=BODYMODEL_PG_measurement)
     total_variance: FloatProperty(name="Total variance")
@@ -100,7 +108,8 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
                                  description="The scan the list's highlighted row stands for (kept when "
                                              "objects are added)")
     template: PointerProperty(name="Template", type=bpy.types.Object, poll=_poll_mesh,
-                              description="The mesh whose topology all scans are registered to")
+                              description="The mesh all scans are registered to (in robust mode with Prepare "
+                                          "Template on, in the topology of its prepared mesh)")
     import_scale: FloatProperty(name="Scale", default=0.001, min=1e-6, soft_max=1.0, precision=4,
                                 description="Object scale for imported scans (0.001: files in mm, scene in m)")
     kernel: EnumProperty(name="TPS kernel", default="r2logr2", items=[
@@ -127,6 +136,14 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
                                   "to soft (robust correspondence only)"),
         ("none", "None", "Keep each template point where the line along its normal meets the scan; "
                          "no smoothing afterwards")])
+    prepare_template: BoolProperty(
+        name="Prepare Template", default=True,
+        description="Robust correspondence only: register on the template prepared as the command line does by "
+                    "default (its largest piece, every hole closed, about 12,500 evenly spread vertices, the "
+                    "landmarks kept), made once as the hidden object '<template>.prepared'; the registered meshes "
+                    "and the model get its topology. Off: register on the template as it is, keeping its own "
+                    "topology (and a rigged template's rig and weights), but its holes and spikes reach every "
+                    "registered mesh and the model, and a dense scan as template registers several times slower")
     n_components: IntProperty(name="Components", default=10, min=1, max=200)
     align: EnumProperty(name="Align", default="rigid", items=[
         ("none", "None", "Use the registered meshes where they stand"),

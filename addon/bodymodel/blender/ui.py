@@ -194,6 +194,10 @@ class BODYMODEL_PT_register(_Panel, bpy.types.Panel):
         col.enabled = sp.mode == "robust"
         col.prop(sp, "prealign", text="Pose")
         col.prop(sp, "refine", text="Refine")
+        col.prop(sp, "prepare_template")
+        prepared = sp.template.bodymodel.prepared if sp.template is not None and col.enabled else None
+        if prepared is not None and sp.prepare_template:
+            col.label(text=f"{prepared.name}: {len(prepared.data.vertices):,} vertices", icon="MESH_DATA")
         layout.prop(sp, "outlier_threshold", text="Outlier < hit")
         layout.operator("bodymodel.register_scans", icon="PLAY")
         row = layout.row(align=True)
