@@ -14,12 +14,10 @@ from conftest import clear_scene  # noqa: F401  (the scene fixture empties the f
 
 
 def _boundary_edges(me) -> int:
-    """Edges of the mesh used by one triangle only (0 for a closed mesh)."""
+    """Edges of the mesh on its boundary loops (core template_prep.boundary_loops; 0 when closed)."""
     from bodymodel.blender import meshdata
-    f = meshdata.get_triangles(me).astype(np.int64)
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    _, counts = np.unique(e, axis=0, return_counts=True)
-    return int(np.sum(counts == 1))
+    from bodymodel.core.template_prep import boundary_loops
+    return sum(len(loop) for loop in boundary_loops(meshdata.get_triangles(me)))
 
 
 @pytest.fixture(scope="module")
