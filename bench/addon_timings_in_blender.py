@@ -62,7 +62,7 @@ def import_and_register(scans_dir: Path, n: int) -> dict:
     template, core_t, faces, jobs, options = ops_register.prepare(bpy.context, False)
     t0 = time.perf_counter()
     job = ops_register.RegistrationJob(core_t, jobs, options).start()
-    running = ops_register.RunningJob(job, template.name, faces)
+    running = ops_register.RunningJob(job, template.name, faces, core_t)
     ticks = []
     while True:  # what the modal operator does on each timer event
         tick0 = time.perf_counter()
@@ -74,7 +74,7 @@ def import_and_register(scans_dir: Path, n: int) -> dict:
     t_register = time.perf_counter() - t0
     assert running.failed == [], running.failed
     t0 = time.perf_counter()   # the baseline: the same jobs in this process, stored as they come
-    here = ops_register.RunningJob(ops_register.RegistrationJob(core_t, jobs, options), template.name, faces)
+    here = ops_register.RunningJob(ops_register.RegistrationJob(core_t, jobs, options), template.name, faces, core_t)
     here.job.run_here(lambda item: here.store(bpy.context, [item]))
     t_here = time.perf_counter() - t0
     assert here.failed == [] and here.done == len(jobs), here.failed
