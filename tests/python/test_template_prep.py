@@ -100,3 +100,24 @@ def test_face_components_without_scipy_label_each_piece():
     V = np.arange(13 * 3, dtype=np.float64).reshape(13, 3)
     V2, F2 = largest_component(V, faces)
     assert len(F2) == 3 and len(V2) == 5 and np.array_equal(V2, V[8:13])
+
+
+def test_preparation_problem_names_landmarks_on_the_dropped_pieces():
+    """prepare_template keeps the largest piece: a template whose landmarks lie on a smaller one
+    cannot be stood in for by it (pipeline.preparation_problem names them); a hole closed on one
+    piece can (None)."""
+    from bodymodel.core.pipeline import Template, prepare_template, preparation_problem
+    v, f = uv_sphere(40, 60)
+    small_v, small_f = uv_sphere(10, 12, r=0.3)
+    small_v = small_v + [0.0, 0.0, 3.0]   # a second, smaller piece above the big one
+    V = np.concatenate([v, small_v])
+    F = np.concatenate([f[v[f].mean(axis=1)[:, 2] < 0.85], small_f + len(v)])
+    lms = {"big_a": np.array([1.0, 0, 0]), "big_b": np.array([0, 1.0, 0]), "top": np.array([0, 0, 3.3])}
+    t = Template(mesh=Mesh(vertices=V, faces=F), landmarks=lms)
+    prepared = prepare_template(t)
+    height = float(np.ptp(V[:, 2]))
+    why = preparation_problem(t, prepared, height)
+    assert why is not None and "top" in why and "big_a" not in why and "in pieces" in why
+    one = Template(mesh=Mesh(vertices=v, faces=f[v[f].mean(axis=1)[:, 2] < 0.85]),
+                   landmarks={k: p for k, p in lms.items() if k != "top"})
+    assert preparation_problem(one, prepare_template(one), 2.0) is None
