@@ -195,5 +195,5 @@ def describe(core_template) -> str:
     size = f"{prep.get('vertices', core_template.vertex_count):,} vertices"
     if prep.get("cached"):
         return f"on the prepared template '{core_template.source}' ({size}, prepared before)"
-    return (f"on the prepared template '{core_template.source}' (prepared in {prep.get('seconds', 0.0):.1f} s: "
+    return (f"on the prepared template '{core_template.source}' (prepared in {prep.get('seconds', 0.0):.2f} s: "
             f"{prep.get('input_vertices', 0):,} -> {size}, {prep.get('holes_filled', 0)} hole(s) closed)")
