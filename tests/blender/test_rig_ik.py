@@ -234,3 +234,28 @@ def test_model_rebuild_keeps_the_artists_ik(body, from_template):
     print(f"\nrebuilt ({'template' if from_template else 'new rig'}): chain end vs target "
           f"{reach:.1e} mm, mesh {mesh:.1e} mm, heads {head:.1e} mm")
     assert bend > 5.0 and reach <= IK_TOL_MM and head <= TOL_MM and mesh <= TOL_MM
+
+
+@pytest.mark.parametrize("from_template", [False, True])
+def test_model_rebuild_keeps_the_artists_pose_and_pose_keys(body, from_template):
+    """The artist's pose keys (the rig's action) and the pose on the rig survive a rebuild: the
+    new rig plays the same action, and the keyed bone turns the same way at each key."""
+    from bodymodel.blender import model_object
+    obj, arm, model = body
+    pb = arm.pose.bones["upper_arm_l"]
+    pb.rotation_mode = "XYZ"
+    for frame, angle in ((1, 0.0), (10, 0.9)):
+        pb.rotation_euler = (angle, 0.0, 0.2)
+        pb.keyframe_insert("rotation_euler", frame=frame)
+    arm.pose.bones["shin_r"].rotation_mode = "XYZ"
+    arm.pose.bones["shin_r"].rotation_euler = (0.5, 0.0, 0.0)   # posed, not keyed
+    action = arm.animation_data.action
+    new = model_object.create_body_model(model, template_obj=obj if from_template else None)
+    rig = new.parent
+    assert rig.animation_data is not None and rig.animation_data.action == action
+    assert tuple(rig.pose.bones["shin_r"].rotation_euler) == pytest.approx((0.5, 0.0, 0.0))
+    scene = bpy.context.scene
+    for frame, angle in ((1, 0.0), (10, 0.9)):
+        scene.frame_set(frame)
+        assert tuple(rig.pose.bones["upper_arm_l"].rotation_euler) == pytest.approx((angle, 0.0, 0.2), abs=1e-6)
+    scene.frame_set(1)

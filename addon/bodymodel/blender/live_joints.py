@@ -428,14 +428,22 @@ def remove_drivers(arm) -> None:
 def carry_artists_setup(src, dst) -> int:
     """What the artist added to the rig src, onto dst (a rig of the same bone names that
     replaces it, e.g. a rebuilt model's): each bone's own constraints (all but ours), appended
-    after dst's in the same order with their settings, and the objects parented to src (IK
-    targets, poles, props; bone-parented ones keep their bone when dst has it). Constraint
-    targets that were src become dst. Returns how many constraints were carried."""
+    after dst's in the same order with their settings, the objects parented to src (IK
+    targets, poles, props; bone-parented ones keep their bone when dst has it), the pose (each
+    bone's location, rotation and scale) and the pose keys (src's action; the bone names are
+    the same, so its curves drive dst's bones). Constraint targets that were src become dst.
+    Returns how many constraints were carried."""
     n = 0
+    ad = src.animation_data
+    if ad is not None and ad.action is not None:
+        dst.animation_data_create().action = ad.action
     for pb in src.pose.bones:
         to = dst.pose.bones.get(pb.name)
         if to is None:
             continue
+        to.rotation_mode = pb.rotation_mode
+        for attr in ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale"):
+            setattr(to, attr, getattr(pb, attr))
         for con in pb.constraints:
             if con.name.startswith(PREFIX):
                 continue

@@ -280,8 +280,12 @@ def _carry_rig(obj, template_obj) -> None:
     arm = src_arm.copy()
     arm.data = src_arm.data.copy()
     arm.name = obj.name + RIG_SUFFIX
+    ad = src_arm.animation_data
+    pose_keys = ad.action if ad is not None else None
     arm.animation_data_clear()
     live_joints.remove_drivers(arm)   # a BodyModel template's: they drove the template's rig
+    if pose_keys is not None:   # the artist's pose keys stay (the drivers were the template's)
+        arm.animation_data_create().action = pose_keys
     arm.pop(live_joints.DEFORM_PROP, None)
     for coll in obj.users_collection:
         coll.objects.link(arm)
