@@ -96,6 +96,45 @@ def test_esc_drops_the_scan_in_flight_and_keeps_the_finished_ones(scene, tmp_pat
     assert job._run.proc.poll() is not None   # the worker process was stopped
 
 
+@pytest.mark.parametrize("scans_left", [True, False])
+def test_esc_says_cancelled_only_when_scans_were_left(scene, tmp_path, scans_left):
+    """The operator's ESC: with a scan still in flight the job ends cancelled; when the worker
+    had finished every scan before the key came, nothing was cancelled and the status says done
+    (the UI test's ESC read "cancelled: 4 of 4 registered")."""
+    from types import SimpleNamespace
+    from bodymodel.blender import modal_job
+    from bodymodel.blender.modal_job import ModalJobOperator, ResultStore, WorkerJob
+    ended = []
+
+    class Op(ModalJobOperator):
+        job_kind = "esc-test"
+        bl_label = "ESC test"
+
+        def finish(self, context, done, total, failed, cancelled):
+            ended.append((done, total, cancelled))
+            return {"CANCELLED" if cancelled else "FINISHED"}
+
+    held = ("b",) if scans_left else ()
+    job = WorkerJob([("a",), ("b",)], "job_work:gated", common=(str(tmp_path), held),
+                    verb="working on").start()
+    assert _wait_for(tmp_path / "started-b") if scans_left else _wait_for_finished(job)
+    modal_job._RUNNING[Op.job_kind] = ResultStore(job, lambda *_: None)
+    try:
+        out = Op().modal(bpy.context, SimpleNamespace(type="ESC", value="PRESS"))
+    finally:
+        modal_job._RUNNING.pop(Op.job_kind, None)
+        (tmp_path / "open").touch()
+    assert ended == [(1, 2, True)] if scans_left else ended == [(2, 2, False)]
+    assert out == ({"CANCELLED"} if scans_left else {"FINISHED"})
+
+
+def _wait_for_finished(job, seconds=20.0):
+    t_end = time.time() + seconds
+    while job._run.finished_count() < job.total and time.time() < t_end:
+        time.sleep(0.01)
+    return job._run.finished_count() == job.total
+
+
 def test_the_synchronous_path_stores_each_result_as_it_comes(scene):
     """Background Blender: the same runner on the main thread, each result stored before the next
     scan starts; a result that cannot be stored is a failure sentence naming the scan."""

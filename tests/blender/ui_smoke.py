@@ -176,7 +176,10 @@ def step():
                     sp = bpy.context.scene.bodymodel   # the old one is stale after an undo
                     assert "failed" not in sp.job_status, sp.job_status
                 if CANCEL:
-                    assert "cancelled" in sp.job_status, sp.job_status
+                    # the status says what happened: cancelled with scans left, or all done when
+                    # the worker finished before the key came ("cancelled: 4 of 4" before)
+                    assert ("cancelled" in sp.job_status and n < 4) or \
+                        (n == 4 and sp.job_status.startswith("done: 4 of 4")), (sp.job_status, n)
                 else:
                     assert n == 4, n
                     assert bpy.ops.bodymodel.build_model() == {"FINISHED"}

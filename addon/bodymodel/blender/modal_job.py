@@ -234,7 +234,8 @@ class ModalJobOperator:
         if event.type == "ESC" and event.value == "PRESS":
             store.cancel_and_drain(context)
             self._push_undo_if_stored(store, stored)
-            return self._end(context, cancelled=True)
+            # an ESC that comes after the worker finished every scan cancelled nothing
+            return self._end(context, cancelled=store.done + len(store.failed) < store.job.total)
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         finished = store.tick(context)
