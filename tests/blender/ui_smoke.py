@@ -69,14 +69,24 @@ def _n_registered():
     return len(bpy.data.collections["Registered"].objects) if "Registered" in bpy.data.collections else 0
 
 
-def _undo_redo(when, landmarks_kept_by_undo=True):
+def _judgement():
+    """The job status line and each registration's outlier flag and reason."""
+    from bodymodel.blender import scans
+    sp = bpy.context.scene.bodymodel
+    return sp.job_status, sorted((o.name, bool(o.bodymodel.outlier), scans.flagged_reason(o))
+                                 for o in scans.registered_objects())
+
+
+def _undo_redo(when, landmarks_kept_by_undo=True, job_end_kept_by_redo=False):
     """Ctrl+Z then Shift+Ctrl+Z: after the redo everything is as before (landmarks, registrations);
     after the undo too where the last undo step is a registration (the job pushes one per result)."""
-    before, n = _all_landmarks(), _n_registered()
+    before, n, judged = _all_landmarks(), _n_registered(), _judgement()
     assert bpy.ops.ed.undo() == {"FINISHED"}
     after_undo, n_undo = _all_landmarks(), _n_registered()
     assert bpy.ops.ed.redo() == {"FINISHED"}
     after_redo, n_redo = _all_landmarks(), _n_registered()
+    if job_end_kept_by_redo:   # the job's end (outlier flags judged again, the status line) too
+        assert _judgement() == judged, f"redo {when}: {_judgement()} != {judged}"
     print(f"UI: undo/redo {when}: registered {n} -> undo {n_undo} -> redo {n_redo}; "
           f"landmarks after undo {'unchanged' if after_undo == before else 'changed'}")
     if landmarks_kept_by_undo:
@@ -171,7 +181,7 @@ def step():
                 print(f"UI: job '{sp.job_status}', {n} registered")
                 if UNDO:
                     assert "undo_during" in state, "the job ended before undo could be tried while it ran"
-                    n, n_undo, n_redo = _undo_redo("after the job")
+                    n, n_undo, n_redo = _undo_redo("after the job", job_end_kept_by_redo=True)
                     assert n == 4 and n_undo == 3 and n_redo == 4, (n, n_undo, n_redo)
                     sp = bpy.context.scene.bodymodel   # the old one is stale after an undo
                     assert "failed" not in sp.job_status, sp.job_status

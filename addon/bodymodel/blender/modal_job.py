@@ -108,8 +108,8 @@ class WorkerJob:
             if time.perf_counter() > t_end:
                 break
         self.received += len(out)
-        if max_items is not None and len(out) >= max_items:
-            return out
+        if max_items is not None and len(out) >= max_items and run.read < self.total:
+            return out   # (with the last scan's result the job ends in this poll, below)
         if self._cancelled:
             run.wait(5)
             out += run.poll_files(None if max_items is None else max_items - len(out))
@@ -233,18 +233,18 @@ class ModalJobOperator:
         stored = store.done
         if event.type == "ESC" and event.value == "PRESS":
             store.cancel_and_drain(context)
-            self._push_undo_if_stored(store, stored)
             # an ESC that comes after the worker finished every scan cancelled nothing
-            return self._end(context, cancelled=store.done + len(store.failed) < store.job.total)
+            return self._end_and_push(context, store, stored,
+                                      cancelled=store.done + len(store.failed) < store.job.total)
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
         finished = store.tick(context)
+        if finished:
+            return self._end_and_push(context, store, stored, cancelled=False)
         self._push_undo_if_stored(store, stored)
         context.window_manager.progress_update(store.job.count)
         context.scene.bodymodel.job_progress, context.scene.bodymodel.job_status = store.job.progress()
         redraw_ui(context)
-        if finished:
-            return self._end(context, cancelled=False)
         return {"PASS_THROUGH"}
 
     def _push_undo_if_stored(self, store: ResultStore, stored_before: int) -> None:
@@ -253,6 +253,15 @@ class ModalJobOperator:
         last step plus that step (Blender's undo restores the last step pushed)."""
         if store.done != stored_before:
             bpy.ops.ed.undo_push(message=self.bl_label)
+
+    def _end_and_push(self, context, store: ResultStore, stored_before: int, cancelled: bool):
+        """The job's end: finish() (the outlier flags judged again, the status line), then one
+        undo step with the results of this tick, so a redo after an undo brings the flags back
+        with the last result (they were set after the last step was pushed, and were lost)."""
+        out = self._end(context, cancelled)
+        if store.done != stored_before or (store.done and not cancelled):
+            bpy.ops.ed.undo_push(message=self.bl_label)
+        return out
 
     def _remove_timer(self, context):
         if self._timer is not None:
