@@ -203,3 +203,30 @@ def test_a_failed_preparation_is_a_sentence_and_writes_nothing(scene, holed_dir,
         bpy.ops.bodymodel.register_scans()
     assert template.bodymodel.prepared is None and template.bodymodel.prepared_key == ""
     assert _registered() == [] and not any(o.bodymodel.role == "PREPARED" for o in bpy.data.objects)
+
+
+def test_a_rigged_template_is_registered_as_it_is_so_its_rig_carries(scene, holed_dir, count_preparations):
+    """An artist's rigged mesh as the template (the holed mannequin with an armature and a vertex
+    group): not prepared, the status says why, and the model built from the registrations has
+    the template's topology and carries its rig's bones."""
+    template = _setup(scene, holed_dir)
+    arm = bpy.data.objects.new("artist_rig", bpy.data.armatures.new("artist_rig"))
+    scene.collection.objects.link(arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    bone = arm.data.edit_bones.new("root")
+    bone.head, bone.tail = (0.0, 0.0, 0.0), (0.0, 0.0, 0.5)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    template.vertex_groups.new(name="root").add(list(range(len(template.data.vertices))), 1.0, "REPLACE")
+    template.modifiers.new("Armature", "ARMATURE").object = arm
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    assert "not prepared: it is rigged" in scene.bodymodel.job_status, scene.bodymodel.job_status
+    assert count_preparations == [] and template.bodymodel.prepared is None
+    n = len(template.data.vertices)
+    assert all(len(o.data.vertices) == n for o in _registered())
+    for o in _registered():
+        o.bodymodel.outlier = False
+    assert bpy.ops.bodymodel.build_model() == {"FINISHED"}
+    body = bpy.data.objects["BodyModel"]
+    assert len(body.data.vertices) == n and body.parent is not None
+    assert [b.name for b in body.parent.data.bones] == ["root"]

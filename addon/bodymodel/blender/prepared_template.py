@@ -1,7 +1,8 @@
 """The template the registration uses: in robust mode (and with Prepare Template on, the
 default) the template object prepared as the command line's default prepares it
 (core pipeline.prepare_template: its largest piece, every hole closed by fairing, decimated to an
-even ~12.5k vertices, landmarks re-snapped); in paper mode, or with Prepare Template off, the
+even ~12.5k vertices, landmarks re-snapped); in paper mode, with Prepare Template off, or when the
+template is rigged (its rig and weights carry over to the model on its own topology only), the
 template object as it is.
 
 The prepared mesh is a mesh object '<template>.prepared' (role PREPARED, in the collection
@@ -81,6 +82,14 @@ def registration_template(template_obj, raw, order, height: float):
     (pipeline.preparation_problem: preparation {"not_prepared": why}; height: the template's body
     height). order: the landmark names in the scene's order."""
     from ..core import pipeline
+    from .model_object import is_rigged
+    if is_rigged(template_obj):
+        # an artist's rigged character: its rig and weights carry to the model only on its own
+        # topology (model_object.create_body_model), which the preparation would replace
+        raw.preparation = {"not_prepared": "it is rigged, and its rig and skin weights carry over to the "
+                                           "model only on its own mesh (to have it prepared, choose an "
+                                           "unrigged copy as the template)"}
+        return raw
     key = preparation_key(raw.mesh.vertices, raw.mesh.faces, raw.landmarks)
     obj = cached(template_obj, key)
     seconds, fresh = 0.0, obj is None

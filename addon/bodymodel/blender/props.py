@@ -141,8 +141,9 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
         description="Robust correspondence only: register on the template prepared as the command line does by "
                     "default (its largest piece, every hole closed, about 12,500 evenly spread vertices, the "
                     "landmarks kept), made once as the hidden object '<template>.prepared'; the registered meshes "
-                    "and the model get its topology. Off: register on the template as it is, keeping its own "
-                    "topology (and a rigged template's rig and weights), but its holes and spikes reach every "
+                    "and the model get its topology. A rigged template is registered as it is, so its rig and "
+                    "weights carry over to the model. Off: register on the template as it is, keeping its own "
+                    "topology, but its holes and spikes reach every "
                     "registered mesh and the model, and a dense scan as template registers several times slower")
     n_components: IntProperty(name="Components", default=10, min=1, max=200)
     align: EnumProperty(name="Align", default="rigid", items=[
