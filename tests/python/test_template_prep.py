@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from bodymodel.core.mesh_io import read_mesh
 from bodymodel.core.template_prep import boundary_loops, fill_holes, prepare_template_mesh
@@ -121,3 +122,31 @@ def test_preparation_problem_names_landmarks_on_the_dropped_pieces():
     one = Template(mesh=Mesh(vertices=v, faces=f[v[f].mean(axis=1)[:, 2] < 0.85]),
                    landmarks={k: p for k, p in lms.items() if k != "top"})
     assert preparation_problem(one, prepare_template(one), 2.0) is None
+
+
+def test_load_template_in_pieces_is_used_as_it_is_or_refused_when_asked(tmp_path):
+    """The command line's default prepares a triangle template, but not one whose landmarks the
+    preparation would drop (a body in pieces): load_template keeps it as it is and says why (the
+    CLI prints it); --prepare-template asked for by name is an error naming the file."""
+    from bodymodel.core import landmarks as core_lm
+    from bodymodel.core.mesh_io import write_mesh
+    from bodymodel.core.pipeline import load_template
+    v, f = uv_sphere(40, 60, r=400.0)
+    small_v, small_f = uv_sphere(10, 12, r=120.0)
+    small_v = small_v + [0.0, 0.0, 1200.0]            # a second piece, a head above the body
+    V = np.concatenate([v, small_v])
+    F = np.concatenate([f[v[f].mean(axis=1)[:, 2] < 340.0], small_f + len(v)])   # and a hole
+    write_mesh(tmp_path / "t.ply", V, F)
+    lms = {"a": [400.0, 0, 0], "b": [0, 400.0, 0], "c": [-400.0, 0, 0], "d": [0, 0, -400.0],
+           "top": [0, 0, 1320.0]}
+    core_lm.write_landmarks(tmp_path / "t.landmarks.json", {k: np.array(p) for k, p in lms.items()})
+    t = load_template(tmp_path / "t.ply")
+    assert t.vertex_count == len(V) and "in pieces" in t.preparation["not_prepared"]
+    assert "top" in t.preparation["not_prepared"]
+    with pytest.raises(core_lm.LandmarkError, match=r"t\.ply: --prepare-template cannot prepare it: it is in pieces"):
+        load_template(tmp_path / "t.ply", prepare=True)
+    # one piece with a hole: prepared (the hole closed)
+    write_mesh(tmp_path / "one.ply", v, f[v[f].mean(axis=1)[:, 2] < 340.0])
+    core_lm.write_landmarks(tmp_path / "one.landmarks.json",
+                            {k: np.array(p) for k, p in lms.items() if k != "top"} | {"e": np.array([0, -400.0, 0])})
+    assert load_template(tmp_path / "one.ply").preparation.get("holes_filled", 0) >= 1

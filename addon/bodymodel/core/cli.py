@@ -65,7 +65,9 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
                              cage_mu=cage_mu, prepare=prepare, target_vertices=template_vertices,
                              ignore_landmarks=ignore_landmarks, mode=options.mode)
     rep = template.preparation
-    if rep and not quiet:
+    if rep and rep.get("not_prepared") and not quiet:
+        print(f"template used as it is, not prepared: {rep['not_prepared']}", flush=True)
+    elif rep and not quiet:
         print(f"template prepared: {rep['input_vertices']} -> {rep['vertices']} vertices, "
               f"{rep.get('holes_filled', 0)} holes closed, landmarks re-snapped "
               f"(max {rep['landmark_snap_max']:.2f}); --no-prepare-template uses it as it is", flush=True)

@@ -192,8 +192,10 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
     level for the correspondence; its operators and the cage fit (smoothness cage_mu) are built
     here, once.
     prepare: None (default) = True for a triangle template in robust mode (prepare_template()
-    makes it fit for a model; a clean template comes out as it went in), False for a cage and in
-    mode "paper" (the paper's chain takes one scan as the template as it is); False = as it is.
+    makes it fit for a model; a clean template comes out as it went in), unless the preparation
+    would lose landmarks (preparation_problem: a template in pieces; then it is used as it is, and
+    its preparation is {"not_prepared": why}), False for a cage and in mode "paper" (the paper's
+    chain takes one scan as the template as it is); True = prepared or an error; False = as it is.
     ignore_landmarks: names left out of the template's set, so no scan's landmark of that name
     is used (a landmark a scanner or a population places inconsistently)."""
     if mode not in MODES:
@@ -222,9 +224,9 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
     landmarks = {n: p for n, p in landmarks.items() if n not in set(ignore_landmarks)}
     # a cage is a coarse stand-in for the body: its landmarks are the TPS's control points and
     # need not lie on it (the bundled cage's hand landmarks are 7-21 cm off its subdivided surface)
-    check_template(mesh, landmarks, mesh_label=f"template {mesh_path}",
-                   landmarks_label=f"template landmarks {landmarks_path}",
-                   units=read_landmark_units(landmarks_path), on_surface=subdivision is None)
+    facts = check_template(mesh, landmarks, mesh_label=f"template {mesh_path}",
+                           landmarks_label=f"template landmarks {landmarks_path}",
+                           units=read_landmark_units(landmarks_path), on_surface=subdivision is None)
     if len(landmarks) < 5:
         raise LandmarkError(f"template landmarks {landmarks_path}: {len(landmarks)} landmarks; "
                             "the TPS needs at least 5 (the standard set has 25)")
@@ -235,7 +237,16 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
                              "--template-subdiv cage is used as it is: give one or the other")
         return template
     if prepare is None or prepare:
-        template = prepare_template(template, target_vertices=target_vertices)
+        prepared = prepare_template(template, target_vertices=target_vertices)
+        problem = None if prepared is template else preparation_problem(template, prepared, facts.height)
+        if problem is None:
+            return prepared
+        if prepare:   # asked for by name: it cannot be done
+            raise LandmarkError(f"template {mesh_path}: --prepare-template cannot prepare it: {problem}; "
+                                "leave it out (the template is then used as it is) or close the template "
+                                "into one piece")
+        # the default: a template the preparation would strip of landmarks is used as it is
+        template.preparation = {"not_prepared": problem}
     elif target_vertices is not None:
         raise ValueError("--template-vertices sets the prepared template's size; it cannot go with "
                          "--no-prepare-template")
