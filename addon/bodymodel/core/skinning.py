@@ -212,9 +212,10 @@ def bone_weights(vertices, faces, heads, tails, *, blend=0.04, max_iterations=80
     be wide (few stretched faces) without dragging the torso. The add-on's rig uses it
     (model_object.build_rig, blend 0.08); the registration's pre-alignment does not.
     The step the cut leaves where a limb meets the trunk is then smoothed by diffusing the
-    weights over seam * blend (0 leaves it). Measured on three models (the demo mannequins', two
-    of the shared population; 60-degree limb turns, bench/rig_quality_in_blender.py) seam 0.5 ->
-    1.0 took the worst stretched faces from 0.23 / 0.16 / 0.20 % to 0.08 / 0.07 / 0.13 %.
+    weights over seam * blend (0 leaves it). On three models (the demo mannequins', two of the
+    shared population; 60-degree limb turns, bench/rig_quality_in_blender.py) the worst turn
+    stretches 0.08 / 0.07 / 0.13 % of the faces more than 3x; seam 0.5 gave 0.23 / 0.16 / 0.20 %
+    (measured before the knees were centred).
     max_influences: each vertex keeps only its that many largest weights (renormalised), as a
     glTF file (and most engines) skins: 4. The rig uses it, so the body Blender deforms is the
     one an engine reads; without it the exporter drops the rest itself, and the re-imported
