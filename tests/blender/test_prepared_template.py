@@ -208,8 +208,12 @@ def test_a_failed_preparation_is_a_sentence_and_writes_nothing(scene, holed_dir,
 def test_a_rigged_template_is_registered_as_it_is_so_its_rig_carries(scene, holed_dir, count_preparations):
     """An artist's rigged mesh as the template (the holed mannequin with an armature and a vertex
     group): not prepared, the status says why, and the model built from the registrations has
-    the template's topology and carries its rig's bones."""
+    the template's topology and carries its rig's bones, also when the template had been
+    prepared before it was rigged (that preparation is dropped)."""
     template = _setup(scene, holed_dir)
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}   # unrigged first: prepared
+    assert template.bodymodel.prepared is not None
+    count_preparations.clear()
     arm = bpy.data.objects.new("artist_rig", bpy.data.armatures.new("artist_rig"))
     scene.collection.objects.link(arm)
     bpy.context.view_layer.objects.active = arm

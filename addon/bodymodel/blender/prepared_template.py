@@ -85,7 +85,9 @@ def registration_template(template_obj, raw, order, height: float):
     from .model_object import is_rigged
     if is_rigged(template_obj):
         # an artist's rigged character: its rig and weights carry to the model only on its own
-        # topology (model_object.create_body_model), which the preparation would replace
+        # topology (model_object.create_body_model), which the preparation would replace; a
+        # preparation made before it was rigged no longer stands for it (model_template())
+        _forget_prepared(template_obj)
         raw.preparation = {"not_prepared": "it is rigged, and its rig and skin weights carry over to the "
                                            "model only on its own mesh (to have it prepared, choose an "
                                            "unrigged copy as the template)"}
