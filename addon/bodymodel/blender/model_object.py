@@ -121,10 +121,10 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
     additions by the artist (bone constraints such as IK, objects parented to the rig) to the
     new rig (live_joints.carry_artists_setup).
     """
-    _check_model(model)
+    arrays = _check_model(model)   # before anything is removed
     replaced = _remove_existing(name, keep=template_obj)
     try:
-        obj = _new_body_model(model, name, template_obj, collection, matrix_world, rig, weights,
+        obj = _new_body_model(model, arrays, name, template_obj, collection, matrix_world, rig, weights,
                               live_joints_enabled, feet_on_floor)
         arm = _find_armature(obj)
         if replaced is not None and arm is not None:
@@ -136,9 +136,9 @@ def create_body_model(model, *, name: str = MODEL_NAME, template_obj=None, colle
     return obj
 
 
-def _new_body_model(model, name, template_obj, collection, matrix_world, rig, weights,
+def _new_body_model(model, arrays, name, template_obj, collection, matrix_world, rig, weights,
                     live_joints_enabled, feet_on_floor):
-    mean, comps, var, faces = _check_model(model)
+    mean, comps, var, faces = arrays
     k, t = mean.shape[0], comps.shape[0]
     live_joints.remove_orphaned_deform_rigs()  # one an artist's deleted control rig left behind
     collection = collection or bpy.context.scene.collection
