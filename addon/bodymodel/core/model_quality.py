@@ -117,7 +117,7 @@ def _face_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
 
 
-def _interior_edges(F: np.ndarray):
+def interior_edges(F: np.ndarray):
     """Edges shared by exactly two faces: (f1, f2, a, b) with a -> b the edge as f1 walks it."""
     m = F.shape[0]
     a = F.reshape(-1)
@@ -141,6 +141,11 @@ def _signed_dihedral(V: np.ndarray, n: np.ndarray, edges) -> np.ndarray:
     e = e / np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-300)
     n1, n2 = n[f1], n[f2]
     return np.arctan2(np.einsum("ij,ij->i", np.cross(n1, n2), e), np.einsum("ij,ij->i", n1, n2))
+
+
+def signed_fold_angles(V: np.ndarray, F: np.ndarray, edges) -> np.ndarray:
+    """The signed dihedral angle (radians) at each of interior_edges(F), on the vertices V."""
+    return _signed_dihedral(V, _unit(_face_normals(V, F))[0], edges)
 
 
 def _unit(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -191,7 +196,7 @@ def shape_key_artifacts(mean, components, variances, faces, n_components: int = 
     n0, a0 = _unit(_face_normals(M, F))
     ok = a0 > 1e-12 * max(float(np.median(a0)) if a0.size else 0.0, 1e-300)
     m_ok = int(ok.sum())
-    edges = _interior_edges(F) if F.size else (np.zeros(0, np.int64),) * 4
+    edges = interior_edges(F) if F.size else (np.zeros(0, np.int64),) * 4
     keep = ok[edges[0]] & ok[edges[1]]
     edges = tuple(x[keep] for x in edges)
     theta0 = _signed_dihedral(M, n0, edges)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .model_quality import interior_edges, signed_fold_angles
 from .skinning import segment_distances
 
 LIMB_BONES = ("upper_arm_l", "lower_arm_l", "upper_arm_r", "lower_arm_r",
@@ -60,31 +61,14 @@ def limb_pose_figures(rest, posed, faces, owner, chain, *, moved_mm: float = 30.
     return moved, stretched
 
 
-def _face_pairs(faces) -> tuple[np.ndarray, np.ndarray]:
-    """The two faces on each side of every edge that two faces share."""
-    F = np.asarray(faces, np.int64)
-    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    fid = np.tile(np.arange(len(F)), 3)
-    key = E[:, 0] * (int(F.max()) + 1) + E[:, 1]
-    order = np.argsort(key, kind="stable")
-    k = key[order]
-    same = np.flatnonzero(k[1:] == k[:-1])
-    return fid[order][same], fid[order][same + 1]
-
-
-def _fold_angles(X, faces, fa, fb) -> np.ndarray:
-    F = np.asarray(faces, np.int64)
-    N = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
-    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-12)
-    return np.degrees(np.arccos(np.clip((N[fa] * N[fb]).sum(axis=1), -1.0, 1.0)))
-
-
 def creased_fraction(rest, posed, faces, *, degrees: float = 45.0) -> float:
     """The fraction of shared edges whose fold angle changed by more than `degrees` (see above)."""
-    if len(faces) == 0:
+    F = np.asarray(faces, np.int64).reshape(-1, 3)
+    if len(F) == 0:
         return 0.0
-    fa, fb = _face_pairs(faces)
-    if len(fa) == 0:
+    edges = interior_edges(F)
+    if len(edges[0]) == 0:
         return 0.0
     R, P = np.asarray(rest, np.float64), np.asarray(posed, np.float64)
-    return float((np.abs(_fold_angles(P, faces, fa, fb) - _fold_angles(R, faces, fa, fb)) > degrees).mean())
+    change = np.abs(np.abs(signed_fold_angles(P, F, edges)) - np.abs(signed_fold_angles(R, F, edges)))
+    return float((np.degrees(change) > degrees).mean())
