@@ -74,28 +74,63 @@ Eigen::RowVector3d barycentric(const Eigen::RowVector3d& q, const Eigen::RowVect
   return Eigen::RowVector3d(1.0 - v - w, v, w);
 }
 
+constexpr int kMaxReuseIterations = 12;
+constexpr double kReuseTolerance = 1e-6;  // relative residual, per column
+
+// Solves A X = B by conjugate gradients preconditioned with `factor` (the LDL' factorisation of a
+// nearby SPD matrix), from X0; each column to |B - A X| <= kReuseTolerance |B|. Returns the
+// iterations taken, or -1 (X unusable) when they do not converge within kMaxReuseIterations.
+int solve_preconditioned(const Sparse& A, const Eigen::SimplicialLDLT<Sparse>& factor, const Points& B, const Points& X0,
+                         Points& X) {
+  X = X0;
+  Points R = B - A * X;
+  const Eigen::Array<double, 1, 3> tol = kReuseTolerance * B.colwise().norm().array().max(1e-300);
+  if ((R.colwise().norm().array() <= tol).all()) return 0;
+  Points Zr = factor.solve(R);
+  Points P = Zr;
+  Eigen::Array<double, 1, 3> rz = (R.array() * Zr.array()).colwise().sum();
+  for (int it = 1; it <= kMaxReuseIterations; ++it) {
+    const Points Q = A * P;
+    const Eigen::Array<double, 1, 3> pq = (P.array() * Q.array()).colwise().sum();
+    if (!(pq > 0.0).all()) return -1;
+    const Eigen::Array<double, 1, 3> a = rz / pq;
+    X += (P.array().rowwise() * a).matrix();
+    R -= (Q.array().rowwise() * a).matrix();
+    if ((R.colwise().norm().array() <= tol).all()) return it;
+    Zr = factor.solve(R);
+    const Eigen::Array<double, 1, 3> rz_new = (R.array() * Zr.array()).colwise().sum();
+    P = (Zr.array() + (P.array().rowwise() * (rz_new / rz))).matrix();
+    rz = rz_new;
+  }
+  return -1;
+}
+
 }  // namespace
 
 std::vector<std::uint8_t> faces_touching_boundary(const Faces& F) {
-  std::vector<std::pair<std::uint64_t, int>> edges;
-  edges.reserve(static_cast<size_t>(F.rows()) * 3);
+  // Every edge (a < b) listed under a; an edge listed once is a boundary edge. Linear in #F (each
+  // vertex's list is short), where one sort of all 3 #F edges took most of a fit's scan set-up.
+  const Eigen::Index nv = F.size() ? F.maxCoeff() + 1 : 0;
+  std::vector<int> start(static_cast<size_t>(nv) + 1, 0);
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int c = 0; c < 3; ++c) ++start[static_cast<size_t>(std::min(F(f, c), F(f, (c + 1) % 3))) + 1];
+  for (size_t v = 0; v < static_cast<size_t>(nv); ++v) start[v + 1] += start[v];
+  std::vector<int> other(static_cast<size_t>(start.back())), fill(start.begin(), start.end() - 1);
   for (Eigen::Index f = 0; f < F.rows(); ++f)
     for (int c = 0; c < 3; ++c) {
-      std::uint64_t a = static_cast<std::uint32_t>(F(f, c)), b = static_cast<std::uint32_t>(F(f, (c + 1) % 3));
-      if (a > b) std::swap(a, b);
-      edges.emplace_back((a << 32) | b, static_cast<int>(f));
+      const int a = F(f, c), b = F(f, (c + 1) % 3);
+      other[static_cast<size_t>(fill[static_cast<size_t>(std::min(a, b))]++)] = std::max(a, b);
     }
-  std::sort(edges.begin(), edges.end());
-  const Eigen::Index nv = F.size() ? F.maxCoeff() + 1 : 0;
   std::vector<std::uint8_t> on_boundary(static_cast<size_t>(nv), 0), flag(static_cast<size_t>(F.rows()), 0);
-  for (size_t i = 0; i < edges.size();) {
-    size_t j = i;
-    while (j < edges.size() && edges[j].first == edges[i].first) ++j;
-    if (j - i == 1) {
-      on_boundary[edges[i].first >> 32] = 1;
-      on_boundary[edges[i].first & 0xffffffffu] = 1;
+  for (size_t v = 0; v < static_cast<size_t>(nv); ++v) {
+    const auto first = other.begin() + start[v], last = other.begin() + start[v + 1];
+    std::sort(first, last);
+    for (auto i = first; i != last;) {
+      auto j = i;
+      while (j != last && *j == *i) ++j;
+      if (j - i == 1) on_boundary[v] = on_boundary[static_cast<size_t>(*i)] = 1;
+      i = j;
     }
-    i = j;
   }
   for (Eigen::Index f = 0; f < F.rows(); ++f)
     for (int c = 0; c < 3; ++c)
@@ -217,6 +252,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   SurfaceFitResult res;
   Eigen::SimplicialLDLT<Sparse> solver;
   Eigen::Index analysed_nnz = -1;
+  bool factorised = false;
   const double l0 = std::max(opt.smoothing.front(), min_smoothing);
 
   for (size_t stage = 0; stage < stages; ++stage) {
@@ -283,17 +319,34 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
       Sparse D(k, k);
       D.setFromTriplets(t.begin(), t.end());
       const Sparse A = alpha * K + beta * BtB + D + Z;
-      if (A.nonZeros() != analysed_nnz) {  // the pattern is fixed: analysed once
-        solver.analyzePattern(A);
-        analysed_nnz = A.nonZeros();
-      }
-      solver.factorize(A);
       res.seconds_factorize += seconds_since(tf);
-      if (solver.info() != Eigen::Success)
-        throw NumericalError("Surface fit: the normal equations could not be factorised.");
+      // A step's system differs from the last factorised one only in its data weights (and, at a
+      // new stage, in alpha and beta): conjugate gradients preconditioned by that factorisation
+      // solve it in a few back-substitutions, each far cheaper than a factorisation. A
+      // factorisation is made again when they do not converge within kMaxReuseIterations.
       auto ts = Clock::now();
-      Points xn = solver.solve(rhs);
+      Points xn;
+      const int reused = factorised && opt.reuse_factorisation ? solve_preconditioned(A, solver, rhs, x, xn) : -1;
       res.seconds_solve += seconds_since(ts);
+      if (reused >= 0) {
+        ++res.reused_factorisations;
+        res.reuse_iterations += reused;
+      } else {
+        tf = Clock::now();
+        if (A.nonZeros() != analysed_nnz) {  // the pattern is fixed: analysed once
+          solver.analyzePattern(A);
+          analysed_nnz = A.nonZeros();
+        }
+        solver.factorize(A);
+        ++res.factorisations;
+        res.seconds_factorize += seconds_since(tf);
+        if (solver.info() != Eigen::Success)
+          throw NumericalError("Surface fit: the normal equations could not be factorised.");
+        factorised = true;
+        ts = Clock::now();
+        xn = solver.solve(rhs);
+        res.seconds_solve += seconds_since(ts);
+      }
       if (!xn.allFinite()) throw NumericalError("Surface fit: the solve produced non-finite values.");
       x = std::move(xn);
       res.reverse_matched_fraction = R ? static_cast<double>(r_matched) / static_cast<double>(R) : 0.0;

@@ -3,7 +3,9 @@
 
 #include <Eigen/Dense>
 #include <cmath>
+#include <map>
 #include <random>
+#include <set>
 
 #include "bodymodel/errors.hpp"
 #include "bodymodel/surface_fit.hpp"
@@ -149,4 +151,69 @@ TEST(SurfaceFit, AVertexNoFaceUsesKeepsItsPlace) {
   const SurfaceFitResult r = run(scene, V, m.F, lm);
   EXPECT_LT((r.vertices.row(m.V.rows()) - V.row(m.V.rows())).norm(), 1e-6);
   EXPECT_LT((r.vertices.topRows(m.V.rows()) - m.V).rowwise().norm().maxCoeff(), 1e-3);
+}
+
+TEST(SurfaceFit, ReusedFactorisationsGiveTheFactorisedAnswer) {
+  // The noisy-sphere fit with every step factorised, and with steps solved by conjugate gradients
+  // preconditioned with an earlier factorisation: the same surface (to 1e-5 of the radius), with
+  // fewer factorisations, and every step accounted for.
+  const auto t = icosphere(100.0, 3);
+  auto s = icosphere(100.0, 4);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  for (Eigen::Index i = 0; i < s.V.rows(); ++i) s.V.row(i) *= (100.0 + noise(rng)) / 100.0;
+  RayScene scene(s.V, s.F);
+  const Points start = t.V * 0.97;  // something to move: the data weights change between steps
+  const Landmarks lm = vertex_landmarks(t.V, t.F, t.V, 61);
+  SurfaceFitOptions every;
+  every.reuse_factorisation = false;
+  const SurfaceFitResult a = run(scene, start, t.F, lm, every);
+  const SurfaceFitResult b = run(scene, start, t.F, lm);
+  EXPECT_EQ(a.factorisations, a.steps);
+  EXPECT_EQ(a.reused_factorisations, 0);
+  EXPECT_EQ(b.factorisations + b.reused_factorisations, b.steps);
+  EXPECT_GT(b.reused_factorisations, b.steps / 2);
+  EXPECT_GT(b.reuse_iterations, 0);
+  EXPECT_LT((a.vertices - b.vertices).rowwise().norm().maxCoeff(), 1e-3);
+  EXPECT_GT((a.vertices - start).rowwise().norm().maxCoeff(), 1.0);
+}
+
+TEST(SurfaceFit, FacesTouchingBoundaryAreTheRimsRing) {
+  // A closed sphere has no rim. With a cap removed, exactly the faces that use a vertex of the
+  // hole's boundary edges are flagged; an edge shared by three faces is not a boundary edge.
+  const auto full = icosphere(1.0, 3);
+  for (auto f : faces_touching_boundary(full.F)) EXPECT_EQ(f, 0);
+  std::vector<int> keep;
+  for (Eigen::Index f = 0; f < full.F.rows(); ++f) {
+    const Eigen::RowVector3d c = (full.V.row(full.F(f, 0)) + full.V.row(full.F(f, 1)) + full.V.row(full.F(f, 2))) / 3.0;
+    if (c[2] < 0.6) keep.push_back(static_cast<int>(f));
+  }
+  Faces F(static_cast<Eigen::Index>(keep.size()), 3);
+  for (size_t i = 0; i < keep.size(); ++i) F.row(static_cast<Eigen::Index>(i)) = full.F.row(keep[i]);
+  // the rim's vertices, by brute force: an edge used by one face
+  std::map<std::pair<int, int>, int> uses;
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int c = 0; c < 3; ++c) {
+      const int a = F(f, c), b = F(f, (c + 1) % 3);
+      ++uses[{std::min(a, b), std::max(a, b)}];
+    }
+  std::set<int> rim;
+  for (const auto& [e, n] : uses)
+    if (n == 1) rim.insert({e.first, e.second});
+  ASSERT_GT(rim.size(), 5u);
+  const auto flag = faces_touching_boundary(F);
+  ASSERT_EQ(flag.size(), static_cast<size_t>(F.rows()));
+  int flagged = 0;
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    const bool touches = rim.count(F(f, 0)) || rim.count(F(f, 1)) || rim.count(F(f, 2));
+    EXPECT_EQ(flag[static_cast<size_t>(f)] != 0, touches) << "face " << f;
+    flagged += touches;
+  }
+  EXPECT_LT(flagged, F.rows() / 2);
+  // three faces on one edge (0, 1): not a rim; the lone edges of the extra faces are
+  Faces T(3, 3);
+  T << 0, 1, 2, 1, 0, 3, 0, 1, 4;
+  const auto t = faces_touching_boundary(T);
+  EXPECT_EQ(t.size(), 3u);
+  for (auto v : t) EXPECT_EQ(v, 1);  // each uses vertex 2, 3 or 4, which lie on lone edges
 }
