@@ -390,41 +390,46 @@ struct PointQueryData {
   Eigen::RowVector3d best_bary;
 };
 
+// Offers face f to the query: kept when its normal passes and it is nearer (an exact tie goes to
+// the smaller face index, so the answer does not depend on the order faces are offered in).
+// Returns whether it was kept.
+bool offer_face(PointQueryData& q, unsigned f) {
+  if (f >= static_cast<unsigned>(q.F->rows())) return false;
+  const Eigen::RowVector3d n = q.N->row(f);
+  if (n.squaredNorm() == 0.0) return false;  // degenerate face
+  if (q.min_cos > -1.0 && n.dot(q.normal) < q.min_cos) return false;
+  const Eigen::RowVector3d a = q.V->row((*q.F)(f, 0)), b = q.V->row((*q.F)(f, 1)), c = q.V->row((*q.F)(f, 2));
+  const TrianglePoint tp = closest_on_triangle(q.p, a, b, c);
+  const double d2 = (tp.point - q.p).squaredNorm();
+  if (!(d2 < q.best_d2 || (d2 == q.best_d2 && static_cast<int>(f) < q.best_face))) return false;
+  q.best_d2 = d2;
+  q.best_face = static_cast<int>(f);
+  q.best_point = tp.point;
+  q.best_bary = tp.bary;
+  return true;
+}
+
 // Embree point-query callback: exact point-triangle distance in double. Never throws.
 bool point_query_callback(RTCPointQueryFunctionArguments* args) noexcept {
   auto* q = static_cast<PointQueryData*>(args->userPtr);
-  const unsigned f = args->primID;
-  if (f >= static_cast<unsigned>(q->F->rows())) return false;
-  const Eigen::RowVector3d n = q->N->row(f);
-  if (n.squaredNorm() == 0.0) return false;  // degenerate face
-  if (q->min_cos > -1.0 && n.dot(q->normal) < q->min_cos) return false;
-  const Eigen::RowVector3d a = q->V->row((*q->F)(f, 0)), b = q->V->row((*q->F)(f, 1)),
-                           c = q->V->row((*q->F)(f, 2));
-  const TrianglePoint tp = closest_on_triangle(q->p, a, b, c);
-  const Eigen::RowVector3d& cp = tp.point;
-  const double d2 = (cp - q->p).squaredNorm();
-  // An exact tie (the closest point is a vertex or edge several faces share) goes to the smallest
-  // face index, so the answer does not depend on the order the BVH visits the faces in.
-  if (d2 < q->best_d2 || (d2 == q->best_d2 && static_cast<int>(f) < q->best_face)) {
-    q->best_d2 = d2;
-    q->best_face = static_cast<int>(f);
-    q->best_point = cp;
-    q->best_bary = tp.bary;
-    const float r = static_cast<float>(std::sqrt(d2) + q->pad);
-    if (r < args->query->radius) {
-      args->query->radius = r;
-      return true;
-    }
+  if (!offer_face(*q, args->primID)) return false;
+  const float r = static_cast<float>(std::sqrt(q->best_d2) + q->pad);
+  if (r < args->query->radius) {
+    args->query->radius = r;
+    return true;
   }
   return false;
 }
 }  // namespace
 
 ClosestPoint RayScene::closest_point(const Eigen::RowVector3d& p, double max_distance,
-                                     const Eigen::RowVector3d& normal, double min_cos) const {
+                                     const Eigen::RowVector3d& normal, double min_cos, int hint_face) const {
   const Impl& s = *impl_;
   PointQueryData q{&s.V, &s.F, &s.N, p, normal, min_cos, s.pad, kInf, -1, Eigen::RowVector3d::Zero(),
                    Eigen::RowVector3d::Zero()};
+  // a hint (a face near the answer: the last one found for a point that has moved a little) bounds
+  // the search at once; the traversal still offers every nearer face, so the answer is the same
+  if (hint_face >= 0) offer_face(q, static_cast<unsigned>(hint_face));
   RTCPointQuery query;
   query.x = static_cast<float>(p[0]);
   query.y = static_cast<float>(p[1]);
@@ -432,6 +437,7 @@ ClosestPoint RayScene::closest_point(const Eigen::RowVector3d& p, double max_dis
   query.time = 0.0f;
   query.radius = std::isfinite(max_distance) ? static_cast<float>(max_distance + s.pad)
                                              : std::numeric_limits<float>::infinity();
+  if (q.best_face >= 0) query.radius = std::min(query.radius, static_cast<float>(std::sqrt(q.best_d2) + s.pad));
   RTCPointQueryContext ctx;
   rtcInitPointQueryContext(&ctx);
   // a query point beyond float range finds nothing (Embree would assert on it)

@@ -246,7 +246,8 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   Eigen::VectorXd w(k), dist(k);
   Points U(k, 3);
   std::vector<std::uint8_t> r_ok(static_cast<size_t>(R), 0);
-  std::vector<int> r_face(static_cast<size_t>(R), -1);
+  std::vector<int> r_face(static_cast<size_t>(R), -1);  // also the next step's search hint
+  std::vector<int> hint(static_cast<size_t>(k), -1);    // each vertex's last matched scan face
   Points r_bary(R, 3);
   Eigen::VectorXd r_w(R);
   SurfaceFitResult res;
@@ -271,7 +272,8 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
         dist[i] = kNaN;
         const Eigen::RowVector3d n = N.row(i);
         if (n.squaredNorm() < 0.5) continue;
-        const ClosestPoint cp = scan.closest_point(X.row(i), dmax, n, min_cos);
+        const ClosestPoint cp = scan.closest_point(X.row(i), dmax, n, min_cos, hint[static_cast<size_t>(i)]);
+        if (cp.found) hint[static_cast<size_t>(i)] = cp.face;
         if (!cp.found || (!scan_rim.empty() && scan_rim[static_cast<size_t>(cp.face)])) continue;
         const double r = cp.distance / half;
         w[i] = area[i] / (1.0 + r * r);
@@ -283,7 +285,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
 #pragma omp parallel for schedule(dynamic, 256) num_threads(threads)
         for (Eigen::Index q = 0; q < R; ++q) {
           r_ok[q] = 0;
-          const ClosestPoint cp = tmpl.closest_point(SV.row(samples[q]), dmax, sample_normal.row(q), min_cos);
+          const ClosestPoint cp = tmpl.closest_point(SV.row(samples[q]), dmax, sample_normal.row(q), min_cos, r_face[q]);
           if (!cp.found || (!tmpl_rim.empty() && tmpl_rim[static_cast<size_t>(cp.face)])) continue;
           const int f = cp.face;
           r_face[q] = f;

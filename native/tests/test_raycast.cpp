@@ -460,3 +460,33 @@ TEST(RayScene, RaysAndQueriesFloatCannotHoldMissInsteadOfAborting) {
   EXPECT_FALSE(scene.closest_point(far, std::numeric_limits<double>::infinity(), Eigen::RowVector3d::Zero(), -2.0).found);
   EXPECT_TRUE(scene.cast(inside, x, 10.0).hit);   // and an ordinary ray still hits
 }
+
+// A hint face only bounds the search: with any hint (the right face, a wrong one, one out of range,
+// one whose normal fails the filter, one beyond max_distance) the answer is the one without a hint,
+// ties included.
+TEST(RayScene, ClosestPointHintNeverChangesTheAnswer) {
+  const auto ico = icosphere(10.0, 3);
+  RayScene scene(ico.V, ico.F);
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-13.0, 13.0);
+  std::uniform_int_distribution<int> face(0, static_cast<int>(ico.F.rows()) - 1);
+  int found = 0;
+  for (int t = 0; t < 400; ++t) {
+    Eigen::RowVector3d p(u(rng), u(rng), u(rng));
+    if (t % 10 == 0) p = 1.5 * ico.V.row(t % ico.V.rows());  // a vertex's tie
+    const Eigen::RowVector3d n = p.normalized();
+    const double min_cos = t % 2 ? 0.5 : -2.0, max_d = t % 3 ? 4.0 : 1e9;
+    const ClosestPoint ref = scene.closest_point(p, max_d, n, min_cos);
+    found += ref.found;
+    for (int hint : {ref.found ? ref.face : 0, face(rng), face(rng), -1, static_cast<int>(ico.F.rows()) + 7}) {
+      const ClosestPoint c = scene.closest_point(p, max_d, n, min_cos, hint);
+      ASSERT_EQ(c.found, ref.found) << "query " << t << " hint " << hint;
+      if (!ref.found) continue;
+      EXPECT_EQ(c.face, ref.face) << "query " << t << " hint " << hint;
+      EXPECT_EQ(c.point, ref.point);
+      EXPECT_EQ(c.distance, ref.distance);
+    }
+  }
+  EXPECT_GT(found, 100);
+  EXPECT_LT(found, 400);
+}

@@ -97,9 +97,10 @@ class RayScene {
   LineHit cast_line(const Eigen::RowVector3d& o, const Eigen::RowVector3d& d, double max_distance) const;
   // Closest point within max_distance restricted to faces whose unit normal n_f satisfies
   // n_f . normal >= min_cos (pass min_cos = -2 for no restriction). normal must be unit (or ignored
-  // when min_cos <= -1).
+  // when min_cos <= -1). hint_face (optional, < 0 = none): a face likely near the answer, e.g. the
+  // one found for this point at the last step of an iteration; it only speeds the search up.
   ClosestPoint closest_point(const Eigen::RowVector3d& p, double max_distance,
-                             const Eigen::RowVector3d& normal, double min_cos) const;
+                             const Eigen::RowVector3d& normal, double min_cos, int hint_face = -1) const;
 
   int n_vertices() const;
   int n_faces() const;
