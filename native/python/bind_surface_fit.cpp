@@ -24,7 +24,6 @@ void bind_surface_fit(py::module_& m) {
       .def_readwrite("landmark_weight", &SurfaceFitOptions::landmark_weight)
       .def_readwrite("landmark_decay", &SurfaceFitOptions::landmark_decay)
       .def_readwrite("reject_boundary", &SurfaceFitOptions::reject_boundary)
-      .def_readwrite("reuse_factorisation", &SurfaceFitOptions::reuse_factorisation)
       .def_readwrite("threads", &SurfaceFitOptions::threads);
   py::class_<SurfaceFitResult>(m, "SurfaceFitResult", "Result of fit_surface (see surface_fit.hpp).")
       .def_readonly("vertices", &SurfaceFitResult::vertices)
@@ -33,9 +32,6 @@ void bind_surface_fit(py::module_& m) {
       .def_readonly("matched_fraction", &SurfaceFitResult::matched_fraction)
       .def_readonly("reverse_matched_fraction", &SurfaceFitResult::reverse_matched_fraction)
       .def_readonly("steps", &SurfaceFitResult::steps)
-      .def_readonly("factorisations", &SurfaceFitResult::factorisations)
-      .def_readonly("reused_factorisations", &SurfaceFitResult::reused_factorisations)
-      .def_readonly("reuse_iterations", &SurfaceFitResult::reuse_iterations)
       .def_readonly("seconds_match", &SurfaceFitResult::seconds_match)
       .def_readonly("seconds_factorize", &SurfaceFitResult::seconds_factorize)
       .def_readonly("seconds_solve", &SurfaceFitResult::seconds_solve);

@@ -74,37 +74,6 @@ Eigen::RowVector3d barycentric(const Eigen::RowVector3d& q, const Eigen::RowVect
   return Eigen::RowVector3d(1.0 - v - w, v, w);
 }
 
-constexpr int kMaxReuseIterations = 12;
-constexpr double kReuseTolerance = 1e-6;  // relative residual, per column
-
-// Solves A X = B by conjugate gradients preconditioned with `factor` (the LDL' factorisation of a
-// nearby SPD matrix), from X0; each column to |B - A X| <= kReuseTolerance |B|. Returns the
-// iterations taken, or -1 (X unusable) when they do not converge within kMaxReuseIterations.
-int solve_preconditioned(const Sparse& A, const Eigen::SimplicialLDLT<Sparse>& factor, const Points& B, const Points& X0,
-                         Points& X) {
-  X = X0;
-  Points R = B - A * X;
-  const Eigen::Array<double, 1, 3> tol = kReuseTolerance * B.colwise().norm().array().max(1e-300);
-  if ((R.colwise().norm().array() <= tol).all()) return 0;
-  Points Zr = factor.solve(R);
-  Points P = Zr;
-  Eigen::Array<double, 1, 3> rz = (R.array() * Zr.array()).colwise().sum();
-  for (int it = 1; it <= kMaxReuseIterations; ++it) {
-    const Points Q = A * P;
-    const Eigen::Array<double, 1, 3> pq = (P.array() * Q.array()).colwise().sum();
-    if (!(pq > 0.0).all()) return -1;
-    const Eigen::Array<double, 1, 3> a = rz / pq;
-    X += (P.array().rowwise() * a).matrix();
-    R -= (Q.array().rowwise() * a).matrix();
-    if ((R.colwise().norm().array() <= tol).all()) return it;
-    Zr = factor.solve(R);
-    const Eigen::Array<double, 1, 3> rz_new = (R.array() * Zr.array()).colwise().sum();
-    P = (Zr.array() + (P.array().rowwise() * (rz_new / rz))).matrix();
-    rz = rz_new;
-  }
-  return -1;
-}
-
 }  // namespace
 
 std::vector<std::uint8_t> faces_touching_boundary(const Faces& F) {
@@ -253,7 +222,6 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   SurfaceFitResult res;
   Eigen::SimplicialLDLT<Sparse> solver;
   Eigen::Index analysed_nnz = -1;
-  bool factorised = false;
   const double l0 = std::max(opt.smoothing.front(), min_smoothing);
 
   for (size_t stage = 0; stage < stages; ++stage) {
@@ -321,34 +289,17 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
       Sparse D(k, k);
       D.setFromTriplets(t.begin(), t.end());
       const Sparse A = alpha * K + beta * BtB + D + Z;
-      res.seconds_factorize += seconds_since(tf);
-      // A step's system differs from the last factorised one only in its data weights (and, at a
-      // new stage, in alpha and beta): conjugate gradients preconditioned by that factorisation
-      // solve it in a few back-substitutions, each far cheaper than a factorisation. A
-      // factorisation is made again when they do not converge within kMaxReuseIterations.
-      auto ts = Clock::now();
-      Points xn;
-      const int reused = factorised && opt.reuse_factorisation ? solve_preconditioned(A, solver, rhs, x, xn) : -1;
-      res.seconds_solve += seconds_since(ts);
-      if (reused >= 0) {
-        ++res.reused_factorisations;
-        res.reuse_iterations += reused;
-      } else {
-        tf = Clock::now();
-        if (A.nonZeros() != analysed_nnz) {  // the pattern is fixed: analysed once
-          solver.analyzePattern(A);
-          analysed_nnz = A.nonZeros();
-        }
-        solver.factorize(A);
-        ++res.factorisations;
-        res.seconds_factorize += seconds_since(tf);
-        if (solver.info() != Eigen::Success)
-          throw NumericalError("Surface fit: the normal equations could not be factorised.");
-        factorised = true;
-        ts = Clock::now();
-        xn = solver.solve(rhs);
-        res.seconds_solve += seconds_since(ts);
+      if (A.nonZeros() != analysed_nnz) {  // the pattern is fixed: analysed once
+        solver.analyzePattern(A);
+        analysed_nnz = A.nonZeros();
       }
+      solver.factorize(A);
+      res.seconds_factorize += seconds_since(tf);
+      if (solver.info() != Eigen::Success)
+        throw NumericalError("Surface fit: the normal equations could not be factorised.");
+      auto ts = Clock::now();
+      Points xn = solver.solve(rhs);
+      res.seconds_solve += seconds_since(ts);
       if (!xn.allFinite()) throw NumericalError("Surface fit: the solve produced non-finite values.");
       x = std::move(xn);
       res.reverse_matched_fraction = R ? static_cast<double>(r_matched) / static_cast<double>(R) : 0.0;

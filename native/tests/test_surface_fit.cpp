@@ -153,31 +153,6 @@ TEST(SurfaceFit, AVertexNoFaceUsesKeepsItsPlace) {
   EXPECT_LT((r.vertices.topRows(m.V.rows()) - m.V).rowwise().norm().maxCoeff(), 1e-3);
 }
 
-TEST(SurfaceFit, ReusedFactorisationsGiveTheFactorisedAnswer) {
-  // The noisy-sphere fit with every step factorised, and with steps solved by conjugate gradients
-  // preconditioned with an earlier factorisation: the same surface (to 1e-5 of the radius), with
-  // fewer factorisations, and every step accounted for.
-  const auto t = icosphere(100.0, 3);
-  auto s = icosphere(100.0, 4);
-  std::mt19937 rng(11);
-  std::normal_distribution<double> noise(0.0, 1.0);
-  for (Eigen::Index i = 0; i < s.V.rows(); ++i) s.V.row(i) *= (100.0 + noise(rng)) / 100.0;
-  RayScene scene(s.V, s.F);
-  const Points start = t.V * 0.97;  // something to move: the data weights change between steps
-  const Landmarks lm = vertex_landmarks(t.V, t.F, t.V, 61);
-  SurfaceFitOptions every;
-  every.reuse_factorisation = false;
-  const SurfaceFitResult a = run(scene, start, t.F, lm, every);
-  const SurfaceFitResult b = run(scene, start, t.F, lm);
-  EXPECT_EQ(a.factorisations, a.steps);
-  EXPECT_EQ(a.reused_factorisations, 0);
-  EXPECT_EQ(b.factorisations + b.reused_factorisations, b.steps);
-  EXPECT_GT(b.reused_factorisations, b.steps / 2);
-  EXPECT_GT(b.reuse_iterations, 0);
-  EXPECT_LT((a.vertices - b.vertices).rowwise().norm().maxCoeff(), 1e-3);
-  EXPECT_GT((a.vertices - start).rowwise().norm().maxCoeff(), 1.0);
-}
-
 TEST(SurfaceFit, FacesTouchingBoundaryAreTheRimsRing) {
   // A closed sphere has no rim. With a cap removed, exactly the faces that use a vertex of the
   // hole's boundary edges are flagged; an edge shared by three faces is not a boundary edge.

@@ -378,8 +378,7 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
         timings["refine_s"] = time.perf_counter() - t3
         stats["refine"] = {"method": "smooth", "matched_fraction": fit.matched_fraction,
                            "reverse_matched_fraction": fit.reverse_matched_fraction,
-                           "steps": fit.steps, "factorisations": fit.factorisations,
-                           "reused_factorisations": fit.reused_factorisations, "seconds": fit.seconds}
+                           "steps": fit.steps, "seconds": fit.seconds}
     elif options.refine == "nicp":
         from .refine import LandmarkAnchors, nicp_options, refine_nicp, snap_to_surface
         t3 = time.perf_counter()

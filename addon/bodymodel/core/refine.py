@@ -154,7 +154,7 @@ def refine_nicp(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmar
 # ---------------------------------------------------------------------------------------------
 SURFACE_FIT_FIELDS = ("smoothing", "max_distance", "iterations_per_stage", "max_normal_angle_deg",
                       "reverse_weight", "reverse_samples", "landmark_weight", "landmark_decay",
-                      "reject_boundary", "reuse_factorisation", "threads")
+                      "reject_boundary", "threads")
 
 
 # Model-prior rounds start from a model fit that is already close: the surface fit's last four
@@ -182,9 +182,6 @@ class SurfaceFitResult:
     matched_fraction: float
     reverse_matched_fraction: float
     steps: int
-    factorisations: int = 0           # sparse factorisations made
-    reused_factorisations: int = 0    # steps solved by CG preconditioned with an earlier one instead
-    reuse_iterations: int = 0         # their CG iterations, in all
     seconds: dict = field(default_factory=dict)
 
 
@@ -226,9 +223,6 @@ def _fit_coarse_to_fine(level, scene, start, faces, anchors, landmark_targets, o
     fine = _fit_one_level(scene, fine_start, faces, anchors, landmark_targets,
                           _stages(o, coarse_stages, len(o.smoothing)))
     fine.steps += coarse.steps
-    fine.factorisations += coarse.factorisations
-    fine.reused_factorisations += coarse.reused_factorisations
-    fine.reuse_iterations += coarse.reuse_iterations
     fine.seconds = {k: fine.seconds[k] + coarse.seconds[k] for k in fine.seconds}
     fine.seconds["coarse_vertices"] = int(len(coarse_start))
     return fine
@@ -244,8 +238,6 @@ def _fit_one_level(scene: RayScene, start, faces, anchors: LandmarkAnchors, land
     return SurfaceFitResult(vertices=np.asarray(r.vertices), weights=np.asarray(r.weights),
                             distance=np.asarray(r.distance), matched_fraction=float(r.matched_fraction),
                             reverse_matched_fraction=float(r.reverse_matched_fraction), steps=int(r.steps),
-                            factorisations=int(r.factorisations), reused_factorisations=int(r.reused_factorisations),
-                            reuse_iterations=int(r.reuse_iterations),
                             seconds={"match_s": r.seconds_match, "factorize_s": r.seconds_factorize,
                                      "solve_s": r.seconds_solve})
 

@@ -39,11 +39,10 @@
 // stage's distance, and no match may land on a face that touches a boundary (a hole's rim in the
 // scan, or in the template); robust weight rho = 1 / (1 + (d / (0.5 max_distance_s))^2).
 //
-// The system (#k by #k, 3 right-hand sides) is solved with a sparse LDL' factorisation; its pattern
-// (the 2-ring of K) never changes, so the ordering and symbolic analysis are done once. A step's
-// matrix differs from the last factorised one only in its data weights (alpha and beta at a new
-// stage), so it is solved by conjugate gradients preconditioned with that factorisation, and
-// factorised anew only where they do not converge in a few iterations (reuse_factorisation).
+// The system (#k by #k, 3 right-hand sides) is solved exactly with a sparse LDL' factorisation;
+// its pattern (the 2-ring of K) never changes, so the ordering and symbolic analysis are done once.
+// (Conjugate gradients preconditioned with the last step's factorisation were tried: to 0.0002 mm
+// they cost as much as factorising, and stopped looser they change results by up to 0.9 mm.)
 // Deterministic (the matching is parallel but every query is independent).
 #pragma once
 #include <vector>
@@ -69,11 +68,6 @@ struct SurfaceFitOptions {
   double landmark_weight = 3e-3;      // beta at the first stage (internal frame; 1e-2: 0.06 mm worse)
   double landmark_decay = 2.0;        // beta_s = landmark_weight * (l_s / l_0)^landmark_decay
   bool reject_boundary = true;        // no matches on faces touching a boundary (holes' rims)
-  // Solve a step by conjugate gradients preconditioned with the last factorisation (to a relative
-  // residual of 1e-6: ~0.01 mm on a body) where they converge within 12 iterations; false: factorise
-  // every step. On 10 shared-population scans 3 of the 14 steps are factorised; 0.79 -> 0.68 s per
-  // scan, the same registrations to 0.01 mm (2 threads, both in one run).
-  bool reuse_factorisation = true;
   int threads = 0;                    // 0 = all OpenMP threads
 };
 
@@ -84,9 +78,6 @@ struct SurfaceFitResult {
   double matched_fraction = 0.0;      // template vertices matched at the last step
   double reverse_matched_fraction = 0.0;  // sampled scan vertices matched at the last step
   int steps = 0;                      // match -> solve steps done
-  int factorisations = 0;             // sparse LDL' factorisations made
-  int reused_factorisations = 0;      // steps solved with an earlier one as preconditioner instead
-  int reuse_iterations = 0;           // their conjugate-gradient iterations, in all
   double seconds_match = 0.0, seconds_factorize = 0.0, seconds_solve = 0.0;
 };
 
