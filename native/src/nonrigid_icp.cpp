@@ -199,6 +199,7 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const P
   const double g2[4] = {1.0, 1.0, 1.0, opt.gamma * opt.gamma};
   const double alpha0 = opt.stiffness.front();
 
+  std::vector<int> hint(static_cast<size_t>(k), -1);  // each vertex's last matched scan face: a search hint
   for (size_t stage = 0; stage < opt.stiffness.size(); ++stage) {
     const double alpha2 = opt.stiffness[stage] * opt.stiffness[stage];
     const double beta = opt.landmark_weight * std::pow(opt.stiffness[stage] / alpha0, opt.landmark_decay);
@@ -236,8 +237,9 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const P
             U.row(i) = (here.point - centre) * inv;
             continue;
           }
-          const ClosestPoint cp = scan.closest_point(p, max_d, n, min_cos);
+          const ClosestPoint cp = scan.closest_point(p, max_d, n, min_cos, hint[static_cast<size_t>(i)]);
           if (!cp.found) continue;
+          hint[static_cast<size_t>(i)] = cp.face;
           if (!rim.empty() && rim[static_cast<size_t>(cp.face)]) continue;
           const Eigen::RowVector3d off = cp.point - p;
           const double d = off.norm();
