@@ -40,6 +40,16 @@ SurfaceFitResult run(const RayScene& scene, const Points& S, const Faces& F, con
   return fit_surface(scene, S, F, lm.face, lm.bary, lm.target, o);
 }
 
+// The faces of (V, F) whose centroid lies below height z: the mesh with a cap cut off.
+Faces faces_below(const Points& V, const Faces& F, double z) {
+  std::vector<int> keep;
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    if ((V(F(f, 0), 2) + V(F(f, 1), 2) + V(F(f, 2), 2)) / 3.0 < z) keep.push_back(static_cast<int>(f));
+  Faces out(static_cast<Eigen::Index>(keep.size()), 3);
+  for (size_t i = 0; i < keep.size(); ++i) out.row(static_cast<Eigen::Index>(i)) = F.row(keep[i]);
+  return out;
+}
+
 // Largest |radius - r| over the rows of V (distance to the sphere of radius r at the origin).
 double off_sphere(const Points& V, double r) { return (V.rowwise().norm().array() - r).abs().maxCoeff(); }
 
@@ -99,13 +109,7 @@ TEST(SurfaceFit, DoesNotMatchIntoAHolesRim) {
   // carried by the smoothness, not dragged onto the rim.
   const auto t = icosphere(100.0, 3);
   const auto full = icosphere(100.0, 4);
-  std::vector<int> keep;
-  for (Eigen::Index f = 0; f < full.F.rows(); ++f) {
-    const Eigen::RowVector3d c = (full.V.row(full.F(f, 0)) + full.V.row(full.F(f, 1)) + full.V.row(full.F(f, 2))) / 3.0;
-    if (c[2] < 70.0) keep.push_back(static_cast<int>(f));
-  }
-  Faces F(static_cast<Eigen::Index>(keep.size()), 3);
-  for (size_t i = 0; i < keep.size(); ++i) F.row(static_cast<Eigen::Index>(i)) = full.F.row(keep[i]);
+  const Faces F = faces_below(full.V, full.F, 70.0);
   RayScene scene(full.V, F);
   const Landmarks lm = vertex_landmarks(t.V, t.F, t.V, 41);
   const SurfaceFitResult r = run(scene, t.V, t.F, lm);
@@ -158,13 +162,7 @@ TEST(SurfaceFit, FacesTouchingBoundaryAreTheRimsRing) {
   // hole's boundary edges are flagged; an edge shared by three faces is not a boundary edge.
   const auto full = icosphere(1.0, 3);
   for (auto f : faces_touching_boundary(full.F)) EXPECT_EQ(f, 0);
-  std::vector<int> keep;
-  for (Eigen::Index f = 0; f < full.F.rows(); ++f) {
-    const Eigen::RowVector3d c = (full.V.row(full.F(f, 0)) + full.V.row(full.F(f, 1)) + full.V.row(full.F(f, 2))) / 3.0;
-    if (c[2] < 0.6) keep.push_back(static_cast<int>(f));
-  }
-  Faces F(static_cast<Eigen::Index>(keep.size()), 3);
-  for (size_t i = 0; i < keep.size(); ++i) F.row(static_cast<Eigen::Index>(i)) = full.F.row(keep[i]);
+  const Faces F = faces_below(full.V, full.F, 0.6);
   // the rim's vertices, by brute force: an edge used by one face
   std::map<std::pair<int, int>, int> uses;
   for (Eigen::Index f = 0; f < F.rows(); ++f)

@@ -106,7 +106,8 @@ def check_mesh(vertices, faces, *, label: str, role: str = "scan", units: str | 
         row = int(np.flatnonzero(((F < 0) | (F >= V.shape[0])).any(axis=1))[0])
         raise InputError(f"{label}: face {row} of the {role} refers to vertex {F[row].tolist()}, but it has "
                          f"{V.shape[0]} vertices; the file is damaged.")
-    used = np.unique(F)
+    used = np.zeros(V.shape[0], bool)   # the vertices faces use (a mask: np.unique's sort cost 20 ms a scan)
+    used[F.ravel()] = True
     lo, hi = V[used].min(axis=0), V[used].max(axis=0)
     height = float((hi - lo).max())
     diagonal = float(np.linalg.norm(hi - lo))
