@@ -19,6 +19,7 @@ void bind_surface_fit(py::module_& m) {
       .def_readwrite("max_distance", &SurfaceFitOptions::max_distance)
       .def_readwrite("iterations_per_stage", &SurfaceFitOptions::iterations_per_stage)
       .def_readwrite("max_normal_angle_deg", &SurfaceFitOptions::max_normal_angle_deg)
+      .def_readwrite("normal_weight", &SurfaceFitOptions::normal_weight)
       .def_readwrite("reverse_weight", &SurfaceFitOptions::reverse_weight)
       .def_readwrite("reverse_samples", &SurfaceFitOptions::reverse_samples)
       .def_readwrite("landmark_weight", &SurfaceFitOptions::landmark_weight)

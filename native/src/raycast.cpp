@@ -384,23 +384,29 @@ struct PointQueryData {
   Eigen::RowVector3d normal;
   double min_cos;
   double pad;
-  double best_d2;
+  double best_d2;   // the best score: squared distance + normal_weight (1 - cos)
   int best_face;
   Eigen::RowVector3d best_point;
   Eigen::RowVector3d best_bary;
+  double normal_weight = 0.0;
+  double max_d2 = std::numeric_limits<double>::infinity();  // faces farther than this are not offered
 };
 
-// Offers face f to the query: kept when its normal passes and it is nearer (an exact tie goes to
-// the smaller face index, so the answer does not depend on the order faces are offered in).
-// Returns whether it was kept.
+// Offers face f to the query: kept when its normal passes, it lies within the query's distance and
+// it scores better (squared distance + the normal term; an exact tie goes to the smaller face index,
+// so the answer does not depend on the order faces are offered in). Returns whether it was kept.
 bool offer_face(PointQueryData& q, unsigned f) {
   if (f >= static_cast<unsigned>(q.F->rows())) return false;
   const Eigen::RowVector3d n = q.N->row(f);
   if (n.squaredNorm() == 0.0) return false;  // degenerate face
   if (q.min_cos > -1.0 && n.dot(q.normal) < q.min_cos) return false;
+  const double penalty = q.normal_weight > 0.0 ? q.normal_weight * (1.0 - n.dot(q.normal)) : 0.0;
+  if (penalty > q.best_d2) return false;  // cannot win whatever its distance
   const Eigen::RowVector3d a = q.V->row((*q.F)(f, 0)), b = q.V->row((*q.F)(f, 1)), c = q.V->row((*q.F)(f, 2));
   const TrianglePoint tp = closest_on_triangle(q.p, a, b, c);
-  const double d2 = (tp.point - q.p).squaredNorm();
+  const double dist2 = (tp.point - q.p).squaredNorm();
+  if (dist2 > q.max_d2) return false;
+  const double d2 = dist2 + penalty;
   if (!(d2 < q.best_d2 || (d2 == q.best_d2 && static_cast<int>(f) < q.best_face))) return false;
   q.best_d2 = d2;
   q.best_face = static_cast<int>(f);
@@ -423,10 +429,12 @@ bool point_query_callback(RTCPointQueryFunctionArguments* args) noexcept {
 }  // namespace
 
 ClosestPoint RayScene::closest_point(const Eigen::RowVector3d& p, double max_distance,
-                                     const Eigen::RowVector3d& normal, double min_cos, int hint_face) const {
+                                     const Eigen::RowVector3d& normal, double min_cos, int hint_face,
+                                     double normal_weight) const {
   const Impl& s = *impl_;
   PointQueryData q{&s.V, &s.F, &s.N, p, normal, min_cos, s.pad, kInf, -1, Eigen::RowVector3d::Zero(),
-                   Eigen::RowVector3d::Zero()};
+                   Eigen::RowVector3d::Zero(), normal_weight,
+                   std::isfinite(max_distance) ? max_distance * max_distance : kInf};
   // a hint (a face near the answer: the last one found for a point that has moved a little) bounds
   // the search at once; the traversal still offers every nearer face, so the answer is the same
   if (hint_face >= 0) offer_face(q, static_cast<unsigned>(hint_face));
@@ -445,7 +453,7 @@ ClosestPoint RayScene::closest_point(const Eigen::RowVector3d& p, double max_dis
     rtcPointQuery(s.scene, &query, &ctx, point_query_callback, &q);
   ClosestPoint out;
   if (q.best_face >= 0) {
-    const double d = std::sqrt(q.best_d2);
+    const double d = (q.best_point - p).norm();
     if (d <= max_distance) {
       out.found = true;
       out.face = q.best_face;

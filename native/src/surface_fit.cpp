@@ -129,6 +129,8 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
     throw InvalidInput("reverse_weight and landmark_weight must be >= 0, landmark_decay finite.");
   if (!(opt.max_normal_angle_deg > 0.0 && opt.max_normal_angle_deg <= 180.0))
     throw InvalidInput("max_normal_angle_deg must lie in (0, 180].");
+  if (!(opt.normal_weight >= 0.0) || !std::isfinite(opt.normal_weight))
+    throw InvalidInput("normal_weight must be a finite number >= 0 (0 = the closest compatible point).");
 
   // ---- internal frame: centred on S, unit diagonal
   const Eigen::RowVector3d centre = S.colwise().mean();
@@ -153,10 +155,11 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   Sparse Z(k, k);  // the 1-ring and the diagonal with zero values: every data term stays inside
   {
     std::vector<Eigen::Triplet<double>> t;
-    t.reserve(static_cast<size_t>(F.rows()) * 9);
+    t.reserve(static_cast<size_t>(F.rows()) * 9 + static_cast<size_t>(k));
     for (Eigen::Index f = 0; f < F.rows(); ++f)
       for (int a = 0; a < 3; ++a)
         for (int b = 0; b < 3; ++b) t.emplace_back(F(f, a), F(f, b), 0.0);
+    for (Eigen::Index i = 0; i < k; ++i) t.emplace_back(i, i, 0.0);  // also a vertex no face uses
     Z.setFromTriplets(t.begin(), t.end());
   }
   const Points Ks = K * s;
@@ -182,6 +185,28 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
     }
     BtB.setFromTriplets(t.begin(), t.end());
   }
+  // The system alpha K + beta B'B + D on one fixed pattern (K's 2-ring, which holds every face's
+  // 1-ring and so every landmark and data term): K's and B'B's values laid out on it once, and the
+  // place of every diagonal entry and of every face's 3 x 3 block, so that each step writes its
+  // values in place instead of sorting triplets and adding sparse matrices.
+  Sparse A = K + BtB * 0.0 + Z;
+  const Sparse Kp = A, Bp = K * 0.0 + BtB + Z;
+  A.makeCompressed();
+  const Eigen::Map<const Eigen::VectorXd> Kv(Kp.valuePtr(), Kp.nonZeros()), Bv(Bp.valuePtr(), Bp.nonZeros());
+  if (Kp.nonZeros() != Bp.nonZeros() || A.nonZeros() != Kp.nonZeros())
+    throw NumericalError("Surface fit: the system's pattern is inconsistent.");
+  auto place = [&](int r, int c) -> Eigen::Index {  // index of (r, c) in A's values (column c)
+    const int* first = A.innerIndexPtr() + A.outerIndexPtr()[c];
+    const int* last = A.innerIndexPtr() + A.outerIndexPtr()[c + 1];
+    const int* at = std::lower_bound(first, last, r);
+    if (at == last || *at != r) throw NumericalError("Surface fit: a term falls outside the system's pattern.");
+    return at - A.innerIndexPtr();
+  };
+  std::vector<Eigen::Index> diag_at(static_cast<size_t>(k)), face_at(static_cast<size_t>(9 * F.rows()));
+  for (Eigen::Index i = 0; i < k; ++i) diag_at[static_cast<size_t>(i)] = place(static_cast<int>(i), static_cast<int>(i));
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b) face_at[static_cast<size_t>(9 * f + 3 * a + b)] = place(F(f, a), F(f, b));
 
   // ---- the scan: rims, vertex normals and areas, the reverse samples
   const Points& SV = scan.vertices();
@@ -221,7 +246,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   Eigen::VectorXd r_w(R);
   SurfaceFitResult res;
   Eigen::SimplicialLDLT<Sparse> solver;
-  Eigen::Index analysed_nnz = -1;
+  bool analysed = false;
   const double l0 = std::max(opt.smoothing.front(), min_smoothing);
 
   for (size_t stage = 0; stage < stages; ++stage) {
@@ -230,6 +255,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
     const double beta = opt.landmark_weight * std::pow(ell / l0, opt.landmark_decay);
     const double dmax = (opt.max_distance.size() == 1 ? opt.max_distance[0] : opt.max_distance[stage]) * diag;
     const double half = 0.5 * dmax;
+    const double nw = opt.normal_weight * dmax * dmax;  // the matches' normal term, in squared scan units
     for (int it = 0; it < opt.iterations_per_stage; ++it, ++res.steps) {
       auto tm = Clock::now();
       const Points X = (x * diag).rowwise() + centre;  // current, in scan units
@@ -240,7 +266,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
         dist[i] = kNaN;
         const Eigen::RowVector3d n = N.row(i);
         if (n.squaredNorm() < 0.5) continue;
-        const ClosestPoint cp = scan.closest_point(X.row(i), dmax, n, min_cos, hint[static_cast<size_t>(i)]);
+        const ClosestPoint cp = scan.closest_point(X.row(i), dmax, n, min_cos, hint[static_cast<size_t>(i)], nw);
         if (cp.found) hint[static_cast<size_t>(i)] = cp.face;
         if (!cp.found || (!scan_rim.empty() && scan_rim[static_cast<size_t>(cp.face)])) continue;
         const double r = cp.distance / half;
@@ -253,7 +279,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
 #pragma omp parallel for schedule(dynamic, 256) num_threads(threads)
         for (Eigen::Index q = 0; q < R; ++q) {
           r_ok[q] = 0;
-          const ClosestPoint cp = tmpl.closest_point(SV.row(samples[q]), dmax, sample_normal.row(q), min_cos, r_face[q]);
+          const ClosestPoint cp = tmpl.closest_point(SV.row(samples[q]), dmax, sample_normal.row(q), min_cos, r_face[q], nw);
           if (!cp.found || (!tmpl_rim.empty() && tmpl_rim[static_cast<size_t>(cp.face)])) continue;
           const int f = cp.face;
           r_face[q] = f;
@@ -267,11 +293,11 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
 
       // -- the normal equations: alpha K + data + beta B'B + anchor, on the fixed pattern
       auto tf = Clock::now();
-      std::vector<Eigen::Triplet<double>> t;
-      t.reserve(static_cast<size_t>(k + 9 * R));
+      Eigen::Map<Eigen::VectorXd> val(A.valuePtr(), A.nonZeros());
+      val = alpha * Kv + beta * Bv;
       Points rhs = alpha * Ks + beta * Btt;
       for (Eigen::Index i = 0; i < k; ++i) {
-        t.emplace_back(i, i, w[i] + anchor[i]);
+        val[diag_at[static_cast<size_t>(i)]] += w[i] + anchor[i];
         rhs.row(i) += anchor[i] * s.row(i);
         if (w[i] > 0.0) rhs.row(i) += w[i] * U.row(i);
       }
@@ -280,18 +306,15 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
         if (!r_ok[q]) continue;
         ++r_matched;
         const Eigen::RowVector3d p = (SV.row(samples[q]) - centre) / diag;
+        const int f = r_face[q];
         for (int a = 0; a < 3; ++a) {
-          const int va = F(r_face[q], a);
-          rhs.row(va) += r_w[q] * r_bary(q, a) * p;
-          for (int b = 0; b < 3; ++b) t.emplace_back(va, F(r_face[q], b), r_w[q] * r_bary(q, a) * r_bary(q, b));
+          rhs.row(F(f, a)) += r_w[q] * r_bary(q, a) * p;
+          for (int b = 0; b < 3; ++b) val[face_at[static_cast<size_t>(9 * f + 3 * a + b)]] += r_w[q] * r_bary(q, a) * r_bary(q, b);
         }
       }
-      Sparse D(k, k);
-      D.setFromTriplets(t.begin(), t.end());
-      const Sparse A = alpha * K + beta * BtB + D + Z;
-      if (A.nonZeros() != analysed_nnz) {  // the pattern is fixed: analysed once
+      if (!analysed) {  // the pattern is fixed: analysed once
         solver.analyzePattern(A);
-        analysed_nnz = A.nonZeros();
+        analysed = true;
       }
       solver.factorize(A);
       res.seconds_factorize += seconds_since(tf);

@@ -478,7 +478,12 @@ TEST(RayScene, ClosestPointHintNeverChangesTheAnswer) {
     const double min_cos = t % 2 ? 0.5 : -2.0, max_d = t % 3 ? 4.0 : 1e9;
     const ClosestPoint ref = scene.closest_point(p, max_d, n, min_cos);
     found += ref.found;
+    const double weight = t % 4 < 2 ? 0.0 : 9.0;  // the normal term changes the answer, not the rule
+    const ClosestPoint ref_w = scene.closest_point(p, max_d, n, min_cos, -1, weight);
     for (int hint : {ref.found ? ref.face : 0, face(rng), face(rng), -1, static_cast<int>(ico.F.rows()) + 7}) {
+      const ClosestPoint cw = scene.closest_point(p, max_d, n, min_cos, hint, weight);
+      ASSERT_EQ(cw.found, ref_w.found);
+      if (cw.found) EXPECT_EQ(cw.face, ref_w.face);
       const ClosestPoint c = scene.closest_point(p, max_d, n, min_cos, hint);
       ASSERT_EQ(c.found, ref.found) << "query " << t << " hint " << hint;
       if (!ref.found) continue;
@@ -489,4 +494,41 @@ TEST(RayScene, ClosestPointHintNeverChangesTheAnswer) {
   }
   EXPECT_GT(found, 100);
   EXPECT_LT(found, 400);
+}
+
+// With a normal weight the match is the point minimising d^2 + weight (1 - n_f . n): a face 1 unit
+// away that faces the query's way wins over one 0.8 away turned 60 degrees from it, and loses again
+// when the weight is too small to pay for the 0.2; the distance reported is the true one.
+TEST(RayScene, ClosestPointNormalWeightPrefersAFaceThatFacesTheSameWay) {
+  // a flat triangle in z = 0 (normal +z) and one in a plane 0.8 from the query point, its normal
+  // turned 60 degrees about x
+  const double c60 = 0.5, s60 = std::sqrt(3.0) / 2.0;
+  const Eigen::RowVector3d q(0.0, 0.0, 1.0), n_t(0.0, -s60, c60);  // the tilted plane's normal
+  const Eigen::RowVector3d foot = q - 0.8 * n_t;                    // q's foot on it
+  const Eigen::RowVector3d u(1.0, 0.0, 0.0), v = n_t.cross(u);      // in-plane axes
+  Points V(6, 3);
+  V << -5, -5, 0, 5, -5, 0, 0, 5, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0;
+  V.row(3) = foot - 0.5 * u - 0.5 * v;
+  V.row(4) = foot + 0.5 * u - 0.5 * v;
+  V.row(5) = foot + 0.5 * v;
+  Faces F(2, 3);
+  F << 0, 1, 2, 3, 4, 5;
+  RayScene scene(V, F);
+  ASSERT_NEAR(scene.face_normals().row(1).dot(n_t), 1.0, 1e-12);
+  const Eigen::RowVector3d up(0.0, 0.0, 1.0);
+  const ClosestPoint plain = scene.closest_point(q, 10.0, up, -2.0);
+  ASSERT_TRUE(plain.found);
+  EXPECT_EQ(plain.face, 1);
+  EXPECT_NEAR(plain.distance, 0.8, 1e-12);
+  // 1 - cos 60 = 0.5: the tilted face scores 0.64 + 0.5 w, the flat one 1.0
+  const ClosestPoint heavy = scene.closest_point(q, 10.0, up, -2.0, -1, 1.0);
+  EXPECT_EQ(heavy.face, 0);
+  EXPECT_NEAR(heavy.distance, 1.0, 1e-12);
+  EXPECT_NEAR((heavy.point - Eigen::RowVector3d(0, 0, 0)).norm(), 0.0, 1e-12);
+  const ClosestPoint light = scene.closest_point(q, 10.0, up, -2.0, -1, 0.5);  // 0.89 < 1.0
+  EXPECT_EQ(light.face, 1);
+  // the distance bound is on the true distance: the flat face (1.0) is out of reach at 0.9
+  const ClosestPoint bounded = scene.closest_point(q, 0.9, up, -2.0, -1, 1.0);
+  ASSERT_TRUE(bounded.found);
+  EXPECT_EQ(bounded.face, 1);
 }

@@ -135,6 +135,9 @@ TEST(SurfaceFit, RejectsBadSchedulesAndInputs) {
   o = SurfaceFitOptions();
   o.max_distance = {0.1, 0.1};  // neither one nor one per stage
   EXPECT_THROW(run(scene, m.V, m.F, lm, o), InvalidInput);
+  o = SurfaceFitOptions();
+  o.normal_weight = -1.0;
+  EXPECT_THROW(run(scene, m.V, m.F, lm, o), InvalidInput);
   Points bad = m.V;
   bad(3, 1) = std::nan("");
   EXPECT_THROW(fit_surface(scene, bad, m.F, lm.face, lm.bary, lm.target, SurfaceFitOptions()), InvalidInput);

@@ -152,7 +152,7 @@ def refine_nicp(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmar
 # Smooth surface fit (native surface_fit.hpp): the default refinement. Its options are the native
 # struct itself (one place for the defaults: the header), built here with keyword overrides.
 # ---------------------------------------------------------------------------------------------
-SURFACE_FIT_FIELDS = ("smoothing", "max_distance", "iterations_per_stage", "max_normal_angle_deg",
+SURFACE_FIT_FIELDS = ("smoothing", "max_distance", "iterations_per_stage", "max_normal_angle_deg", "normal_weight",
                       "reverse_weight", "reverse_samples", "landmark_weight", "landmark_decay",
                       "reject_boundary", "threads")
 

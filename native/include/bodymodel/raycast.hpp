@@ -99,8 +99,12 @@ class RayScene {
   // n_f . normal >= min_cos (pass min_cos = -2 for no restriction). normal must be unit (or ignored
   // when min_cos <= -1). hint_face (optional, < 0 = none): a face likely near the answer, e.g. the
   // one found for this point at the last step of an iteration; it only speeds the search up.
+  // normal_weight (>= 0, squared length units; 0 = the plain closest point): the point minimising
+  // d^2 + normal_weight * (1 - n_f . normal) over the faces that pass, n_f the face's unit normal
+  // (the distance reported is still d; normal must then be unit).
   ClosestPoint closest_point(const Eigen::RowVector3d& p, double max_distance,
-                             const Eigen::RowVector3d& normal, double min_cos, int hint_face = -1) const;
+                             const Eigen::RowVector3d& normal, double min_cos, int hint_face = -1,
+                             double normal_weight = 0.0) const;
 
   int n_vertices() const;
   int n_faces() const;

@@ -9,8 +9,9 @@
 // minimises, in an internal frame (centred on S, divided by its bounding-box diagonal, so that
 // every weight below is free of units):
 //
-//   E(X) = sum_i a_i rho_i |x_i - c_i|^2                    template -> scan: c_i = the closest scan
-//                                                           point of x_i with a compatible normal
+//   E(X) = sum_i a_i rho_i |x_i - c_i|^2                    template -> scan: c_i = the scan point
+//                                                           nearest to x_i with a compatible normal
+//                                                           (nearest in position and normal: below)
 //        + w_r sum_j a'_j rho_j |sum_c b_jc x_{f_j c} - q_j|^2   scan -> template: q_j a scan
 //                                                           vertex, (f_j, b_j) its closest point on
 //                                                           the current template (this is what
@@ -37,10 +38,15 @@
 // Matching rules, both directions: the normals must agree within max_normal_angle_deg (scan face
 // vs template vertex normal; template face vs scan vertex normal), the match must lie within the
 // stage's distance, and no match may land on a face that touches a boundary (a hole's rim in the
-// scan, or in the template); robust weight rho = 1 / (1 + (d / (0.5 max_distance_s))^2).
+// scan, or in the template); robust weight rho = 1 / (1 + (d / (0.5 max_distance_s))^2). Of the
+// faces that pass, the match is the point minimising d^2 + normal_weight * max_distance_s^2 *
+// (1 - n . n_f) (n the query's normal, n_f the face's): where a closer face is turned away, the
+// match goes to a nearby one that faces the same way, so curved parts (the sides of a limb, a
+// knee, the chest) pull each other into place along the surface, not only across it.
 //
 // The system (#k by #k, 3 right-hand sides) is solved exactly with a sparse LDL' factorisation;
-// its pattern (the 2-ring of K) never changes, so the ordering and symbolic analysis are done once.
+// its pattern (the 2-ring of K) never changes, so the ordering and symbolic analysis are done once,
+// and each step writes its values into that pattern in place.
 // (Conjugate gradients preconditioned with the last step's factorisation were tried: to 0.0002 mm
 // they cost as much as factorising, and stopped looser they change results by up to 0.9 mm.)
 // Deterministic (the matching is parallel but every query is independent).
@@ -61,6 +67,11 @@ struct SurfaceFitOptions {
   std::vector<double> max_distance = {0.021, 0.016, 0.0105, 0.008, 0.0063, 0.005, 0.004};
   int iterations_per_stage = 2;       // match -> solve steps per stage (>= 1)
   double max_normal_angle_deg = 60.0;
+  // Weight of the normal term of the matching (above), per squared stage distance; 0 = the closest
+  // compatible point. Measured (bench/ACCURACY.md): 4 lowers mean / p95 / max on 10 scans of the
+  // shared population (9.84 / 27.74 / 68.99 -> 9.66 / 27.39 / 68.17 mm), with a man's scan as the
+  // template (12.17 / 30.46 / 66.81 -> 12.00 / 30.03 / 66.20) and on posed bodies alike.
+  double normal_weight = 4.0;
   double reverse_weight = 1.0;        // w_r: scan -> template term against the template -> scan one
   // scan vertices used for it; 0 = a quarter as many as template vertices (as accurate as one per
   // template vertex on the shared population, 11.23 vs 11.23 mm, and cheaper)
