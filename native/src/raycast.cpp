@@ -400,12 +400,14 @@ bool offer_face(PointQueryData& q, unsigned f) {
   const Eigen::RowVector3d n = q.N->row(f);
   if (n.squaredNorm() == 0.0) return false;  // degenerate face
   if (q.min_cos > -1.0 && n.dot(q.normal) < q.min_cos) return false;
-  const double penalty = q.normal_weight > 0.0 ? q.normal_weight * (1.0 - n.dot(q.normal)) : 0.0;
-  if (penalty > q.best_d2) return false;  // cannot win whatever its distance
   const Eigen::RowVector3d a = q.V->row((*q.F)(f, 0)), b = q.V->row((*q.F)(f, 1)), c = q.V->row((*q.F)(f, 2));
+  double penalty = q.normal_weight > 0.0 ? q.normal_weight * (1.0 - n.dot(q.normal)) : 0.0;
+  // cannot win whatever its distance (off its plane, so not on it: see below)
+  if (penalty > q.best_d2 && std::abs(n.dot(q.p - a)) > q.pad) return false;
   const TrianglePoint tp = closest_on_triangle(q.p, a, b, c);
   const double dist2 = (tp.point - q.p).squaredNorm();
   if (dist2 > q.max_d2) return false;
+  if (dist2 <= q.pad * q.pad) penalty = 0.0;  // a point on the face (within float slack) is its own match
   const double d2 = dist2 + penalty;
   if (!(d2 < q.best_d2 || (d2 == q.best_d2 && static_cast<int>(f) < q.best_face))) return false;
   q.best_d2 = d2;

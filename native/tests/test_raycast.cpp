@@ -531,4 +531,9 @@ TEST(RayScene, ClosestPointNormalWeightPrefersAFaceThatFacesTheSameWay) {
   const ClosestPoint bounded = scene.closest_point(q, 0.9, up, -2.0, -1, 1.0);
   ASSERT_TRUE(bounded.found);
   EXPECT_EQ(bounded.face, 1);
+  // a point on the tilted face, asked with the flat face's normal, is its own match
+  const ClosestPoint on = scene.closest_point(foot, 10.0, up, -2.0, -1, 100.0);
+  ASSERT_TRUE(on.found);
+  EXPECT_EQ(on.face, 1);
+  EXPECT_LT(on.distance, 1e-12);
 }

@@ -101,7 +101,8 @@ class RayScene {
   // one found for this point at the last step of an iteration; it only speeds the search up.
   // normal_weight (>= 0, squared length units; 0 = the plain closest point): the point minimising
   // d^2 + normal_weight * (1 - n_f . normal) over the faces that pass, n_f the face's unit normal
-  // (the distance reported is still d; normal must then be unit).
+  // (the distance reported is still d; normal must then be unit). A point on a face (within the
+  // scene's float slack) scores 0 there: a mesh queried at its own points matches them.
   ClosestPoint closest_point(const Eigen::RowVector3d& p, double max_distance,
                              const Eigen::RowVector3d& normal, double min_cos, int hint_face = -1,
                              double normal_weight = 0.0) const;
