@@ -74,7 +74,7 @@ def model_template(sp):
 
 def registration_template(template_obj, raw, order, height: float):
     """The core Template the registration uses for the template object in robust mode: raw
-    (pipeline.Template of the object as it is, checked) prepared by core pipeline.prepare_template,
+    (pipeline.Template of the object as it is, checked) prepared by core pipeline.prepared_or_kept,
     or the cached preparation for the same input. The prepared mesh is stored as (or read back
     from) the template's prepared object, so a first and a cached run register to the same
     arrays; its preparation dict holds the core's report and "key", "cached", "seconds". raw
@@ -98,13 +98,12 @@ def registration_template(template_obj, raw, order, height: float):
     if fresh:
         t0 = time.perf_counter()
         try:
-            prepared = pipeline.prepare_template(raw)
-            problem = None if prepared is raw else pipeline.preparation_problem(raw, prepared, height)
+            prepared, problem = pipeline.prepared_or_kept(raw, height)
         except (ValueError, RuntimeError) as exc:
             raise UserError(f"The template '{template_obj.name}' could not be prepared ({sentence(exc)}); "
                             "untick Prepare Template to register on it as it is") from None
         seconds = time.perf_counter() - t0
-        if prepared is raw or problem:   # closed and within the size, or the preparation would lose landmarks
+        if prepared is raw:   # closed and within the size, or the preparation would lose landmarks (problem)
             _forget_prepared(template_obj)
             template_obj.bodymodel.prepared_key = key
             template_obj[_REPORT] = json.dumps({"not_prepared": problem} if problem else {})

@@ -237,8 +237,7 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
                              "--template-subdiv cage is used as it is: give one or the other")
         return template
     if prepare is None or prepare:
-        prepared = prepare_template(template, target_vertices=target_vertices)
-        problem = None if prepared is template else preparation_problem(template, prepared, facts.height)
+        prepared, problem = prepared_or_kept(template, facts.height, target_vertices=target_vertices)
         if problem is None:
             return prepared
         if prepare:   # asked for by name: it cannot be done
@@ -305,6 +304,17 @@ def preparation_problem(template: Template, prepared: Template, height: float) -
     return (f"it is in pieces and the preparation keeps the largest only ({rep.get('largest_piece_vertices')} "
             f"of {rep.get('input_vertices')} vertices), which lacks the landmark(s) {', '.join(names[:5])}"
             f"{' ...' if len(names) > 5 else ''} (up to {snap:.3g} units away)")
+
+
+def prepared_or_kept(template: Template, height: float, *,
+                     target_vertices: int | None = None) -> tuple[Template, str | None]:
+    """(prepare_template(template), None) when the prepared template can stand in for it (it may be
+    template itself: a clean one comes out as it went in), else (template, why not:
+    preparation_problem). height: the template's body height (check_template's facts). The one
+    rule for the command line's load_template and the add-on's Prepare Template."""
+    prepared = prepare_template(template, target_vertices=target_vertices)
+    problem = None if prepared is template else preparation_problem(template, prepared, height)
+    return (prepared, None) if problem is None else (template, problem)
 
 
 def register_for_job(template: Template, options: RegistrationOptions | None, name: str, scan: Mesh,
