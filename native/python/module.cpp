@@ -20,4 +20,8 @@ PYBIND11_MODULE(_bodymodel_native, m) {
     }
   });
   bodymodel::python::bind_all(m);
+  // what the module was compiled with: pybind11 before 2.12 calls NumPy 1's C API table, which
+  // NumPy 2 changed (bodymodel.core.native refuses that pair with a sentence instead of a crash)
+  m.attr("pybind11_version") = PYBIND11_TOSTRING(PYBIND11_VERSION_MAJOR) "." PYBIND11_TOSTRING(
+      PYBIND11_VERSION_MINOR) "." PYBIND11_TOSTRING(PYBIND11_VERSION_PATCH);
 }

@@ -1,4 +1,5 @@
-"""Loads `_bodymodel_native` and exercises each library it bundles (Embree, OpenSubdiv, BLAS, OpenMP).
+"""Loads `_bodymodel_native` and exercises each library it bundles (Embree, OpenSubdiv, BLAS, OpenMP)
+and its array conversions with this NumPy.
 
   python tests/python/native_smoke.py [SITE_DIR]
 With SITE_DIR (an unpacked wheel) the module must come from there: test_native_wheels.py runs it
@@ -34,6 +35,15 @@ B = m.pca_project(d["mean"], d["components"], X)
 err = float(np.abs(m.pca_reconstruct(d["mean"], d["components"], B) - X).max())
 assert err < 1e-9, err
 print("pca: reconstruction error", err)
+# pybind11's Eigen casters with a converting argument (a module compiled with pybind11 < 2.12 and
+# run with NumPy 2 crashed here): the surface fit of an octahedron onto a larger one
+OV = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float64)
+OF = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]], np.int32)
+fit = m.fit_surface(m.RayScene(1.1 * OV, OF), OV, OF, np.array([0], np.int64), np.full((1, 3), 1 / 3),
+                    np.array([[0.37, 0.37, 0.37]]), m.SurfaceFitOptions())
+radius = np.linalg.norm(np.asarray(fit.vertices), axis=1)
+assert fit.steps > 0 and radius.shape == (6,) and np.all(np.abs(radius - 1.05) < 0.1), radius
+print("surface fit: radii", float(radius.min()), "to", float(radius.max()), "pybind11", m.pybind11_version)
 maps = open("/proc/self/maps").read() if sys.platform.startswith("linux") else ""
 paths = {line.split()[-1] for line in maps.splitlines() if line.split()[-1].startswith(("/usr/lib/", "/lib/"))}
 system = [p for p in paths if any(n in p for n in ("/libembree3", "/libosdCPU", "/libtbb", "/libopenblas",

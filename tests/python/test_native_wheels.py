@@ -171,3 +171,21 @@ def test_manifest_wheels_list_is_replaced_not_duplicated():
     starts = [m.start() for m in re.finditer(r"(?m)^wheels = \[", twice)]
     assert len(starts) == 1 and "b-1-cp313" in twice and "a-1-cp311" not in twice
     assert starts[0] < twice.index("\n[permissions]")
+
+
+def test_a_module_whose_pybind11_cannot_talk_to_numpy_2_is_refused_with_a_sentence():
+    """pybind11 before 2.12 calls NumPy 1's C API table: with NumPy 2 such a module crashed the
+    interpreter in fit_surface. bodymodel.core.native refuses that pair by name; the module this
+    build made says a pybind11 that works with the NumPy it runs with."""
+    import numpy
+
+    from bodymodel.core import native
+    problem = native.numpy_problem("2.10.3", "2.4.6")
+    assert problem and "pybind11 2.10.3" in problem and "NumPy 2.4.6" in problem and "numpy<2" in problem
+    for pybind11, numpy_version in (("2.10.3", "1.26.4"), ("2.12.0", "2.0.0"), ("3.1.0", "2.5.5"),
+                                    ("2.13.dev1", "2.1"), (None, "2.4.6")):
+        assert native.numpy_problem(pybind11, numpy_version) is None, (pybind11, numpy_version)
+    assert native.numpy_problem("2.11.1", "2.0.0rc1") is not None
+    built = getattr(native.lib, "pybind11_version", None)
+    assert built is not None, "the module does not say which pybind11 it was compiled with"
+    assert native.numpy_problem(built, numpy.__version__) is None
