@@ -61,6 +61,17 @@ def test_evaluate_command_on_the_bundled_sample(tmp_path):
     art = rep["shape_key_artifacts"]
     assert art["n_components"] == 5 and len(art["per_pc"]) == 5 and 0.0 <= art["folded_fraction"] <= 1.0
     assert "shape-key artifacts at +-3 sd" in p.stdout and "PC5" in p.stdout
+    assert "pictures_unavailable" not in rep
+    # a Python without matplotlib (a researcher's own venv): the figures all the same, no PNG, the reason
+    blocked = ("import sys; sys.modules['matplotlib'] = None; from bodymodel.core.cli import main; "
+               f"sys.exit(main(['evaluate', '--model', {str(tmp_path / 'm.npz')!r}, '--registered', {str(out)!r}, "
+               f"'--components', '5', '--out', {str(tmp_path / 'ev2')!r}]))")
+    p = subprocess.run([sys.executable, "-c", blocked], capture_output=True, text=True, env=env, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    rep2 = json.loads((tmp_path / "ev2" / "evaluation.json").read_text())
+    assert np.allclose(rep2["generalization_mm"], rep["generalization_mm"], rtol=1e-9)
+    assert "matplotlib" in rep2["pictures_unavailable"] and not (tmp_path / "ev2" / "model_curves.png").exists()
+    assert "pictures: not drawn (matplotlib" in p.stdout
     p = run("evaluate", "--model", tmp_path / "nope.npz")
     assert p.returncode != 0 and "Traceback" not in p.stderr
 

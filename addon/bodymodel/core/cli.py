@@ -175,6 +175,8 @@ def cmd_evaluate(args) -> int:
         print("\n".join(format_measurement_table(rep["measurements"])))
     elif "measurements_unavailable" in rep:
         print(f"measurements: not taken ({rep['measurements_unavailable']})")
+    if "pictures_unavailable" in rep:
+        print(f"pictures: not drawn ({rep['pictures_unavailable']})")
     print(f"figures in {rep['out_dir']}/evaluation.json")
     return 0
 

@@ -1,7 +1,8 @@
 """The `evaluate` command's report (bpy-free): a model's figures (core/model_quality.py), the
 body measurements of its registered shapes beside their scans' (core/measurements.py), and with
 ground truth the dense-correspondence error per body region (core/correspondence_error.py);
-written as OUT/evaluation.json with the curves and an error heatmap as PNG.
+written as OUT/evaluation.json with the curves and an error heatmap as PNG (the PNGs need matplotlib;
+without it the figures are written all the same and the report says why the pictures are missing).
 
     report = evaluate_model("model.npz", registered="OUT", truth="truth/", out_dir="eval/")
 """
@@ -18,6 +19,15 @@ __all__ = ["evaluate_model", "correspondence_against_truth", "measurements_of_re
 # ----------------------------------------------------------------------------------------------
 # the model's figures as JSON, curves and an error heatmap as PNG
 # ----------------------------------------------------------------------------------------------
+def pictures_unavailable() -> str | None:
+    """Why this Python cannot draw the report's PNGs (None: it can)."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError as exc:
+        return f"matplotlib cannot be imported in this Python ({exc}); 'pip install matplotlib' draws them"
+    return None
+
+
 def _plot_curves(path, figures: dict) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -54,6 +64,9 @@ def evaluate_model(model_path, registered=None, truth=None, out_dir=None, *, max
     report["shape_key_artifacts"] = shape_key_artifacts(model.mean, model.components, model.variances, model.faces)
     out = Path(out_dir) if out_dir else Path(model_path).with_suffix("")
     out.mkdir(parents=True, exist_ok=True)
+    no_pictures = pictures_unavailable()
+    if no_pictures:
+        report["pictures_unavailable"] = no_pictures
     if registered is not None:
         from .model_building import load_registered
 
@@ -62,23 +75,26 @@ def evaluate_model(model_path, registered=None, truth=None, out_dir=None, *, max
         gen = report["generalization_mm"]
         if len(gen) >= 10:
             report["generalization_mm_at_10"] = gen[9]
-        _plot_curves(out / "model_curves.png", report)
+        if not no_pictures:
+            _plot_curves(out / "model_curves.png", report)
         try:
             report["measurements"] = measurements_of_registered(stems, shapes, faces, info, registered)
         except ValueError as exc:   # e.g. a template without the measurements' landmarks
             report["measurements_unavailable"] = str(exc)
         if truth is not None:
             report["correspondence"] = correspondence_against_truth(
-                stems, shapes, faces, info, Path(truth), out, template_truth=template_truth)
+                stems, shapes, faces, info, Path(truth), out, template_truth=template_truth,
+                heatmap=not no_pictures)
     write_json(out / "evaluation.json", report)
     report["out_dir"] = str(out)
     return report
 
 
-def correspondence_against_truth(stems, shapes, faces, info, truth_dir, out, *, template_truth=None) -> dict:
-    """Dense-correspondence error of each registration against truth_dir/<stem>.npy (+ faces.npy)."""
+def correspondence_against_truth(stems, shapes, faces, info, truth_dir, out, *, template_truth=None,
+                                 heatmap: bool = True) -> dict:
+    """Dense-correspondence error of each registration against truth_dir/<stem>.npy (+ faces.npy);
+    heatmap: also out/correspondence_error.png."""
     from . import correspondence_error as ev
-    from .render import render_vertex_scalar
 
     tfaces = np.load(truth_dir / "faces.npy")
     template_v = info.get("template_vertices")
@@ -112,10 +128,12 @@ def correspondence_against_truth(stems, shapes, faces, info, truth_dir, out, *, 
         res["regions"] = ev.per_region_summary(E, labels)
     elif region_note:
         res["regions_unavailable"] = region_note
-    heat = np.nanmean(E, axis=0)
-    render_vertex_scalar(out / "correspondence_error.png", template_v, faces, heat,
-                         title=f"mean correspondence error over {len(errs)} scans (mm)", vmin=0.0,
-                         vmax=float(np.nanpercentile(heat, 99)), label="mm")
+    if heatmap:
+        from .render import render_vertex_scalar
+        heat = np.nanmean(E, axis=0)
+        render_vertex_scalar(out / "correspondence_error.png", template_v, faces, heat,
+                             title=f"mean correspondence error over {len(errs)} scans (mm)", vmin=0.0,
+                             vmax=float(np.nanpercentile(heat, 99)), label="mm")
     return res
 
 
