@@ -207,10 +207,13 @@ def test_model_rebuild_keeps_the_artists_ik(body, from_template):
     """A rebuilt BodyModel (a new model, or the same with the old BodyModel as its rigged
     template) keeps the artist's IK constraints after ours, with their targets and pole, and the
     IK works on the new body at PC01 +3 sigma. Without a template the old rig is replaced: its
-    constraints and the empties parented to it move to the new rig."""
+    constraints and the empties parented to it move to the new rig. With the old BodyModel as
+    template its rig stays the template's, and the empties go to the new rig all the same."""
     from bodymodel.blender import live_joints, model_object
     obj, arm, model = body
     _add_ik(arm, live_joints.stored(arm))
+    own = arm.pose.bones["lower_arm_r"].constraints.new("COPY_ROTATION")   # aimed at its own rig
+    own.name, own.target, own.subtarget, own.mute = "artist copy", arm, "lower_arm_l", True
     new = model_object.create_body_model(model, template_obj=obj if from_template else None)
     for mod in new.modifiers:
         if mod.type == "ARMATURE":
@@ -220,7 +223,14 @@ def test_model_rebuild_keeps_the_artists_ik(body, from_template):
     _stack_ok(arm)
     if not from_template:
         assert "BodyModel.Rig.replaced" not in bpy.data.objects
-        assert all(e.parent == arm for e in _chain_targets(arm).values())
+    else:
+        assert obj.name == "BodyModel.template" and obj.parent.name == "BodyModel.template.Rig"
+        assert obj.parent is not arm and obj.parent.parent is None
+    targets = _chain_targets(arm)
+    assert targets and all(e.parent == arm for e in targets.values()), \
+        {n: e.parent.name if e.parent else None for n, e in targets.items()}
+    assert bpy.data.objects["knee pole"].parent == arm
+    assert arm.pose.bones["lower_arm_r"].constraints["artist copy"].target == arm
     reg = live_joints.stored(arm)
     b = np.eye(5)[0] * 3.0
     model_object.set_coefficients(new, b)

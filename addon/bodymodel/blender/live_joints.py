@@ -455,8 +455,18 @@ def carry_artists_setup(src, dst) -> int:
                 if tgt.target == src:
                     tgt.target = dst
             n += 1
+    carry_children(src, dst)
+    return n
+
+
+def carry_children(src, dst, skip=()) -> int:
+    """The objects parented to the rig src (IK targets, poles, props), re-parented to dst with the
+    same parent inverse (so they keep their place relative to the rig); bone-parented ones keep
+    their bone when dst has it. src's deform armature and the objects in skip stay. Returns how
+    many moved."""
+    moved = 0
     for child in list(src.children):
-        if child.get(CONTROL_PROP) is not None:
+        if child.get(CONTROL_PROP) is not None or child in skip:
             continue   # a deform rig: src's own
         M = child.matrix_parent_inverse.copy()
         kind, bone = child.parent_type, child.parent_bone
@@ -464,7 +474,8 @@ def carry_artists_setup(src, dst) -> int:
         if kind == "BONE" and bone in dst.data.bones:
             child.parent_type, child.parent_bone = kind, bone
         child.matrix_parent_inverse = M
-    return n
+        moved += 1
+    return moved
 
 
 def _single_prop(drv, name, id_type, idb, path):

@@ -287,8 +287,20 @@ def _carry_rig(obj, template_obj) -> None:
     if pose_keys is not None:   # the artist's pose keys stay (the drivers were the template's)
         arm.animation_data_create().action = pose_keys
     arm.pop(live_joints.DEFORM_PROP, None)
+    for pb in arm.pose.bones:   # a constraint aimed at the template's rig aims at the copy
+        for con in pb.constraints:
+            for attr in ("target", "pole_target"):
+                if getattr(con, attr, None) == src_arm:
+                    setattr(con, attr, arm)
+            for tgt in getattr(con, "targets", ()):
+                if tgt.target == src_arm:
+                    tgt.target = arm
     for coll in obj.users_collection:
         coll.objects.link(arm)
+    if template_obj.bodymodel.role == "MODEL":
+        # a rebuild from the old BodyModel: the artist's IK targets, poles and props parented to its
+        # rig go with the new body (the kept template's rig is only the template's)
+        live_joints.carry_children(src_arm, arm, skip={template_obj})
     arm.bodymodel.role = "RIG"
     src_mod = next(m for m in template_obj.modifiers if m.type == "ARMATURE") \
         if any(m.type == "ARMATURE" for m in template_obj.modifiers) else None
