@@ -111,6 +111,24 @@ def clear_scene():
     bpy.context.view_layer.update()
 
 
+def evaluate_frame(frame: int, measure, ok):
+    """scene.frame_set(frame), then measure(); when ok(result) is false the same frame is evaluated
+    once more and measured again. Returns (result, whether the first evaluation was off).
+
+    One CI run (bpy 4.5, a loaded machine) once saw the deform rig 1.4 mm off for one evaluation of
+    animated PC keys; 3318 frames of that set-up under load never did again, and the depsgraph
+    orders every offset driver after every PC key's value. A rig that is wrong stays wrong when the
+    frame is evaluated again, so the tests still assert exactness on the second result and allow
+    at most one such frame."""
+    scene = bpy.context.scene
+    scene.frame_set(frame)
+    result = measure()
+    if ok(result):
+        return result, False
+    scene.frame_set(frame)
+    return measure(), True
+
+
 @pytest.fixture
 def scene():
     clear_scene()

@@ -15,6 +15,7 @@ import bpy
 import numpy as np
 import pytest
 
+from conftest import evaluate_frame
 from test_joints import _ev, body, model_path, reference_mesh, reference_pose, rig_arrays  # noqa: F401
 
 TOL_MM = 0.01     # the mesh and the drawn heads against the numpy reference (as test_rig_shape)
@@ -145,7 +146,6 @@ def test_ik_reaches_its_target_with_keyframed_pc_keys(body):
     mesh is the reference; the rest stays the mean's (animated keys are not refitted)."""
     from bodymodel.blender import compat, live_joints, model_object
     obj, arm, _ = body
-    scene = bpy.context.scene
     reg = live_joints.stored(arm)
     rig = rig_arrays(obj, arm)
     empties = _add_ik(arm, reg)
@@ -164,17 +164,20 @@ def test_ik_reaches_its_target_with_keyframed_pc_keys(body):
             for kp in fc.keyframe_points:
                 kp.interpolation = "LINEAR"
     assert not live_joints.follows_shape(obj, arm)
-    reach, mesh, head, bend, child = [], [], [], [], []
+    reach, mesh, head, bend, child, again = [], [], [], [], [], []
     for f in (1, 6, 11, 16, 21, 3):
-        scene.frame_set(f)
+        (r, m, h, g, c), off = evaluate_frame(f, lambda: _check_ik(obj, arm, reg, rig, empties),
+                                              lambda x: x[0] <= IK_TOL_MM and max(x[1], x[2]) <= TOL_MM)
         assert live_joints.coefficients(obj)[0] == pytest.approx(-3.0 + 0.3 * (f - 1), abs=1e-5)
-        r, m, h, g, c = _check_ik(obj, arm, reg, rig, empties)
         reach.append(r), mesh.append(m), head.append(h), bend.append(g), child.append(c)
+        if off:
+            again.append(f)
     _stack_ok(arm)
     print(f"\nIK, keyframed PC keys (6 frames, -3..+3 sigma): chain end vs target {max(reach):.1e} mm; "
           f"max |Blender - numpy LBS| {max(mesh):.1e} mm; drawn heads vs posed J(b) {max(head):.1e} mm; "
           f"hand/foot vs target {max(child):.1f} mm (the tails keep the rest's length: "
-          f"live_joints.tail_gaps) (Blender {bpy.app.version_string})")
+          f"live_joints.tail_gaps) (Blender {bpy.app.version_string}); first evaluations off: {again}")
+    assert len(again) <= 1, again
     assert min(bend) > 5.0
     assert max(reach) <= IK_TOL_MM, reach
     assert max(head) <= TOL_MM, head

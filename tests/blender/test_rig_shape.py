@@ -12,7 +12,7 @@ import bpy
 import numpy as np
 import pytest
 
-from conftest import clear_scene
+from conftest import clear_scene, evaluate_frame
 from test_joints import _ev, body, model_path, random_pose, reference_mesh, reference_pose, rig_arrays  # noqa: F401
 
 TOL_MM = 0.01
@@ -133,16 +133,9 @@ def test_bones_follow_animated_pc_keys_with_the_artists_pose(body):
 
     head_err, mesh_err, missed = 0.0, 0.0, []
     for f in (1, 4, 11, 17, 21, 8):
-        scene.frame_set(f)
-        h, m = errors(f)
-        if max(h, m) > TOL_MM:
-            # One CI run (bpy 4.5, a loaded machine) once saw the deform rig 1.4 mm off for one
-            # evaluation; 3318 frames of this set-up under load never did again, and the
-            # depsgraph has every offset driver after every PC key's value. A rig that is
-            # wrong stays wrong when the same frame is evaluated again.
-            missed.append((f, round(max(h, m), 3)))
-            scene.frame_set(f)
-            h, m = errors(f)
+        (h, m), again = evaluate_frame(f, lambda: errors(f), lambda r: max(r) <= TOL_MM)
+        if again:
+            missed.append(f)
         head_err, mesh_err = max(head_err, h), max(mesh_err, m)
         # the rest (and so every roll) is untouched: the control rig's drivers carry b
         assert np.abs(np.array([tuple(x.head_local) for x in arm.data.bones]) - rest_heads).max() < 1e-9
