@@ -447,16 +447,21 @@ def carry_artists_setup(src, dst) -> int:
         for con in pb.constraints:
             if con.name.startswith(PREFIX):
                 continue
-            new = to.constraints.copy(con)
-            for attr in ("target", "pole_target"):
-                if getattr(new, attr, None) == src:
-                    setattr(new, attr, dst)
-            for tgt in getattr(new, "targets", ()):   # the Armature constraint's list
-                if tgt.target == src:
-                    tgt.target = dst
+            retarget(to.constraints.copy(con), src, dst)
             n += 1
     carry_children(src, dst)
     return n
+
+
+def retarget(con, src, dst) -> None:
+    """A constraint's targets (target, pole target, the Armature constraint's list) that are the
+    rig src become the rig dst."""
+    for attr in ("target", "pole_target"):
+        if getattr(con, attr, None) == src:
+            setattr(con, attr, dst)
+    for tgt in getattr(con, "targets", ()):   # the Armature constraint's list
+        if tgt.target == src:
+            tgt.target = dst
 
 
 def carry_children(src, dst, skip=()) -> int:
@@ -467,7 +472,7 @@ def carry_children(src, dst, skip=()) -> int:
     moved = 0
     for child in list(src.children):
         if child.get(CONTROL_PROP) is not None or child in skip:
-            continue   # a deform rig: src's own
+            continue   # src's own deform rig, or one the caller keeps
         M = child.matrix_parent_inverse.copy()
         kind, bone = child.parent_type, child.parent_bone
         child.parent = dst

@@ -289,12 +289,7 @@ def _carry_rig(obj, template_obj) -> None:
     arm.pop(live_joints.DEFORM_PROP, None)
     for pb in arm.pose.bones:   # a constraint aimed at the template's rig aims at the copy
         for con in pb.constraints:
-            for attr in ("target", "pole_target"):
-                if getattr(con, attr, None) == src_arm:
-                    setattr(con, attr, arm)
-            for tgt in getattr(con, "targets", ()):
-                if tgt.target == src_arm:
-                    tgt.target = arm
+            live_joints.retarget(con, src_arm, arm)
     for coll in obj.users_collection:
         coll.objects.link(arm)
     if template_obj.bodymodel.role == "MODEL":
