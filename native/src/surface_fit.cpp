@@ -4,7 +4,6 @@
 #include <omp.h>
 
 #include <Eigen/Geometry>
-#include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
 #include <algorithm>
 #include <chrono>
@@ -17,6 +16,7 @@
 #include "bodymodel/errors.hpp"
 #include "bodymodel/normals.hpp"
 #include "bodymodel/refinement_inputs.hpp"
+#include "bodymodel/sparse_cholesky.hpp"
 
 namespace bodymodel {
 namespace {
@@ -245,7 +245,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   Points r_bary(R, 3);
   Eigen::VectorXd r_w(R);
   SurfaceFitResult res;
-  Eigen::SimplicialLDLT<Sparse> solver;
+  SupernodalCholesky solver;
   bool analysed = false;
   const double l0 = std::max(opt.smoothing.front(), min_smoothing);
 
@@ -313,13 +313,12 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
         }
       }
       if (!analysed) {  // the pattern is fixed: analysed once
-        solver.analyzePattern(A);
+        solver.analyze(A);
         analysed = true;
       }
-      solver.factorize(A);
+      const bool factored = solver.factorize(A);
       res.seconds_factorize += seconds_since(tf);
-      if (solver.info() != Eigen::Success)
-        throw NumericalError("Surface fit: the normal equations could not be factorised.");
+      if (!factored) throw NumericalError("Surface fit: the normal equations could not be factorised.");
       auto ts = Clock::now();
       Points xn = solver.solve(rhs);
       res.seconds_solve += seconds_since(ts);
