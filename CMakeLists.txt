@@ -110,11 +110,15 @@ if(BODYMODEL_OPENBLAS_STATIC)
 endif()
 foreach(_blas IN LISTS _bench_blas)
   string(TOLOWER "${_blas}" _name)
-  add_executable(bodymodel_bench_pca_${_name} EXCLUDE_FROM_ALL bench/pca_blas.cpp native/src/pca.cpp)
+  add_executable(bodymodel_bench_pca_${_name} EXCLUDE_FROM_ALL bench/pca_blas.cpp native/src/pca.cpp native/src/blas_threads.cpp)
   target_include_directories(bodymodel_bench_pca_${_name} PRIVATE native/include)
   target_link_libraries(bodymodel_bench_pca_${_name} PRIVATE Eigen3::Eigen OpenMP::OpenMP_CXX)
   bodymodel_use_blas(bodymodel_bench_pca_${_name} ${_blas})
 endforeach()
+
+# --- benchmark: the surface fit's factorisation, supernodal vs simplicial (bench/bench_factorisation.py) ---
+add_executable(bodymodel_bench_factorisation EXCLUDE_FROM_ALL bench/factorisation.cpp)
+target_link_libraries(bodymodel_bench_factorisation PRIVATE bodymodel_core)
 
 # --- tests ------------------------------------------------------------------
 enable_testing()

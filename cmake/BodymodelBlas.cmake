@@ -4,6 +4,8 @@
 # with DYNAMIC_ARCH, so its kernels are chosen for the CPU at run time). Eigen only calls BLAS
 # level-3 routines (no LAPACK), so none of OpenBLAS's Fortran objects are pulled in and the
 # module needs no libgfortran. Result variable: BODYMODEL_BLAS_LIBRARY (what was linked).
+# Where the BLAS is OpenBLAS, BODYMODEL_OPENBLAS is defined: native/src/blas_threads.cpp then sets
+# its thread count per entry point (one thread in the fits, all in the PCA).
 function(bodymodel_use_blas target mode)
   string(TOUPPER "${mode}" mode)
   if(mode STREQUAL "NONE")
@@ -26,10 +28,14 @@ function(bodymodel_use_blas target mode)
       target_link_libraries(${target} PUBLIC m)
     endif()
     set(lib "${BODYMODEL_OPENBLAS_STATIC}")
+    target_compile_definitions(${target} PUBLIC BODYMODEL_OPENBLAS)
   elseif(mode STREQUAL "SHARED")
     find_package(BLAS REQUIRED)
     target_link_libraries(${target} PUBLIC BLAS::BLAS)
     set(lib "${BLAS_LIBRARIES}")
+    if(BLAS_LIBRARIES MATCHES "openblas")
+      target_compile_definitions(${target} PUBLIC BODYMODEL_OPENBLAS)
+    endif()
   else()
     message(FATAL_ERROR "BODYMODEL_BLAS must be STATIC, SHARED or NONE, not '${mode}'.")
   endif()

@@ -7,6 +7,7 @@
 #include <limits>
 #include <sstream>
 
+#include "bodymodel/blas_threads.hpp"
 #include "bodymodel/errors.hpp"
 
 namespace bodymodel {
@@ -126,6 +127,7 @@ PcaModel pca_fit(const Eigen::Ref<const RowMatrix>& X, int n_components, PcaMeth
   if (n_components < 1)
     throw InvalidInput("PCA needs n_components >= 1, got " + std::to_string(n_components) + ".");
   check_finite_rows(X, "sample");
+  set_blas_threads(0);  // its products are large: every core (a fit before it may have set one)
 
   PcaModel model;
   model.mean = X.colwise().mean();

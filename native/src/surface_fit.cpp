@@ -13,6 +13,7 @@
 #include <utility>
 #include <vector>
 
+#include "bodymodel/blas_threads.hpp"
 #include "bodymodel/errors.hpp"
 #include "bodymodel/normals.hpp"
 #include "bodymodel/refinement_inputs.hpp"
@@ -236,6 +237,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   // ---- iterate
   const double min_cos = std::cos(opt.max_normal_angle_deg * kPi / 180.0);
   const int threads = opt.threads > 0 ? opt.threads : omp_get_max_threads();
+  set_blas_threads(1);  // the factorisation's fronts are small; concurrent fits must not queue for one pool
   Points x = s;
   Eigen::VectorXd w(k), dist(k);
   Points U(k, 3);

@@ -7,7 +7,11 @@
 #include <random>
 #include <set>
 
+#include <omp.h>
+
+#include "bodymodel/blas_threads.hpp"
 #include "bodymodel/errors.hpp"
+#include "bodymodel/pca.hpp"
 #include "bodymodel/surface_fit.hpp"
 #include "mesh_fixtures.hpp"
 
@@ -192,4 +196,17 @@ TEST(SurfaceFit, FacesTouchingBoundaryAreTheRimsRing) {
   const auto t = faces_touching_boundary(T);
   EXPECT_EQ(t.size(), 3u);
   for (auto v : t) EXPECT_EQ(v, 1);  // each uses vertex 2, 3 or 4, which lie on lone edges
+}
+
+TEST(SurfaceFit, RunsItsBlasCallsInItsOwnThreadAndThePcaOnEveryCore) {
+  // blas_threads.hpp: concurrent fits (register --jobs) must not queue for OpenBLAS's one pool.
+  if (blas_threads() == 0) GTEST_SKIP() << "this build's BLAS is not OpenBLAS (no thread pool to set)";
+  set_blas_threads(2);  // as a caller before may have left it, whatever the core count
+  const auto m = icosphere(100.0, 2);
+  RayScene scene(m.V, m.F);
+  run(scene, m.V, m.F, vertex_landmarks(m.V, m.F, m.V, 37));
+  EXPECT_EQ(blas_threads(), 1);
+  RowMatrix X = RowMatrix::Random(20, 30);
+  pca_fit(X, 3);
+  EXPECT_EQ(blas_threads(), omp_get_max_threads());
 }
