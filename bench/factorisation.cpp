@@ -7,7 +7,6 @@
 // V.bin: #V x 3 float64 (row-major), F.bin: #F x 3 int32, a template; the system is the fit's at a
 // smoothing length SMOOTHING (fraction of the diagonal): alpha L' M^-1 L + the data weights (each
 // vertex's area) + the anchor, in the fit's internal frame. Prints one JSON object.
-#include <Eigen/Geometry>
 #include <Eigen/SparseCholesky>
 #include <algorithm>
 #include <chrono>
@@ -16,6 +15,7 @@
 #include <fstream>
 #include <vector>
 
+#include "bodymodel/mesh_operators.hpp"
 #include "bodymodel/sparse_cholesky.hpp"
 
 namespace {
@@ -50,30 +50,13 @@ int main(int argc, char** argv) {
   const double ell = std::atof(argv[3]);
   const int repeats = std::max(1, std::atoi(argv[4]));
   const Eigen::Index n = static_cast<Eigen::Index>(vv.size() / 3), m = static_cast<Eigen::Index>(ff.size() / 3);
-  Eigen::MatrixXd V = Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>(vv.data(), n, 3);
-  const Eigen::MatrixXi F = Eigen::Map<Eigen::Matrix<int, Eigen::Dynamic, 3, Eigen::RowMajor>>(ff.data(), m, 3);
+  bodymodel::Points V = Eigen::Map<Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>(vv.data(), n, 3);
+  const bodymodel::Faces F = Eigen::Map<Eigen::Matrix<int, Eigen::Dynamic, 3, Eigen::RowMajor>>(ff.data(), m, 3);
   const double diag = (V.colwise().maxCoeff() - V.colwise().minCoeff()).norm();
   V = (V.rowwise() - V.colwise().mean()) / diag;
-  std::vector<Eigen::Triplet<double>> t;
-  Eigen::VectorXd area = Eigen::VectorXd::Zero(n);
-  for (Eigen::Index f = 0; f < m; ++f) {
-    for (int c = 0; c < 3; ++c) {
-      const int i = F(f, c), j = F(f, (c + 1) % 3), o = F(f, (c + 2) % 3);
-      const Eigen::Vector3d e1 = V.row(i) - V.row(o), e2 = V.row(j) - V.row(o);
-      const double cr = e1.cross(e2).norm();
-      const double w = std::clamp(cr > 1e-300 ? 0.5 * e1.dot(e2) / cr : 0.0, 0.0, 1e3);
-      t.emplace_back(i, j, -w);
-      t.emplace_back(j, i, -w);
-      t.emplace_back(i, i, w);
-      t.emplace_back(j, j, w);
-    }
-    const Eigen::Vector3d e1 = V.row(F(f, 1)) - V.row(F(f, 0)), e2 = V.row(F(f, 2)) - V.row(F(f, 0));
-    for (int c = 0; c < 3; ++c) area[F(f, c)] += e1.cross(e2).norm() / 6.0;
-  }
-  Sparse L(n, n);
-  L.setFromTriplets(t.begin(), t.end());
-  const Eigen::VectorXd minv = area.cwiseMax(1e-12 * area.mean()).cwiseInverse();
-  Sparse A = (ell * ell * ell * ell) * (Sparse(L.transpose()) * minv.asDiagonal() * L);
+  // The fit's own operators (mesh_operators.hpp), so that this solves what the fit solves.
+  const Eigen::VectorXd area = bodymodel::lumped_vertex_areas(V, F);
+  Sparse A = (ell * ell * ell * ell) * bodymodel::thin_plate_energy(V, F);
   for (Eigen::Index i = 0; i < n; ++i) A.coeffRef(i, i) += area[i] * (1.0 + 1e-6);
   A.makeCompressed();
   const Eigen::MatrixXd B = A * V;

@@ -179,7 +179,8 @@ void SupernodalCholesky::analyze(const Sparse& A) {
   // per fundamental supernode: columns, rows (its first column's count + 1), true entries, parent
   std::vector<int> nc(static_cast<size_t>(S0)), m(static_cast<size_t>(S0)), sparent(static_cast<size_t>(S0), -1);
   std::vector<double> truth(static_cast<size_t>(S0), 0.0);
-  std::vector<int> start_col(first.begin(), first.end() - 1), absorbed_by(static_cast<size_t>(S0), -1);
+  std::vector<int> start_col(first.begin(), first.end() - 1);
+  std::vector<char> absorbed(static_cast<size_t>(S0), 0);  // merged into its parent (which now starts at its columns)
   for (int s = 0; s < S0; ++s) {
     const int c0 = first[static_cast<size_t>(s)], c1 = first[static_cast<size_t>(s) + 1];
     nc[static_cast<size_t>(s)] = c1 - c0;
@@ -200,11 +201,11 @@ void SupernodalCholesky::analyze(const Sparse& A) {
     nc[static_cast<size_t>(p)] = cols;
     m[static_cast<size_t>(p)] = rows;
     truth[static_cast<size_t>(p)] += truth[static_cast<size_t>(s)];
-    absorbed_by[static_cast<size_t>(s)] = p;
+    absorbed[static_cast<size_t>(s)] = 1;
   }
   first_col_.clear();
   for (int s = 0; s < S0; ++s)
-    if (absorbed_by[static_cast<size_t>(s)] == -1) first_col_.push_back(start_col[static_cast<size_t>(s)]);
+    if (!absorbed[static_cast<size_t>(s)]) first_col_.push_back(start_col[static_cast<size_t>(s)]);
   first_col_.push_back(n);
   const int S = static_cast<int>(first_col_.size()) - 1;
   for (int s = 0; s < S; ++s)

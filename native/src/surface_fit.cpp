@@ -15,6 +15,7 @@
 
 #include "bodymodel/blas_threads.hpp"
 #include "bodymodel/errors.hpp"
+#include "bodymodel/mesh_operators.hpp"
 #include "bodymodel/normals.hpp"
 #include "bodymodel/refinement_inputs.hpp"
 #include "bodymodel/sparse_cholesky.hpp"
@@ -29,40 +30,6 @@ using Clock = std::chrono::steady_clock;
 using Sparse = Eigen::SparseMatrix<double>;
 
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
-
-// Lumped (one third of each adjacent face) vertex areas of (V, F).
-Eigen::VectorXd vertex_areas(const Points& V, const FacesRef& F) {
-  Eigen::VectorXd a = Eigen::VectorXd::Zero(V.rows());
-  for (Eigen::Index f = 0; f < F.rows(); ++f) {
-    const Eigen::RowVector3d e1 = V.row(F(f, 1)) - V.row(F(f, 0)), e2 = V.row(F(f, 2)) - V.row(F(f, 0));
-    const double third = e1.cross(e2).norm() / 6.0;
-    for (int c = 0; c < 3; ++c) a[F(f, c)] += third;
-  }
-  return a;
-}
-
-// Cotangent Laplacian (#V by #V, positive semi-definite: L = D - W) with each half-cotangent clamped
-// to [0, 1e3], so that obtuse or degenerate triangles never give a negative (non-smoothing) weight.
-Sparse cotangent_laplacian(const Points& V, const FacesRef& F) {
-  std::vector<Eigen::Triplet<double>> t;
-  t.reserve(static_cast<size_t>(F.rows()) * 12);
-  for (Eigen::Index f = 0; f < F.rows(); ++f) {
-    for (int c = 0; c < 3; ++c) {
-      const int i = F(f, c), j = F(f, (c + 1) % 3), o = F(f, (c + 2) % 3);
-      const Eigen::RowVector3d e1 = V.row(i) - V.row(o), e2 = V.row(j) - V.row(o);
-      const double cr = e1.cross(e2).norm();
-      double w = cr > 1e-300 ? 0.5 * e1.dot(e2) / cr : 0.0;
-      w = std::clamp(w, 0.0, 1e3);
-      t.emplace_back(i, j, -w);
-      t.emplace_back(j, i, -w);
-      t.emplace_back(i, i, w);
-      t.emplace_back(j, j, w);
-    }
-  }
-  Sparse L(V.rows(), V.rows());
-  L.setFromTriplets(t.begin(), t.end());
-  return L;
-}
 
 // Barycentric coordinates of a point q lying on triangle (a, b, c).
 Eigen::RowVector3d barycentric(const Eigen::RowVector3d& q, const Eigen::RowVector3d& a, const Eigen::RowVector3d& b,
@@ -139,20 +106,16 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   if (!(diag > 0.0)) throw InvalidInput("All start-shape vertices coincide; the template is degenerate.");
   const Points s = (S.rowwise() - centre) / diag;
   const Faces Fm = F;
-  const Eigen::VectorXd area = vertex_areas(s, F);
+  const Eigen::VectorXd area = lumped_vertex_areas(s, F);
   if (!(area.sum() > 0.0)) throw InvalidInput("Every template face has zero area; the template is degenerate.");
 
   // ---- smoothness operator K = L' M^-1 L and the fixed pattern of the system
-  const Sparse Lc = cotangent_laplacian(s, F);
-  Eigen::VectorXd minv(k);
-  const double area_floor = 1e-6 * area.sum() / static_cast<double>(k);
-  for (Eigen::Index i = 0; i < k; ++i) minv[i] = 1.0 / std::max(area[i], area_floor);
   // The weak pull to the start shape, per vertex: its area, or the mean area for a vertex that no
   // face uses (it has no other term and must keep its place, not make the system singular).
   Eigen::VectorXd anchor(k);
   const double mean_area = area.sum() / static_cast<double>(k);
   for (Eigen::Index i = 0; i < k; ++i) anchor[i] = kAnchorWeight * (area[i] > 0.0 ? area[i] : mean_area);
-  const Sparse K = Sparse(Lc.transpose()) * minv.asDiagonal() * Lc;
+  const Sparse K = thin_plate_energy(s, F);  // L' M^-1 L (mesh_operators.hpp)
   Sparse Z(k, k);  // the 1-ring and the diagonal with zero values: every data term stays inside
   {
     std::vector<Eigen::Triplet<double>> t;
@@ -219,7 +182,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   Eigen::VectorXd sample_area;
   if (opt.reverse_weight > 0.0) {
     const Points SN = vertex_normals(SV, SF, NormalWeighting::Mean);
-    const Eigen::VectorXd sarea = vertex_areas(SV, SF) / (diag * diag);
+    const Eigen::VectorXd sarea = lumped_vertex_areas(SV, SF) / (diag * diag);
     const Eigen::Index want = opt.reverse_samples > 0 ? opt.reverse_samples : (k + 3) / 4;
     const Eigen::Index n = SV.rows();
     const Eigen::Index stride = std::max<Eigen::Index>(1, n / std::max<Eigen::Index>(1, want));

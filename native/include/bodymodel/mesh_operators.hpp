@@ -1,0 +1,27 @@
+// Discrete differential operators on a triangle mesh, shared by the surface fit and its benchmark.
+//
+//   Eigen::VectorXd a = lumped_vertex_areas(V, F);     // one third of each adjacent face's area
+//   Sparse L = cotangent_laplacian(V, F);              // L = D - W, positive semi-definite
+//   Sparse K = thin_plate_energy(V, F);                // L' M^-1 L: x' K x is the thin-plate (bending) energy
+//
+// Each half-cotangent of the Laplacian is clamped to [0, 1e3], so that an obtuse or degenerate
+// triangle never gives a negative (non-smoothing) weight, and the lumped mass M has a floor (a vertex
+// no face uses, or one of only degenerate faces, keeps K finite).
+#pragma once
+#include <Eigen/SparseCore>
+
+#include "bodymodel/types.hpp"
+
+namespace bodymodel {
+
+// Lumped vertex areas of (V, F): each face's area split equally among its three corners (#V).
+Eigen::VectorXd lumped_vertex_areas(const PointsRef& V, const FacesRef& F);
+
+// Cotangent Laplacian (#V by #V, symmetric, rows summing to zero), half-cotangents clamped to [0, 1e3].
+Eigen::SparseMatrix<double> cotangent_laplacian(const PointsRef& V, const FacesRef& F);
+
+// The thin-plate operator K = L' M^-1 L of (V, F): L the clamped cotangent Laplacian, M the lumped
+// areas with a floor of 1e-6 of the mean vertex area. Symmetric positive semi-definite, on the 2-ring.
+Eigen::SparseMatrix<double> thin_plate_energy(const PointsRef& V, const FacesRef& F);
+
+}  // namespace bodymodel
