@@ -4,6 +4,9 @@
 #include <Eigen/Cholesky>
 #include <Eigen/OrderingMethods>
 #include <algorithm>
+#include <list>
+#include <memory>
+#include <mutex>
 #include <utility>
 
 #include "bodymodel/errors.hpp"
@@ -299,7 +302,44 @@ void SupernodalCholesky::analyze(const Sparse& A) {
     rel_start_[static_cast<size_t>(s) + 1] = rel_start_[static_cast<size_t>(s)] + static_cast<int>(rel_of[static_cast<size_t>(s)].size());
     rel_.insert(rel_.end(), rel_of[static_cast<size_t>(s)].begin(), rel_of[static_cast<size_t>(s)].end());
   }
-  values_.assign(static_cast<size_t>(panel_start_.back()), 0.0);
+  values_.clear();  // sized by factorize (a shared analysis is kept without them)
+}
+
+namespace {
+struct SharedAnalysis {
+  Eigen::Index n;
+  std::vector<int> outer, inner;  // the pattern
+  std::shared_ptr<const SupernodalCholesky> analysis;
+};
+std::mutex shared_mutex;
+std::list<SharedAnalysis> shared_analyses;  // most recently used first
+
+bool same_pattern(const SharedAnalysis& e, const Eigen::SparseMatrix<double>& A) {
+  const Eigen::Index n = A.cols(), nnz = A.nonZeros();
+  return e.n == n && static_cast<Eigen::Index>(e.inner.size()) == nnz &&
+         std::equal(e.outer.begin(), e.outer.end(), A.outerIndexPtr()) &&
+         std::equal(e.inner.begin(), e.inner.end(), A.innerIndexPtr());
+}
+}  // namespace
+
+bool SupernodalCholesky::analyze_shared(const Sparse& A) {
+  if (A.isCompressed() && A.rows() == A.cols()) {
+    std::lock_guard<std::mutex> lock(shared_mutex);
+    for (auto it = shared_analyses.begin(); it != shared_analyses.end(); ++it)
+      if (same_pattern(*it, A)) {
+        *this = *it->analysis;
+        shared_analyses.splice(shared_analyses.begin(), shared_analyses, it);
+        return true;
+      }
+  }
+  analyze(A);  // outside the lock (two threads may analyse one new pattern at once: both are right)
+  SharedAnalysis e{n_, std::vector<int>(A.outerIndexPtr(), A.outerIndexPtr() + A.cols() + 1),
+                   std::vector<int>(A.innerIndexPtr(), A.innerIndexPtr() + A.nonZeros()),
+                   std::make_shared<const SupernodalCholesky>(*this)};
+  std::lock_guard<std::mutex> lock(shared_mutex);
+  shared_analyses.push_front(std::move(e));
+  while (shared_analyses.size() > static_cast<size_t>(kAnalysesKept)) shared_analyses.pop_back();
+  return false;
 }
 
 bool SupernodalCholesky::factorize(const Sparse& A) {
@@ -308,6 +348,7 @@ bool SupernodalCholesky::factorize(const Sparse& A) {
     throw InvalidInput("Sparse Cholesky: the matrix does not have the analysed pattern.");
   const double* a = A.valuePtr();
   const int S = static_cast<int>(supernodes());
+  values_.resize(static_cast<size_t>(panel_start_.back()));
   std::vector<Eigen::MatrixXd> update(static_cast<size_t>(S));
   Eigen::MatrixXd front;
   for (int s = 0; s < S; ++s) {

@@ -277,8 +277,8 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
           for (int b = 0; b < 3; ++b) val[face_at[static_cast<size_t>(9 * f + 3 * a + b)]] += r_w[q] * r_bary(q, a) * r_bary(q, b);
         }
       }
-      if (!analysed) {  // the pattern is fixed: analysed once
-        solver.analyze(A);
+      if (!analysed) {  // the pattern is fixed (the template's faces): analysed once per run of scans
+        solver.analyze_shared(A);
         analysed = true;
       }
       const bool factored = solver.factorize(A);

@@ -3,6 +3,7 @@
 
 #include <Eigen/SparseCholesky>
 #include <random>
+#include <thread>
 
 #include "bodymodel/errors.hpp"
 #include "bodymodel/sparse_cholesky.hpp"
@@ -130,6 +131,70 @@ TEST(SupernodalCholesky, BadInputIsRefused) {
   EXPECT_THROW(chol.factorize(B), InvalidInput);  // another pattern
   ASSERT_TRUE(chol.factorize(A));
   EXPECT_THROW(chol.solve(random_rhs(A.rows() + 1, 3, 1)), InvalidInput);
+}
+
+// The same mesh with its vertices relabelled (reversed): the same size and number of entries, another pattern.
+testing::TestMesh relabelled(testing::TestMesh m) {
+  const int n = static_cast<int>(m.V.rows());
+  for (Eigen::Index f = 0; f < m.F.rows(); ++f)
+    for (int c = 0; c < 3; ++c) m.F(f, c) = n - 1 - m.F(f, c);
+  m.V = m.V.colwise().reverse().eval();
+  return m;
+}
+
+RowMatrix solved(SupernodalCholesky& chol, const Sparse& A) {
+  EXPECT_TRUE(chol.factorize(A));
+  return chol.solve(random_rhs(A.rows(), 3, 5));
+}
+
+TEST(SupernodalCholesky, SharedAnalysisIsReusedForTheSamePatternOnly) {
+  // isolated vertices make these patterns this test's own (no other test analyses them)
+  const auto m = testing::icosphere(1.0, 2);
+  const Sparse A = mesh_system(m, 0.3, 11), A2 = mesh_system(m, 2.0, 11), B = mesh_system(relabelled(m), 0.3, 11);
+  ASSERT_EQ(A.rows(), B.rows());
+  ASSERT_EQ(A.nonZeros(), B.nonZeros());
+  SupernodalCholesky fresh, first, second, other;
+  fresh.analyze(A);
+  EXPECT_FALSE(first.analyze_shared(A));
+  EXPECT_TRUE(second.analyze_shared(A2));  // the same pattern, other values
+  EXPECT_FALSE(other.analyze_shared(B));   // another pattern of the same size: analysed anew
+  const RowMatrix x = solved(fresh, A2);
+  EXPECT_EQ(Eigen::MatrixXd(solved(second, A2) - x).cwiseAbs().maxCoeff(), 0.0);  // the same analysis, bit for bit
+  EXPECT_EQ(Eigen::MatrixXd(solved(first, A2) - x).cwiseAbs().maxCoeff(), 0.0);
+  const RowMatrix b = random_rhs(B.rows(), 3, 5);
+  EXPECT_LT((B * Eigen::MatrixXd(solved(other, B)) - Eigen::MatrixXd(b)).norm(), 1e-10 * b.norm());
+  // the cache keeps the last kAnalysesKept patterns: after as many new ones, A is analysed anew
+  for (int extra = 0; extra < SupernodalCholesky::kAnalysesKept; ++extra) {
+    SupernodalCholesky c;
+    EXPECT_FALSE(c.analyze_shared(mesh_system(m, 1.0, 12 + extra)));
+  }
+  SupernodalCholesky again;
+  EXPECT_FALSE(again.analyze_shared(A));
+  EXPECT_TRUE(again.analyze_shared(A));
+}
+
+TEST(SupernodalCholesky, SharedAnalysisFromTwoThreadsAtOnce) {
+  const auto m = testing::icosphere(1.0, 3);
+  const Sparse A = mesh_system(m, 1e-3, 3);
+  SupernodalCholesky reference;
+  reference.analyze(A);
+  const RowMatrix x = solved(reference, A);
+  std::vector<RowMatrix> results(4);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t)
+    threads.emplace_back([&, t] {
+      for (int r = 0; r < 5; ++r) {
+        SupernodalCholesky chol;
+        chol.analyze_shared(A);
+        if (!chol.factorize(A)) return;
+        results[static_cast<size_t>(t)] = chol.solve(random_rhs(A.rows(), 3, 5));
+      }
+    });
+  for (auto& th : threads) th.join();
+  for (const auto& r : results) {
+    ASSERT_EQ(r.rows(), A.rows());
+    EXPECT_EQ(Eigen::MatrixXd(r - x).cwiseAbs().maxCoeff(), 0.0);
+  }
 }
 
 }  // namespace

@@ -3,6 +3,7 @@
 //
 //   SupernodalCholesky chol;
 //   chol.analyze(A);               // once per pattern: ordering, elimination tree, supernodes
+//   chol.analyze_shared(A);        // the same, reusing this process's analysis of an identical pattern
 //   if (!chol.factorize(A)) ...    // any values on that pattern (false: A is not positive definite)
 //   RowMatrix X = chol.solve(B);   // B #n by any number of right-hand sides
 //
@@ -38,6 +39,12 @@ class SupernodalCholesky {
   // Ordering and symbolic factorisation of A's pattern (square, compressed, both triangles stored).
   // Throws InvalidInput when A is not square or its pattern is not symmetric.
   void analyze(const Sparse& A);
+  // analyze(A), but a pattern analysed by analyze_shared before (in this process, by any thread: the
+  // surface fit's system depends only on the template's faces, the same for every scan of a run) is
+  // copied from a cache of the last kAnalysesKept patterns instead (identical result; the patterns
+  // are compared entry by entry). Returns true when the analysis came from the cache.
+  bool analyze_shared(const Sparse& A);
+  static constexpr int kAnalysesKept = 4;
   // Numeric factorisation of A, which must have the analysed pattern (same nonzeros, same order).
   // Returns false when A is not (numerically) positive definite.
   bool factorize(const Sparse& A);
