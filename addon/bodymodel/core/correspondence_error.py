@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .mesh_geometry import unit_face_normals
 from .surface_points import SurfacePoints, closest_surface_points
 
 __all__ = [
@@ -78,9 +79,7 @@ def correspondence_error_components(registered, subject_truth, faces, face_idx, 
     R = _as_points(registered, "registered")
     T = _as_points(subject_truth, "subject_truth")
     tri = np.asarray(faces)[np.asarray(face_idx, np.int64)]
-    n = np.cross(T[tri[:, 1]] - T[tri[:, 0]], T[tri[:, 2]] - T[tri[:, 0]])
-    ln = np.linalg.norm(n, axis=1, keepdims=True)
-    n = np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+    n = unit_face_normals(T, tri)
     d = R - carried_positions(T, faces, face_idx, bary)
     dn = np.einsum("ij,ij->i", d, n)
     return np.abs(dn), np.linalg.norm(d - dn[:, None] * n, axis=1)

@@ -23,6 +23,8 @@ from typing import Iterator, Optional, Union
 
 import numpy as np
 
+from .mesh_geometry import unit_face_normals
+
 __all__ = [
     "Mesh",
     "PolygonMesh",
@@ -1005,9 +1007,7 @@ def _write_obj(path, V, corners, counts, C, binary, precision):
 
 def _write_stl(path, V, F, binary):
     tri = V[F]  # (m,3,3)
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    ln = np.linalg.norm(n, axis=1, keepdims=True)
-    n = np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+    n = unit_face_normals(V, F)
     with atomic_write(path, "wb") as f:
         if binary:
             header = b"binary STL written by bodymodel".ljust(80, b" ")

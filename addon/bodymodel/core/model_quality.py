@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .mesh_geometry import face_cross
 from .pca import fit_pca
 
 __all__ = ["compactness", "generalization", "specificity", "stature_of", "pc_stature_correlation",
@@ -112,9 +113,6 @@ def model_quality(shapes, max_components: int = 15, specificity_samples: int = 2
 # ----------------------------------------------------------------------------------------------
 # shape-key artifacts: folded faces and roughness at +-sigma along each PC
 # ----------------------------------------------------------------------------------------------
-def _face_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Unnormalised face normals (m,3) (length = twice the area)."""
-    return np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
 
 
 def interior_edges(F: np.ndarray):
@@ -145,7 +143,7 @@ def _signed_dihedral(V: np.ndarray, n: np.ndarray, edges) -> np.ndarray:
 
 def signed_fold_angles(V: np.ndarray, F: np.ndarray, edges) -> np.ndarray:
     """The signed dihedral angle (radians) at each of interior_edges(F), on the vertices V."""
-    return _signed_dihedral(V, _unit(_face_normals(V, F))[0], edges)
+    return _signed_dihedral(V, _unit(face_cross(V, F))[0], edges)
 
 
 def _unit(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -193,7 +191,7 @@ def shape_key_artifacts(mean, components, variances, faces, n_components: int = 
     if not sigma > 0 or not 0 < fold_deg < 180:
         raise ValueError(f"sigma must be > 0 and fold_deg in (0, 180); got {sigma}, {fold_deg}")
     n = int(min(max(int(n_components), 0), P.shape[0]))
-    n0, a0 = _unit(_face_normals(M, F))
+    n0, a0 = _unit(face_cross(M, F))
     ok = a0 > 1e-12 * max(float(np.median(a0)) if a0.size else 0.0, 1e-300)
     m_ok = int(ok.sum())
     edges = interior_edges(F) if F.size else (np.zeros(0, np.int64),) * 4
@@ -203,7 +201,7 @@ def shape_key_artifacts(mean, components, variances, faces, n_components: int = 
     cos_fold = np.cos(np.radians(fold_deg))
 
     def body(x):
-        nx, ax = _unit(_face_normals(x, F))
+        nx, ax = _unit(face_cross(x, F))
         folded = ok & ((np.einsum("ij,ij->i", nx, n0) < cos_fold) | (ax <= 1e-12 * a0))
         d = _signed_dihedral(x, nx, edges) - theta0
         d = np.abs((d + np.pi) % (2 * np.pi) - np.pi)

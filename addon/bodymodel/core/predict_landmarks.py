@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .correspondence import RayScene
+from .mesh_geometry import face_areas
 from .person_fit import fit_scan, model_anchors
 from .pca import rigid_transform
 from .shape_fit import ModelFit, fit_shape
@@ -129,9 +130,7 @@ class Prediction:
 # ----------------------------------------------------------------------------------- geometry
 
 def _face_areas_centroids(vertices, faces):
-    tri = vertices[faces]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    return area, tri.mean(axis=1)
+    return face_areas(vertices, faces), vertices[faces].mean(axis=1)
 
 
 def principal_axes(vertices, faces):

@@ -19,6 +19,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from .landmarks import mirror_partner
+from .mesh_geometry import face_areas
 
 # A person (child to very tall adult) is between these heights, in metres.
 MIN_BODY_HEIGHT_M = 0.3
@@ -111,9 +112,7 @@ def check_mesh(vertices, faces, *, label: str, role: str = "scan", units: str | 
     lo, hi = V[used].min(axis=0), V[used].max(axis=0)
     height = float((hi - lo).max())
     diagonal = float(np.linalg.norm(hi - lo))
-    e1 = V[F[:, 1]] - V[F[:, 0]]
-    e2 = V[F[:, 2]] - V[F[:, 0]]
-    areas = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
+    areas = face_areas(V, F)
     area = float(areas.sum())
     degenerate = areas <= DEGENERATE_AREA * max(height, 1e-300) ** 2
     n_deg = int(degenerate.sum())
