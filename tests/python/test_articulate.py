@@ -165,3 +165,15 @@ def test_the_template_owns_its_rig_built_once_and_dropped_with_it(mannequin):
     for _ in range(2):   # the reason is kept and raised each time, naming the landmarks it needs
         with pytest.raises(ValueError, match="olecranon_l, olecranon_r"):
             no_arms.limb_rig()
+
+
+def test_points_are_posed_with_the_weights_of_their_own_nearest_vertex_each_call(mannequin):
+    # pose_points remembers the nearest vertices of points it has seen (the template's landmarks,
+    # every scan): other points must still get their own, and the remembered ones the same answer
+    mesh, lms, rig = mannequin
+    R, t = posed_copy(rig, {"upper_arm_l": ((0, 1, 0), 30.0), "shin_r": ((1, 0, 0), 20.0)})
+    hand, foot = mesh.vertices[np.argmax(mesh.vertices[:, 0])], mesh.vertices[np.argmin(mesh.vertices[:, 2])]
+    for P in (np.array([hand]), np.array([foot]), np.array([hand])):
+        nearest = np.argmin(((mesh.vertices - P[0]) ** 2).sum(1))
+        expected = rig.pose(R, t, vertices=P, weights=rig.weights[[nearest]])
+        np.testing.assert_array_equal(rig.pose_points(P, R, t), expected)

@@ -102,6 +102,7 @@ class LimbRig:
     weights: np.ndarray                # (k,B) skin weights of the template's vertices
     vertices: np.ndarray               # (k,3) the template's vertices
     landmarks: dict                    # the template's landmarks the rig was placed from
+    _nearest: dict = field(default_factory=dict, repr=False, compare=False)   # points' bytes -> nearest vertices
 
     @classmethod
     def from_template(cls, vertices, faces, landmarks) -> "LimbRig":
@@ -127,8 +128,13 @@ class LimbRig:
         P = np.asarray(points, np.float64).reshape(-1, 3)
         if P.shape[0] == 0:
             return P.copy()
-        d2 = ((P[:, None, :] - self.vertices[None, :, :]) ** 2).sum(-1)
-        nearest = np.argmin(d2, axis=1)
+        key = P.tobytes()
+        nearest = self._nearest.get(key)
+        if nearest is None:   # the same template landmarks come with every scan: found once (~15 ms)
+            nearest = np.argmin(((P[:, None, :] - self.vertices[None, :, :]) ** 2).sum(-1), axis=1)
+            if len(self._nearest) >= 16:
+                self._nearest.clear()
+            self._nearest[key] = nearest
         return self.pose(R, t, vertices=P, weights=self.weights[nearest])
 
     def unpose(self, points, pose: "ScanPose", iterations: int = 2, weights=None) -> np.ndarray:
