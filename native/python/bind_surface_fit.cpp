@@ -17,6 +17,7 @@ void bind_surface_fit(py::module_& m) {
       .def(py::init<>())
       .def_readwrite("smoothing", &SurfaceFitOptions::smoothing)
       .def_readwrite("max_distance", &SurfaceFitOptions::max_distance)
+      .def_readwrite("normal_scale", &SurfaceFitOptions::normal_scale)
       .def_readwrite("iterations_per_stage", &SurfaceFitOptions::iterations_per_stage)
       .def_readwrite("max_normal_angle_deg", &SurfaceFitOptions::max_normal_angle_deg)
       .def_readwrite("normal_weight", &SurfaceFitOptions::normal_weight)

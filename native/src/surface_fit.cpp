@@ -92,6 +92,10 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
     throw InvalidInput("Give one match distance per smoothing stage, or one for all stages.");
   for (double d : opt.max_distance)
     if (!(d > 0.0) || !std::isfinite(d)) throw InvalidInput("Every match distance must be a finite number > 0.");
+  if (opt.normal_scale.size() > 1 && opt.normal_scale.size() != stages)
+    throw InvalidInput("Give one normal-term scale per smoothing stage, one for all stages, or none (= the match distances).");
+  for (double d : opt.normal_scale)
+    if (!(d > 0.0) || !std::isfinite(d)) throw InvalidInput("Every normal-term scale must be a finite number > 0.");
   if (opt.iterations_per_stage < 1) throw InvalidInput("iterations_per_stage must be at least 1.");
   if (!(opt.reverse_weight >= 0.0) || !(opt.landmark_weight >= 0.0) || !std::isfinite(opt.landmark_decay))
     throw InvalidInput("reverse_weight and landmark_weight must be >= 0, landmark_decay finite.");
@@ -220,7 +224,9 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
     const double beta = opt.landmark_weight * std::pow(ell / l0, opt.landmark_decay);
     const double dmax = (opt.max_distance.size() == 1 ? opt.max_distance[0] : opt.max_distance[stage]) * diag;
     const double half = 0.5 * dmax;
-    const double nw = opt.normal_weight * dmax * dmax;  // the matches' normal term, in squared scan units
+    const std::vector<double>& ns = opt.normal_scale.empty() ? opt.max_distance : opt.normal_scale;
+    const double nscale = (ns.size() == 1 ? ns[0] : ns[stage]) * diag;
+    const double nw = opt.normal_weight * nscale * nscale;  // the matches' normal term, in squared scan units
     for (int it = 0; it < opt.iterations_per_stage; ++it, ++res.steps) {
       auto tm = Clock::now();
       const Points X = (x * diag).rowwise() + centre;  // current, in scan units

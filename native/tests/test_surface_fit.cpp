@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <random>
@@ -140,6 +141,11 @@ TEST(SurfaceFit, RejectsBadSchedulesAndInputs) {
   o.max_distance = {0.1, 0.1};  // neither one nor one per stage
   EXPECT_THROW(run(scene, m.V, m.F, lm, o), InvalidInput);
   o = SurfaceFitOptions();
+  o.normal_scale = {0.01, 0.01};  // neither none, one, nor one per stage
+  EXPECT_THROW(run(scene, m.V, m.F, lm, o), InvalidInput);
+  o.normal_scale = {0.0};
+  EXPECT_THROW(run(scene, m.V, m.F, lm, o), InvalidInput);
+  o = SurfaceFitOptions();
   o.normal_weight = -1.0;
   EXPECT_THROW(run(scene, m.V, m.F, lm, o), InvalidInput);
   Points bad = m.V;
@@ -148,6 +154,42 @@ TEST(SurfaceFit, RejectsBadSchedulesAndInputs) {
   Faces badf = m.F;
   badf(0, 0) = static_cast<int>(m.V.rows());
   EXPECT_THROW(fit_surface(scene, m.V, badf, lm.face, lm.bary, lm.target, SurfaceFitOptions()), InvalidInput);
+}
+
+TEST(SurfaceFit, ReachesABumpTheSmoothStagesLeaveOut) {
+  // The scan is the sphere with a bump (height 12, sigma 25 on a radius of 100), landmarks on the
+  // scan every 97th vertex: the smooth stages follow the bump only in part, so the detailed ones
+  // find its top a few units off. One match bound for all stages (the default, 0.016 of the
+  // diagonal: 5.5) matches it there and the fit climbs it; a bound that shrinks with the smoothing
+  // (to 0.004 of the diagonal, 1.4) leaves its top unmatched and the fit below it.
+  const auto t = icosphere(100.0, 4);
+  auto s = icosphere(100.0, 5);
+  const Eigen::RowVector3d top(0.0, 0.0, 1.0);
+  auto bump = [&](const Eigen::RowVector3d& u) {
+    const double g = 100.0 * std::acos(std::clamp(u.dot(top), -1.0, 1.0));  // arc length from the top
+    return 12.0 * std::exp(-0.5 * g * g / (25.0 * 25.0));
+  };
+  for (Eigen::Index i = 0; i < s.V.rows(); ++i) {
+    const Eigen::RowVector3d u = s.V.row(i).normalized();
+    s.V.row(i) = u * (100.0 + bump(u));
+  }
+  RayScene scene(s.V, s.F);
+  Points on_scan = t.V;  // the landmarks' targets: where the template's vertices lie on the scan
+  for (Eigen::Index i = 0; i < t.V.rows(); ++i) {
+    const Eigen::RowVector3d u = t.V.row(i).normalized();
+    on_scan.row(i) = u * (100.0 + bump(u));
+  }
+  const Landmarks lm = vertex_landmarks(t.V, t.F, on_scan, 97);
+  Eigen::Index apex = 0;
+  t.V.col(2).maxCoeff(&apex);
+  const SurfaceFitResult fit = run(scene, t.V, t.F, lm);
+  EXPECT_GT(fit.weights[apex], 0.0);
+  EXPECT_NEAR(fit.vertices.row(apex).norm(), 112.0, 3.0);
+  SurfaceFitOptions shrinking;
+  shrinking.max_distance = {0.021, 0.016, 0.0105, 0.008, 0.0063, 0.005, 0.004};
+  const SurfaceFitResult shrunk = run(scene, t.V, t.F, lm, shrinking);
+  EXPECT_EQ(shrunk.weights[apex], 0.0);
+  EXPECT_LT(shrunk.vertices.row(apex).norm(), fit.vertices.row(apex).norm() - 2.0) << shrunk.vertices.row(apex).norm();
 }
 
 TEST(SurfaceFit, AVertexNoFaceUsesKeepsItsPlace) {

@@ -152,14 +152,15 @@ def refine_nicp(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmar
 # Smooth surface fit (native surface_fit.hpp): the default refinement. Its options are the native
 # struct itself (one place for the defaults: the header), built here with keyword overrides.
 # ---------------------------------------------------------------------------------------------
-SURFACE_FIT_FIELDS = ("smoothing", "max_distance", "iterations_per_stage", "max_normal_angle_deg", "normal_weight",
+SURFACE_FIT_FIELDS = ("smoothing", "max_distance", "normal_scale", "iterations_per_stage", "max_normal_angle_deg", "normal_weight",
                       "reverse_weight", "reverse_samples", "landmark_weight", "landmark_decay",
                       "reject_boundary", "threads")
 
 
 # Model-prior rounds start from a model fit that is already close: the surface fit's last four
 # stages (the default schedule's, surface_fit.hpp) refine it.
-PRIOR_SMOOTHING = {"smoothing": (0.025, 0.018, 0.013, 0.009), "max_distance": (0.008, 0.0063, 0.005, 0.004)}
+PRIOR_SMOOTHING = {"smoothing": (0.025, 0.018, 0.013, 0.009), "max_distance": (0.008, 0.0063, 0.005, 0.004),
+                   "normal_scale": (0.008, 0.0063, 0.005, 0.004)}
 
 
 def surface_fit_options(**overrides):
@@ -168,7 +169,7 @@ def surface_fit_options(**overrides):
     for key, value in overrides.items():
         if key not in SURFACE_FIT_FIELDS:
             raise ValueError(f"unknown surface-fit option {key!r}; use one of {', '.join(SURFACE_FIT_FIELDS)}")
-        if key in ("smoothing", "max_distance"):
+        if key in ("smoothing", "max_distance", "normal_scale"):
             value = [float(v) for v in value]
         setattr(o, key, value)
     return o
@@ -207,10 +208,11 @@ def fit_surface(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmar
 
 def _stages(o, first: int, last: int):
     """A copy of the options with stages first..last-1 of the schedule."""
-    d = list(o.max_distance)
-    sub = surface_fit_options(**{k: getattr(o, k) for k in SURFACE_FIT_FIELDS if k not in ("smoothing", "max_distance")})
-    sub.smoothing = list(o.smoothing)[first:last]
-    sub.max_distance = d if len(d) == 1 else d[first:last]
+    per_stage = ("smoothing", "max_distance", "normal_scale")
+    sub = surface_fit_options(**{k: getattr(o, k) for k in SURFACE_FIT_FIELDS if k not in per_stage})
+    for k in per_stage:
+        v = list(getattr(o, k))
+        setattr(sub, k, v if len(v) <= 1 else v[first:last])
     return sub
 
 

@@ -39,7 +39,7 @@
 // vs template vertex normal; template face vs scan vertex normal), the match must lie within the
 // stage's distance, and no match may land on a face that touches a boundary (a hole's rim in the
 // scan, or in the template); robust weight rho = 1 / (1 + (d / (0.5 max_distance_s))^2). Of the
-// faces that pass, the match is the point minimising d^2 + normal_weight * max_distance_s^2 *
+// faces that pass, the match is the point minimising d^2 + normal_weight * (normal_scale_s diag)^2 *
 // (1 - n . n_f) (n the query's normal, n_f the face's): where a closer face is turned away, the
 // match goes to a nearby one that faces the same way, so curved parts (the sides of a limb, a
 // knee, the chest) pull each other into place along the surface, not only across it.
@@ -64,11 +64,21 @@ struct SurfaceFitOptions {
   // Measured on the shared population (bench/ACCURACY.md): five stages down to 0.018 (about 34 mm
   // on a body) gave 11.87 mm mean error, seven down to 0.009 11.32 mm with the same folds.
   std::vector<double> smoothing = {0.08, 0.05, 0.035, 0.025, 0.018, 0.013, 0.009};
-  // Match distance bound per stage (fraction of the diagonal); one value per stage, or one for all.
-  std::vector<double> max_distance = {0.021, 0.016, 0.0105, 0.008, 0.0063, 0.005, 0.004};
+  // Match distance bound, and scale of the robust weight, per stage (fraction of the diagonal); one
+  // value per stage, or one for all. One for all: a bound that shrinks with the smoothing leaves the
+  // parts the coarse stages did not bring close unmatched for good (an armpit 20 mm off, the sides
+  // of a man's arms and torso), and down-weights what is matched there to almost nothing. Measured
+  // on 10 scans each (bench/ACCURACY.md), mean / p95 / max mm, the shrinking schedule -> 0.016:
+  // mh000 template 9.66 / 27.39 / 68.17 -> 9.43 / 26.27 / 68.05; a man's scan (mh021) as template
+  // 11.24 / 29.04 / 65.22 -> 10.83 / 27.29 / 65.31 (armpits 15.3 -> 11.7); in the same time.
+  std::vector<double> max_distance = {0.016};
+  // Scale of the matches' normal term per stage (fraction of the diagonal; one per stage, one for
+  // all, or none: max_distance's). It shrinks with the smoothing: at 0.016 throughout the term
+  // widens every search (~20% more matching time) for 0.1 mm.
+  std::vector<double> normal_scale = {0.021, 0.016, 0.0105, 0.008, 0.0063, 0.005, 0.004};
   int iterations_per_stage = 2;       // match -> solve steps per stage (>= 1)
   double max_normal_angle_deg = 60.0;
-  // Weight of the normal term of the matching (above), per squared stage distance; 0 = the closest
+  // Weight of the normal term of the matching (above), per squared normal_scale; 0 = the closest
   // compatible point. Measured (bench/ACCURACY.md): 4 lowers mean / p95 / max on 10 scans of the
   // shared population (9.84 / 27.74 / 68.99 -> 9.66 / 27.39 / 68.17 mm), with a man's scan as the
   // template (12.17 / 30.46 / 66.81 -> 12.00 / 30.03 / 66.20) and on posed bodies alike.
