@@ -158,9 +158,9 @@ SURFACE_FIT_FIELDS = ("smoothing", "max_distance", "normal_scale", "iterations_p
 
 
 # Model-prior rounds start from a model fit that is already close: the surface fit's last four
-# stages (the default schedule's, surface_fit.hpp) refine it.
+# stages refine it, with a match bound that shrinks with them (normal_scale () = the bound's).
 PRIOR_SMOOTHING = {"smoothing": (0.025, 0.018, 0.013, 0.009), "max_distance": (0.008, 0.0063, 0.005, 0.004),
-                   "normal_scale": (0.008, 0.0063, 0.005, 0.004)}
+                   "normal_scale": ()}
 
 
 def surface_fit_options(**overrides):

@@ -16,6 +16,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .mesh_geometry import face_cross
+
 __all__ = ["grid_size", "rasterize", "render_mesh_grid", "render_vertex_scalar"]
 
 _BACKGROUND = 1.0
@@ -82,8 +84,7 @@ def rasterize(vertices, faces, *, view="front", bounds=None, size=(400, 200), va
     px = (u - umin) * sx
     py = (vmax - v) * sy
     # Lambert shading per face with the face normal facing the viewer (two-sided)
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    n = np.cross(b - a, c - a)
+    n = face_cross(V, F)
     ln = np.linalg.norm(n, axis=1)
     good = ln > 0
     n = n[good] / ln[good, None]
