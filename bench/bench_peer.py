@@ -218,9 +218,10 @@ def figures(name: str, template_v, template_f, template_lms, shapes: dict, pop: 
 
 
 def print_table(res: dict) -> list[str]:
+    """The methods side by side, one column each; every column as wide as its widest cell plus two
+    spaces, so that wide cells (a model's folded figures in paper mode) never run together."""
     cols = [m for m in METHODS if m in res]
-    w = 13
-    lines = []
+    rows = []
 
     def row(label, fn):
         cells = []
@@ -229,9 +230,8 @@ def print_table(res: dict) -> list[str]:
                 cells.append(fn(res[m]))
             except (KeyError, TypeError, ValueError, IndexError):
                 cells.append("-")
-        lines.append(f"{label:<26s}" + "".join(f"{c:>{w}s}" for c in cells))
+        rows.append((label, cells))
 
-    lines.append(f"{'':<26s}" + "".join(f"{m:>{w}s}" for m in cols))
     row("template vertices", lambda r: f"{r['template_vertices']}")
     row("scans registered", lambda r: f"{r['n_registered']}")
     for k in ("mean", "median", "p95", "max"):
@@ -249,6 +249,10 @@ def print_table(res: dict) -> list[str]:
     row("roughness (deg)", lambda r: f"{r['shape_key_artifacts']['roughness_deg']:.2f}")
     row("worst PC", lambda r: f"PC{r['shape_key_artifacts']['worst_pc']}")
     row("mean-shape roughness (deg)", lambda r: f"{r['shape_key_artifacts']['mean_shape_roughness_deg']:.2f}")
+    widths = [2 + max([len(m)] + [len(cells[i]) for _, cells in rows]) for i, m in enumerate(cols)]
+    label_w = max(len(label) for label, _ in rows)
+    lines = [" " * label_w + "".join(f"{m:>{w}s}" for m, w in zip(cols, widths))]
+    lines += [f"{label:<{label_w}s}" + "".join(f"{c:>{w}s}" for c, w in zip(cells, widths)) for label, cells in rows]
     return lines
 
 
