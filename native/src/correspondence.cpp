@@ -84,14 +84,14 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
   out.max_distance = D;
   if (opt.normals != nullptr && opt.normals->rows() != k)
     throw InvalidInput("normals must have one row per warped vertex.");
-  out.normals = opt.normals != nullptr ? *opt.normals : vertex_normals(W, F, opt.normal_weighting);
+  const int nt = opt.threads > 0 ? opt.threads : omp_get_max_threads();
+  out.normals = opt.normals != nullptr ? *opt.normals : vertex_normals(W, F, opt.normal_weighting, nt);
   out.positions = W;
   out.status = Eigen::Matrix<std::uint8_t, Eigen::Dynamic, 1>::Constant(k, kKept);
   out.confidence = Eigen::VectorXd::Zero(k);
   out.distance = Eigen::VectorXd::Constant(k, kNaN);
   const Points& FN = scene.face_normals();
   const bool robust = opt.mode == CorrespondenceMode::Robust;
-  const int nt = opt.threads > 0 ? opt.threads : omp_get_max_threads();
   const double inf = std::numeric_limits<double>::infinity();
 
 #pragma omp parallel for num_threads(nt) schedule(dynamic, 256)

@@ -219,7 +219,7 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const P
         }
       } else {
         const Points Vw = (V * diag).rowwise() + centre;  // current, in scan units
-        const Points N = vertex_normals(Vw, F, NormalWeighting::Mean);
+        const Points N = vertex_normals(Vw, F, NormalWeighting::Mean, threads);
 #pragma omp parallel for schedule(dynamic, 256) num_threads(threads)
         for (Eigen::Index i = 0; i < k; ++i) {
           w[i] = 0.0;

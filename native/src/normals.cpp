@@ -1,14 +1,17 @@
 #include "bodymodel/normals.hpp"
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <sstream>
+#include <vector>
 
 #include "bodymodel/errors.hpp"
 
 namespace bodymodel {
 
-Points vertex_normals(PointsRef V, FacesRef F, NormalWeighting weighting) {
+Points vertex_normals(PointsRef V, FacesRef F, NormalWeighting weighting, int threads) {
   const Eigen::Index nv = V.rows();
   for (Eigen::Index i = 0; i < nv; ++i) {
     if (!V.row(i).allFinite()) {
@@ -30,8 +33,16 @@ Points vertex_normals(PointsRef V, FacesRef F, NormalWeighting weighting) {
     }
   }
 
-  Points N = Points::Zero(nv, 3);
-  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+  // Each face's unit normal (and, for Angle, its corner weights) on `threads` threads, then the
+  // sums in face order on one: the same additions in the same order as a serial loop, so the
+  // normals do not depend on the thread count (bit for bit).
+  const Eigen::Index nf = F.rows();
+  const int nt = std::max(1, threads);
+  Points un(nf, 3);
+  Points corner_weight(weighting == NormalWeighting::Angle ? nf : 0, 3);
+  std::vector<std::uint8_t> valid(static_cast<size_t>(nf), 0);
+#pragma omp parallel for num_threads(nt) schedule(static) if (nt > 1)
+  for (Eigen::Index f = 0; f < nf; ++f) {
     const int ia = F(f, 0), ib = F(f, 1), ic = F(f, 2);
     if (ia == ib || ib == ic || ia == ic) continue;  // degenerate by topology
     const Eigen::Vector3d a = V.row(ia).transpose(), b = V.row(ib).transpose(), c = V.row(ic).transpose();
@@ -41,21 +52,26 @@ Points vertex_normals(PointsRef V, FacesRef F, NormalWeighting weighting) {
     // Zero area, also relative to the edge lengths (a sliver whose sine is at round-off level).
     const double ref = e1.squaredNorm() + e2.squaredNorm();
     if (!(len > 0.0) || len <= 1e-14 * ref) continue;
-    const Eigen::RowVector3d un = (cr / len).transpose();
-    if (weighting == NormalWeighting::Mean) {
-      N.row(ia) += un;
-      N.row(ib) += un;
-      N.row(ic) += un;
-    } else {
-      const int idx[3] = {ia, ib, ic};
+    un.row(f) = (cr / len).transpose();
+    valid[static_cast<size_t>(f)] = 1;
+    if (weighting == NormalWeighting::Angle) {
       const Eigen::Vector3d p[3] = {a, b, c};
       for (int k = 0; k < 3; ++k) {
         const Eigen::Vector3d u = p[(k + 1) % 3] - p[k], v = p[(k + 2) % 3] - p[k];
-        const double angle = std::atan2(u.cross(v).norm(), u.dot(v));
-        N.row(idx[k]) += angle * un;
+        corner_weight(f, k) = std::atan2(u.cross(v).norm(), u.dot(v));
       }
     }
   }
+  Points N = Points::Zero(nv, 3);
+  for (Eigen::Index f = 0; f < nf; ++f) {
+    if (!valid[static_cast<size_t>(f)]) continue;
+    const Eigen::RowVector3d u = un.row(f);
+    for (int k = 0; k < 3; ++k) {
+      if (weighting == NormalWeighting::Mean) N.row(F(f, k)) += u;
+      else N.row(F(f, k)) += corner_weight(f, k) * u;
+    }
+  }
+#pragma omp parallel for num_threads(nt) schedule(static) if (nt > 1)
   for (Eigen::Index i = 0; i < nv; ++i) {
     const double len = N.row(i).norm();
     if (len > 1e-12) N.row(i) /= len;

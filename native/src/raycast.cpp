@@ -151,6 +151,9 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
   if (nv > std::numeric_limits<int>::max() / 2 || nf > std::numeric_limits<int>::max() / 2)
     throw InvalidInput("The mesh is too large for 32-bit indices.");
   constexpr double kFloatMax = 1e37;
+  // One pass over V: the checks and Embree's float32 copy (with the padding it reads past the end).
+  s.Vf.resize(static_cast<size_t>(3 * nv + 1));
+  s.Vf.back() = 0.0f;
   double amax = 0.0;
   for (Eigen::Index i = 0; i < nv; ++i) {
     for (int k = 0; k < 3; ++k) {
@@ -162,6 +165,7 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
         throw InvalidInput(os.str());
       }
       amax = std::max(amax, std::abs(x));
+      s.Vf[static_cast<size_t>(3 * i + k)] = static_cast<float>(x);
     }
   }
   for (Eigen::Index f = 0; f < nf; ++f) {
@@ -177,24 +181,6 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
   }
   s.V = V;
   s.F = F;
-  s.N.resize(nf, 3);
-  s.planes.resize(static_cast<size_t>(nf));
-  s.Vf.resize(static_cast<size_t>(3 * nv + 1));  // Embree reads the last vertex as 16 bytes
-  s.Vf.back() = 0.0f;
-  // One pass on this thread (a few ms for 200k faces). Not an OpenMP region: its worker would
-  // still be spin-waiting (libgomp's default, ~7 ms) while Embree's TBB workers build the BVH
-  // below, and take the core one of them needs (measured: the scene ~45 instead of ~30 ms).
-  for (Eigen::Index f = 0; f < nf; ++f) {
-    const Eigen::RowVector3d a = s.V.row(s.F(f, 0)), b = s.V.row(s.F(f, 1)), c = s.V.row(s.F(f, 2));
-    const Eigen::RowVector3d n = (b - a).cross(c - a);
-    const double len = n.norm();
-    const Eigen::RowVector3d un =
-        (len > 0.0 && std::isfinite(len)) ? Eigen::RowVector3d(n / len) : Eigen::RowVector3d::Zero();
-    s.N.row(f) = un;
-    s.planes[static_cast<size_t>(f)] = FacePlane{un, a};
-  }
-  for (Eigen::Index i = 0; i < nv; ++i)
-    for (int k = 0; k < 3; ++k) s.Vf[static_cast<size_t>(3 * i + k)] = static_cast<float>(s.V(i, k));
   s.diag = (s.V.colwise().maxCoeff() - s.V.colwise().minCoeff()).norm();
   s.pad = 1e-6 * std::max(amax, s.diag) + 1e-30;
 
@@ -236,6 +222,21 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
   s.check("committing the geometry");
   rtcCommitScene(s.scene);
   s.check("building the BVH");
+  // The face normals and planes (what the queries read; the BVH does not) after the build, on every
+  // core: an OpenMP team before it would still be spin-waiting (libgomp's default) while Embree's
+  // TBB workers build, and take the core one of them needs (measured: the scene ~45 instead of ~30 ms).
+  s.N.resize(nf, 3);
+  s.planes.resize(static_cast<size_t>(nf));
+#pragma omp parallel for schedule(static)
+  for (Eigen::Index f = 0; f < nf; ++f) {
+    const Eigen::RowVector3d a = s.V.row(s.F(f, 0)), b = s.V.row(s.F(f, 1)), c = s.V.row(s.F(f, 2));
+    const Eigen::RowVector3d n = (b - a).cross(c - a);
+    const double len = n.norm();
+    const Eigen::RowVector3d un =
+        (len > 0.0 && std::isfinite(len)) ? Eigen::RowVector3d(n / len) : Eigen::RowVector3d::Zero();
+    s.N.row(f) = un;
+    s.planes[static_cast<size_t>(f)] = FacePlane{un, a};
+  }
 }
 
 RayScene::~RayScene() = default;

@@ -176,6 +176,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
     for (int a = 0; a < 3; ++a)
       for (int b = 0; b < 3; ++b) face_at[static_cast<size_t>(9 * f + 3 * a + b)] = place(F(f, a), F(f, b));
 
+  const int threads = opt.threads > 0 ? opt.threads : omp_get_max_threads();
   // ---- the scan: rims, vertex normals and areas, the reverse samples
   const Points& SV = scan.vertices();
   const Faces& SF = scan.faces();
@@ -185,7 +186,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   Points sample_normal;
   Eigen::VectorXd sample_area;
   if (opt.reverse_weight > 0.0) {
-    const Points SN = vertex_normals(SV, SF, NormalWeighting::Mean);
+    const Points SN = vertex_normals(SV, SF, NormalWeighting::Mean, threads);
     const Eigen::VectorXd sarea = lumped_vertex_areas(SV, SF) / (diag * diag);
     const Eigen::Index want = opt.reverse_samples > 0 ? opt.reverse_samples : (k + 3) / 4;
     const Eigen::Index n = SV.rows();
@@ -203,7 +204,6 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
 
   // ---- iterate
   const double min_cos = std::cos(opt.max_normal_angle_deg * kPi / 180.0);
-  const int threads = opt.threads > 0 ? opt.threads : omp_get_max_threads();
   set_blas_threads(1);  // the factorisation's fronts are small; concurrent fits must not queue for one pool
   Points x = s;
   Eigen::VectorXd w(k), dist(k);
@@ -230,7 +230,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
     for (int it = 0; it < opt.iterations_per_stage; ++it, ++res.steps) {
       auto tm = Clock::now();
       const Points X = (x * diag).rowwise() + centre;  // current, in scan units
-      const Points N = vertex_normals(X, F, NormalWeighting::Mean);
+      const Points N = vertex_normals(X, F, NormalWeighting::Mean, threads);
 #pragma omp parallel for schedule(dynamic, 256) num_threads(threads)
       for (Eigen::Index i = 0; i < k; ++i) {
         w[i] = 0.0;

@@ -3,6 +3,7 @@
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <map>
 #include <vector>
@@ -116,6 +117,29 @@ TEST(Normals, SphereNormalsAreRadial) {
   // The six octahedron vertices are symmetric: exact.
   const Points N = vertex_normals(V, F, NormalWeighting::Mean);
   for (int i = 0; i < 6; ++i) EXPECT_LT((N.row(i) - V.row(i)).norm(), 1e-12);
+}
+
+TEST(Normals, ThreadCountDoesNotChangeABit) {
+  // The face normals are computed in parallel but summed in face order: any thread count gives the
+  // serial loop's normals exactly. A jittered sphere, so that every sum has rounding to differ in.
+  Points V;
+  Faces F;
+  sphere(5, V, F);
+  std::uint64_t state = 12345;
+  for (Eigen::Index i = 0; i < V.rows(); ++i)
+    for (int k = 0; k < 3; ++k) {
+      state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+      V(i, k) *= 1.0 + 0.05 * (static_cast<double>(state >> 11) / 9007199254740992.0 - 0.5);
+    }
+  F.row(3) << 7, 7, 9;  // and a degenerate face
+  for (auto w : {NormalWeighting::Mean, NormalWeighting::Angle}) {
+    const Points serial = vertex_normals(V, F, w, 1);
+    for (int threads : {2, 3, 8}) {
+      const Points parallel = vertex_normals(V, F, w, threads);
+      ASSERT_EQ(parallel.rows(), serial.rows());
+      EXPECT_TRUE((parallel.array() == serial.array()).all()) << threads << " threads";
+    }
+  }
 }
 
 TEST(Normals, DegenerateFacesIgnoredAndIsolatedVerticesZero) {

@@ -741,9 +741,8 @@ def _merge_corners(path: Path, corners: np.ndarray) -> PolygonMesh:
 
 
 def _check_finite_corners(path: Path, corners: np.ndarray) -> None:
-    finite = np.isfinite(corners).all(axis=1)
-    if not finite.all():
-        i = int(np.argmin(finite))
+    if not np.isfinite(corners).all():
+        i = int(np.argmin(np.isfinite(corners).all(axis=1)))
         raise _err(path, f"non-finite coordinate in triangle {i // 3} ({', '.join(str(float(c)) for c in corners[i])})")
 
 

@@ -89,8 +89,8 @@ def check_mesh(vertices, faces, *, label: str, role: str = "scan", units: str | 
         raise InputError(f"{label}: the {role}'s vertices have shape {V.shape}, not (n, 3); the file is damaged.")
     if V.shape[0] == 0:
         raise InputError(f"{label}: the {role} has no vertices; the file is empty or holds no mesh.")
-    bad = ~np.isfinite(V).all(axis=1)
-    if bad.any():
+    if not np.isfinite(V).all():   # the whole-array test first: per-row reductions are ~15x slower
+        bad = ~np.isfinite(V).all(axis=1)
         i = int(np.flatnonzero(bad)[0])
         raise InputError(f"{label}: {int(bad.sum())} of the {role}'s {V.shape[0]} vertices have a non-finite "
                          f"coordinate (NaN or infinity; the first is vertex {i}); the file is damaged: "
