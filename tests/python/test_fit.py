@@ -56,7 +56,9 @@ def test_fit_from_landmarks_and_from_stature(held_out_model):
     p = run("fit", "--model", model, "--landmarks", scan.with_name(scan.stem + ".landmarks.json"),
             "--out", root / "fit_lm.ply")
     assert p.returncode == 0, p.stderr
-    assert json.loads((root / "fit_lm.json").read_text())["residual"]["landmark_rms"] < 20.0
+    residual = json.loads((root / "fit_lm.json").read_text())["residual"]
+    assert residual["landmark_rms"] < 20.0
+    assert residual["landmark_rms"] == min(residual["candidates"].values())   # "auto": the nearer kept
     m = load_model(model)
     res = fit_stature(m, 1750.0)
     assert res.residual["stature_mm"] == pytest.approx(1750.0, rel=0.02)
@@ -90,3 +92,29 @@ def test_a_scan_in_another_posture_is_fitted_with_the_limbs_posed(held_out_model
     assert auto.residual["mean"] == pytest.approx(limbs.residual["mean"])
     with pytest.raises(ValueError, match="articulation"):
         fit_scan(model, posed_scan, posed_lms, articulation="bones")
+
+
+def test_landmarks_of_another_arm_posture_are_met_by_the_rig(held_out_model):
+    """The model holds shape, not posture (build-model turns the limbs back to the template's):
+    the held-out mannequin's landmarks with both upper arms lowered 25 deg are met by posing the
+    model's rig ("limbs"), far nearer than by the shape and a rigid pose alone."""
+    from bodymodel.core.articulate import LimbRig, axis_rotation
+    from bodymodel.core.landmarks import read_landmarks
+    from bodymodel.core.person_fit import fit_landmarks_only
+    model_path, scan_path, _ = held_out_model
+    model = load_model(model_path)
+    assert model.metadata["posture"] == "template"
+    scan = read_mesh(scan_path)
+    given = read_landmarks(scan_path.with_name(scan_path.stem + ".landmarks.json"))
+    rig = LimbRig.from_template(scan.vertices, scan.faces, given)
+    down = np.array([0.0, 0.0, -1.0])
+    local = {}
+    for side in "lr":
+        bone = next(b for b in rig.bones if b.name == f"upper_arm_{side}")
+        local[bone.name] = axis_rotation(np.cross(bone.tail - bone.head, down), 25.0)
+    R, t = rig.transforms_from_local(local)
+    lowered = dict(zip(given, rig.pose_points(np.array(list(given.values())), R, t)))
+    rigid = fit_landmarks_only(model, lowered, articulation="rigid").residual["landmark_rms"]
+    res = fit_landmarks_only(model, lowered)
+    assert res.residual["articulation"] == "limbs"
+    assert res.residual["landmark_rms"] < 0.5 * rigid, (res.residual, rigid)

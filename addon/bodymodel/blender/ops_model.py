@@ -42,9 +42,12 @@ def left_out_sentence(left_out) -> str:
             "it in, or register the others to this template")
 
 
-def build_model_data(context, *, skip_outliers: bool = True, left_out: list | None = None):
+def build_model_data(context, *, skip_outliers: bool = True, left_out: list | None = None,
+                     keep_postures: bool = False):
     """PCA over the registered meshes -> BodyModelData (template topology). `left_out`, when
-    given, receives [(name, why)] of the registered meshes that were not used."""
+    given, receives [(name, why)] of the registered meshes that were not used. The meshes' limbs
+    are turned back to the template's posture first (core model_building.posture_free_shapes)
+    unless keep_postures."""
     sp = context.scene.bodymodel
     if sp.template is None or sp.template.type != "MESH":
         raise UserError("Choose a template mesh first; the model is built in its topology")
@@ -67,7 +70,8 @@ def build_model_data(context, *, skip_outliers: bool = True, left_out: list | No
         template_vertices=template_vertices, template_landmarks={n: t_lms[n] for n in names},
         metadata={"scans": [o.name for o in regs], "template": template.name,
                   "left_out": [f"{n} ({why})" for n, why in skipped],
-                  "created_by": "bodymodel Blender add-on"})
+                  "created_by": "bodymodel Blender add-on"},
+        posture="registered" if keep_postures else "template")
     return model
 
 
@@ -79,13 +83,19 @@ class BODYMODEL_OT_build_model(BodyModelOperator, bpy.types.Operator):
     needs_native = True
 
     skip_outliers: BoolProperty(name="Skip outliers", default=True)
+    keep_postures: BoolProperty(
+        name="Keep scan postures", default=False,
+        description="Build the model from the registered meshes as they are, each with its scan's arm and leg "
+                    "posture (off: the limbs are turned back to the template's posture first, so the shape keys "
+                    "change the body, not the posture, which the rig's bones take)")
     weights: EnumProperty(name="Weights", default="core", items=[
         ("core", "Body Model", "The add-on's own surface-aware bone weights"),
         ("auto", "Automatic", "Blender's bone heat (falls back when it fails)")])
 
     def run(self, context):
         left_out = []
-        model = build_model_data(context, skip_outliers=self.skip_outliers, left_out=left_out)
+        model = build_model_data(context, skip_outliers=self.skip_outliers, left_out=left_out,
+                                 keep_postures=self.keep_postures)
         template = prepared_template.model_template(context.scene.bodymodel)
         obj = model_object.create_body_model(model, template_obj=template, weights=self.weights)
         measure.store_measurement_model(obj, model)

@@ -122,7 +122,8 @@ class LimbRig:
         per vertex the weight-blended matrix and translation, applied at once."""
         V = self.vertices if vertices is None else np.asarray(vertices, np.float64)
         W = self.weights if weights is None else weights
-        return np.einsum("kij,kj->ki", np.einsum("kb,bij->kij", W, R), V) + W @ t
+        M = (W @ R.reshape(R.shape[0], 9)).reshape(-1, 3, 3)   # blended matrices as one BLAS product
+        return np.einsum("kij,kj->ki", M, V) + W @ t
 
     def pose_points(self, points, R, t) -> np.ndarray:
         P = np.asarray(points, np.float64).reshape(-1, 3)
@@ -148,9 +149,10 @@ class LimbRig:
         X = (np.asarray(points, np.float64) - pose.t0) @ pose.R0
         R, t = pose.rotations, pose.translations
         W = self.weights if weights is None else weights     # other points: their own skin weights
-        M = np.einsum("kb,bij->kij", W, R)                      # blended rotations (skinning)
-        T = W @ t
-        Minv = np.einsum("kb,bji->kij", W, R)                   # blended inverse rotations
+        B = R.shape[0]
+        M = (W @ R.reshape(B, 9)).reshape(-1, 3, 3)             # blended rotations (skinning), as one
+        T = W @ t                                               # BLAS product (~10x the k x B einsum)
+        Minv = (W @ R.transpose(0, 2, 1).reshape(B, 9)).reshape(-1, 3, 3)   # blended inverse rotations
         v = np.einsum("kij,kj->ki", Minv, X) - W @ np.einsum("bji,bj->bi", R, t)
         for _ in range(max(0, int(iterations))):
             residual = X - (np.einsum("kij,kj->ki", M, v) + T)

@@ -198,7 +198,8 @@ def cmd_fit(args) -> int:
                        refine=args.refine, articulation=args.articulation)
         kind = "scan"
     elif lm_path is not None:
-        res = fit_landmarks_only(model, read_landmarks(lm_path), n_components=args.components)
+        res = fit_landmarks_only(model, read_landmarks(lm_path), n_components=args.components,
+                                 articulation=args.articulation)
         kind = "landmarks"
     elif args.stature is not None or args.measurements is not None:
         asked = _asked_measurements(args)
@@ -303,9 +304,10 @@ def cmd_build_model(args) -> int:
 
     t0 = time.perf_counter()
     model, _, stems = build_model(args.registered, args.out, components=args.components,
-                                  align=args.align)
+                                  align=args.align, posture="registered" if args.keep_posture else "template")
     print(f"model of {len(stems)} shapes, {model.components.shape[0]} components, "
           f"{model.mean.shape[0]} vertices -> {args.out} ({time.perf_counter() - t0:.1f} s)")
+    print(f"  posture: {model.metadata['posture_note']}")
     _print_explained(model.explained_ratio)
     return 0
 
@@ -514,7 +516,7 @@ def build_parser() -> argparse.ArgumentParser:
     ft.add_argument("--components", type=int, default=None, help="use only the first N components")
     ft.add_argument("--refine", action="store_true", help="also a bounded non-rigid refinement onto the scan")
     ft.add_argument("--articulation", choices=["auto", "rigid", "limbs"], default="auto",
-                    help="--scan: the pose is rigid, or includes the limbs' posture from the landmarks; "
+                    help="--scan or --landmarks: the pose is rigid, or includes the limbs' posture from the landmarks; "
                          "auto tries both and keeps the one nearer the scan")
     ft.add_argument("--out", default="fit.ply", help="fitted mesh to write (.ply/.obj/.stl); a .json beside it")
     ft.set_defaults(func=cmd_fit)
@@ -538,6 +540,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--components", type=int, default=20, help="number of principal components")
     b.add_argument("--align", choices=["none", "rigid", "similarity"], default="rigid",
                    help="Procrustes alignment before PCA (rigid keeps stature in the model)")
+    b.add_argument("--keep-posture", action="store_true",
+                   help="build from the shapes as registered, each with its scan's arm and leg posture "
+                        "(default: the limbs turned back to the template's posture first, so that the "
+                        "components hold body shape, not posture)")
     b.set_defaults(func=cmd_build_model)
 
     d = sub.add_parser("demo", help="the main job on the bundled mannequin sample")

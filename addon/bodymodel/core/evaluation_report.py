@@ -68,10 +68,14 @@ def evaluate_model(model_path, registered=None, truth=None, out_dir=None, *, max
     if no_pictures:
         report["pictures_unavailable"] = no_pictures
     if registered is not None:
-        from .model_building import load_registered
+        from .model_building import load_registered, posture_free_shapes
 
         stems, shapes, faces, info = load_registered(registered)
-        report.update(model_quality(shapes, max_components, specificity_samples))
+        # the model's figures from the shapes its PCA saw: in the template's posture when the model's were
+        posture = "template" if model.metadata.get("posture") == "template" else "registered"
+        model_shapes = posture_free_shapes(shapes, faces, info.get("template_vertices"),
+                                           info.get("template_landmarks"), posture)[0]
+        report.update(model_quality(model_shapes, max_components, specificity_samples))
         gen = report["generalization_mm"]
         if len(gen) >= 10:
             report["generalization_mm_at_10"] = gen[9]

@@ -84,6 +84,7 @@ class PcaResult:
     alignment: Optional[dict] = None   # generalized_procrustes(...) result, or None for align="none"
     align_mode: str = "none"
     method: str = "gram"
+    training: Optional[np.ndarray] = None   # (N,k,3) the shapes fitted, when the caller keeps them
 
     @property
     def _flat(self) -> np.ndarray:

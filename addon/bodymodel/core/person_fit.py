@@ -60,6 +60,9 @@ def model_anchors(model, names):
     return LandmarkAnchors.on_mesh(model.mean, model.faces, model.template_landmarks[idx], names)
 
 
+ARTICULATIONS = ("auto", "rigid", "limbs")
+
+
 def _common(model, landmarks: dict):
     names = [n for n in model.landmark_names if n in landmarks]
     if len(names) < 5:
@@ -68,12 +71,40 @@ def _common(model, landmarks: dict):
     return names, np.array([landmarks[n] for n in names], dtype=np.float64)
 
 
-def fit_landmarks_only(model, landmarks: dict, *, n_components=None, regularization: float = 1.0) -> FitResult:
+def fit_landmarks_only(model, landmarks: dict, *, n_components=None, regularization: float = 1.0,
+                       articulation: str = "auto") -> FitResult:
+    """b and pose from landmarks alone. articulation as in fit_scan: "rigid" = a rigid pose;
+    "limbs" = the model's rig posed like the landmarks' limbs and the shape fitted to the landmarks
+    unposed (a model built in the template's posture, model_building.posture_free_shapes, has no
+    posture in its components: a person with the arms lowered is met by the rig, not by the shape);
+    "auto" = both, keeping the one nearer the landmarks. residual["articulation"] says which."""
+    if articulation not in ARTICULATIONS:
+        raise ValueError(f"unknown articulation {articulation!r}; use one of {', '.join(ARTICULATIONS)}")
     names, targets = _common(model, landmarks)
     anchors = model_anchors(model, names)
-    fit = fit_landmarks(model.mean, model.components, model.variances, anchors.face, anchors.bary,
-                        model.faces, targets, n_components=n_components, regularization=regularization)
-    return FitResult(fit=fit, refined=None, residual={"landmark_rms": fit.residual_rms})
+    candidates = {}
+    limbs = _limb_pose(model, landmarks) if articulation != "rigid" else None
+    if articulation != "limbs" or limbs is None:
+        candidates["rigid"] = fit_landmarks(model.mean, model.components, model.variances, anchors.face,
+                                            anchors.bary, model.faces, targets, n_components=n_components,
+                                            regularization=regularization)
+    if limbs is not None:
+        rig, pose = limbs
+        tri = np.asarray(model.faces)[anchors.face]
+        w_lm = np.einsum("lc,lcb->lb", anchors.bary, rig.weights[tri])   # each landmark: its anchor's weights
+        fit = fit_landmarks(model.mean, model.components, model.variances, anchors.face, anchors.bary,
+                            model.faces, rig.unpose(targets, pose, weights=w_lm), n_components=n_components,
+                            regularization=regularization)
+        posed = rig.repose(fit.vertices, pose)
+        rms = float(np.sqrt(np.mean(np.sum((anchors.positions(posed, model.faces) - targets) ** 2, axis=1))))
+        candidates["limbs"] = ModelFit(b=fit.b, rotation=pose.R0 @ fit.rotation,
+                                       translation=fit.translation @ pose.R0.T + pose.t0, vertices=posed,
+                                       residual_rms=rms)
+    kind = min(candidates, key=lambda k: candidates[k].residual_rms)
+    residual = {"landmark_rms": candidates[kind].residual_rms, "articulation": kind}
+    if len(candidates) > 1:
+        residual["candidates"] = {k: f.residual_rms for k, f in candidates.items()}
+    return FitResult(fit=candidates[kind], refined=None, residual=residual)
 
 
 def _surface_distance(scene: RayScene, vertices) -> dict:
@@ -129,9 +160,6 @@ def _model_icp(model, scene, anchors, targets, limbs, n_components, regularizati
         return fit
     return ModelFit(b=fit.b, rotation=pose.R0 @ fit.rotation, translation=fit.translation @ pose.R0.T + pose.t0,
                     vertices=posed(fit), residual_rms=fit.residual_rms)   # the trunk's rigid pose
-
-
-ARTICULATIONS = ("auto", "rigid", "limbs")
 
 
 def fit_scan(model, scan, landmarks: dict, *, n_components=None, regularization: float = 1.0,

@@ -713,6 +713,10 @@ def default_model_path(*, build_dir=None, samples=None, log=None):
     summary = register_directory(load_template(scans[0]), scans, work, RegistrationOptions(), jobs=2)
     if summary.failed:
         raise RuntimeError(f"the default model could not be built: {summary.failed[0].error}")
-    build_model(work, target, components=10, align="rigid")   # atomic write
+    # with the mannequins' own limb postures in its components: the landmarks of a scan are
+    # predicted from its surface alone, and the postures of the population are what that search
+    # starts from (on the held-out mannequin with its arms lowered to the sides: arm landmarks
+    # 5.5 mm mean with them, 16.8 with the limbs turned back to the template's posture)
+    build_model(work, target, components=10, align="rigid", posture="registered")   # atomic write
     shutil.rmtree(work, ignore_errors=True)
     return target
