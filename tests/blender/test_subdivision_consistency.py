@@ -115,10 +115,10 @@ def nearest_within(native: np.ndarray, blender: np.ndarray, eps: float = 1e-3, c
     return best_d, best_j
 
 
-def match(native: np.ndarray, blender: np.ndarray) -> np.ndarray:
-    """Distance from each native vertex to its Blender counterpart (checked one-to-one)."""
-    d, j = nearest_within(native, blender)
-    assert np.isfinite(d).all(), f"{np.count_nonzero(~np.isfinite(d))} native vertices have no Blender vertex within 1e-3 mm"
+def match(native: np.ndarray, blender: np.ndarray, eps: float = 1e-3) -> np.ndarray:
+    """Distance from each native vertex to its Blender counterpart within eps mm (checked one-to-one)."""
+    d, j = nearest_within(native, blender, eps=eps)
+    assert np.isfinite(d).all(), f"{np.count_nonzero(~np.isfinite(d))} native vertices have no Blender vertex within {eps:g} mm"
     assert np.unique(j).size == native.shape[0], "the nearest Blender vertices are not one-to-one"
     return d
 

@@ -62,3 +62,23 @@ def test_an_off_centre_joint_is_held_by_a_ring_all_around_it():
     seen_from_joint = np.degrees(np.arctan2(V[idx, 1] - p[1], V[idx, 0] - p[0]))
     sectors = set((seen_from_joint // 45).astype(int))
     assert len(sectors) == 8
+
+
+def test_a_wrist_outside_the_body_moves_to_the_centre_of_its_cross_section():
+    from bodymodel.core.rig_layout import Bone
+    V, F = _cylinder_body()
+    outside = np.array([120.0, 0.0, 500.0])            # 40 mm beyond the 80 mm radius
+    bones = [Bone("lower_arm_x", np.array([0.0, 0, 100]), outside.copy(), None),
+             Bone("hand_x", outside.copy(), np.array([10.0, 5, 900]), "lower_arm_x", True),
+             Bone("shin_x", np.array([150.0, 0, 300]), np.array([0.0, 0, 200]), None)]
+    assert joints.winding_numbers([outside], V, F)[0] < 0.1
+    forearm, hand, shin = joints.joints_inside(bones, V, F)
+    np.testing.assert_array_equal(forearm.tail, hand.head)      # the wrist moved once, for both bones
+    assert np.linalg.norm(hand.head[:2]) < 0.2 * 80.0          # near the axis, in the forearm's section
+    assert abs((hand.head - outside) @ (outside - bones[0].head)) < 1e-6 * 400.0 ** 2
+    assert joints.winding_numbers([hand.head], V, F)[0] > 0.5
+    # the other joints stay where the landmarks put them (a hip or knee is not moved), inputs unchanged
+    np.testing.assert_array_equal(forearm.head, bones[0].head)
+    np.testing.assert_array_equal(hand.tail, bones[1].tail)
+    np.testing.assert_array_equal(shin.head, bones[2].head)
+    np.testing.assert_array_equal(bones[1].head, outside)

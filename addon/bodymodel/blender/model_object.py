@@ -18,6 +18,7 @@ import math
 import bpy
 import numpy as np
 
+from ..core import joints as core_joints
 from ..core import rig_layout, skinning
 from ..core.surface_points import SurfacePoints, closest_surface_points
 from . import compat, live_joints, meshdata
@@ -316,8 +317,10 @@ def _attach(obj, arm, preserve_volume: bool = True) -> None:
 
 
 def build_rig(obj, landmarks, *, weights: str = "core"):
-    """A humanoid armature placed from landmarks (object-local), skinned onto obj."""
-    bones = rig_layout.joints_from_landmarks(landmarks)
+    """A humanoid armature placed from landmarks (object-local), every joint inside obj's body
+    (core joints.joints_inside: the same bones as the model's joint regressor), skinned onto obj."""
+    bones = core_joints.joints_inside(rig_layout.joints_from_landmarks(landmarks),
+                                      meshdata.get_vertices(obj.data), meshdata.get_triangles(obj.data))
     arm_data = bpy.data.armatures.new(obj.name + RIG_SUFFIX)
     arm = bpy.data.objects.new(obj.name + RIG_SUFFIX, arm_data)
     for coll in obj.users_collection:

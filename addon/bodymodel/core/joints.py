@@ -139,6 +139,109 @@ def ring_weights(vertices, point, direction, k: int = 24, axial_factor: float = 
     return idx.astype(np.int64), w
 
 
+def winding_numbers(points, vertices, faces) -> np.ndarray:
+    """Generalised winding number (n,) of each point for the triangle mesh: ~1 inside a closed
+    surface, ~0 outside (Jacobson et al. 2013, the solid-angle sum)."""
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64).reshape(-1, 3)
+    out = np.zeros(len(points))
+    for i, p in enumerate(np.asarray(points, np.float64).reshape(-1, 3)):
+        a, b, c = V[F[:, 0]] - p, V[F[:, 1]] - p, V[F[:, 2]] - p
+        la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+        det = np.einsum("ij,ij->i", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", b, c) * la
+               + np.einsum("ij,ij->i", c, a) * lb)
+        out[i] = np.arctan2(det, den).sum() / (2.0 * np.pi)
+    return out
+
+
+def cross_section_centre(vertices, faces, point, direction) -> np.ndarray | None:
+    """The centroid of the body's cross-section through `point` across `direction`: the plane
+    through the point cuts the surface in closed loops (a wrist, and maybe a thigh beside it);
+    the loop nearest the point (its crossing faces joined through shared vertices) gives the
+    length-weighted mean of its segments. None where the plane misses the surface."""
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64).reshape(-1, 3)
+    p = np.asarray(point, np.float64)
+    u = np.asarray(direction, np.float64)
+    u = u / (np.linalg.norm(u) or 1.0)
+    sd = (V - p) @ u
+    side = sd[F] > 0
+    cut = np.flatnonzero(side.any(axis=1) & ~side.all(axis=1))
+    if cut.size == 0:
+        return None
+    segs = []
+    for f in F[cut]:        # each crossing face: the segment between its two edge crossings
+        pts = []
+        for a, b in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0])):
+            if (sd[a] > 0) != (sd[b] > 0):
+                t = sd[a] / (sd[a] - sd[b])
+                pts.append(V[a] + t * (V[b] - V[a]))
+        segs.append(pts[:2] if len(pts) >= 2 else [pts[0], pts[0]])
+    segs = np.asarray(segs)                        # (c,2,3)
+    parent = list(range(len(cut)))                 # faces of one loop share vertices
+
+    def root(x):
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+    first: dict[int, int] = {}
+    for j, f in enumerate(F[cut]):
+        for v in f:
+            if int(v) in first:
+                parent[root(j)] = root(first[int(v)])
+            else:
+                first[int(v)] = j
+    roots = np.array([root(j) for j in range(len(cut))])
+    mids = segs.mean(axis=1)
+    nearest = roots[int(np.argmin(np.linalg.norm(mids - p, axis=1)))]
+    mine = roots == nearest
+    length = np.linalg.norm(segs[mine, 1] - segs[mine, 0], axis=1)
+    if not length.sum() > 0:
+        return mids[mine].mean(axis=0)
+    return (mids[mine] * length[:, None]).sum(axis=0) / length.sum()
+
+
+# The joints joints_inside checks: the wrists (the heads of the hands). The landmark rule puts a
+# wrist 12 mm medial of the radial styloid, right with the palms forward; with the palms facing
+# the thighs (the A-pose of the shared population and the mannequins) the styloid is at the front
+# of the wrist and that point lies outside it (11-12 mm outside the skin of the shared population's
+# model, 5 mm outside a mannequin's). Other joints sit deep in the body (the hips, knees,
+# shoulders), where a cross-section through them is the pelvis's or the chest's, not the joint's:
+# on a coarse subdivision cage a hip just outside the cage's surface would be carried 157 mm to the
+# pelvis's centre, so they are left as the rule puts them.
+CHECKED_JOINTS = ("hand_",)
+
+
+def joints_inside(bones, vertices, faces, names=CHECKED_JOINTS) -> list:
+    """The bones (rig_layout.Bone, parents first) with the head of each bone named by `names`
+    (and the parent's tail there) moved, when it lies outside the body (winding number < 0.5), to
+    the centre of the body's cross-section across the parent bone (cross_section_centre: for a
+    wrist, the forearm's section), if that is inside. A joint outside the body stays outside as
+    the shape changes; inside, the rig's bones stay in the skin."""
+    from dataclasses import replace
+    V = np.asarray(vertices, np.float64)
+    scale = float(np.ptp(V, axis=0).max()) or 1.0
+    index = {b.name: i for i, b in enumerate(bones)}
+    out = list(bones)
+    for i, b in enumerate(bones):
+        if not b.name.startswith(tuple(names)) or b.parent is None:
+            continue
+        p = np.asarray(b.head, np.float64)
+        if winding_numbers([p], V, faces)[0] >= 0.5:
+            continue
+        parent = bones[index[b.parent]]
+        new = cross_section_centre(V, faces, p, np.asarray(parent.tail, np.float64) - np.asarray(parent.head, np.float64))
+        if new is None or winding_numbers([new], V, faces)[0] < 0.5:
+            continue
+        out[i] = replace(out[i], head=new.copy())
+        j = index[b.parent]
+        if np.linalg.norm(np.asarray(out[j].tail, np.float64) - p) <= 1e-9 * scale:   # the forearm's tail with it
+            out[j] = replace(out[j], tail=new.copy())
+    return out
+
+
 def build_regressor(vertices, components, variances, bone_names, heads, tails, parents,
                     k: int = 24) -> JointRegressor:
     """The regressor of the rig (heads/tails (B,3), in the mesh's coordinates) on the mean `vertices`."""
@@ -186,7 +289,7 @@ def regressor_from_landmark_rig(model) -> JointRegressor | None:
     lms = {n: mean[int(i)] for n, i in zip(names, np.asarray(lv).reshape(-1))}
     if rig_layout.missing_landmarks(lms):
         return None
-    bones = rig_layout.joints_from_landmarks(lms)
+    bones = joints_inside(rig_layout.joints_from_landmarks(lms), mean, model.faces)
     order = {b.name: i for i, b in enumerate(bones)}
     return build_regressor(mean, model.components, model.variances, [b.name for b in bones],
                            [b.head for b in bones], [b.tail for b in bones],

@@ -94,8 +94,8 @@ def posture_free_shapes(shapes: np.ndarray, faces: np.ndarray, template_vertices
     the template's skin weights, vertex by vertex), posed like the template (LimbRig.scan_pose,
     LimbRig.pose): each limb turns about the body's own joints. Measured (bench/ACCURACY.md),
     folded faces at +-3 sigma on PC1-5: 10 re-posed subjects' model 0.072 -> 0.002 %; a man's scan
-    as template 0.048 -> 0.002 %; the whole A-pose population 0.009 -> 0.000 % (gen@10 4.10 -> 3.92
-    mm, specificity 12.4 -> 11.7 mm, PC1-stature |r| 0.994 -> 0.993). Turning the limbs back with
+    as template 0.048 -> 0.002 %; the whole A-pose population 0.009 -> 0.000 % (gen@10 4.10 -> 3.83
+    mm, specificity 12.4 -> 11.9 mm, PC1-stature |r| 0.994 -> 0.993). Turning the limbs back with
     the template's own rig instead (about the template's joints, LimbRig.unpose) left 0.052 % on the
     re-posed subjects, mostly at the feet.
     The shapes stay as registered, with the sentence saying why, when the template lacks the
