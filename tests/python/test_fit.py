@@ -98,22 +98,12 @@ def test_landmarks_of_another_arm_posture_are_met_by_the_rig(held_out_model):
     """The model holds shape, not posture (build-model turns the limbs back to the template's):
     the held-out mannequin's landmarks with both upper arms lowered 25 deg are met by posing the
     model's rig ("limbs"), far nearer than by the shape and a rigid pose alone."""
-    from bodymodel.core.articulate import LimbRig, axis_rotation
-    from bodymodel.core.landmarks import read_landmarks
+    from conftest import upper_arms_turned
     from bodymodel.core.person_fit import fit_landmarks_only
     model_path, scan_path, _ = held_out_model
     model = load_model(model_path)
     assert model.metadata["posture"] == "template"
-    scan = read_mesh(scan_path)
-    given = read_landmarks(scan_path.with_name(scan_path.stem + ".landmarks.json"))
-    rig = LimbRig.from_template(scan.vertices, scan.faces, given)
-    down = np.array([0.0, 0.0, -1.0])
-    local = {}
-    for side in "lr":
-        bone = next(b for b in rig.bones if b.name == f"upper_arm_{side}")
-        local[bone.name] = axis_rotation(np.cross(bone.tail - bone.head, down), 25.0)
-    R, t = rig.transforms_from_local(local)
-    lowered = dict(zip(given, rig.pose_points(np.array(list(given.values())), R, t)))
+    _, lowered, _ = upper_arms_turned(scan_path, lambda *_: 25.0)
     rigid = fit_landmarks_only(model, lowered, articulation="rigid").residual["landmark_rms"]
     res = fit_landmarks_only(model, lowered)
     assert res.residual["articulation"] == "limbs"

@@ -167,24 +167,10 @@ def test_caesar_landmark_set():
 
 def _held_out_with_upper_arms_turned(held_out, degrees):
     """(model, posed scan, its posed landmarks, the arm landmarks' names): the held-out mannequin
-    with both upper arms turned towards straight down by the add-on's own rig, each by
-    degrees(bone name, bone direction, down) about the axis across the two."""
-    from bodymodel.core.articulate import LimbRig
+    with both upper arms turned (conftest.upper_arms_turned)."""
+    from conftest import upper_arms_turned
     model, scan_path, _ = held_out
-    scan = read_mesh(scan_path)
-    given = read_landmarks(scan_path.with_name(scan_path.stem + ".landmarks.json"))
-    rig = LimbRig.from_template(scan.vertices, scan.faces, given)
-    down = np.array([0.0, 0.0, -1.0])
-    local = {}
-    for side in "lr":
-        bone = next(b for b in rig.bones if b.name == f"upper_arm_{side}")
-        d = bone.tail - bone.head
-        local[bone.name] = axis_rotation(np.cross(d, down), degrees(bone.name, d, down))
-    R, t = rig.transforms_from_local(local)
-    posed = Mesh(rig.pose(R, t), scan.faces)
-    posed_lms = dict(zip(given, rig.pose_points(np.array(list(given.values())), R, t)))
-    arms = [n for n in given if n.startswith(("olecranon", "radial_styloid", "dactylion"))]
-    return model, posed, posed_lms, arms
+    return (model, *upper_arms_turned(scan_path, degrees))
 
 
 def test_other_arm_postures_are_fitted_with_the_limbs_posed(held_out):
