@@ -15,6 +15,8 @@ import pytest
 
 from conftest import clear_scene
 
+from bodymodel.core.joints import winding_numbers  # the generalised winding number
+
 N_SCANS, N_COMPONENTS = 6, 5
 
 
@@ -330,19 +332,6 @@ def test_without_live_joints_the_reference_is_missed(model_path):
     ref, _ = reference_mesh(obj, arm, reg, rig_arrays(obj, arm), b)
     assert np.abs(_ev(obj) - ref).max() > 1.0
     clear_scene()
-
-
-def winding_numbers(P, V, F):
-    """Generalised winding number of points P (n,3) for the triangle mesh (V,F)."""
-    out = np.zeros(len(P))
-    for i, p in enumerate(P):
-        a, b, c = V[F[:, 0]] - p, V[F[:, 1]] - p, V[F[:, 2]] - p
-        la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
-        det = np.einsum("ij,ij->i", a, np.cross(b, c))
-        den = la * lb * lc + np.einsum("ij,ij->i", a, b) * lc + np.einsum("ij,ij->i", b, c) * la \
-            + np.einsum("ij,ij->i", c, a) * lb
-        out[i] = np.arctan2(det, den).sum() / (2 * math.pi)
-    return out
 
 
 def test_joints_stay_inside_the_body_while_pc1_is_animated(body):

@@ -90,11 +90,7 @@ def fit_landmarks_only(model, landmarks: dict, *, n_components=None, regularizat
                                             regularization=regularization)
     if limbs is not None:
         rig, pose = limbs
-        tri = np.asarray(model.faces)[anchors.face]
-        w_lm = np.einsum("lc,lcb->lb", anchors.bary, rig.weights[tri])   # each landmark: its anchor's weights
-        fit = fit_landmarks(model.mean, model.components, model.variances, anchors.face, anchors.bary,
-                            model.faces, rig.unpose(targets, pose, weights=w_lm), n_components=n_components,
-                            regularization=regularization)
+        fit = _landmark_fit_unposed(model, anchors, targets, limbs, n_components, regularization)
         posed = rig.repose(fit.vertices, pose)
         rms = float(np.sqrt(np.mean(np.sum((anchors.positions(posed, model.faces) - targets) ** 2, axis=1))))
         candidates["limbs"] = ModelFit(b=fit.b, rotation=pose.R0 @ fit.rotation,
@@ -128,6 +124,17 @@ def _limb_pose(model, landmarks: dict):
         return None
 
 
+def _landmark_fit_unposed(model, anchors, targets, limbs, n_components, regularization) -> ModelFit:
+    """The landmark fit of b and the trunk's pose to the targets unposed by `limbs` = (rig,
+    ScanPose), each landmark with the skin weights of its anchor: the shape in the model's posture."""
+    rig, pose = limbs
+    tri = np.asarray(model.faces)[anchors.face]
+    w_lm = np.einsum("lc,lcb->lb", anchors.bary, rig.weights[tri])
+    return fit_landmarks(model.mean, model.components, model.variances, anchors.face, anchors.bary,
+                         model.faces, rig.unpose(targets, pose, weights=w_lm), n_components=n_components,
+                         regularization=regularization)
+
+
 def _model_icp(model, scene, anchors, targets, limbs, n_components, regularization, iterations) -> ModelFit:
     """Landmark fit, then model ICP (see the module docstring); rigid pose, or with `limbs` =
     (rig, ScanPose) the limbs posed like the scan and the shape fitted unposed."""
@@ -138,12 +145,7 @@ def _model_icp(model, scene, anchors, targets, limbs, n_components, regularizati
         unposed = lambda y: y             # noqa: E731
     else:
         rig, pose = limbs
-        # the landmarks unposed (each with the skin weights of its anchor) give the first b and pose
-        tri = np.asarray(model.faces)[anchors.face]
-        w_lm = np.einsum("lc,lcb->lb", anchors.bary, rig.weights[tri])
-        fit = fit_landmarks(model.mean, model.components, model.variances, anchors.face, anchors.bary,
-                            model.faces, rig.unpose(targets, pose, weights=w_lm), n_components=n_components,
-                            regularization=regularization)
+        fit = _landmark_fit_unposed(model, anchors, targets, limbs, n_components, regularization)
         posed = lambda f: rig.repose(f.vertices, pose)   # noqa: E731
         unposed = lambda y: rig.unpose(y, pose)          # noqa: E731
     for bound in np.geomspace(40.0, 10.0, max(1, iterations)):
