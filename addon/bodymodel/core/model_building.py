@@ -225,10 +225,10 @@ def build_model(registered: str | os.PathLike, out_path: str | os.PathLike, *,
     return model, coefficients_of(pca), stems
 
 
-def coefficients_of(pca, shapes: np.ndarray | None = None) -> np.ndarray:
-    """Shape coefficients b (N,t) of the training shapes, in the PCA's own (aligned) frame: the
-    shapes the PCA was fitted to (after the posture step: pca.training), else `shapes`."""
-    training = getattr(pca, "training", None)
-    base = training if training is not None else np.asarray(shapes)
-    aligned = pca.alignment["aligned"] if pca.alignment is not None else base
-    return pca.project(np.asarray(aligned).reshape(base.shape))
+def coefficients_of(pca) -> np.ndarray:
+    """Shape coefficients b (N,t) of the shapes the PCA was fitted to (model_from_shapes keeps them,
+    after the posture step, as pca.training), in the PCA's own (aligned) frame."""
+    if pca.training is None:
+        raise ValueError("the PCA does not hold its training shapes; fit it with model_from_shapes")
+    aligned = pca.alignment["aligned"] if pca.alignment is not None else pca.training
+    return pca.project(np.asarray(aligned).reshape(pca.training.shape))
