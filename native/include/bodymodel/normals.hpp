@@ -14,7 +14,8 @@ enum class NormalWeighting { Mean, Angle };
 
 // V: #V by 3, F: #F by 3 indices into V -> #V by 3 unit normals (or zero rows).
 // Throws InvalidInput for an out-of-range face index (naming the face) or a non-finite vertex.
-// threads > 1: the face normals on that many OpenMP threads; the result is the same bit for bit.
+// threads > 1: Angle's face normals and corner angles, and the normalisation, on that many OpenMP
+// threads; the result is the same bit for bit.
 Points vertex_normals(PointsRef V, FacesRef F, NormalWeighting weighting = NormalWeighting::Mean, int threads = 1);
 
 // "mean" (the paper's) or "angle"; anything else throws InvalidInput.
