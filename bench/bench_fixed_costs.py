@@ -163,11 +163,17 @@ def main() -> int:
                   "rays_alone_wall": m["shrinkwrap"]["wall_s"] / m["ours_rays"]["wall_s"],
                   "rays_alone_cpu": m["shrinkwrap"]["cpu_s"] / m["ours_rays"]["cpu_s"],
                   "cached_shrinkwrap_over_our_whole_stage_wall": m["shrinkwrap"]["wall_s"] / m["ours"]["wall_s"]}
+        # each repetition's pair, measured back to back: how much of the ratio of medians is the host
+        paired = np.asarray(m["shrinkwrap_new_scan"]["wall_all_s"]) / np.asarray(m["ours"]["wall_all_s"])
+        ratios["same_work_wall_per_repetition"] = {"min": float(paired.min()), "median": float(np.median(paired)),
+                                                   "max": float(paired.max())}
         result["ratios"] = ratios
         ok = ratios["same_work_wall"] >= RATIO_TARGET
         print(f"\n  Shrinkwrap / ours, the same work (a new scan: its BVH + the rays both ways): "
               f"{ratios['same_work_wall']:.2f}x wall, {ratios['same_work_cpu']:.2f}x CPU  "
               f"(target >= {RATIO_TARGET}x: {'met' if ok else 'NOT met'})")
+        print(f"  the same, each repetition's pair (back to back): {paired.min():.2f} / {np.median(paired):.2f} / "
+              f"{paired.max():.2f}x wall (min / median / max of {len(paired)}; the spread is the shared host's)")
         print(f"  the rays alone (Shrinkwrap's BVH cached, our scene prebuilt): {ratios['rays_alone_wall']:.2f}x wall, "
               f"{ratios['rays_alone_cpu']:.2f}x CPU; Shrinkwrap with its BVH cached against our whole stage: "
               f"{ratios['cached_shrinkwrap_over_our_whole_stage_wall']:.2f}x")
