@@ -90,7 +90,7 @@ Correspondence correspond(const RayScene& scene, const PointsRef& W, const Faces
   out.status = Eigen::Matrix<std::uint8_t, Eigen::Dynamic, 1>::Constant(k, kKept);
   out.confidence = Eigen::VectorXd::Zero(k);
   out.distance = Eigen::VectorXd::Constant(k, kNaN);
-  const Points& FN = scene.face_normals();
+  const RayScene::FaceNormals FN = scene.face_normals();
   const bool robust = opt.mode == CorrespondenceMode::Robust;
   const double inf = std::numeric_limits<double>::infinity();
 

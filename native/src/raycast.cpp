@@ -108,21 +108,46 @@ struct FacePlane {
   Eigen::RowVector3d v0;  // = V.row(F(f, 0))
 };
 
+// The scene's per-vertex and per-face buffers (16 MB for a 200k-triangle scan). A scene hands them
+// on to the next one built on the same thread (SceneBuffers::kept): an allocator that returns freed
+// pages to the system (Blender's jemalloc) otherwise makes every scan fault its buffers in afresh
+// (~4 000 page faults, ~10 ms of a ~80 ms paper-mode ray stage in Blender). Every element is
+// written before it is read, so what a scene answers does not depend on what came before it.
+struct SceneBuffers {
+  std::vector<float> Vf;          // Embree's vertex buffer (shared): float32 V, plus one float of padding
+  std::vector<double> N;          // #F x 3 unit face normals, row-major (zero for degenerate faces)
+  std::vector<FacePlane> planes;  // #F, see FacePlane
+
+  size_t bytes() const {
+    return Vf.capacity() * sizeof(float) + N.capacity() * sizeof(double) + planes.capacity() * sizeof(FacePlane);
+  }
+  // The buffers kept on this thread for its next scene: the largest set released here, up to
+  // kMaxKeptBytes (a scan of ~3M triangles; a larger one's buffers are freed as usual).
+  static constexpr size_t kMaxKeptBytes = size_t(256) << 20;
+  static SceneBuffers& kept() {
+    thread_local SceneBuffers buffers;
+    return buffers;
+  }
+};
+
 struct RayScene::Impl {
   Points V;
   Faces F;               // also Embree's index buffer (shared, not copied)
-  std::vector<float> Vf; // Embree's vertex buffer (shared): float32 V, plus one float of padding
-  Points N;              // unit face normals (zero for degenerate faces)
-  std::vector<FacePlane> planes;  // #F, see FacePlane
+  SceneBuffers buf;
   double pad = 0.0;      // float32 slack for BVH bounds, in mesh units
   double diag = 0.0;
   ErrorRecord errors;
   RTCDevice device = nullptr;
   RTCScene scene = nullptr;
 
+  Impl() : buf(std::move(SceneBuffers::kept())) { SceneBuffers::kept() = SceneBuffers{}; }
+
   ~Impl() {
-    if (scene) rtcReleaseScene(scene);
+    if (scene) rtcReleaseScene(scene);  // Embree no longer reads buf.Vf after this
     if (device) rtcReleaseDevice(device);
+    SceneBuffers& kept = SceneBuffers::kept();
+    const size_t b = buf.bytes();
+    if (b <= SceneBuffers::kMaxKeptBytes && b > kept.bytes()) kept = std::move(buf);
   }
 
   // Throws NumericalError if Embree reported anything since the last check.
@@ -152,8 +177,9 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
     throw InvalidInput("The mesh is too large for 32-bit indices.");
   constexpr double kFloatMax = 1e37;
   // One pass over V: the checks and Embree's float32 copy (with the padding it reads past the end).
-  s.Vf.resize(static_cast<size_t>(3 * nv + 1));
-  s.Vf.back() = 0.0f;
+  std::vector<float>& Vf = s.buf.Vf;
+  Vf.resize(static_cast<size_t>(3 * nv + 1));
+  Vf.back() = 0.0f;
   double amax = 0.0;
   for (Eigen::Index i = 0; i < nv; ++i) {
     for (int k = 0; k < 3; ++k) {
@@ -165,7 +191,7 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
         throw InvalidInput(os.str());
       }
       amax = std::max(amax, std::abs(x));
-      s.Vf[static_cast<size_t>(3 * i + k)] = static_cast<float>(x);
+      Vf[static_cast<size_t>(3 * i + k)] = static_cast<float>(x);
     }
   }
   for (Eigen::Index f = 0; f < nf; ++f) {
@@ -208,7 +234,7 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
   // Shared buffers (no copy): float32 vertices with the padding Embree needs, and F itself (row-major
   // int32 triples, validated non-negative, i.e. the UINT3 layout).
   static_assert(sizeof(int) == sizeof(unsigned), "F doubles as Embree's UINT3 index buffer");
-  rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, s.Vf.data(), 0,
+  rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, Vf.data(), 0,
                              3 * sizeof(float), static_cast<size_t>(nv));
   rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, s.F.data(), 0,
                              3 * sizeof(int), static_cast<size_t>(nf));
@@ -225,8 +251,10 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
   // The face normals and planes (what the queries read; the BVH does not) after the build, on every
   // core: an OpenMP team before it would still be spin-waiting (libgomp's default) while Embree's
   // TBB workers build, and take the core one of them needs (measured: the scene ~45 instead of ~30 ms).
-  s.N.resize(nf, 3);
-  s.planes.resize(static_cast<size_t>(nf));
+  s.buf.N.resize(static_cast<size_t>(3 * nf));
+  s.buf.planes.resize(static_cast<size_t>(nf));
+  double* N = s.buf.N.data();
+  FacePlane* planes = s.buf.planes.data();
 #pragma omp parallel for schedule(static)
   for (Eigen::Index f = 0; f < nf; ++f) {
     const Eigen::RowVector3d a = s.V.row(s.F(f, 0)), b = s.V.row(s.F(f, 1)), c = s.V.row(s.F(f, 2));
@@ -234,8 +262,8 @@ RayScene::RayScene(const PointsRef& V, const FacesRef& F) : impl_(std::make_uniq
     const double len = n.norm();
     const Eigen::RowVector3d un =
         (len > 0.0 && std::isfinite(len)) ? Eigen::RowVector3d(n / len) : Eigen::RowVector3d::Zero();
-    s.N.row(f) = un;
-    s.planes[static_cast<size_t>(f)] = FacePlane{un, a};
+    Eigen::Map<Eigen::RowVector3d>(N + 3 * f) = un;
+    planes[f] = FacePlane{un, a};
   }
 }
 
@@ -247,7 +275,9 @@ int RayScene::n_vertices() const { return static_cast<int>(impl_->V.rows()); }
 int RayScene::n_faces() const { return static_cast<int>(impl_->F.rows()); }
 const Points& RayScene::vertices() const { return impl_->V; }
 const Faces& RayScene::faces() const { return impl_->F; }
-const Points& RayScene::face_normals() const { return impl_->N; }
+RayScene::FaceNormals RayScene::face_normals() const {
+  return FaceNormals(impl_->buf.N.data(), impl_->F.rows(), 3);
+}
 double RayScene::bbox_diagonal() const { return impl_->diag; }
 
 namespace {
@@ -299,7 +329,7 @@ LineHit RayScene::finish(const void* hit, const Eigen::RowVector3d& o, const Eig
   const int f = hit_face(rh, s.F.rows());
   if (f < 0) return out;
   double t = rh.ray.tfar;
-  const FacePlane& plane = s.planes[static_cast<size_t>(f)];
+  const FacePlane& plane = s.buf.planes[static_cast<size_t>(f)];
   const Eigen::RowVector3d& n = plane.n;
   const double denom = n.dot(d);
   if (std::abs(denom) > 1e-9) {
@@ -330,10 +360,10 @@ std::array<LineHit, 2> RayScene::cast_both(const Eigen::RowVector3d& o, const Ei
   // The hit face's plane is a random access (a cache miss): fetch it while the other ray runs.
   trace(s.scene, s.pad, o, d, max_distance, fwd);
   const int ff = hit_face(fwd, s.F.rows());
-  if (ff >= 0) __builtin_prefetch(&s.planes[static_cast<size_t>(ff)]);
+  if (ff >= 0) __builtin_prefetch(&s.buf.planes[static_cast<size_t>(ff)]);
   trace(s.scene, s.pad, o, back, max_distance, bwd);
   const int fb = hit_face(bwd, s.F.rows());
-  if (fb >= 0) __builtin_prefetch(&s.planes[static_cast<size_t>(fb)]);
+  if (fb >= 0) __builtin_prefetch(&s.buf.planes[static_cast<size_t>(fb)]);
   return {finish(&fwd, o, d, max_distance), finish(&bwd, o, back, max_distance)};
 }
 
@@ -346,7 +376,7 @@ LineHit RayScene::cast_line(const Eigen::RowVector3d& o, const Eigen::RowVector3
   const auto slack = [&](float t) { return 1e-3 * static_cast<double>(t) + 10.0 * s.pad; };
   double reach = max_distance;
   if (ff >= 0) {
-    __builtin_prefetch(&s.planes[static_cast<size_t>(ff)]);
+    __builtin_prefetch(&s.buf.planes[static_cast<size_t>(ff)]);
     // A backward hit can only win if its double t is <= the forward one's: within this bound.
     reach = std::min(max_distance, static_cast<double>(fwd.ray.tfar) + 4.0 * slack(fwd.ray.tfar));
   }
@@ -365,7 +395,7 @@ LineHit RayScene::cast_line(const Eigen::RowVector3d& o, const Eigen::RowVector3
     }
     if (tf + slack(fwd.ray.tfar) < tb - slack(bwd.ray.tfar)) return finish(&fwd, o, d, max_distance);
   }
-  if (fb >= 0) __builtin_prefetch(&s.planes[static_cast<size_t>(fb)]);
+  if (fb >= 0) __builtin_prefetch(&s.buf.planes[static_cast<size_t>(fb)]);
   LineHit f = finish(&fwd, o, d, max_distance);
   LineHit b = finish(&bwd, o, back, max_distance);
   if (f.hit && (!b.hit || f.t <= b.t)) return f;
@@ -380,7 +410,7 @@ namespace {
 struct PointQueryData {
   const Points* V;
   const Faces* F;
-  const Points* N;
+  const double* N;  // #F x 3 unit face normals, row-major
   Eigen::RowVector3d p;
   Eigen::RowVector3d normal;
   double min_cos;
@@ -398,7 +428,7 @@ struct PointQueryData {
 // so the answer does not depend on the order faces are offered in). Returns whether it was kept.
 bool offer_face(PointQueryData& q, unsigned f) {
   if (f >= static_cast<unsigned>(q.F->rows())) return false;
-  const Eigen::RowVector3d n = q.N->row(f);
+  const Eigen::RowVector3d n = Eigen::Map<const Eigen::RowVector3d>(q.N + 3 * static_cast<size_t>(f));
   if (n.squaredNorm() == 0.0) return false;  // degenerate face
   if (q.min_cos > -1.0 && n.dot(q.normal) < q.min_cos) return false;
   const Eigen::RowVector3d a = q.V->row((*q.F)(f, 0)), b = q.V->row((*q.F)(f, 1)), c = q.V->row((*q.F)(f, 2));
@@ -435,7 +465,7 @@ ClosestPoint RayScene::closest_point(const Eigen::RowVector3d& p, double max_dis
                                      const Eigen::RowVector3d& normal, double min_cos, int hint_face,
                                      double normal_weight) const {
   const Impl& s = *impl_;
-  PointQueryData q{&s.V, &s.F, &s.N, p, normal, min_cos, s.pad, kInf, -1, Eigen::RowVector3d::Zero(),
+  PointQueryData q{&s.V, &s.F, s.buf.N.data(), p, normal, min_cos, s.pad, kInf, -1, Eigen::RowVector3d::Zero(),
                    Eigen::RowVector3d::Zero(), normal_weight,
                    std::isfinite(max_distance) ? max_distance * max_distance : kInf};
   // a hint (a face near the answer: the last one found for a point that has moved a little) bounds
@@ -498,7 +528,7 @@ LineHits RayScene::intersect_lines(const PointsRef& O, const PointsRef& D, doubl
   out.points = Points::Constant(k, 3, kNaN);
   out.face = Eigen::VectorXi::Constant(k, -1);
   out.normals = Points::Constant(k, 3, kNaN);
-  const Points& N = impl_->N;
+  const FaceNormals N = face_normals();
 #pragma omp parallel for num_threads(thread_count(threads)) schedule(dynamic, 256)
   for (Eigen::Index i = 0; i < k; ++i) {
     Eigen::RowVector3d d;
@@ -535,7 +565,7 @@ ClosestHits RayScene::closest_points(const PointsRef& P, double max_distance, in
   out.distance = Eigen::VectorXd::Constant(k, kNaN);
   out.normals = Points::Constant(k, 3, kNaN);
   out.bary = Points::Constant(k, 3, kNaN);
-  const Points& N = impl_->N;
+  const FaceNormals N = face_normals();
   const Eigen::RowVector3d none = Eigen::RowVector3d::Zero();
 #pragma omp parallel for num_threads(thread_count(threads)) schedule(dynamic, 256)
   for (Eigen::Index i = 0; i < k; ++i) {

@@ -6,6 +6,8 @@
 #include <limits>
 #include <memory>
 #include <random>
+#include <thread>
+#include <vector>
 
 #include "bodymodel/errors.hpp"
 #include "bodymodel/raycast.hpp"
@@ -247,6 +249,63 @@ TEST(RayScene, ThreadCountDoesNotChangeResults) {
     if (a.hit[i]) EXPECT_EQ(a.t[i], b.t[i]);
     else EXPECT_TRUE(std::isnan(a.t[i]) && std::isnan(b.t[i]));
   }
+}
+
+// A scene takes over the buffers of the last one destroyed on its thread (raycast.cpp, SceneBuffers):
+// whatever came before (a larger scene, a smaller one, a degenerate face left behind), its answers
+// are those of a scene built on a thread that never built one.
+TEST(RayScene, AnswersDoNotDependOnTheScenesBuiltBefore) {
+  std::mt19937 rng(11);
+  std::normal_distribution<double> g(0, 1);
+  Points O(400, 3), D(400, 3), P(400, 3);
+  for (int i = 0; i < 400; ++i) {
+    O.row(i) << 0.3 * g(rng), 0.3 * g(rng), 0.3 * g(rng);
+    D.row(i) << g(rng), g(rng), g(rng);
+    P.row(i) << 1.5 * g(rng), 1.5 * g(rng), 1.5 * g(rng);
+  }
+  struct Answers {
+    Points normals, line_points, closest;
+    std::vector<int> line_faces, closest_faces;
+  };
+  const auto answers = [&](const RayScene& scene) {
+    const LineHits h = scene.intersect_lines(O, D, 10.0, 1);
+    const ClosestHits c = scene.closest_points(P, 10.0, 1);
+    return Answers{Points(scene.face_normals()), h.points, c.points,
+                   std::vector<int>(h.face.data(), h.face.data() + h.face.size()),
+                   std::vector<int>(c.face.data(), c.face.data() + c.face.size())};
+  };
+  const auto same = [](const Points& a, const Points& b) {  // bit for bit, NaN where NaN
+    if (a.rows() != b.rows()) return false;
+    for (Eigen::Index i = 0; i < a.size(); ++i) {
+      const double x = a.data()[i], y = b.data()[i];
+      if (!(x == y || (std::isnan(x) && std::isnan(y)))) return false;
+    }
+    return true;
+  };
+  auto sphere = icosphere(1.0, 3);
+  sphere.F.row(7) << sphere.F(7, 0), sphere.F(7, 0), sphere.F(7, 1);  // a degenerate face: a zero normal
+  const auto big = icosphere(1.2, 4), box = box_mesh(0.9);
+  Answers fresh_sphere, fresh_box;
+  std::thread([&] {  // a thread that has built no scene before
+    fresh_sphere = answers(RayScene(sphere.V, sphere.F));
+  }).join();
+  std::thread([&] { fresh_box = answers(RayScene(box.V, box.F)); }).join();
+  for (const auto* before : {&big, &box}) {  // larger than the sphere, then smaller
+    { RayScene previous(before->V, before->F); }
+    const Answers a = answers(RayScene(sphere.V, sphere.F));
+    EXPECT_TRUE(same(a.normals, fresh_sphere.normals));
+    EXPECT_TRUE(same(a.line_points, fresh_sphere.line_points));
+    EXPECT_TRUE(same(a.closest, fresh_sphere.closest));
+    EXPECT_EQ(a.line_faces, fresh_sphere.line_faces);
+    EXPECT_EQ(a.closest_faces, fresh_sphere.closest_faces);
+  }
+  { RayScene previous(sphere.V, sphere.F); }  // a larger scene, with a zero normal row, before the box
+  const Answers b = answers(RayScene(box.V, box.F));
+  EXPECT_TRUE(same(b.normals, fresh_box.normals));
+  EXPECT_TRUE(same(b.line_points, fresh_box.line_points));
+  EXPECT_TRUE(same(b.closest, fresh_box.closest));
+  EXPECT_EQ(b.line_faces, fresh_box.line_faces);
+  EXPECT_EQ(b.closest_faces, fresh_box.closest_faces);
 }
 
 TEST(RayScene, MoveKeepsTheScene) {

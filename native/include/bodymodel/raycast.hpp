@@ -9,6 +9,9 @@
 // built for speed (Embree's Morton builder, see raycast.cpp); no answer depends on how it is built
 // (a closest point shared by several faces names the smallest face index).
 // The class owns its RTCDevice/RTCScene (RAII, move-only); queries are const and thread-safe.
+// Memory: a scene's per-face buffers pass, when it is destroyed, to the next scene built on the
+// same thread (one set per thread, at most 256 MB; see SceneBuffers in raycast.cpp): a scan after
+// scan does not fault ~16 MB of fresh pages in again under an allocator that returns them.
 #pragma once
 #include <array>
 #include <cstdint>
@@ -111,7 +114,8 @@ class RayScene {
   int n_faces() const;
   const Points& vertices() const;      // the double-precision copy
   const Faces& faces() const;
-  const Points& face_normals() const;  // #F by 3 unit (zero rows for degenerate faces)
+  using FaceNormals = Eigen::Map<const Points>;
+  FaceNormals face_normals() const;    // #F by 3 unit (zero rows for degenerate faces), a view
   double bbox_diagonal() const;
 
  private:
