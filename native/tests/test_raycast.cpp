@@ -282,6 +282,13 @@ TEST(RayScene, AnswersDoNotDependOnTheScenesBuiltBefore) {
     }
     return true;
   };
+  const auto expect_same = [&](const Answers& a, const Answers& b) {
+    EXPECT_TRUE(same(a.normals, b.normals));
+    EXPECT_TRUE(same(a.line_points, b.line_points));
+    EXPECT_TRUE(same(a.closest, b.closest));
+    EXPECT_EQ(a.line_faces, b.line_faces);
+    EXPECT_EQ(a.closest_faces, b.closest_faces);
+  };
   auto sphere = icosphere(1.0, 3);
   sphere.F.row(7) << sphere.F(7, 0), sphere.F(7, 0), sphere.F(7, 1);  // a degenerate face: a zero normal
   const auto big = icosphere(1.2, 4), box = box_mesh(0.9);
@@ -292,20 +299,10 @@ TEST(RayScene, AnswersDoNotDependOnTheScenesBuiltBefore) {
   std::thread([&] { fresh_box = answers(RayScene(box.V, box.F)); }).join();
   for (const auto* before : {&big, &box}) {  // larger than the sphere, then smaller
     { RayScene previous(before->V, before->F); }
-    const Answers a = answers(RayScene(sphere.V, sphere.F));
-    EXPECT_TRUE(same(a.normals, fresh_sphere.normals));
-    EXPECT_TRUE(same(a.line_points, fresh_sphere.line_points));
-    EXPECT_TRUE(same(a.closest, fresh_sphere.closest));
-    EXPECT_EQ(a.line_faces, fresh_sphere.line_faces);
-    EXPECT_EQ(a.closest_faces, fresh_sphere.closest_faces);
+    expect_same(answers(RayScene(sphere.V, sphere.F)), fresh_sphere);
   }
   { RayScene previous(sphere.V, sphere.F); }  // a larger scene, with a zero normal row, before the box
-  const Answers b = answers(RayScene(box.V, box.F));
-  EXPECT_TRUE(same(b.normals, fresh_box.normals));
-  EXPECT_TRUE(same(b.line_points, fresh_box.line_points));
-  EXPECT_TRUE(same(b.closest, fresh_box.closest));
-  EXPECT_EQ(b.line_faces, fresh_box.line_faces);
-  EXPECT_EQ(b.closest_faces, fresh_box.closest_faces);
+  expect_same(answers(RayScene(box.V, box.F)), fresh_box);
 }
 
 TEST(RayScene, MoveKeepsTheScene) {
