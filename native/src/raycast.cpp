@@ -11,6 +11,7 @@
 #include <mutex>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "bodymodel/errors.hpp"
@@ -111,7 +112,7 @@ struct FacePlane {
 // The scene's per-vertex and per-face buffers (16 MB for a 200k-triangle scan). A scene hands them
 // on to the next one built on the same thread (SceneBuffers::kept): an allocator that returns freed
 // pages to the system (Blender's jemalloc) otherwise makes every scan fault its buffers in afresh
-// (~4 000 page faults, ~10 ms of a ~80 ms paper-mode ray stage in Blender). Every element is
+// (~4 000 page faults, 10-20 ms of the paper-mode ray stage in Blender, measured). Every element is
 // written before it is read, so what a scene answers does not depend on what came before it.
 struct SceneBuffers {
   std::vector<float> Vf;          // Embree's vertex buffer (shared): float32 V, plus one float of padding
@@ -140,7 +141,7 @@ struct RayScene::Impl {
   RTCDevice device = nullptr;
   RTCScene scene = nullptr;
 
-  Impl() : buf(std::move(SceneBuffers::kept())) { SceneBuffers::kept() = SceneBuffers{}; }
+  Impl() : buf(std::exchange(SceneBuffers::kept(), SceneBuffers{})) {}
 
   ~Impl() {
     if (scene) rtcReleaseScene(scene);  // Embree no longer reads buf.Vf after this
