@@ -129,3 +129,55 @@ def test_posed_scans_register_better_with_the_limbs_prealigned(population, tmp_p
     print(msg)
     assert limbs.mean() < 0.9 * none.mean(), msg
     assert np.percentile(limbs, 95) < 0.9 * np.percentile(none, 95), msg
+
+
+# ------------------------------------------------------------------ a floor left in the scan
+# Measured 2026-12-25 on mh021 (a man; the feet: the template vertices below the malleoli), mean
+# error on the feet: the clean scan 9.43 mm; the same scan with a 1.2 m floor square 1 mm under the
+# soles 9.49 mm with the floor taken out (the default), 11.44 mm with floor="keep".
+def test_a_floor_under_the_feet_is_taken_out_and_costs_the_feet_nothing(population):
+    from bodymodel.core.landmarks import read_landmarks
+    from bodymodel.core.mesh_io import Mesh, read_mesh
+    from bodymodel.core.pipeline import RegistrationOptions, register_scan
+    pop = population["pop"]
+    s = "mh021"
+    scan = read_mesh(pop / "scans" / f"{s}.ply")
+    lms = read_landmarks(pop / "scans" / f"{s}.landmarks.json")
+    truth = np.load(pop / "truth" / f"{s}.npy").astype(np.float64)
+    # the floor: perpendicular to the body's axis (malleoli midpoint -> vertex landmark), 1 mm below
+    # the scan's lowest point, a 20 mm grid with 0.5 mm of noise, facing up
+    feet = 0.5 * (lms["lateral_malleolus_l"] + lms["lateral_malleolus_r"])
+    up = (lms["vertex"] - feet) / np.linalg.norm(lms["vertex"] - feet)
+    u = np.cross(up, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(up, u)
+    low = float(np.min((scan.vertices - feet) @ up))
+    centre = feet + (low - 1.0) * up
+    t = np.arange(-600.0, 600.0 + 1e-9, 20.0)
+    a, b = np.meshgrid(t, t, indexing="ij")
+    P = centre + a.reshape(-1, 1) * u + b.reshape(-1, 1) * v
+    P += np.random.default_rng(0).normal(0.0, 0.5, (len(P), 1)) * up
+    n = len(t)
+    idx = np.arange(n * n).reshape(n, n)
+    q = np.stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()], 1)
+    G = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+    if np.mean(np.cross(P[G[:, 1]] - P[G[:, 0]], P[G[:, 2]] - P[G[:, 0]]) @ up) < 0:
+        G = G[:, [0, 2, 1]]
+    floored = Mesh(np.concatenate([scan.vertices, P]),
+                   np.concatenate([scan.faces, G + len(scan.vertices)]).astype(np.int32))
+    feet_vertices = population["labels"] == ev.REGION_NAMES.index("feet")
+
+    def feet_error(mesh, floor):
+        res = register_scan(population["template"], mesh, lms, RegistrationOptions(floor=floor), scan_label=s)
+        e = ev.correspondence_errors(res.vertices, truth, population["faces"], population["face"], population["bary"])
+        return float(e[feet_vertices].mean()), res.stats["floor"]
+
+    clean, clean_floor = feet_error(scan, "auto")
+    removed, found = feet_error(floored, "auto")
+    kept, kept_floor = feet_error(floored, "keep")
+    msg = f"feet mean error, mm: clean {clean:.2f}, floor taken out {removed:.2f}, floor kept {kept:.2f}"
+    print(msg)
+    assert clean_floor is None and kept_floor is None, msg
+    assert found is not None and len(found) == 1 and found[0]["removed_faces"] == len(G), (msg, found)
+    assert removed < clean + 0.3, msg
+    assert kept > clean + 1.0, msg   # the floor does cost the feet when it stays

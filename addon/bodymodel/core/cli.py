@@ -41,7 +41,8 @@ def _registration_options(args):
                                refine=getattr(args, "refine", None) or "auto",
                                nicp_stiffness=tuple(getattr(args, "nicp_stiffness", None) or ()),
                                rounds=max(1, int(getattr(args, "rounds", 1) or 1)),
-                               prealign=_prealign_choice(args)).validate()
+                               prealign=_prealign_choice(args),
+                               floor=getattr(args, "floor", None) or "auto").validate()
 
 
 def _prealign_choice(args) -> str:
@@ -80,6 +81,11 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
             f = outcome.stats["fractions"]
             pre = outcome.stats.get("prealign") or {}
             note = "" if pre.get("applied", True) else f" (limbs not pre-aligned: {pre.get('reason')})"
+            floors = outcome.stats.get("floor")
+            if floors:
+                note += (f" ({len(floors)} floor/wall plane(s) taken out: "
+                         f"{sum(f['removed_faces'] for f in floors)} faces, "
+                         f"{sum(f['removed_area'] for f in floors):.4g} square units)")
             print(f"[{done}/{total}] {Path(outcome.scan).name}: hit {f['hit']:.1%}, "
                   f"fallback {f['fallback']:.1%}, filled {f['filled']:.1%}, "
                   f"{outcome.timings.get('total_s', 0):.2f} s{note}", flush=True)
@@ -462,6 +468,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--prealign", choices=["none", "limbs"], default=None,
                    help="before the TPS: limbs = pose the template like each scan, limb by limb, from "
                         "the landmarks (default in robust mode; none in paper mode and for a cage)")
+    r.add_argument("--floor", choices=["remove", "keep"], default=None,
+                   help="robust mode: remove (default) = a flat surface the person stands on or leans "
+                        "against (floor, platform, wall: large, reaching far beyond the body, touching it) "
+                        "is taken out of each scan before the matching; keep = the scan as it is")
     r.add_argument("--rounds", type=int, default=1,
                    help="registration rounds; rounds 2.. re-register every scan with a leave-one-out "
                         "PCA of the others as prior (needs --refine nicp)")

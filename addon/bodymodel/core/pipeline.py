@@ -35,6 +35,7 @@ KERNELS = ("r2logr2", "r")
 MODES = ("paper", "robust")
 REFINEMENTS = ("auto", "none", "smooth", "nicp")
 PREALIGNMENTS = ("auto", "none", "limbs")
+FLOOR_CHOICES = ("auto", "remove", "keep")
 # A scan used as template is prepared (holes closed, largest piece, decimated to this many
 # vertices, landmarks re-snapped: core/template_prep.py) unless the user asks for it as it is.
 DEFAULT_TEMPLATE_VERTICES = 12500
@@ -65,6 +66,11 @@ class RegistrationOptions:
     # (core/articulate.py); "none" = the plain TPS (the paper's chain); "auto" = limbs in robust
     # mode on a triangle template, none in paper mode and for a subdivision cage
     prealign: str = "auto"
+    # after the TPS: "remove" = a flat surface the person stands on or leans against (a floor, a
+    # platform, a wall: large, far from the body beyond it, touching it) is taken out of the scan
+    # before the matching (core/scan_floor.py); "keep" = the scan as it is; "auto" = remove in
+    # robust mode, keep in paper mode
+    floor: str = "auto"
     # model-prior rounds that follow this registration (register --rounds N): with rounds, round
     # one's NICP takes the shorter schedule refine.ROUND_ONE_STIFFNESS (refine.py says why)
     rounds: int = 1
@@ -82,6 +88,10 @@ class RegistrationOptions:
             raise ValueError(f"unknown pre-alignment {self.prealign!r}; use one of {', '.join(PREALIGNMENTS)}")
         if self.prealign == "limbs" and self.mode == "paper":
             raise ValueError("--prealign limbs goes beyond the paper's chain; use it with --mode robust")
+        if self.floor not in FLOOR_CHOICES:
+            raise ValueError(f"unknown floor choice {self.floor!r}; use one of {', '.join(FLOOR_CHOICES)}")
+        if self.floor == "remove" and self.mode == "paper":
+            raise ValueError("--floor remove goes beyond the paper's chain; use it with --mode robust")
         if self.refine not in REFINEMENTS:
             raise ValueError(f"unknown refinement {self.refine!r}; use one of {', '.join(REFINEMENTS)}")
         if self.nicp_stiffness:
@@ -106,8 +116,10 @@ class RegistrationOptions:
             raise ValueError(f"robust_steps_in_paper is 'refuse' or 'drop', got {robust_steps_in_paper!r}")
         o = replace(self)
         if o.mode == "paper" and robust_steps_in_paper == "drop":
-            o.refine, o.prealign = "none", "none"
+            o.refine, o.prealign, o.floor = "none", "none", "keep"
         o.validate()
+        if o.floor == "auto":
+            o.floor = "remove" if o.mode == "robust" else "keep"
         cage = template is not None and template.subdivision is not None
         if o.refine == "auto":
             o.refine = "smooth" if o.mode == "robust" and not cage else "none"
@@ -355,6 +367,14 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     warped = tps.apply(start)
     t1 = time.perf_counter()
     timings["tps_s"] = t1 - t0
+    floors = None
+    if options.floor == "remove":
+        from .scan_floor import find_floors
+        found = find_floors(scan.vertices, scan.faces, warped, template.mesh.faces)
+        if found is not None:
+            floors, keep = found
+            scene = RayScene(scan.vertices, np.asarray(scan.faces)[keep])
+        timings["floor_s"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     timings["scene_s"] = t_scene   # the scene and the input checks
     if template.subdivision is not None:
@@ -365,6 +385,7 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
         timings.update(sub_t)
         stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
         stats["subdivision"] = sub_stats
+        stats["floor"] = [f.to_dict() for f in floors] if floors else None
         stats["body_height"] = facts.height
         stats["qa"] = registration_qa.registration_verdict(stats).to_dict()
         return RegistrationResult(vertices=cage, correspondence=corr, landmark_names=names,
@@ -377,6 +398,7 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
     if prealign is not None:
         stats["prealign"] = prealign
+    stats["floor"] = [f.to_dict() for f in floors] if floors else None
     vertices = corr.positions
     if options.refine == "smooth":
         from .refine import LandmarkAnchors, fit_surface, snap_to_surface, surface_fit_options
