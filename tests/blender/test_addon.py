@@ -697,6 +697,18 @@ def test_registration_job_keeps_the_timer_ticks_short(scene, scan_dir):
     assert len(bpy.data.collections["Registered"].objects) == 5  # the same 5 scans, stored again
 
 
+def test_remove_floor_on_the_panel_reaches_the_registration(scene, scan_dir):
+    from bodymodel.blender import ops_register
+    bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
+    scene.bodymodel.template = bpy.data.objects["s00"]
+    assert scene.bodymodel.remove_floor   # on by default, as on the command line
+    assert ops_register.prepare(bpy.context, False)[4].floor == "remove"
+    scene.bodymodel.remove_floor = False
+    assert ops_register.prepare(bpy.context, False)[4].floor == "keep"
+    scene.bodymodel.remove_floor, scene.bodymodel.mode = True, "paper"   # greyed out there: the paper's chain
+    assert ops_register.prepare(bpy.context, False)[4].floor == "keep"
+
+
 def _prepared_results(scene, scan_dir):
     from bodymodel.blender import ops_register
     bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)

@@ -63,9 +63,10 @@ def prepare(context, only_selected: bool):
         raise UserError(sentence(exc)) from None
     core_template = pipeline.Template(mesh=mesh_io.Mesh(vertices=V, faces=F), landmarks=t_lms,
                                       source=template.name)
-    try:   # the panel's Pose and Refine are the robust mode's (greyed out in paper mode): dropped there
+    try:   # the panel's Pose, Refine and Remove Floor are the robust mode's (greyed out in paper mode): dropped there
         options = pipeline.RegistrationOptions(kernel=sp.kernel, mode=sp.mode, smoothing=sp.smoothing,
-                                               refine=sp.refine, prealign=sp.prealign).resolve(
+                                               refine=sp.refine, prealign=sp.prealign,
+                                               floor="remove" if sp.remove_floor else "keep").resolve(
             core_template, robust_steps_in_paper="drop")
     except ValueError as exc:
         raise UserError(sentence(exc)) from None

@@ -129,6 +129,12 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
         ("limbs", "Limbs", "Pose the template like each scan, limb by limb, from the landmarks, before the "
                            "TPS (robust correspondence only; scans missing a limb landmark are not pre-aligned)"),
         ("none", "None", "The plain TPS, as in the paper")])
+    remove_floor: BoolProperty(
+        name="Remove Floor", default=True,
+        description="Robust correspondence only: take a flat surface the person stands on or leans against "
+                    "(a floor, a platform, a wall: large, reaching far beyond the body and touching it) out of "
+                    "each scan before the matching, which would otherwise pull the feet onto it. Scans "
+                    "without one are registered as they are")
     refine: EnumProperty(name="Refinement", default="smooth", items=[
         ("smooth", "Smooth fit", "Deform the template onto the scan as smoothly as possible, matching in both "
                                  "directions so armpits and crotch fill (robust correspondence only; the default)"),

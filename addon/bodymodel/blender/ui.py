@@ -194,6 +194,7 @@ class BODYMODEL_PT_register(_Panel, bpy.types.Panel):
         col.enabled = sp.mode == "robust"
         col.prop(sp, "prealign", text="Pose")
         col.prop(sp, "refine", text="Refine")
+        col.prop(sp, "remove_floor")
         col.prop(sp, "prepare_template")
         prepared = sp.template.bodymodel.prepared if sp.template is not None and col.enabled else None
         if prepared is not None and sp.prepare_template:
