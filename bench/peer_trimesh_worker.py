@@ -6,7 +6,8 @@ Only numpy, scipy and trimesh (PyPI 5.x, with rtree for its closest-point querie
 the product does not depend on trimesh, and nothing of bodymodel is imported here. JOB.json:
     {"template": "T.npz",              # vertices (k,3), faces (m,3), lm_faces (n,), lm_barys (n,3)
      "method": "sumner" | "amberg",
-     "scans": [{"input": "S.npz",       # vertices, faces, lm_positions (n,3) in the template's landmark order
+     "scans": [{"input": "S.npz",       # vertices, faces, lm_index (j,): the template landmarks the scan
+                                        # has, lm_positions (j,3) of those, in that order
                 "output": "R.npy",      # registered template vertices (k,3) in the scan's frame
                 "report": "R.json"}]}   # {"seconds": registration only, "seconds_align": ..., ...}
 Per scan: the landmark similarity pre-alignment (Umeyama with scale, template landmarks onto the
@@ -48,12 +49,14 @@ def main(job_path: str) -> int:
     for item in job["scans"]:
         s = np.load(item["input"])
         c0, t0 = time.process_time(), time.perf_counter()
-        scale, R, tr = umeyama(t_lm, s["lm_positions"].astype(np.float64))
+        # a scan without some of the template's landmarks: the ones it has (as ours uses them)
+        idx = s["lm_index"].astype(np.int64) if "lm_index" in s.files else np.arange(len(lf))
+        scale, R, tr = umeyama(t_lm[idx], s["lm_positions"].astype(np.float64))
         source = trimesh.Trimesh(TV @ R.T * scale + tr, TF, process=False)
         target = trimesh.Trimesh(s["vertices"].astype(np.float64), s["faces"].astype(np.int64), process=False)
         t1 = time.perf_counter()
-        out = fn(source, target, source_landmarks=(lf, lb), target_positions=s["lm_positions"].astype(np.float64),
-                 steps=None)
+        out = fn(source, target, source_landmarks=(lf[idx], lb[idx]),
+                 target_positions=s["lm_positions"].astype(np.float64), steps=None)
         t2, c2 = time.perf_counter(), time.process_time()
         out = np.asarray(out, dtype=np.float64)
         np.save(item["output"], out)
