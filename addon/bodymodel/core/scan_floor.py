@@ -5,7 +5,7 @@ wall behind the back. Such a surface lies within the matching's reach of the bod
 touches the soles and runs under the toes), faces the same way as the body's surface next to it,
 and is matched like body: a floor under the feet drags the template's toes and the rims of its
 feet down onto it (measured on 10 scans of the shared population with a 0.9 m floor square 1 mm
-below the soles: feet 6.4 -> 10.1 mm mean error; bench/ACCURACY.md).
+below the soles: feet 6.4 -> 10.2 mm mean error; bench/ACCURACY.md).
 
 What marks such a surface, whatever the body or the scanner:
   - it is flat and large, and most of it lies far from the body (beyond FAR_FRACTION of the
