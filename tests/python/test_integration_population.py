@@ -144,25 +144,8 @@ def test_a_floor_under_the_feet_is_taken_out_and_costs_the_feet_nothing(populati
     scan = read_mesh(pop / "scans" / f"{s}.ply")
     lms = read_landmarks(pop / "scans" / f"{s}.landmarks.json")
     truth = np.load(pop / "truth" / f"{s}.npy").astype(np.float64)
-    # the floor: perpendicular to the body's axis (malleoli midpoint -> vertex landmark), 1 mm below
-    # the scan's lowest point, a 20 mm grid with 0.5 mm of noise, facing up
-    feet = 0.5 * (lms["lateral_malleolus_l"] + lms["lateral_malleolus_r"])
-    up = (lms["vertex"] - feet) / np.linalg.norm(lms["vertex"] - feet)
-    u = np.cross(up, [1.0, 0.0, 0.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(up, u)
-    low = float(np.min((scan.vertices - feet) @ up))
-    centre = feet + (low - 1.0) * up
-    t = np.arange(-600.0, 600.0 + 1e-9, 20.0)
-    a, b = np.meshgrid(t, t, indexing="ij")
-    P = centre + a.reshape(-1, 1) * u + b.reshape(-1, 1) * v
-    P += np.random.default_rng(0).normal(0.0, 0.5, (len(P), 1)) * up
-    n = len(t)
-    idx = np.arange(n * n).reshape(n, n)
-    q = np.stack([idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()], 1)
-    G = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
-    if np.mean(np.cross(P[G[:, 1]] - P[G[:, 0]], P[G[:, 2]] - P[G[:, 0]]) @ up) < 0:
-        G = G[:, [0, 2, 1]]
+    from test_scan_floor import floor_under   # a 1.2 m square, 1 mm under the lowest point, facing up
+    P, G = floor_under(scan.vertices, lms)
     floored = Mesh(np.concatenate([scan.vertices, P]),
                    np.concatenate([scan.faces, G + len(scan.vertices)]).astype(np.int32))
     feet_vertices = population["labels"] == ev.REGION_NAMES.index("feet")

@@ -105,6 +105,14 @@ def test_register_with_model_prior_rounds(tmp_path):
     for s in scans[:5]:
         shutil.copy(s, d / s.name)
         shutil.copy(s.with_name(s.stem + ".landmarks.json"), d / (s.stem + ".landmarks.json"))
+    # one scan stands on a floor: taken out in round 1 and again in the prior round
+    from bodymodel.core.landmarks import read_landmarks
+    from bodymodel.core.mesh_io import write_mesh
+    from test_scan_floor import floor_under
+    floored = read_mesh(d / scans[1].name)
+    P, G = floor_under(floored.vertices, read_landmarks(d / (scans[1].stem + ".landmarks.json")))
+    write_mesh(d / scans[1].name, np.concatenate([floored.vertices, P]),
+               np.concatenate([floored.faces, G + len(floored.vertices)]))
     out = tmp_path / "out"
     proc = run_cli("register", "--template", d / scans[0].name, "--scans", d, "--out", out,
                    "--refine", "nicp", "--rounds", "2", "--prior-components", "3", "--jobs", "2",
@@ -127,6 +135,10 @@ def test_register_with_model_prior_rounds(tmp_path):
         # still on the scan: the refinement is pulled to the surface
         assert rep["refine"]["matched_fraction"] > 0.8
         assert reg.vertex_colors is not None          # the confidence colours survive the round
+        if s == scans[1]:
+            assert rep["floor"] and rep["floor"][0]["removed_faces"] == len(G), rep["floor"]
+        else:
+            assert rep["floor"] is None, rep["floor"]
     # more rounds in memory: every scan file is read once for all of them, the files written once
     # and the template's limb rig is built once for all of them (the template owns it)
     from bodymodel.core import articulate

@@ -38,6 +38,21 @@ def with_parts(V, F, *parts):
 X, Y, Z = np.eye(3)
 
 
+def floor_under(vertices, landmarks, *, half=600.0, step=20.0, gap=1.0, seed=0):
+    """A floor square for a scan (mm): perpendicular to the body's axis (malleoli midpoint -> the
+    vertex landmark), `gap` below its lowest point, 0.5 mm of noise, facing up: (P, G)."""
+    feet = 0.5 * (np.asarray(landmarks["lateral_malleolus_l"]) + np.asarray(landmarks["lateral_malleolus_r"]))
+    up = np.asarray(landmarks["vertex"]) - feet
+    up /= np.linalg.norm(up)
+    u = np.cross(up, X)
+    u /= np.linalg.norm(u)
+    v = np.cross(up, u)
+    low = float(np.min((np.asarray(vertices) - feet) @ up))
+    P, G = grid(feet + (low - gap) * up, u, v, half, step)
+    P += np.random.default_rng(seed).normal(0.0, 0.5, (len(P), 1)) * up
+    return P, G
+
+
 def floor_at(z, half=600.0, step=20.0):
     return grid([0.0, 0.0, z], X, Y, half, step)
 

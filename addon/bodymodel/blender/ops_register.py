@@ -272,7 +272,7 @@ class BODYMODEL_OT_prior_rounds(BodyModelOperator, bpy.types.Operator):
             meshes.append(Mesh(vertices=sv, faces=sf))
             lms.append(landmark_data.get_landmarks(o.bodymodel.scan))
         shapes = np.stack([meshdata.get_vertices(o.data) for o in regs])
-        options = PriorOptions(components=min(sp.prior_components, len(regs) - 2))
+        options = PriorOptions(components=min(sp.prior_components, len(regs) - 2), remove_floor=sp.remove_floor)
         wm = context.window_manager
         total = sp.prior_rounds * len(regs)
         wm.progress_begin(0, total)

@@ -129,11 +129,13 @@ def cmd_register(args) -> int:
         failed = _run_prior_rounds(args.out, rounds, args.prior_components, args.jobs,
                                    getattr(args, "prior_stiffness", None),
                                    refine=getattr(args, "refine", None) or "smooth",
-                                   template=summary.template) or failed
+                                   template=summary.template,
+                                   remove_floor=getattr(args, "floor", None) != "keep") or failed
     return 1 if failed else 0
 
 
-def _run_prior_rounds(out, rounds, components, jobs, stiffness=None, refine="smooth", template=None) -> bool:
+def _run_prior_rounds(out, rounds, components, jobs, stiffness=None, refine="smooth", template=None,
+                      remove_floor=True) -> bool:
     """Model-prior rounds 2..rounds over a register output (core/prior_rounds.py, in memory, the files
     written once at the end); True if a scan failed."""
     from .prior_rounds import PriorOptions, prior_rounds
@@ -149,7 +151,8 @@ def _run_prior_rounds(out, rounds, components, jobs, stiffness=None, refine="smo
                   f"leave-one-out) in {time.perf_counter() - clock['t0']:.1f} s", flush=True)
             clock["t0"] = time.perf_counter()
 
-    opts = PriorOptions(components=components, refine=refine, stiffness=stiffness or PRIOR_STIFFNESS)
+    opts = PriorOptions(components=components, refine=refine, stiffness=stiffness or PRIOR_STIFFNESS,
+                        remove_floor=remove_floor)
     outcomes = prior_rounds(out, range(2, rounds + 1), opts, jobs=jobs, progress=progress, template=template)
     failed = False
     for r, done in outcomes.items():
