@@ -701,12 +701,16 @@ def test_remove_floor_on_the_panel_reaches_the_registration(scene, scan_dir):
     from bodymodel.blender import ops_register
     bpy.ops.bodymodel.import_scans(directory=str(scan_dir), folder=True)
     scene.bodymodel.template = bpy.data.objects["s00"]
-    assert scene.bodymodel.remove_floor   # on by default, as on the command line
+    sp = scene.bodymodel
+    assert sp.remove_floor and sp.mode == "robust"   # on by default, as on the command line
     assert ops_register.prepare(bpy.context, False)[4].floor == "remove"
-    scene.bodymodel.remove_floor = False
-    assert ops_register.prepare(bpy.context, False)[4].floor == "keep"
-    scene.bodymodel.remove_floor, scene.bodymodel.mode = True, "paper"   # greyed out there: the paper's chain
-    assert ops_register.prepare(bpy.context, False)[4].floor == "keep"
+    try:   # the scene's settings outlive the test (clear_scene empties the file, not them)
+        sp.remove_floor = False
+        assert ops_register.prepare(bpy.context, False)[4].floor == "keep"
+        sp.remove_floor, sp.mode = True, "paper"   # greyed out there: the paper's chain
+        assert ops_register.prepare(bpy.context, False)[4].floor == "keep"
+    finally:
+        sp.remove_floor, sp.mode = True, "robust"
 
 
 def _prepared_results(scene, scan_dir):
