@@ -367,13 +367,12 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     warped = tps.apply(start)
     t1 = time.perf_counter()
     timings["tps_s"] = t1 - t0
-    floors = None
+    floor_report = None
     if options.floor == "remove":
-        from .scan_floor import find_floors
-        found = find_floors(scan.vertices, scan.faces, warped, template.mesh.faces)
-        if found is not None:
-            floors, keep = found
-            scene = RayScene(scan.vertices, np.asarray(scan.faces)[keep])
+        from .scan_floor import floor_free_scene
+        floor_report, floor_free = floor_free_scene(scan.vertices, scan.faces, warped, template.mesh.faces)
+        if floor_free is not None:
+            scene = floor_free
         timings["floor_s"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     timings["scene_s"] = t_scene   # the scene and the input checks
@@ -385,7 +384,7 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
         timings.update(sub_t)
         stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
         stats["subdivision"] = sub_stats
-        stats["floor"] = [f.to_dict() for f in floors] if floors else None
+        stats["floor"] = floor_report
         stats["body_height"] = facts.height
         stats["qa"] = registration_qa.registration_verdict(stats).to_dict()
         return RegistrationResult(vertices=cage, correspondence=corr, landmark_names=names,
@@ -398,7 +397,7 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
     if prealign is not None:
         stats["prealign"] = prealign
-    stats["floor"] = [f.to_dict() for f in floors] if floors else None
+    stats["floor"] = floor_report
     vertices = corr.positions
     if options.refine == "smooth":
         from .refine import LandmarkAnchors, fit_surface, snap_to_surface, surface_fit_options

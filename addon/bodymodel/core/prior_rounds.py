@@ -24,7 +24,7 @@ from typing import Callable
 import numpy as np
 
 from .correspondence import RayScene
-from .scan_floor import find_floors
+from .scan_floor import floor_free_scene
 from .landmarks import match_landmarks, read_landmarks
 from .mesh_io import Mesh, read_mesh
 from .pca import fit_pca, generalized_procrustes
@@ -193,12 +193,10 @@ def prior_round_shapes(shapes, template: Template, scan_landmarks: list,
                             regularization=options.regularization)
             start = fit.vertices if poses[i] is None else poses[i][0].repose(fit.vertices, poses[i][1])
             t2 = time.perf_counter()
-            floors, keep = None, slice(None)
-            if options.remove_floor:
-                found = find_floors(scan.vertices, scan.faces, start, faces)
-                if found is not None:
-                    floors, keep = found
-            scene = RayScene(scan.vertices, np.asarray(scan.faces)[keep])
+            floor_report, scene = (floor_free_scene(scan.vertices, scan.faces, start, faces)
+                                   if options.remove_floor else (None, None))
+            if scene is None:
+                scene = RayScene(scan.vertices, scan.faces)
             anchors, targets = anchors_all.subset(names), snap_to_surface(scene, dst)
             if options.refine == "smooth":
                 res = fit_surface(scene, start, faces, anchors, targets, smooth_opts)
@@ -216,7 +214,7 @@ def prior_round_shapes(shapes, template: Template, scan_landmarks: list,
                                                      "unposed": poses[i] is not None,
                                                      "b": [float(x) for x in fit.b]},
                      "refine": refined,
-                     "floor": [f.to_dict() for f in floors] if floors else None,
+                     "floor": floor_report,
                      "seconds_round": {"read_s": t1 - t0, "prior_fit_s": t2 - t1, "refine_s": t3 - t2}}
             return res.vertices, stats, labels[i], np.clip(np.asarray(res.weights, np.float64), 0.0, 1.0)
         except Exception as exc:  # keep the previous registration of this scan, report, go on

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .correspondence import RayScene
 from .mesh_geometry import face_cross
 
 # beyond this fraction of the warped template's bbox diagonal from it, a scan face is no part of
@@ -95,7 +96,6 @@ def find_floors(scan_vertices, scan_faces, body_vertices, body_faces, *, seed: i
     a wall, say), or None when there is none. body_*: the template warped onto the scan by the
     landmarks (the TPS start), in the scan's frame and units. Returns (planes, keep): the Floor of
     each plane found and keep (#F,) bool, the scan faces that stay."""
-    from .correspondence import RayScene
     V = np.asarray(scan_vertices, np.float64)
     F = np.asarray(scan_faces)
     W = np.asarray(body_vertices, np.float64)
@@ -160,3 +160,14 @@ def find_floors(scan_vertices, scan_faces, body_vertices, body_faces, *, seed: i
     if not planes:
         return None
     return planes, ~removed
+
+
+def floor_free_scene(scan_vertices, scan_faces, body_vertices, body_faces):
+    """find_floors, for a registration: (report, scene) = the planes found as dicts (the scan
+    report's "floor"; None when there is none) and a RayScene of the scan without them (None when
+    there is none: a scene of the whole scan stands)."""
+    found = find_floors(scan_vertices, scan_faces, body_vertices, body_faces)
+    if found is None:
+        return None, None
+    planes, keep = found
+    return [f.to_dict() for f in planes], RayScene(scan_vertices, np.asarray(scan_faces)[keep])
