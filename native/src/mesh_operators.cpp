@@ -3,6 +3,9 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <numeric>
 #include <vector>
 
 namespace bodymodel {
@@ -45,6 +48,55 @@ Eigen::SparseMatrix<double> thin_plate_energy(const PointsRef& V, const FacesRef
   for (Eigen::Index i = 0; i < k; ++i) minv[i] = floor > 0.0 ? 1.0 / std::max(area[i], floor) : 0.0;
   const Eigen::SparseMatrix<double> L = cotangent_laplacian(V, F);
   return Eigen::SparseMatrix<double>(L.transpose()) * minv.asDiagonal() * L;
+}
+
+namespace {
+// The 21 low bits of x spread to every third bit (for a 63-bit Morton code).
+std::uint64_t spread_bits(std::uint64_t x) {
+  x &= 0x1fffff;
+  x = (x | x << 32) & 0x1f00000000ffffULL;
+  x = (x | x << 16) & 0x1f0000ff0000ffULL;
+  x = (x | x << 8) & 0x100f00f00f00f00fULL;
+  x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
+  x = (x | x << 2) & 0x1249249249249249ULL;
+  return x;
+}
+}  // namespace
+
+std::vector<AreaSample> even_area_samples(const PointsRef& V, const Eigen::VectorXd& area, Eigen::Index count) {
+  std::vector<AreaSample> out;
+  const Eigen::Index n = std::min<Eigen::Index>(V.rows(), area.size());
+  std::vector<int> order;
+  double total = 0.0;
+  Eigen::RowVector3d lo = Eigen::RowVector3d::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
+  for (Eigen::Index j = 0; j < n; ++j) {
+    if (!(area[j] > 0.0) || !std::isfinite(area[j]) || !V.row(j).allFinite()) continue;
+    order.push_back(static_cast<int>(j));
+    lo = lo.cwiseMin(V.row(j));
+    hi = hi.cwiseMax(V.row(j));
+  }
+  if (count <= 0 || order.empty()) return out;
+  const Eigen::RowVector3d scale = (hi - lo).cwiseMax(1e-300).cwiseInverse() * 2097151.0;
+  std::vector<std::uint64_t> code(static_cast<size_t>(n), 0);
+  for (int j : order) {
+    const Eigen::RowVector3d q = (V.row(j) - lo).cwiseProduct(scale);
+    code[static_cast<size_t>(j)] = spread_bits(static_cast<std::uint64_t>(q[0])) |
+                                   spread_bits(static_cast<std::uint64_t>(q[1])) << 1 |
+                                   spread_bits(static_cast<std::uint64_t>(q[2])) << 2;
+  }
+  std::sort(order.begin(), order.end(), [&](int a, int b) {
+    return code[static_cast<size_t>(a)] != code[static_cast<size_t>(b)] ? code[static_cast<size_t>(a)] < code[static_cast<size_t>(b)] : a < b;
+  });
+  for (int j : order) total += area[j];  // in curve order: the same sum whatever the input order
+  const double step = total / static_cast<double>(count);
+  double acc = 0.0, next = 0.5 * step;
+  for (int j : order) {
+    acc += area[j];
+    int steps = 0;
+    for (; next < acc; next += step) ++steps;
+    if (steps > 0) out.push_back({j, steps * step});
+  }
+  return out;
 }
 
 }  // namespace bodymodel

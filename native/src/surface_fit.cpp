@@ -189,15 +189,20 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
     const Points SN = vertex_normals(SV, SF, NormalWeighting::Mean, threads);
     const Eigen::VectorXd sarea = lumped_vertex_areas(SV, SF) / (diag * diag);
     const Eigen::Index want = opt.reverse_samples > 0 ? opt.reverse_samples : (k + 3) / 4;
-    const Eigen::Index n = SV.rows();
-    const Eigen::Index stride = std::max<Eigen::Index>(1, n / std::max<Eigen::Index>(1, want));
-    for (Eigen::Index j = 0; j < n; j += stride)
-      if (SN.row(j).squaredNorm() > 0.5 && sarea[j] > 0.0) samples.push_back(static_cast<int>(j));
-    sample_normal.resize(static_cast<Eigen::Index>(samples.size()), 3);
-    sample_area.resize(static_cast<Eigen::Index>(samples.size()));
-    for (size_t q = 0; q < samples.size(); ++q) {
-      sample_normal.row(static_cast<Eigen::Index>(q)) = SN.row(samples[q]);
-      sample_area[static_cast<Eigen::Index>(q)] = sarea[samples[q]] * static_cast<double>(stride);
+    // spread evenly over the scan's surface however its density varies (a scanner's dense face and
+    // hands, a coarse back) and whatever its vertex order; only vertices with a normal
+    Eigen::VectorXd usable_area = sarea;
+    for (Eigen::Index j = 0; j < SV.rows(); ++j)
+      if (!(SN.row(j).squaredNorm() > 0.5)) usable_area[j] = 0.0;
+    const std::vector<AreaSample> picked = even_area_samples(SV, usable_area, want);
+    const Eigen::Index r = static_cast<Eigen::Index>(picked.size());
+    samples.resize(picked.size());
+    sample_normal.resize(r, 3);
+    sample_area.resize(r);
+    for (Eigen::Index q = 0; q < r; ++q) {
+      samples[static_cast<size_t>(q)] = picked[static_cast<size_t>(q)].vertex;
+      sample_normal.row(q) = SN.row(picked[static_cast<size_t>(q)].vertex);
+      sample_area[q] = picked[static_cast<size_t>(q)].area;
     }
   }
   const Eigen::Index R = static_cast<Eigen::Index>(samples.size());

@@ -1,6 +1,8 @@
 // The mesh operators the surface fit's thin-plate term is made of.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <numeric>
 #include <random>
 
 #include "bodymodel/mesh_operators.hpp"
@@ -77,6 +79,88 @@ TEST(MeshOperators, AVertexNoFaceUsesKeepsTheOperatorFinite) {
   const Sparse K = thin_plate_energy(m.V, m.F);
   EXPECT_TRUE(Eigen::MatrixXd(K).allFinite());
   EXPECT_EQ(Eigen::MatrixXd(K).row(m.V.rows() - 1).cwiseAbs().maxCoeff(), 0.0);
+}
+
+// Two unit squares side by side, the left sampled on a 20 x 20 grid, the right on an 80 x 80 one
+// (16 times as dense), each point standing for its grid cell's area.
+struct TwoDensities {
+  Points V;
+  Eigen::VectorXd area;
+};
+TwoDensities two_densities() {
+  TwoDensities m;
+  const int a = 20, b = 80;
+  m.V.resize(a * a + b * b, 3);
+  m.area.resize(a * a + b * b);
+  int r = 0;
+  for (int half = 0; half < 2; ++half) {
+    const int n = half == 0 ? a : b;
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i, ++r) {
+        m.V.row(r) << half + (i + 0.5) / n, (j + 0.5) / n, 0.0;
+        m.area[r] = 1.0 / (n * n);
+      }
+  }
+  return m;
+}
+
+TEST(MeshOperators, EvenAreaSamplesCoverTheSurfaceEvenlyWhateverItsDensity) {
+  const TwoDensities m = two_densities();
+  const std::vector<AreaSample> s = even_area_samples(m.V, m.area, 200);
+  ASSERT_EQ(s.size(), 200u);  // no vertex is wider than a step here
+  int left = 0;
+  double sum = 0.0;
+  for (const AreaSample& q : s) {
+    left += m.V(q.vertex, 0) < 1.0;
+    sum += q.area;
+    EXPECT_NEAR(q.area, 0.01, 1e-12);
+  }
+  EXPECT_NEAR(sum, 2.0, 1e-9);
+  // as many on the sparse half as on the dense one (a sample of every k-th vertex: 12 of 200)
+  EXPECT_NEAR(left, 100, 2);
+  // spread out: every point of the sparse half within 0.15 of a sample (the samples' spacing 0.1)
+  for (int r = 0; r < 400; ++r) {
+    double best = 1e9;
+    for (const AreaSample& q : s) best = std::min(best, (m.V.row(r) - m.V.row(q.vertex)).norm());
+    EXPECT_LT(best, 0.15) << "point " << r;
+  }
+}
+
+TEST(MeshOperators, EvenAreaSamplesDoNotDependOnTheVertexOrder) {
+  const TwoDensities m = two_densities();
+  std::vector<int> perm(static_cast<size_t>(m.V.rows()));
+  std::iota(perm.begin(), perm.end(), 0);
+  std::shuffle(perm.begin(), perm.end(), std::mt19937(7));
+  Points W(m.V.rows(), 3);
+  Eigen::VectorXd wa(m.V.rows());
+  for (Eigen::Index r = 0; r < m.V.rows(); ++r) {
+    W.row(r) = m.V.row(perm[static_cast<size_t>(r)]);
+    wa[r] = m.area[perm[static_cast<size_t>(r)]];
+  }
+  const std::vector<AreaSample> a = even_area_samples(m.V, m.area, 150), b = even_area_samples(W, wa, 150);
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t q = 0; q < a.size(); ++q) {
+    EXPECT_EQ(m.V.row(a[q].vertex), W.row(b[q].vertex)) << "sample " << q;
+    EXPECT_EQ(a[q].area, b[q].area);
+  }
+}
+
+TEST(MeshOperators, EvenAreaSamplesSkipEmptyVerticesAndMergeWideOnes) {
+  Points V(5, 3);
+  V << 0, 0, 0, 1, 0, 0, 2, 0, 0, 3, 0, 0, 4, 0, 0;
+  Eigen::VectorXd area(5);
+  area << 1.0, 0.0, std::numeric_limits<double>::quiet_NaN(), 6.0, -1.0;
+  const std::vector<AreaSample> s = even_area_samples(V, area, 7);  // steps of 1
+  ASSERT_EQ(s.size(), 2u);
+  double sum = 0.0;
+  for (const AreaSample& q : s) {
+    EXPECT_TRUE(q.vertex == 0 || q.vertex == 3) << q.vertex;
+    EXPECT_NEAR(q.area, area[q.vertex], 1e-12);  // the wide one carries its six steps
+    sum += q.area;
+  }
+  EXPECT_NEAR(sum, 7.0, 1e-12);
+  EXPECT_TRUE(even_area_samples(V, area, 0).empty());
+  EXPECT_TRUE(even_area_samples(V, Eigen::VectorXd::Zero(5), 3).empty());
 }
 
 }  // namespace

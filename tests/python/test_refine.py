@@ -100,3 +100,26 @@ def test_nicp_round_one_takes_the_shorter_schedule_only_when_model_prior_rounds_
     # the default refinement (the smooth fit) has no stiffness schedule to shorten
     assert schedule(rounds=3) == ()
     assert len(ROUND_ONE_STIFFNESS) < len(nicp_options().stiffness)
+
+
+def test_default_registration_does_not_depend_on_the_scans_vertex_order():
+    # the same scan written with its vertices and faces in another order (scanners and tools write
+    # them in every order) registers to the same shape: the scan -> template samples follow the
+    # surface (a Z-order curve), not the vertex numbering
+    v, f = icosphere(4)
+    target = affine(v)
+    target = target + 0.02 * np.sin(5.0 * target[:, [1]]) * np.array([1.0, 0.0, 0.0])
+    landmarks = {f"lm{i}": v[i] for i in range(12)}
+    scan_landmarks = {f"lm{i}": target[i] for i in range(12)}
+    template = Template(mesh=Mesh(vertices=np.ascontiguousarray(v), faces=f), landmarks=landmarks)
+    rng = np.random.default_rng(3)
+    perm = rng.permutation(len(target))
+    inv = np.empty_like(perm)
+    inv[perm] = np.arange(len(perm))
+    shuffled = Mesh(vertices=np.ascontiguousarray(target[perm]),
+                    faces=np.ascontiguousarray(inv[f][rng.permutation(len(f))], dtype=np.int32))
+    a = register_scan(template, Mesh(vertices=np.ascontiguousarray(target), faces=f), scan_landmarks,
+                      RegistrationOptions())
+    b = register_scan(template, shuffled, scan_landmarks, RegistrationOptions())
+    assert np.linalg.norm(a.vertices - target, axis=1).mean() < 0.02   # a registration worth comparing (size ~2)
+    np.testing.assert_allclose(b.vertices, a.vertices, atol=1e-6)

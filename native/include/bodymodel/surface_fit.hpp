@@ -85,7 +85,9 @@ struct SurfaceFitOptions {
   double normal_weight = 4.0;
   double reverse_weight = 1.0;        // w_r: scan -> template term against the template -> scan one
   // scan vertices used for it; 0 = a quarter as many as template vertices (as accurate as one per
-  // template vertex on the shared population, 11.23 vs 11.23 mm, and cheaper)
+  // template vertex on the shared population, 11.23 vs 11.23 mm, and cheaper), spread evenly over
+  // the scan's area along a Z-order curve (even_area_samples, mesh_operators.hpp): a scan dense on
+  // the face and hands or written in a structured vertex order is sampled as evenly as any other
   int reverse_samples = 0;
   double landmark_weight = 3e-3;      // beta at the first stage (internal frame; 1e-2: 0.06 mm worse)
   double landmark_decay = 2.0;        // beta_s = landmark_weight * (l_s / l_0)^landmark_decay
