@@ -50,6 +50,34 @@ Eigen::SparseMatrix<double> thin_plate_energy(const PointsRef& V, const FacesRef
   return Eigen::SparseMatrix<double>(L.transpose()) * minv.asDiagonal() * L;
 }
 
+Faces coincident_vertices_merged(const PointsRef& V, const FacesRef& F) {
+  const Eigen::Index n = V.rows();
+  std::vector<int> order(static_cast<size_t>(n));
+  std::iota(order.begin(), order.end(), 0);
+  const auto less = [&](int a, int b) {
+    for (int k = 0; k < 3; ++k)
+      if (V(a, k) != V(b, k)) return V(a, k) < V(b, k);
+    return a < b;
+  };
+  std::sort(order.begin(), order.end(), less);
+  std::vector<int> canonical(static_cast<size_t>(n));
+  bool any = false;
+  for (size_t r = 0; r < order.size(); ++r) {
+    const int j = order[r];
+    const bool same = r > 0 && V.row(j) == V.row(order[r - 1]);
+    canonical[static_cast<size_t>(j)] = same ? canonical[static_cast<size_t>(order[r - 1])] : j;
+    any = any || same;
+  }
+  Faces out = F;
+  if (!any) return out;
+  for (Eigen::Index f = 0; f < out.rows(); ++f)
+    for (int c = 0; c < 3; ++c) {
+      const int v = out(f, c);
+      if (v >= 0 && v < n) out(f, c) = canonical[static_cast<size_t>(v)];
+    }
+  return out;
+}
+
 namespace {
 // The 21 low bits of x spread to every third bit (for a 63-bit Morton code).
 std::uint64_t spread_bits(std::uint64_t x) {

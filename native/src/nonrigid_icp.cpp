@@ -18,6 +18,7 @@
 #include "bodymodel/errors.hpp"
 #include "bodymodel/normals.hpp"
 #include "bodymodel/refinement_inputs.hpp"
+#include "bodymodel/mesh_operators.hpp"  // coincident_vertices_merged
 #include "bodymodel/surface_fit.hpp"  // faces_touching_boundary
 
 namespace bodymodel {
@@ -94,7 +95,7 @@ NonrigidIcpResult nonrigid_icp(const RayScene& scan, const PointsRef& S, const P
   const double on_surface = 1e-4 * diag;  // "on the scan already" (0.2 mm on a 1.75 m body)
   const double min_cos = std::cos(opt.max_normal_angle_deg * kPi / 180.0);
   const double cone_cos = opt.cone_deg >= 0.0 ? std::cos(opt.cone_deg * kPi / 180.0) : -2.0;
-  const std::vector<std::uint8_t> rim = opt.reject_boundary ? faces_touching_boundary(scan.faces())
+  const std::vector<std::uint8_t> rim = opt.reject_boundary ? faces_touching_boundary(coincident_vertices_merged(scan.vertices(), scan.faces()))
                                                              : std::vector<std::uint8_t>();
 
   // ---- block adjacency (self + edge neighbours), sorted per vertex

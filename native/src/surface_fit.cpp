@@ -179,7 +179,7 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   const int threads = opt.threads > 0 ? opt.threads : omp_get_max_threads();
   // ---- the scan: rims, vertex normals and areas, the reverse samples
   const Points& SV = scan.vertices();
-  const Faces& SF = scan.faces();
+  const Faces SF = coincident_vertices_merged(SV, scan.faces());  // an unwelded scan's own surface
   const std::vector<std::uint8_t> scan_rim = opt.reject_boundary ? faces_touching_boundary(SF) : std::vector<std::uint8_t>();
   const std::vector<std::uint8_t> tmpl_rim = opt.reject_boundary ? faces_touching_boundary(Fm) : std::vector<std::uint8_t>();
   std::vector<int> samples;

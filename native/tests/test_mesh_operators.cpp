@@ -6,6 +6,7 @@
 #include <random>
 
 #include "bodymodel/mesh_operators.hpp"
+#include "bodymodel/surface_fit.hpp"  // faces_touching_boundary
 #include "mesh_fixtures.hpp"
 
 namespace bodymodel {
@@ -79,6 +80,28 @@ TEST(MeshOperators, AVertexNoFaceUsesKeepsTheOperatorFinite) {
   const Sparse K = thin_plate_energy(m.V, m.F);
   EXPECT_TRUE(Eigen::MatrixXd(K).allFinite());
   EXPECT_EQ(Eigen::MatrixXd(K).row(m.V.rows() - 1).cwiseAbs().maxCoeff(), 0.0);
+}
+
+TEST(MeshOperators, CoincidentVerticesMergedGiveTheSurfacesOwnConnectivity) {
+  const auto box = testing::box_mesh(1.0);
+  EXPECT_EQ(coincident_vertices_merged(box.V, box.F), box.F);  // nothing repeats: F as it is
+  // the same box as a triangle soup (every face its own three vertices, as an unwelded file has it)
+  Points V(3 * box.F.rows(), 3);
+  Faces F(box.F.rows(), 3);
+  for (Eigen::Index f = 0; f < box.F.rows(); ++f)
+    for (int c = 0; c < 3; ++c) {
+      V.row(3 * f + c) = box.V.row(box.F(f, c));
+      F(f, c) = static_cast<int>(3 * f + c);
+    }
+  for (std::uint8_t r : faces_touching_boundary(F)) EXPECT_EQ(r, 1);  // unwelded: all rim
+  const Faces M = coincident_vertices_merged(V, F);
+  for (std::uint8_t r : faces_touching_boundary(M)) EXPECT_EQ(r, 0);  // merged: a closed box again
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int c = 0; c < 3; ++c) {
+      EXPECT_EQ(V.row(M(f, c)), V.row(F(f, c)));  // the same corners, at the same places
+      EXPECT_LE(M(f, c), F(f, c));                // each the first vertex at its position
+    }
+  EXPECT_NEAR(lumped_vertex_areas(V, M).sum(), lumped_vertex_areas(box.V, box.F).sum(), 1e-12);
 }
 
 // Two unit squares side by side, the left sampled on a 20 x 20 grid, the right on an 80 x 80 one

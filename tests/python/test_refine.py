@@ -102,10 +102,12 @@ def test_nicp_round_one_takes_the_shorter_schedule_only_when_model_prior_rounds_
     assert len(ROUND_ONE_STIFFNESS) < len(nicp_options().stiffness)
 
 
-def test_default_registration_does_not_depend_on_the_scans_vertex_order():
+def test_default_registration_does_not_depend_on_how_the_scan_file_lists_its_vertices():
     # the same scan written with its vertices and faces in another order (scanners and tools write
-    # them in every order) registers to the same shape: the scan -> template samples follow the
-    # surface (a Z-order curve), not the vertex numbering
+    # them in every order), or unwelded (every face its own three vertices, as a triangle soup or a
+    # texture atlas's seams have them) registers to the same shape: the scan -> template samples
+    # follow the surface (a Z-order curve), not the vertex numbering, and the fit's rims are where
+    # the surface ends, not where the file repeats a vertex
     v, f = icosphere(4)
     target = affine(v)
     target = target + 0.02 * np.sin(5.0 * target[:, [1]]) * np.array([1.0, 0.0, 0.0])
@@ -121,5 +123,9 @@ def test_default_registration_does_not_depend_on_the_scans_vertex_order():
     a = register_scan(template, Mesh(vertices=np.ascontiguousarray(target), faces=f), scan_landmarks,
                       RegistrationOptions())
     b = register_scan(template, shuffled, scan_landmarks, RegistrationOptions())
+    soup = Mesh(vertices=np.ascontiguousarray(target[f.reshape(-1)]),
+                faces=np.arange(3 * len(f), dtype=np.int32).reshape(-1, 3))
+    c = register_scan(template, soup, scan_landmarks, RegistrationOptions())
     assert np.linalg.norm(a.vertices - target, axis=1).mean() < 0.02   # a registration worth comparing (size ~2)
     np.testing.assert_allclose(b.vertices, a.vertices, atol=1e-6)
+    np.testing.assert_allclose(c.vertices, a.vertices, atol=1e-6)

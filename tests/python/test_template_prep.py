@@ -150,3 +150,42 @@ def test_load_template_in_pieces_is_used_as_it_is_or_refused_when_asked(tmp_path
     core_lm.write_landmarks(tmp_path / "one.landmarks.json",
                             {k: np.array(p) for k, p in lms.items() if k != "top"} | {"e": np.array([0, -400.0, 0])})
     assert load_template(tmp_path / "one.ply").preparation.get("holes_filled", 0) >= 1
+
+
+def test_an_unwelded_template_is_welded_by_the_preparation_and_refused_as_it_is(tmp_path):
+    """A template file that repeats its vertices (a triangle soup, split texture seams: every face
+    its own corners) is one piece per face to the preparation's largest-piece step and to the fit's
+    smoothness. The preparation welds it first (the same prepared template as the welded file's);
+    used as it is (--no-prepare-template) it is refused with a sentence saying what to do."""
+    from bodymodel.core import landmarks as core_lm
+    from bodymodel.core.mesh_io import merge_coincident_vertices, write_mesh
+    from bodymodel.core.pipeline import load_template
+    from bodymodel.core.validate import InputError, check_welded
+    v, f = uv_sphere(40, 60, r=400.0)
+    f = f[v[f].mean(axis=1)[:, 2] < 340.0]           # with a hole, so the preparation changes it
+    soup_v, soup_f = v[f.reshape(-1)], np.arange(f.size, dtype=np.int32).reshape(-1, 3)
+    wv, wf, merged = merge_coincident_vertices(soup_v, soup_f)
+    used = np.unique(f)
+    assert merged == f.size - used.size and len(wv) == used.size
+    np.testing.assert_array_equal(wv[wf], soup_v[soup_f])          # the same corners where they were
+    check_welded(wv, wf, label="welded")                          # no repeated vertex: no error
+    same_v, same_f, none = merge_coincident_vertices(v, f)           # a welded mesh comes back as it is
+    assert none == 0 and np.array_equal(same_v, v)
+    np.testing.assert_array_equal(same_f, f)
+    lms = {"a": [400.0, 0, 0], "b": [0, 400.0, 0], "c": [-400.0, 0, 0], "d": [0, 0, -400.0], "e": [0, -400.0, 0]}
+    for name, (V, F) in {"soup": (soup_v, soup_f), "welded": (v, f)}.items():
+        write_mesh(tmp_path / f"{name}.ply", V, F)
+        core_lm.write_landmarks(tmp_path / f"{name}.landmarks.json", {k: np.array(p) for k, p in lms.items()})
+    soup, welded = load_template(tmp_path / "soup.ply"), load_template(tmp_path / "welded.ply")
+    assert soup.preparation["coincident_vertices_merged"] == merged
+    assert welded.preparation["coincident_vertices_merged"] == 0
+    # the same prepared surface (its vertices numbered in another order): as many vertices, closed,
+    # every vertex of one on the other
+    assert soup.vertex_count == welded.vertex_count and boundary_loops(soup.mesh.faces) == []
+    from bodymodel.core.correspondence import RayScene
+    gap = RayScene(welded.mesh.vertices, welded.mesh.faces).closest_points(soup.mesh.vertices)["distance"]
+    assert np.max(gap) < 2.0                                      # mm, on a 400 mm sphere
+    with pytest.raises(InputError, match=r"soup\.ply: \d+ of the template's \d+ vertices lie exactly on another "
+                                         r"one .*unwelded.*Merge by Distance"):
+        load_template(tmp_path / "soup.ply", prepare=False)
+    assert load_template(tmp_path / "soup.ply", prepare=False, mode="paper").vertex_count == len(soup_v)

@@ -53,7 +53,7 @@ def prepare(context, only_selected: bool):
     if bad:
         raise UserError(f"These scans share fewer than {MIN_LANDMARKS} landmarks with the template: "
                         + ", ".join(bad) + "; place their landmarks first")
-    from ..core import mesh_io, pipeline
+    from ..core import mesh_io, pipeline, validate
     check_template_object(context, template)
     V, F = scans.object_mesh_arrays(template)
     try:   # the core's checks (core/validate.py): degenerate, point cloud, landmarks flat, swapped, off it
@@ -73,6 +73,12 @@ def prepare(context, only_selected: bool):
     if prepared_template.prepares(sp):   # as the command line's default: fit for a model (cached)
         core_template = prepared_template.registration_template(template, core_template, order, facts.height)
         F = core_template.mesh.faces
+    prep = core_template.preparation
+    if options.mode == "robust" and (prep is None or "not_prepared" in prep):   # the fit deforms the object's mesh
+        try:
+            validate.check_welded(V, F, label=f"The template '{template.name}'")
+        except ValueError as exc:
+            raise UserError(sentence(exc)) from None
     jobs = []
     for o in objs:
         sv, sf = scans.object_mesh_arrays(o)

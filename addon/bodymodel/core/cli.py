@@ -69,8 +69,10 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
     if rep and rep.get("not_prepared") and not quiet:
         print(f"template used as it is, not prepared: {rep['not_prepared']}", flush=True)
     elif rep and not quiet:
+        merged = rep.get("coincident_vertices_merged", 0)
         print(f"template prepared: {rep['input_vertices']} -> {rep['vertices']} vertices, "
-              f"{rep.get('holes_filled', 0)} holes closed, landmarks re-snapped "
+              + (f"{merged} repeated vertices welded, " if merged else "")
+              + f"{rep.get('holes_filled', 0)} holes closed, landmarks re-snapped "
               f"(max {rep['landmark_snap_max']:.2f}); --no-prepare-template uses it as it is", flush=True)
     t0 = time.perf_counter()
 

@@ -722,6 +722,37 @@ def _merge_corners(path: Path, corners: np.ndarray) -> PolygonMesh:
     if corners.shape[0] == 0:
         raise _err(path, "empty mesh: the file contains no triangles")
     _check_finite_corners(path, corners)
+    vertices, faces = _weld_corners(corners)
+    return PolygonMesh(vertices, faces, np.full(faces.size // 3, 3, dtype=np.int32))
+
+
+def merge_coincident_vertices(vertices, faces) -> tuple[np.ndarray, np.ndarray, int]:
+    """(V, F) with the vertices at exactly the same position made one: the surface's own
+    connectivity where a file repeats its vertices (a triangle soup, split texture seams), as STL
+    files are read. -> (vertices, faces, how many vertices were merged away). Each position keeps
+    its first vertex, in V's order: a mesh without repeats comes back as it is. Finite coordinates
+    expected (check_mesh's)."""
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces)
+    if V.shape[0] < 2:
+        return V, F, 0
+    o = np.lexsort((V[:, 2], V[:, 1], V[:, 0]))   # stable: the first vertex of a position leads its run
+    srt = V[o]
+    new = np.empty(V.shape[0], dtype=bool)
+    new[0] = True
+    np.any(srt[1:] != srt[:-1], axis=1, out=new[1:])
+    if new.all():
+        return V, F, 0
+    first = o[new][np.cumsum(new) - 1]            # each sorted vertex's first vertex at its position
+    canonical = np.empty(V.shape[0], dtype=np.int64)
+    canonical[o] = first
+    keep = canonical == np.arange(V.shape[0])
+    index = np.cumsum(keep) - 1
+    return V[keep], index[canonical][F].astype(np.int32), int(V.shape[0] - keep.sum())
+
+
+def _weld_corners(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(3T,3) finite corners -> (vertices, flat int32 corner indices), equal corners merged."""
     # stable lexicographic sort: within a run of equal rows the first-seen corner comes first
     o = np.lexsort((corners[:, 2], corners[:, 1], corners[:, 0]))
     srt = corners[o]
@@ -735,9 +766,7 @@ def _merge_corners(path: Path, corners: np.ndarray) -> PolygonMesh:
     rank[perm] = np.arange(perm.size)
     inv = np.empty(corners.shape[0], dtype=np.int64)
     inv[o] = group
-    vertices = corners[first[perm]]
-    faces = rank[inv].astype(np.int32)
-    return PolygonMesh(vertices, faces, np.full(faces.size // 3, 3, dtype=np.int32))
+    return corners[first[perm]], rank[inv].astype(np.int32)
 
 
 def _check_finite_corners(path: Path, corners: np.ndarray) -> None:

@@ -2,7 +2,9 @@
 
     mesh, landmarks, report = prepare_template_mesh(mesh, landmarks, target_vertices=13000)
 
-1. keep the largest connected piece (scan islands are dropped) and the vertices its faces use;
+1. make vertices at exactly the same position one (an unwelded file: a triangle soup, split texture
+   seams), then keep the largest connected piece (scan islands are dropped) and the vertices its
+   faces use;
 2. close every boundary loop (crown, armpits, soles, random holes): concentric rings from the rim
    to its centroid, triangulated with the rim's orientation, then faired: the new vertices solve
    the bi-Laplacian (uniform weights) with every original vertex fixed, so the patch continues the
@@ -16,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh_io import Mesh
+from .mesh_io import Mesh, merge_coincident_vertices
 
 __all__ = ["prepare_template_mesh", "boundary_loops", "fill_holes", "largest_component"]
 
@@ -142,8 +144,10 @@ def prepare_template_mesh(mesh: Mesh, landmarks: dict, *, target_vertices: int |
     """(prepared mesh, re-snapped landmarks, report); see the module docstring."""
     from .correspondence import RayScene
 
-    V, F = largest_component(mesh.vertices, mesh.faces)
-    report = {"input_vertices": int(len(mesh.vertices)), "largest_piece_vertices": int(len(V))}
+    V, F, merged = merge_coincident_vertices(mesh.vertices, mesh.faces)
+    V, F = largest_component(V, F)
+    report = {"input_vertices": int(len(mesh.vertices)), "coincident_vertices_merged": merged,
+              "largest_piece_vertices": int(len(V))}
     if fill:
         V, F, filled = fill_holes(V, F)
         report["holes_filled"] = int(filled)

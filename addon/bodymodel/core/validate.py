@@ -137,6 +137,22 @@ def check_mesh(vertices, faces, *, label: str, role: str = "scan", units: str | 
                      n_faces=int(F.shape[0]), n_degenerate=n_deg)
 
 
+def check_welded(vertices, faces, *, label: str, role: str = "template") -> None:
+    """A mesh the fit deforms as it is (a template not prepared) must share its faces' corners:
+    raises InputError when vertices its faces use lie exactly on one another (an unwelded file: a
+    triangle soup, split texture seams), which leaves the surface in pieces for the fit's
+    smoothness. The preparation (prepare_template_mesh) merges them itself."""
+    V = np.asarray(vertices, dtype=np.float64)
+    used = np.unique(np.asarray(faces).ravel())
+    n = int(used.size - np.unique(V[used], axis=0).shape[0])
+    if n:
+        raise InputError(f"{label}: {n} of the {role}'s {used.size} vertices lie exactly on another one (its "
+                         "faces do not share their corners: an unwelded mesh, as a triangle soup or split "
+                         "texture seams leave), so its surface is in pieces for the fit; weld them (Blender: "
+                         "Mesh > Clean Up > Merge by Distance) or let the template be prepared (the default), "
+                         "which welds them.")
+
+
 def _mean_of(lms: Mapping[str, np.ndarray], names) -> np.ndarray | None:
     pts = [lms[n] for n in names if n in lms]
     return np.mean(pts, axis=0) if pts else None

@@ -27,6 +27,12 @@ Eigen::SparseMatrix<double> cotangent_laplacian(const PointsRef& V, const FacesR
 // areas with a floor of 1e-6 of the mean vertex area. Symmetric positive semi-definite, on the 2-ring.
 Eigen::SparseMatrix<double> thin_plate_energy(const PointsRef& V, const FacesRef& F);
 
+// F with every vertex index replaced by the smallest index of a vertex at exactly the same
+// position: the surface's own connectivity where a file repeats its vertices (a triangle soup, the
+// seams of a texture atlas), so that rims are only where the surface ends. F itself when no
+// position repeats. Vertices that are no longer used keep their rows in V.
+Faces coincident_vertices_merged(const PointsRef& V, const FacesRef& F);
+
 // A sample of the vertices spread evenly over the surface: `count` equal steps of area along a
 // Morton (Z-order) curve through the points (systematic sampling with probability proportional to
 // area[j]), so that a sample stands for the same area wherever the mesh is dense or sparse, and
