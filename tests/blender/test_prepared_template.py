@@ -234,3 +234,35 @@ def test_a_rigged_template_is_registered_as_it_is_so_its_rig_carries(scene, hole
     body = bpy.data.objects["BodyModel"]
     assert len(body.data.vertices) == n and body.parent is not None
     assert [b.name for b in body.parent.data.bones] == ["root"]
+
+
+def test_an_unwelded_template_is_welded_when_prepared_and_refused_as_it_is(scene, holed_dir, tmp_path):
+    """The holed mannequin as a triangle soup (every face its own corners, as some exporters write
+    it; imported among the scans, so it is registered too): prepared, the registrations are closed
+    meshes on the welded surface; with Prepare Template off, Register Scans stops with the core's
+    sentence saying what to do, and registers nothing."""
+    from bodymodel.core import mesh_io
+    mesh = mesh_io.read_mesh(holed_dir / "holed.ply")
+    F = np.asarray(mesh.faces)
+    mesh_io.write_mesh(tmp_path / "soup.ply", np.asarray(mesh.vertices)[F.reshape(-1)],
+                       np.arange(F.size, dtype=np.int32).reshape(-1, 3))
+    (tmp_path / "soup.landmarks.json").write_bytes((holed_dir / "holed.landmarks.json").read_bytes())
+    for n in ("mq001", "mq002"):
+        for suffix in (".ply", ".landmarks.json"):
+            (tmp_path / f"{n}{suffix}").symlink_to(holed_dir / f"{n}{suffix}")
+    assert bpy.ops.bodymodel.import_scans(directory=str(tmp_path), folder=True) == {"FINISHED"}
+    template = bpy.data.objects["soup"]
+    assert len(template.data.vertices) == F.size
+    scene.bodymodel.template = template
+    scene.bodymodel.mode, scene.bodymodel.prepare_template = "robust", False
+    try:
+        with pytest.raises(RuntimeError, match="The template 'soup': .* lie exactly on another one .*Merge by Distance"):
+            bpy.ops.bodymodel.register_scans()
+        assert _registered() == []
+    finally:
+        scene.bodymodel.prepare_template = True
+    assert bpy.ops.bodymodel.register_scans() == {"FINISHED"}
+    k = len(template.bodymodel.prepared.data.vertices)
+    assert k < F.size and _boundary_edges(template.bodymodel.prepared.data) == 0
+    regs = _registered()
+    assert len(regs) == 3 and all(len(o.data.vertices) == k and _boundary_edges(o.data) == 0 for o in regs)
