@@ -52,24 +52,30 @@ Eigen::SparseMatrix<double> thin_plate_energy(const PointsRef& V, const FacesRef
 
 Faces coincident_vertices_merged(const PointsRef& V, const FacesRef& F) {
   const Eigen::Index n = V.rows();
-  std::vector<int> order(static_cast<size_t>(n));
-  std::iota(order.begin(), order.end(), 0);
-  const auto less = [&](int a, int b) {
-    for (int k = 0; k < 3; ++k)
-      if (V(a, k) != V(b, k)) return V(a, k) < V(b, k);
-    return a < b;
+  struct Key {
+    double x, y, z;
+    int index;
   };
-  std::sort(order.begin(), order.end(), less);
-  std::vector<int> canonical(static_cast<size_t>(n));
-  bool any = false;
-  for (size_t r = 0; r < order.size(); ++r) {
-    const int j = order[r];
-    const bool same = r > 0 && V.row(j) == V.row(order[r - 1]);
-    canonical[static_cast<size_t>(j)] = same ? canonical[static_cast<size_t>(order[r - 1])] : j;
-    any = any || same;
+  std::vector<Key> keys(static_cast<size_t>(n));
+  for (Eigen::Index j = 0; j < n; ++j) keys[static_cast<size_t>(j)] = Key{V(j, 0), V(j, 1), V(j, 2), static_cast<int>(j)};
+  std::sort(keys.begin(), keys.end(), [](const Key& a, const Key& b) {
+    if (a.x != b.x) return a.x < b.x;
+    if (a.y != b.y) return a.y < b.y;
+    if (a.z != b.z) return a.z < b.z;
+    return a.index < b.index;
+  });
+  std::vector<int> canonical;
+  for (size_t r = 1; r < keys.size(); ++r) {
+    const Key &k = keys[r], &p = keys[r - 1];
+    if (k.x != p.x || k.y != p.y || k.z != p.z) continue;
+    if (canonical.empty()) {
+      canonical.resize(static_cast<size_t>(n));
+      std::iota(canonical.begin(), canonical.end(), 0);
+    }
+    canonical[static_cast<size_t>(k.index)] = canonical[static_cast<size_t>(p.index)];
   }
   Faces out = F;
-  if (!any) return out;
+  if (canonical.empty()) return out;  // no position repeats
   for (Eigen::Index f = 0; f < out.rows(); ++f)
     for (int c = 0; c < 3; ++c) {
       const int v = out(f, c);

@@ -183,3 +183,92 @@ TEST(Normals, RejectsBadInput) {
     EXPECT_NE(std::string(e.what()).find("vertex 2"), std::string::npos) << e.what();
   }
 }
+
+namespace {
+Faces turned(const Faces& F, const std::vector<int>& which) {
+  Faces out = F;
+  for (int f : which) std::swap(out(f, 1), out(f, 2));
+  return out;
+}
+// every face of a wound like the same face of b (the same corners, in the same cyclic order)
+bool same_winding(const Faces& a, const Faces& b) {
+  for (Eigen::Index f = 0; f < a.rows(); ++f) {
+    bool same = false;
+    for (int r = 0; r < 3; ++r)
+      same = same || (a(f, 0) == b(f, r) && a(f, 1) == b(f, (r + 1) % 3) && a(f, 2) == b(f, (r + 2) % 3));
+    if (!same) return false;
+  }
+  return true;
+}
+}  // namespace
+
+TEST(OrientOutward, AnOutwardSurfaceComesBackAsItIs) {
+  Points V;
+  Faces F;
+  cube(V, F);
+  const OrientedFaces r = orient_outward(V, F);
+  EXPECT_EQ(r.faces, F);
+  EXPECT_EQ(r.faces_turned, 0);
+  EXPECT_EQ(r.pieces, 1);
+}
+
+TEST(OrientOutward, InsideOutAndMixedWindingsComeOutOutward) {
+  Points V;
+  Faces F;
+  cube(V, F);
+  const std::vector<int> all = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11}, some = {0, 3, 4, 7, 8, 11};
+  for (const auto* which : {&all, &some}) {
+    const OrientedFaces r = orient_outward(V, turned(F, *which));
+    EXPECT_TRUE(same_winding(r.faces, F)) << which->size() << " faces turned";
+    EXPECT_EQ(r.faces_turned, static_cast<Eigen::Index>(which->size()));
+  }
+  EXPECT_EQ(orient_outward(V, turned(F, all)).pieces_turned_out, 1);
+}
+
+TEST(OrientOutward, AnUnweldedSurfaceOrientsAndAFlatSheetKeepsItsWinding) {
+  Points V;
+  Faces F;
+  cube(V, F);
+  // the cube inside out as a triangle soup (every face its own corners)
+  Points S(36, 3);
+  Faces T(12, 3);
+  for (int f = 0; f < 12; ++f)
+    for (int c = 0; c < 3; ++c) {
+      S.row(3 * f + c) = V.row(F(f, c));
+      T(f, c) = 3 * f + c;
+    }
+  const Faces Tin = turned(T, {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11});
+  const OrientedFaces r = orient_outward(S, Tin);
+  EXPECT_TRUE(same_winding(r.faces, T));
+  // a floor: two triangles in a plane, either winding kept (no inside to tell)
+  Points P(4, 3);
+  P << 0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0;
+  Faces Q(2, 3);
+  Q << 0, 1, 2, 0, 2, 3;
+  EXPECT_EQ(orient_outward(P, Q).faces, Q);
+  EXPECT_EQ(orient_outward(P, turned(Q, {0, 1})).faces, turned(Q, {0, 1}));
+  // two pieces: an outward cube and an inside-out one beside it; only the second turns
+  Points W(16, 3);
+  W << V, V.rowwise() + Eigen::RowVector3d(3, 0, 0);
+  Faces G(24, 3);
+  G << F, turned(F, {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11}).array() + 8;
+  const OrientedFaces two = orient_outward(W, G);
+  EXPECT_EQ(two.pieces, 2);
+  EXPECT_EQ(two.pieces_turned_out, 1);
+  Faces want(24, 3);
+  want << F, F.array() + 8;
+  EXPECT_TRUE(same_winding(two.faces, want));
+}
+
+TEST(OrientOutward, ABadFaceIndexIsNamed) {
+  Points V;
+  Faces F;
+  cube(V, F);
+  F(5, 1) = 99;
+  try {
+    orient_outward(V, F);
+    FAIL() << "no error for an out-of-range vertex index";
+  } catch (const InvalidInput& e) {
+    EXPECT_NE(std::string(e.what()).find("face 5"), std::string::npos) << e.what();
+  }
+}

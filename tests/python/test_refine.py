@@ -129,3 +129,26 @@ def test_default_registration_does_not_depend_on_how_the_scan_file_lists_its_ver
     assert np.linalg.norm(a.vertices - target, axis=1).mean() < 0.02   # a registration worth comparing (size ~2)
     np.testing.assert_allclose(b.vertices, a.vertices, atol=1e-6)
     np.testing.assert_allclose(c.vertices, a.vertices, atol=1e-6)
+
+
+def test_a_scan_inside_out_or_wound_every_which_way_registers_as_the_outward_one():
+    # a scan exported inside out (a mirrored export, reversed winding) or with its faces wound at
+    # random would fail every normal test of the matching (the rays hit ~1 % and QA refuses it);
+    # its faces are wound outward first, and the registration is the outward scan's
+    v, f = icosphere(4)
+    target = affine(v) + 0.02 * np.sin(5.0 * affine(v)[:, [1]]) * np.array([1.0, 0.0, 0.0])
+    landmarks = {f"lm{i}": v[i] for i in range(12)}
+    scan_landmarks = {f"lm{i}": target[i] for i in range(12)}
+    template = Template(mesh=Mesh(vertices=np.ascontiguousarray(v), faces=f), landmarks=landmarks)
+    rng = np.random.default_rng(5)
+    outward = register_scan(template, Mesh(vertices=np.ascontiguousarray(target), faces=f), scan_landmarks,
+                            RegistrationOptions())
+    assert outward.stats["orientation"] is None
+    for name, turn in {"inside out": np.ones(len(f), bool), "mixed": rng.random(len(f)) < 0.5}.items():
+        g = f.copy()
+        g[turn] = g[turn][:, ::-1]
+        res = register_scan(template, Mesh(vertices=np.ascontiguousarray(target), faces=g), scan_landmarks,
+                            RegistrationOptions())
+        assert res.stats["orientation"]["faces_turned"] in (int(turn.sum()), len(f) - int(turn.sum())), name
+        assert res.stats["qa"]["passed"], name
+        np.testing.assert_allclose(res.vertices, outward.vertices, atol=1e-9, err_msg=name)

@@ -83,6 +83,9 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
             f = outcome.stats["fractions"]
             pre = outcome.stats.get("prealign") or {}
             note = "" if pre.get("applied", True) else f" (limbs not pre-aligned: {pre.get('reason')})"
+            turned = outcome.stats.get("orientation")
+            if turned:
+                note += f" ({turned['faces_turned']} of its {turned['faces']} faces turned to face outward)"
             floors = outcome.stats.get("floor")
             if floors:
                 note += (f" ({len(floors)} floor/wall plane(s) taken out: "

@@ -177,8 +177,10 @@ def fit_scan(model, scan, landmarks: dict, *, n_components=None, regularization:
     """
     if articulation not in ARTICULATIONS:
         raise ValueError(f"unknown articulation {articulation!r}; use one of {', '.join(ARTICULATIONS)}")
+    from .pipeline import outward_faces   # its matching's normal test needs the faces wound outward
     names, targets = _common(model, landmarks)
     anchors = model_anchors(model, names)
+    scan, _ = outward_faces(scan)
     scene = RayScene(scan.vertices, scan.faces)
     limbs = _limb_pose(model, landmarks) if articulation != "rigid" else None
     candidates = {}

@@ -278,14 +278,37 @@ def check_template(mesh: Mesh, landmarks: dict, *, mesh_label: str, landmarks_la
 
 
 def check_scan(scan: Mesh, landmarks: dict, *, scan_label: str, landmarks_label: str | None = None,
-               units: str | None = None, scene: RayScene | None = None) -> tuple[validate.MeshFacts, RayScene]:
-    """A scan's mesh and landmarks checked up front (core/validate.py) -> (facts, its RayScene)."""
+               units: str | None = None, scene: RayScene | None = None,
+               orient: bool = False) -> tuple[validate.MeshFacts, RayScene, Mesh, dict | None]:
+    """A scan's mesh and landmarks checked up front (core/validate.py) -> (facts, its RayScene, the
+    scan, its orientation report). orient: the scan's faces wound outward first (outward_faces; a
+    given scene is then rebuilt if any face turned); the report is None when none did."""
     facts = validate.check_mesh(scan.vertices, scan.faces, label=scan_label, role="scan", units=units)
+    orientation = None
+    if orient:
+        scan, orientation = outward_faces(scan)
+        if orientation is not None:
+            scene = None
     if scene is None:
         scene = RayScene(scan.vertices, scan.faces)
     validate.check_landmarks(landmarks, facts, label=landmarks_label or scan_label, role="scan",
                              closest=scene.closest_points)
-    return facts, scene
+    return facts, scene, scan, orientation
+
+
+def outward_faces(scan: Mesh) -> tuple[Mesh, dict | None]:
+    """The scan with its faces wound consistently and outward (native orient_outward: a scan
+    exported inside out, mirrored, or with its faces wound every which way, which the matching's
+    normal tests would otherwise refuse everywhere) -> (scan, report), or (scan itself, None) when
+    every face already faces out."""
+    from .native import lib
+    r = lib.orient_outward(np.ascontiguousarray(scan.vertices, np.float64),
+                           np.ascontiguousarray(scan.faces, np.int32))
+    if r["faces_turned"] == 0:
+        return scan, None
+    report = {"faces_turned": int(r["faces_turned"]), "faces": int(len(scan.faces)),
+              "pieces": int(r["pieces"]), "pieces_turned_out": int(r["pieces_turned_out"])}
+    return Mesh(vertices=scan.vertices, faces=r["faces"]), report
 
 
 def prepare_template(template: Template, *, target_vertices: int | None = None) -> Template:
@@ -350,8 +373,9 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     options = (options or RegistrationOptions()).resolve(template)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    facts, scene = check_scan(scan, scan_landmarks, scan_label=scan_label, landmarks_label=landmarks_label,
-                              units=units, scene=scene)
+    facts, scene, scan, orientation = check_scan(scan, scan_landmarks, scan_label=scan_label,
+                                                 landmarks_label=landmarks_label, units=units, scene=scene,
+                                                 orient=options.mode == "robust")
     t_scene = time.perf_counter() - t0
     t0 = time.perf_counter()
     names, src, dst = match_landmarks(template.landmarks, scan_landmarks, scan_label=scan_label)
@@ -388,6 +412,7 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
         stats = registration_stats(corr, names, template, scan_landmarks, tps, src, dst)
         stats["subdivision"] = sub_stats
         stats["floor"] = floor_report
+        stats["orientation"] = orientation
         stats["body_height"] = facts.height
         stats["qa"] = registration_qa.registration_verdict(stats).to_dict()
         return RegistrationResult(vertices=cage, correspondence=corr, landmark_names=names,
@@ -401,6 +426,7 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
     if prealign is not None:
         stats["prealign"] = prealign
     stats["floor"] = floor_report
+    stats["orientation"] = orientation
     vertices = corr.positions
     if options.refine == "smooth":
         from .refine import LandmarkAnchors, fit_surface, snap_to_surface, surface_fit_options

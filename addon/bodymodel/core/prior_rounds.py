@@ -30,7 +30,7 @@ from .mesh_io import Mesh, read_mesh
 from .pca import fit_pca, generalized_procrustes
 from .jobs import run_per_scan
 from .model_building import load_registered
-from .pipeline import Template, confidence_colors
+from .pipeline import Template, confidence_colors, outward_faces
 from .shape_fit import fit_shape
 from .registration_folder import RegistrationFolder
 from .refine import (PRIOR_SMOOTHING, PRIOR_STIFFNESS, LandmarkAnchors, nicp_options, fit_surface, refine_nicp,
@@ -180,7 +180,7 @@ def prior_round_shapes(shapes, template: Template, scan_landmarks: list,
         """(vertices, stats, label) of scan i's new registration, or its failure as a RoundOutcome."""
         t0 = time.perf_counter()
         try:
-            scan = load_scan(i)
+            scan, _ = outward_faces(load_scan(i))   # as round one saw it (register_scan)
             names, _, dst = match_landmarks(template_lms, scan_landmarks[i], scan_label=labels[i])
             t1 = time.perf_counter()
             if full is not None:

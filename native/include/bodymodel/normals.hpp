@@ -6,6 +6,8 @@
 #pragma once
 #include <string>
 
+#include <Eigen/Core>
+
 #include "bodymodel/types.hpp"
 
 namespace bodymodel {
@@ -20,5 +22,19 @@ Points vertex_normals(PointsRef V, FacesRef F, NormalWeighting weighting = Norma
 
 // "mean" (the paper's) or "angle"; anything else throws InvalidInput.
 NormalWeighting parse_normal_weighting(const std::string& name);
+
+// A scan's faces wound so that their normals face out: consistently across every edge two faces
+// share (exactly coincident vertices count as one, so an unwelded file orients too), then each
+// edge-connected piece turned as a whole when its signed volume about its own centroid is
+// clearly negative (an inside-out surface, as a mirrored export or reversed winding leaves). A
+// piece whose volume is about zero (a flat floor or sheet) keeps its winding. Reversing a face
+// swaps its last two corners. The faces are F itself when nothing needs turning.
+struct OrientedFaces {
+  Faces faces;
+  Eigen::Index faces_turned = 0;
+  int pieces = 0;              // edge-connected pieces (over the faces with area)
+  int pieces_turned_out = 0;   // pieces turned as a whole because they were inside out
+};
+OrientedFaces orient_outward(const PointsRef& V, const FacesRef& F);
 
 }  // namespace bodymodel
