@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <numeric>
 #include <sstream>
 #include <utility>
 #include <vector>
@@ -119,6 +120,24 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   Eigen::VectorXd anchor(k);
   const double mean_area = area.sum() / static_cast<double>(k);
   for (Eigen::Index i = 0; i < k; ++i) anchor[i] = kAnchorWeight * (area[i] > 0.0 ? area[i] : mean_area);
+  // A piece of the template that no landmark is on (a template used as it is, with the islands a
+  // scan has) is held by its matches alone, and a small one by nothing: its affine motions cost no
+  // bending, and with the weak pull only its system is too ill-conditioned to factorise. It is held
+  // to its start as firmly as a match would hold it (one piece, the usual template: no change).
+  {
+    std::vector<int> root(static_cast<size_t>(k));
+    std::iota(root.begin(), root.end(), 0);
+    const auto find = [&](int x) {
+      while (root[static_cast<size_t>(x)] != x) x = root[static_cast<size_t>(x)] = root[static_cast<size_t>(root[static_cast<size_t>(x)])];
+      return x;
+    };
+    for (Eigen::Index f = 0; f < F.rows(); ++f)
+      for (int c = 1; c < 3; ++c) root[static_cast<size_t>(find(F(f, c)))] = find(F(f, 0));
+    std::vector<std::uint8_t> held(static_cast<size_t>(k), 0);
+    for (Eigen::Index l = 0; l < L; ++l) held[static_cast<size_t>(find(F(lm_face[l], 0)))] = 1;
+    for (Eigen::Index i = 0; i < k; ++i)
+      if (!held[static_cast<size_t>(find(static_cast<int>(i)))]) anchor[i] = area[i] > 0.0 ? area[i] : mean_area;
+  }
   const Sparse K = thin_plate_energy(s, F);  // L' M^-1 L (mesh_operators.hpp)
   Sparse Z(k, k);  // the 1-ring and the diagonal with zero values: every data term stays inside
   {

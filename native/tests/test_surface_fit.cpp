@@ -206,6 +206,27 @@ TEST(SurfaceFit, AVertexNoFaceUsesKeepsItsPlace) {
   EXPECT_LT((r.vertices.topRows(m.V.rows()) - m.V).rowwise().norm().maxCoeff(), 1e-3);
 }
 
+TEST(SurfaceFit, ASmallPieceNoLandmarkIsOnKeepsItsPlace) {
+  // A template used as it is, with a scan's islands: a few small triangles apart from the body, no
+  // landmark on them, nothing of the scan near them. Held by nothing but the weak pull, their
+  // system could not be factorised; they keep their place and the body fits as before.
+  const auto t = icosphere(100.0, 3);
+  const auto s = icosphere(108.0, 4);
+  RayScene scene(s.V, s.F);
+  const Eigen::Index n = t.V.rows();
+  Points V(n + 4, 3);
+  V.topRows(n) = t.V;
+  V.bottomRows(4) << 400.0, 0.0, 0.0, 400.5, 0.0, 0.0, 400.0, 0.5, 0.0, 400.0, 0.0, 0.5;
+  Faces F(t.F.rows() + 3, 3);
+  F.topRows(t.F.rows()) = t.F;
+  const int a = static_cast<int>(n);
+  F.bottomRows(3) << a, a + 1, a + 2, a, a + 2, a + 3, a, a + 3, a + 1;
+  const Landmarks lm = vertex_landmarks(t.V, t.F, t.V * 1.08, 53);
+  const SurfaceFitResult r = run(scene, V, F, lm);
+  EXPECT_LT((r.vertices.bottomRows(4) - V.bottomRows(4)).rowwise().norm().maxCoeff(), 1e-3);
+  EXPECT_LT(off_sphere(r.vertices.topRows(n), 108.0), 0.6);
+}
+
 TEST(SurfaceFit, FacesTouchingBoundaryAreTheRimsRing) {
   // A closed sphere has no rim. With a cap removed, exactly the faces that use a vertex of the
   // hole's boundary edges are flagged; an edge shared by three faces is not a boundary edge.

@@ -189,3 +189,30 @@ def test_an_unwelded_template_is_welded_by_the_preparation_and_refused_as_it_is(
                                          r"one .*unwelded.*Merge by Distance"):
         load_template(tmp_path / "soup.ply", prepare=False)
     assert load_template(tmp_path / "soup.ply", prepare=False, mode="paper").vertex_count == len(soup_v)
+
+
+def test_an_inside_out_template_is_turned_outward_prepared_or_as_it_is(tmp_path):
+    """A template exported inside out (every face wound the other way) has normals facing in, and
+    every normal test of the matching would refuse the scans: the preparation winds it outward
+    first, and a template used as it is (--no-prepare-template) is wound outward as well."""
+    from bodymodel.core import landmarks as core_lm
+    from bodymodel.core.mesh_geometry import face_cross
+    from bodymodel.core.mesh_io import write_mesh
+    from bodymodel.core.pipeline import load_template
+
+    def signed_volume(V, F):
+        return float(np.einsum("ij,ij->", V[F[:, 0]], face_cross(V, F)) / 6.0)
+
+    v, f = uv_sphere(40, 60, r=400.0)
+    f = f[v[f].mean(axis=1)[:, 2] < 340.0]           # with a hole
+    assert signed_volume(v, f) > 0
+    write_mesh(tmp_path / "inside_out.ply", v, f[:, ::-1].copy())
+    lms = {"a": [400.0, 0, 0], "b": [0, 400.0, 0], "c": [-400.0, 0, 0], "d": [0, 0, -400.0], "e": [0, -400.0, 0]}
+    core_lm.write_landmarks(tmp_path / "inside_out.landmarks.json", {k: np.array(p) for k, p in lms.items()})
+    prepared = load_template(tmp_path / "inside_out.ply")
+    assert prepared.preparation["faces_turned_outward"] == len(f)
+    assert signed_volume(prepared.mesh.vertices, prepared.mesh.faces) > 0
+    as_it_is = load_template(tmp_path / "inside_out.ply", prepare=False)
+    assert as_it_is.preparation == {"faces_turned_outward": len(f)}
+    assert as_it_is.vertex_count == len(v) and signed_volume(as_it_is.mesh.vertices, as_it_is.mesh.faces) > 0
+    assert load_template(tmp_path / "inside_out.ply", prepare=False, mode="paper").preparation is None

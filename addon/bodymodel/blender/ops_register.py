@@ -79,6 +79,9 @@ def prepare(context, only_selected: bool):
             validate.check_welded(V, F, label=f"The template '{template.name}'")
         except ValueError as exc:
             raise UserError(sentence(exc)) from None
+        # its normals must face out as the scans' do: wound outward for the registration (the
+        # results keep the object's own faces)
+        core_template.mesh, _ = pipeline.outward_faces(core_template.mesh)
     jobs = []
     for o in objs:
         sv, sf = scans.object_mesh_arrays(o)

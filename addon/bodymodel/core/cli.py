@@ -66,12 +66,16 @@ def _run_registration(template_path, template_landmarks, scans, out, options, jo
                              cage_mu=cage_mu, prepare=prepare, target_vertices=template_vertices,
                              ignore_landmarks=ignore_landmarks, mode=options.mode)
     rep = template.preparation
+    if rep and "input_vertices" not in rep and rep.get("faces_turned_outward") and not quiet:
+        print(f"template used as it is, {rep['faces_turned_outward']} of its faces turned to face outward", flush=True)
     if rep and rep.get("not_prepared") and not quiet:
         print(f"template used as it is, not prepared: {rep['not_prepared']}", flush=True)
-    elif rep and not quiet:
+    elif rep and "input_vertices" in rep and not quiet:
         merged = rep.get("coincident_vertices_merged", 0)
+        turned = rep.get("faces_turned_outward", 0)
         print(f"template prepared: {rep['input_vertices']} -> {rep['vertices']} vertices, "
               + (f"{merged} repeated vertices welded, " if merged else "")
+              + (f"{turned} faces turned to face outward, " if turned else "")
               + f"{rep.get('holes_filled', 0)} holes closed, landmarks re-snapped "
               f"(max {rep['landmark_snap_max']:.2f}); --no-prepare-template uses it as it is", flush=True)
     t0 = time.perf_counter()

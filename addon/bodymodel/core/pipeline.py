@@ -261,8 +261,13 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
     elif target_vertices is not None:
         raise ValueError("--template-vertices sets the prepared template's size; it cannot go with "
                          "--no-prepare-template")
-    if mode == "robust":   # the fit deforms it as it is (the paper's chain only casts its rays)
+    if mode == "robust":
+        # used as it is: the fit deforms it as it is (the paper's chain only casts its rays), and its
+        # normals must face out as the scans' do (turned, as a scan's are, where they do not)
         validate.check_welded(mesh.vertices, mesh.faces, label=f"template {mesh_path}")
+        template.mesh, turned = outward_faces(template.mesh)
+        if turned is not None:
+            template.preparation = {**(template.preparation or {}), "faces_turned_outward": turned["faces_turned"]}
     return template
 
 
@@ -321,7 +326,7 @@ def prepare_template(template: Template, *, target_vertices: int | None = None) 
     target = DEFAULT_TEMPLATE_VERTICES if target_vertices is None else int(target_vertices)
     mesh, lms, report = prepare_template_mesh(template.mesh, template.landmarks, target_vertices=target)
     changed = (report["vertices"] != report["input_vertices"] or report.get("holes_filled", 0) > 0
-               or report.get("coincident_vertices_merged", 0) > 0)
+               or report.get("coincident_vertices_merged", 0) > 0 or report.get("faces_turned_outward", 0) > 0)
     if not changed:
         return template
     return Template(mesh=mesh, landmarks=lms, source=template.source, preparation=report)

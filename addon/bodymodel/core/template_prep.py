@@ -3,8 +3,8 @@
     mesh, landmarks, report = prepare_template_mesh(mesh, landmarks, target_vertices=13000)
 
 1. make vertices at exactly the same position one (an unwelded file: a triangle soup, split texture
-   seams), then keep the largest connected piece (scan islands are dropped) and the vertices its
-   faces use;
+   seams), wind the faces outward (a scan exported inside out or wound every which way), then keep
+   the largest connected piece (scan islands are dropped) and the vertices its faces use;
 2. close every boundary loop (crown, armpits, soles, random holes): concentric rings from the rim
    to its centroid, triangulated with the rim's orientation, then faired: the new vertices solve
    the bi-Laplacian (uniform weights) with every original vertex fixed, so the patch continues the
@@ -145,9 +145,10 @@ def prepare_template_mesh(mesh: Mesh, landmarks: dict, *, target_vertices: int |
     from .correspondence import RayScene
 
     V, F, merged = merge_coincident_vertices(mesh.vertices, mesh.faces)
-    V, F = largest_component(V, F)
+    oriented = _lib().orient_outward(np.ascontiguousarray(V, np.float64), np.ascontiguousarray(F, np.int32))
+    V, F = largest_component(V, oriented["faces"])
     report = {"input_vertices": int(len(mesh.vertices)), "coincident_vertices_merged": merged,
-              "largest_piece_vertices": int(len(V))}
+              "faces_turned_outward": int(oriented["faces_turned"]), "largest_piece_vertices": int(len(V))}
     if fill:
         V, F, filled = fill_holes(V, F)
         report["holes_filled"] = int(filled)

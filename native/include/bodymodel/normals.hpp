@@ -26,8 +26,9 @@ NormalWeighting parse_normal_weighting(const std::string& name);
 // A scan's faces wound so that their normals face out: consistently across every edge two faces
 // share (exactly coincident vertices count as one, so an unwelded file orients too), then each
 // edge-connected piece turned as a whole when its signed volume about its own centroid is
-// clearly negative (an inside-out surface, as a mirrored export or reversed winding leaves). A
-// piece whose volume is about zero (a flat floor or sheet) keeps its winding. Reversing a face
+// clearly negative (an inside-out surface, as a mirrored export or reversed winding leaves) and it
+// nearly closes (under a tenth of its edges on a rim). A piece whose volume is about zero (a flat
+// floor or sheet) or that is mostly rim (a shred of a few faces) keeps its winding. Reversing a face
 // swaps its last two corners. The faces are F itself when nothing needs turning.
 struct OrientedFaces {
   Faces faces;
