@@ -159,12 +159,10 @@ OrientedFaces orient_outward(const PointsRef& V, const FacesRef& F) {
   }
   // Each piece wound like its first face, then turned out as a whole if it is inside out.
   std::vector<std::int8_t> turned(static_cast<size_t>(nf), -1);  // -1: not reached yet
-  std::vector<int> piece_of(static_cast<size_t>(nf), -1);
-  std::vector<std::uint8_t> decided;  // per piece: its volume says which side is out
   std::vector<int> piece, stack;
   for (Eigen::Index seed = 0; seed < nf; ++seed) {
     if (turned[static_cast<size_t>(seed)] >= 0 || !valid(seed)) continue;
-    const int id = out.pieces++;
+    ++out.pieces;
     piece.clear();
     stack.assign(1, static_cast<int>(seed));
     turned[static_cast<size_t>(seed)] = 0;
@@ -172,7 +170,6 @@ OrientedFaces orient_outward(const PointsRef& V, const FacesRef& F) {
       const int f = stack.back();
       stack.pop_back();
       piece.push_back(f);
-      piece_of[static_cast<size_t>(f)] = id;
       for (int c = 0; c < 3; ++c) {
         const int g = nbr[static_cast<size_t>(3 * f + c)];
         if (g < 0 || turned[static_cast<size_t>(g)] >= 0) continue;  // reached: a conflict is a surface with no two sides
@@ -181,7 +178,6 @@ OrientedFaces orient_outward(const PointsRef& V, const FacesRef& F) {
         stack.push_back(g);
       }
     }
-    decided.push_back(0);
     // signed volume about the piece's area-weighted centroid, and its area
     Eigen::RowVector3d centre = Eigen::RowVector3d::Zero();
     double area = 0.0;
@@ -199,45 +195,18 @@ OrientedFaces orient_outward(const PointsRef& V, const FacesRef& F) {
       const double v = a.dot(b.cross(c)) / 6.0;
       volume += turned[static_cast<size_t>(f)] ? -v : v;
     }
-    // its volume decides when it is "clearly" inside or outside: by more than a twentieth of the
-    // volume a sphere of that area holds, on a surface that nearly closes (under a tenth of its
-    // edges on a rim: a body with its holes, not a shred of a few faces, whose inside is not defined)
+    // "clearly" inside out: by more than a twentieth of the volume a sphere of that area holds, on
+    // a surface that nearly closes (under a tenth of its edges on a rim: a body with its holes, not
+    // a shred of a few faces, whose inside is not defined)
     int rim = 0;
     for (int f : piece)
       for (int c = 0; c < 3; ++c) rim += nbr[static_cast<size_t>(3 * f + c)] < 0;
     const double sphere = std::pow(area, 1.5) / (6.0 * std::sqrt(kPi));
-    if (std::abs(volume) < 0.05 * sphere || rim >= 0.1 * 3.0 * static_cast<double>(piece.size())) continue;
-    decided.back() = 1;
-    if (volume < 0.0) {
+    if (volume < -0.05 * sphere && rim < 0.1 * 3.0 * static_cast<double>(piece.size())) {
       for (int f : piece) turned[static_cast<size_t>(f)] ^= 1;
       ++out.pieces_turned_out;
     }
   }
-  // A piece its volume does not decide that meets a decided one at an edge more faces share (a
-  // face or two hanging at a non-manifold edge of the body): wound to agree with it there, by the
-  // majority of the edges they share. (A shred that touches the body at a vertex only keeps its
-  // winding: nothing says which way it faces.)
-  std::vector<int> votes(static_cast<size_t>(out.pieces), 0);
-  bool any_vote = false;
-  for (size_t v = 0; v + 1 < start.size(); ++v) {
-    const int b0 = start[v], b1 = start[v + 1];
-    for (int i = b0; i < b1; ++i)
-      for (int j = b0; j < b1; ++j) {
-        const Half &x = half[static_cast<size_t>(i)], &y = half[static_cast<size_t>(j)];
-        if (i == j || x.other != y.other) continue;
-        const int px = piece_of[static_cast<size_t>(x.slot / 3)], py = piece_of[static_cast<size_t>(y.slot / 3)];
-        if (px < 0 || py < 0 || px == py || decided[static_cast<size_t>(px)] || !decided[static_cast<size_t>(py)]) continue;
-        const bool fx = x.forward != (turned[static_cast<size_t>(x.slot / 3)] == 1);
-        const bool fy = y.forward != (turned[static_cast<size_t>(y.slot / 3)] == 1);
-        votes[static_cast<size_t>(px)] += fx != fy ? 1 : -1;  // opposite directions: they agree
-        any_vote = true;
-      }
-  }
-  if (any_vote)
-    for (Eigen::Index f = 0; f < nf; ++f) {
-      const int p = piece_of[static_cast<size_t>(f)];
-      if (p >= 0 && votes[static_cast<size_t>(p)] < 0) turned[static_cast<size_t>(f)] ^= 1;
-    }
   for (Eigen::Index f = 0; f < nf; ++f)
     if (turned[static_cast<size_t>(f)] == 1) {
       std::swap(out.faces(f, 1), out.faces(f, 2));

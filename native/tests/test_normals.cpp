@@ -272,3 +272,4 @@ TEST(OrientOutward, ABadFaceIndexIsNamed) {
     EXPECT_NE(std::string(e.what()).find("face 5"), std::string::npos) << e.what();
   }
 }
+
