@@ -9,7 +9,6 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
-#include <numeric>
 #include <sstream>
 #include <utility>
 #include <vector>
@@ -19,6 +18,7 @@
 #include "bodymodel/mesh_operators.hpp"
 #include "bodymodel/normals.hpp"
 #include "bodymodel/refinement_inputs.hpp"
+#include "bodymodel/skinning.hpp"  // graph_components
 #include "bodymodel/sparse_cholesky.hpp"
 
 namespace bodymodel {
@@ -125,18 +125,17 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   // bending, and with the weak pull only its system is too ill-conditioned to factorise. It is held
   // to its start as firmly as a match would hold it (one piece, the usual template: no change).
   {
-    std::vector<int> root(static_cast<size_t>(k));
-    std::iota(root.begin(), root.end(), 0);
-    const auto find = [&](int x) {
-      while (root[static_cast<size_t>(x)] != x) x = root[static_cast<size_t>(x)] = root[static_cast<size_t>(root[static_cast<size_t>(x)])];
-      return x;
-    };
-    for (Eigen::Index f = 0; f < F.rows(); ++f)
-      for (int c = 1; c < 3; ++c) root[static_cast<size_t>(find(F(f, c)))] = find(F(f, 0));
+    Eigen::VectorXi ea(2 * F.rows()), eb(2 * F.rows());  // two edges per face join its corners
+    for (Eigen::Index f = 0; f < F.rows(); ++f) {
+      ea[2 * f] = ea[2 * f + 1] = F(f, 0);
+      eb[2 * f] = F(f, 1);
+      eb[2 * f + 1] = F(f, 2);
+    }
+    const Eigen::VectorXi piece = graph_components(static_cast<int>(k), ea, eb);  // skinning.hpp
     std::vector<std::uint8_t> held(static_cast<size_t>(k), 0);
-    for (Eigen::Index l = 0; l < L; ++l) held[static_cast<size_t>(find(F(lm_face[l], 0)))] = 1;
+    for (Eigen::Index l = 0; l < L; ++l) held[static_cast<size_t>(piece[F(lm_face[l], 0)])] = 1;
     for (Eigen::Index i = 0; i < k; ++i)
-      if (!held[static_cast<size_t>(find(static_cast<int>(i)))]) anchor[i] = area[i] > 0.0 ? area[i] : mean_area;
+      if (!held[static_cast<size_t>(piece[i])]) anchor[i] = area[i] > 0.0 ? area[i] : mean_area;
   }
   const Sparse K = thin_plate_energy(s, F);  // L' M^-1 L (mesh_operators.hpp)
   Sparse Z(k, k);  // the 1-ring and the diagonal with zero values: every data term stays inside

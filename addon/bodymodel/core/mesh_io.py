@@ -722,7 +722,9 @@ def _merge_corners(path: Path, corners: np.ndarray) -> PolygonMesh:
     if corners.shape[0] == 0:
         raise _err(path, "empty mesh: the file contains no triangles")
     _check_finite_corners(path, corners)
-    vertices, faces = _weld_corners(corners)
+    # each corner a vertex of its own, then equal ones merged: the first-seen corner keeps its place
+    vertices, faces, _ = merge_coincident_vertices(corners, np.arange(corners.shape[0]).reshape(-1, 3))
+    faces = np.asarray(faces, np.int32).reshape(-1)
     return PolygonMesh(vertices, faces, np.full(faces.size // 3, 3, dtype=np.int32))
 
 
@@ -740,7 +742,7 @@ def merge_coincident_vertices(vertices, faces) -> tuple[np.ndarray, np.ndarray, 
     srt = V[o]
     new = np.empty(V.shape[0], dtype=bool)
     new[0] = True
-    np.any(srt[1:] != srt[:-1], axis=1, out=new[1:])
+    np.any(srt[1:] != srt[:-1], axis=1, out=new[1:])  # -0.0 == 0.0 here; NaN is refused by the callers' checks
     if new.all():
         return V, F, 0
     first = o[new][np.cumsum(new) - 1]            # each sorted vertex's first vertex at its position
@@ -749,24 +751,6 @@ def merge_coincident_vertices(vertices, faces) -> tuple[np.ndarray, np.ndarray, 
     keep = canonical == np.arange(V.shape[0])
     index = np.cumsum(keep) - 1
     return V[keep], index[canonical][F].astype(np.int32), int(V.shape[0] - keep.sum())
-
-
-def _weld_corners(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(3T,3) finite corners -> (vertices, flat int32 corner indices), equal corners merged."""
-    # stable lexicographic sort: within a run of equal rows the first-seen corner comes first
-    o = np.lexsort((corners[:, 2], corners[:, 1], corners[:, 0]))
-    srt = corners[o]
-    new = np.empty(srt.shape[0], dtype=bool)
-    new[0] = True
-    np.any(srt[1:] != srt[:-1], axis=1, out=new[1:])  # -0.0 == 0.0 here, NaN excluded above
-    group = np.cumsum(new) - 1                 # group of each sorted corner
-    first = o[new]                             # first-seen corner of each group
-    perm = np.argsort(first, kind="stable")    # groups in first-seen order
-    rank = np.empty(perm.size, dtype=np.int64)
-    rank[perm] = np.arange(perm.size)
-    inv = np.empty(corners.shape[0], dtype=np.int64)
-    inv[o] = group
-    return corners[first[perm]], rank[inv].astype(np.int32)
 
 
 def _check_finite_corners(path: Path, corners: np.ndarray) -> None:
