@@ -37,10 +37,26 @@ void bind_surface_fit(py::module_& m) {
       .def_readonly("seconds_match", &SurfaceFitResult::seconds_match)
       .def_readonly("seconds_factorize", &SurfaceFitResult::seconds_factorize)
       .def_readonly("seconds_solve", &SurfaceFitResult::seconds_solve);
-  m.def("fit_surface", &fit_surface, py::arg("scene"), py::arg("start").noconvert(), py::arg("faces").noconvert(),
-        py::arg("landmark_faces"), py::arg("landmark_bary").noconvert(), py::arg("landmark_targets").noconvert(),
-        py::arg("options"), py::call_guard<py::gil_scoped_release>(),
-        "Smooth non-rigid fit of a start shape onto the scan held by scene (see surface_fit.hpp).");
+  py::class_<ScanSurface>(m, "ScanSurface",
+                          "What the surface fit reads of a scan besides its scene (see surface_fit.hpp); "
+                          "made by scan_surface(scene), given to fit_surface(..., surface=).")
+      .def_property_readonly("vertices", [](const ScanSurface& s) { return s.vertex_areas.size(); })
+      .def_property_readonly("sampled_vertices", [](const ScanSurface& s) { return s.z_order.size(); });
+  m.def("scan_surface", &scan_surface, py::arg("scene"), py::arg("threads") = 0, py::call_guard<py::gil_scoped_release>(),
+        "The scan's surface for the fit, made once per scan (see surface_fit.hpp).");
+  m.def(
+      "fit_surface",
+      [](const RayScene& scene, const PointsRef& start, const FacesRef& faces, const Eigen::VectorXi& landmark_faces,
+         const PointsRef& landmark_bary, const PointsRef& landmark_targets, const SurfaceFitOptions& options,
+         const ScanSurface* surface) {
+        return surface ? fit_surface(scene, *surface, start, faces, landmark_faces, landmark_bary, landmark_targets, options)
+                       : fit_surface(scene, start, faces, landmark_faces, landmark_bary, landmark_targets, options);
+      },
+      py::arg("scene"), py::arg("start").noconvert(), py::arg("faces").noconvert(), py::arg("landmark_faces"),
+      py::arg("landmark_bary").noconvert(), py::arg("landmark_targets").noconvert(), py::arg("options"),
+      py::arg("surface") = nullptr, py::call_guard<py::gil_scoped_release>(),
+      "Smooth non-rigid fit of a start shape onto the scan held by scene (see surface_fit.hpp); surface: "
+      "scan_surface(scene), made once for several fits onto the scan, or None.");
 }
 
 }  // namespace bodymodel::python

@@ -8,6 +8,8 @@
 #include <numeric>
 #include <vector>
 
+#include "bodymodel/errors.hpp"
+
 namespace bodymodel {
 
 Eigen::VectorXd lumped_vertex_areas(const PointsRef& V, const FacesRef& F) {
@@ -97,11 +99,9 @@ std::uint64_t spread_bits(std::uint64_t x) {
 }
 }  // namespace
 
-std::vector<AreaSample> even_area_samples(const PointsRef& V, const Eigen::VectorXd& area, Eigen::Index count) {
-  std::vector<AreaSample> out;
+std::vector<int> z_ordered_vertices(const PointsRef& V, const Eigen::VectorXd& area) {
   const Eigen::Index n = std::min<Eigen::Index>(V.rows(), area.size());
   std::vector<int> order;
-  double total = 0.0;
   Eigen::RowVector3d lo = Eigen::RowVector3d::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
   for (Eigen::Index j = 0; j < n; ++j) {
     if (!(area[j] > 0.0) || !std::isfinite(area[j]) || !V.row(j).allFinite()) continue;
@@ -109,7 +109,7 @@ std::vector<AreaSample> even_area_samples(const PointsRef& V, const Eigen::Vecto
     lo = lo.cwiseMin(V.row(j));
     hi = hi.cwiseMax(V.row(j));
   }
-  if (count <= 0 || order.empty()) return out;
+  if (order.empty()) return order;
   const Eigen::RowVector3d scale = (hi - lo).cwiseMax(1e-300).cwiseInverse() * 2097151.0;
   std::vector<std::uint64_t> code(static_cast<size_t>(n), 0);
   for (int j : order) {
@@ -121,7 +121,18 @@ std::vector<AreaSample> even_area_samples(const PointsRef& V, const Eigen::Vecto
   std::sort(order.begin(), order.end(), [&](int a, int b) {
     return code[static_cast<size_t>(a)] != code[static_cast<size_t>(b)] ? code[static_cast<size_t>(a)] < code[static_cast<size_t>(b)] : a < b;
   });
-  for (int j : order) total += area[j];  // in curve order: the same sum whatever the input order
+  return order;
+}
+
+std::vector<AreaSample> even_area_samples_along(const std::vector<int>& order, const Eigen::VectorXd& area,
+                                                Eigen::Index count) {
+  std::vector<AreaSample> out;
+  if (count <= 0 || order.empty()) return out;
+  double total = 0.0;  // summed in curve order: the same sum whatever the input order
+  for (int j : order) {
+    if (j < 0 || j >= area.size()) throw InvalidInput("even_area_samples_along: a vertex of the order has no area.");
+    total += area[j];
+  }
   const double step = total / static_cast<double>(count);
   double acc = 0.0, next = 0.5 * step;
   for (int j : order) {
@@ -131,6 +142,11 @@ std::vector<AreaSample> even_area_samples(const PointsRef& V, const Eigen::Vecto
     if (steps > 0) out.push_back({j, steps * step});
   }
   return out;
+}
+
+std::vector<AreaSample> even_area_samples(const PointsRef& V, const Eigen::VectorXd& area, Eigen::Index count) {
+  if (count <= 0) return {};
+  return even_area_samples_along(z_ordered_vertices(V, area), area, count);
 }
 
 }  // namespace bodymodel

@@ -76,8 +76,31 @@ std::vector<std::uint8_t> faces_touching_boundary(const Faces& F) {
   return flag;
 }
 
+ScanSurface scan_surface(const RayScene& scan, int threads) {
+  if (threads <= 0) threads = omp_get_max_threads();
+  const Points& V = scan.vertices();
+  ScanSurface out;
+  out.faces = coincident_vertices_merged(V, scan.faces());  // an unwelded scan's own surface
+  out.rim = faces_touching_boundary(out.faces);
+  out.vertex_normals = vertex_normals(V, out.faces, NormalWeighting::Mean, threads);
+  out.vertex_areas = lumped_vertex_areas(V, out.faces);
+  for (Eigen::Index j = 0; j < V.rows(); ++j)
+    if (!(out.vertex_normals.row(j).squaredNorm() > 0.5)) out.vertex_areas[j] = 0.0;
+  out.z_order = z_ordered_vertices(V, out.vertex_areas);
+  return out;
+}
+
 SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const FacesRef& F, const Eigen::VectorXi& lm_face,
                              const PointsRef& lm_bary, const PointsRef& lm_target, const SurfaceFitOptions& opt) {
+  return fit_surface(scan, scan_surface(scan, opt.threads), S, F, lm_face, lm_bary, lm_target, opt);
+}
+
+SurfaceFitResult fit_surface(const RayScene& scan, const ScanSurface& surface, const PointsRef& S, const FacesRef& F,
+                             const Eigen::VectorXi& lm_face, const PointsRef& lm_bary, const PointsRef& lm_target,
+                             const SurfaceFitOptions& opt) {
+  if (surface.faces.rows() != scan.n_faces() || surface.vertex_normals.rows() != scan.n_vertices() ||
+      surface.vertex_areas.size() != scan.n_vertices() || surface.rim.size() != static_cast<size_t>(scan.n_faces()))
+    throw InvalidInput("The scan surface given to the surface fit was made for another scan (its vertex or face count differs).");
   // ---- input checks (the Python layer checks shapes and dtypes; these guard the native entry point)
   check_template_and_landmarks(S, F, lm_face, lm_bary, lm_target, "the surface fit");
   const Eigen::Index k = S.rows(), L = lm_face.size();
@@ -197,22 +220,20 @@ SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const Fac
   const int threads = opt.threads > 0 ? opt.threads : omp_get_max_threads();
   // ---- the scan: rims, vertex normals and areas, the reverse samples
   const Points& SV = scan.vertices();
-  const Faces SF = coincident_vertices_merged(SV, scan.faces());  // an unwelded scan's own surface
-  const std::vector<std::uint8_t> scan_rim = opt.reject_boundary ? faces_touching_boundary(SF) : std::vector<std::uint8_t>();
+  const std::vector<std::uint8_t> no_rim;
+  const std::vector<std::uint8_t>& scan_rim = opt.reject_boundary ? surface.rim : no_rim;
   const std::vector<std::uint8_t> tmpl_rim = opt.reject_boundary ? faces_touching_boundary(Fm) : std::vector<std::uint8_t>();
   std::vector<int> samples;
   Points sample_normal;
   Eigen::VectorXd sample_area;
   if (opt.reverse_weight > 0.0) {
-    const Points SN = vertex_normals(SV, SF, NormalWeighting::Mean, threads);
-    const Eigen::VectorXd sarea = lumped_vertex_areas(SV, SF) / (diag * diag);
+    const Points& SN = surface.vertex_normals;
     const Eigen::Index want = opt.reverse_samples > 0 ? opt.reverse_samples : (k + 3) / 4;
     // spread evenly over the scan's surface however its density varies (a scanner's dense face and
-    // hands, a coarse back) and whatever its vertex order; only vertices with a normal
-    Eigen::VectorXd usable_area = sarea;
-    for (Eigen::Index j = 0; j < SV.rows(); ++j)
-      if (!(SN.row(j).squaredNorm() > 0.5)) usable_area[j] = 0.0;
-    const std::vector<AreaSample> picked = even_area_samples(SV, usable_area, want);
+    // hands, a coarse back) and whatever its vertex order; only vertices with a normal (the others
+    // have no area in the surface)
+    const Eigen::VectorXd usable_area = surface.vertex_areas / (diag * diag);
+    const std::vector<AreaSample> picked = even_area_samples_along(surface.z_order, usable_area, want);
     const Eigen::Index r = static_cast<Eigen::Index>(picked.size());
     samples.resize(picked.size());
     sample_normal.resize(r, 3);

@@ -5,6 +5,7 @@
 #include <numeric>
 #include <random>
 
+#include "bodymodel/errors.hpp"
 #include "bodymodel/mesh_operators.hpp"
 #include "bodymodel/surface_fit.hpp"  // faces_touching_boundary
 #include "mesh_fixtures.hpp"
@@ -184,6 +185,27 @@ TEST(MeshOperators, EvenAreaSamplesSkipEmptyVerticesAndMergeWideOnes) {
   EXPECT_NEAR(sum, 7.0, 1e-12);
   EXPECT_TRUE(even_area_samples(V, area, 0).empty());
   EXPECT_TRUE(even_area_samples(V, Eigen::VectorXd::Zero(5), 3).empty());
+}
+
+TEST(MeshOperators, EvenAreaSamplesAlongTheCurveAreTheSamplesInTwoHalves) {
+  const TwoDensities m = two_densities();
+  const std::vector<int> order = z_ordered_vertices(m.V, m.area);
+  EXPECT_EQ(order.size(), static_cast<size_t>(m.V.rows()));  // every vertex has area here
+  for (Eigen::Index count : {1, 37, 150, 400}) {
+    const std::vector<AreaSample> a = even_area_samples(m.V, m.area, count),
+                                  b = even_area_samples_along(order, m.area, count);
+    ASSERT_EQ(a.size(), b.size()) << count;
+    for (size_t q = 0; q < a.size(); ++q) {
+      EXPECT_EQ(a[q].vertex, b[q].vertex);
+      EXPECT_EQ(a[q].area, b[q].area);
+    }
+  }
+  Points V(3, 3);
+  V << 0, 0, 0, 1, 0, 0, 2, 0, 0;
+  Eigen::VectorXd area(3);
+  area << 1.0, 0.0, 2.0;
+  EXPECT_EQ(z_ordered_vertices(V, area), (std::vector<int>{0, 2}));  // no area: never on the curve
+  EXPECT_THROW(even_area_samples_along({0, 3}, area, 2), InvalidInput);  // a vertex the areas do not have
 }
 
 }  // namespace

@@ -71,6 +71,27 @@ TEST(SurfaceFit, TemplateOnItselfStaysInPlace) {
   EXPECT_EQ(r.steps, 14);  // 7 stages x 2 steps by default
 }
 
+TEST(SurfaceFit, AScanSurfaceMadeOnceGivesTheSameFitAndOneOfAnotherScanIsRefused) {
+  // The coarse and the detailed level share the scan's surface (scan_surface, made once): the fit
+  // must be the one that makes its own, to the last bit; a surface of another scan must not be used.
+  const auto t = icosphere(100.0, 3);
+  auto s = icosphere(104.0, 4);
+  s.V.col(2) *= 1.1;  // an ellipsoid: the fit moves every vertex
+  RayScene scene(s.V, s.F);
+  const Landmarks lm = vertex_landmarks(t.V, t.F, t.V * 1.04, 41);
+  const ScanSurface surface = scan_surface(scene);
+  EXPECT_EQ(surface.faces.rows(), s.F.rows());
+  EXPECT_EQ(surface.z_order.size(), static_cast<size_t>(s.V.rows()));  // a closed sphere: every vertex
+  const SurfaceFitResult own = run(scene, t.V, t.F, lm);
+  const SurfaceFitResult given = fit_surface(scene, surface, t.V, t.F, lm.face, lm.bary, lm.target);
+  EXPECT_GT((own.vertices - t.V).rowwise().norm().maxCoeff(), 1.0);
+  EXPECT_EQ((own.vertices - given.vertices).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_EQ(own.matched_fraction, given.matched_fraction);
+  const auto other = icosphere(104.0, 3);
+  RayScene other_scene(other.V, other.F);
+  EXPECT_THROW(fit_surface(other_scene, surface, t.V, t.F, lm.face, lm.bary, lm.target), InvalidInput);
+}
+
 TEST(SurfaceFit, ReachesAScaledSurfaceAndFollowsAnAffineMap) {
   // The template is a sphere of radius 100, the scan one of 108 (an affine map, which the
   // thin-plate energy does not penalise): from the plain template the fit must land on the scan.

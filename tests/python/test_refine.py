@@ -152,3 +152,22 @@ def test_a_scan_inside_out_or_wound_every_which_way_registers_as_the_outward_one
         assert res.stats["orientation"]["faces_turned"] in (int(turn.sum()), len(f) - int(turn.sum())), name
         assert res.stats["qa"]["passed"], name
         np.testing.assert_allclose(res.vertices, outward.vertices, atol=1e-9, err_msg=name)
+
+
+def test_a_scan_surface_made_once_gives_every_fit_onto_the_scan_its_own_answer():
+    """The coarse and the detailed level share the scan's surface (refine._fit_coarse_to_fine):
+    a fit given it must equal the fit that makes its own, to the last bit; one made for another
+    scan is refused with a sentence."""
+    from bodymodel.core.refine import _fit_one_level, _lib, surface_fit_options
+    v, f = icosphere(3)
+    target = affine(v)
+    scene = RayScene(target, f)
+    anchors = LandmarkAnchors.on_mesh(v, f, v[:12])
+    surface = _lib().scan_surface(scene._native)
+    own = _fit_one_level(scene, v, f, anchors, target[:12], surface_fit_options())
+    given = _fit_one_level(scene, v, f, anchors, target[:12], surface_fit_options(), surface)
+    assert np.linalg.norm(own.vertices - v, axis=1).max() > 0.1      # the fit did move the template
+    np.testing.assert_array_equal(given.vertices, own.vertices)
+    other_v, other_f = icosphere(2)
+    with pytest.raises(ValueError, match="made for another scan"):
+        _fit_one_level(RayScene(affine(other_v), other_f), v, f, anchors, target[:12], surface_fit_options(), surface)

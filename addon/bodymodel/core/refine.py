@@ -218,25 +218,29 @@ def _stages(o, first: int, last: int):
 
 def _fit_coarse_to_fine(level, scene, start, faces, anchors, landmark_targets, o, coarse_stages) -> SurfaceFitResult:
     s = _points("start shape", start)
+    # the scan's side of the fit (its welded faces, rims, normals, areas, sample curve) made once
+    # for both levels: ~0.8 s on a 1M-vertex scan
+    surface = _lib().scan_surface(getattr(scene, "_native", scene), o.threads)
     coarse_start = level.restrict(s)
     coarse = _fit_one_level(scene, coarse_start, level.faces, level.anchors(anchors), landmark_targets,
-                            _stages(o, 0, coarse_stages))
+                            _stages(o, 0, coarse_stages), surface)
     fine_start = s + level.prolong(coarse.vertices - coarse_start)
     fine = _fit_one_level(scene, fine_start, faces, anchors, landmark_targets,
-                          _stages(o, coarse_stages, len(o.smoothing)))
+                          _stages(o, coarse_stages, len(o.smoothing)), surface)
     fine.steps += coarse.steps
     fine.seconds = {k: fine.seconds[k] + coarse.seconds[k] for k in fine.seconds}
     fine.seconds["coarse_vertices"] = int(len(coarse_start))
     return fine
 
 
-def _fit_one_level(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmark_targets, options) -> SurfaceFitResult:
+def _fit_one_level(scene: RayScene, start, faces, anchors: LandmarkAnchors, landmark_targets, options,
+                   surface=None) -> SurfaceFitResult:
     s = _points("start shape", start)
     f = _faces("template faces", faces, s.shape[0])
     t = _points("landmark targets", landmark_targets, rows=len(anchors), allow_empty=True)
     native_scene = getattr(scene, "_native", scene)
     r = _lib().fit_surface(native_scene, s, f, np.ascontiguousarray(anchors.face, np.int32),
-                           np.ascontiguousarray(anchors.bary, np.float64), t, options)
+                           np.ascontiguousarray(anchors.bary, np.float64), t, options, surface)
     return SurfaceFitResult(vertices=np.asarray(r.vertices), weights=np.asarray(r.weights),
                             distance=np.asarray(r.distance), matched_fraction=float(r.matched_fraction),
                             reverse_matched_fraction=float(r.reverse_matched_fraction), steps=int(r.steps),

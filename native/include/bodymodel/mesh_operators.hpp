@@ -45,5 +45,12 @@ struct AreaSample {
   double area;  // the area this sample stands for (the steps it covers); the samples' sum = sum(area)
 };
 std::vector<AreaSample> even_area_samples(const PointsRef& V, const Eigen::VectorXd& area, Eigen::Index count);
+// Its two halves, for a surface sampled more than once (the fit's levels): the vertices it may take
+// (area > 0 and finite, at a finite position) in the order of the curve through their bounding box,
+// and the equal steps of area along such an order. even_area_samples(V, area, count) is
+// even_area_samples_along(z_ordered_vertices(V, area), area, count).
+std::vector<int> z_ordered_vertices(const PointsRef& V, const Eigen::VectorXd& area);
+std::vector<AreaSample> even_area_samples_along(const std::vector<int>& order, const Eigen::VectorXd& area,
+                                                Eigen::Index count);
 
 }  // namespace bodymodel

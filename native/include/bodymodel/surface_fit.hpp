@@ -52,6 +52,7 @@
 // they cost as much as factorising, and stopped looser they change results by up to 0.9 mm.)
 // Deterministic (the matching is parallel but every query is independent).
 #pragma once
+#include <cstdint>
 #include <vector>
 
 #include "bodymodel/raycast.hpp"
@@ -105,10 +106,27 @@ struct SurfaceFitResult {
   double seconds_match = 0.0, seconds_factorize = 0.0, seconds_solve = 0.0;
 };
 
+// What the fit reads of the scan besides its scene, the same for every fit onto that scan: made
+// once per scan and given to each fit (the coarse and the detailed level: refine.py), or made by
+// fit_surface itself when none is given. On a 1M-vertex scan it takes ~0.8 s (two threads).
+struct ScanSurface {
+  Faces faces;                    // the scan's faces, coincident vertices made one (coincident_vertices_merged)
+  std::vector<std::uint8_t> rim;  // faces of that surface touching a boundary (faces_touching_boundary)
+  Points vertex_normals;          // its mean-weighted unit vertex normals (zero rows where undefined)
+  Eigen::VectorXd vertex_areas;   // its lumped vertex areas, 0 where the normal is undefined (never sampled)
+  std::vector<int> z_order;       // z_ordered_vertices(vertices, vertex_areas): the samples' curve
+};
+ScanSurface scan_surface(const RayScene& scan, int threads = 0);
+
 // S #k by 3 (finite), F #f by 3 (indices into S). Landmarks: landmark_faces (#L) face indices into F,
 // landmark_bary #L by 3 barycentric coordinates on those faces, landmark_targets #L by 3 on the scan
 // (L may be 0). Throws InvalidInput naming the problem, NumericalError when a solve fails.
 SurfaceFitResult fit_surface(const RayScene& scan, const PointsRef& S, const FacesRef& F,
+                             const Eigen::VectorXi& landmark_faces, const PointsRef& landmark_bary,
+                             const PointsRef& landmark_targets, const SurfaceFitOptions& options = {});
+// The same with the scan's surface made beforehand (scan_surface(scan)); one made for another scan
+// is refused (InvalidInput).
+SurfaceFitResult fit_surface(const RayScene& scan, const ScanSurface& surface, const PointsRef& S, const FacesRef& F,
                              const Eigen::VectorXi& landmark_faces, const PointsRef& landmark_bary,
                              const PointsRef& landmark_targets, const SurfaceFitOptions& options = {});
 
