@@ -53,7 +53,7 @@ def prepare(context, only_selected: bool):
     if bad:
         raise UserError(f"These scans share fewer than {MIN_LANDMARKS} landmarks with the template: "
                         + ", ".join(bad) + "; place their landmarks first")
-    from ..core import mesh_io, pipeline, validate
+    from ..core import mesh_io, pipeline
     check_template_object(context, template)
     V, F = scans.object_mesh_arrays(template)
     try:   # the core's checks (core/validate.py): degenerate, point cloud, landmarks flat, swapped, off it
@@ -75,13 +75,10 @@ def prepare(context, only_selected: bool):
         F = core_template.mesh.faces
     prep = core_template.preparation
     if options.mode == "robust" and (prep is None or "not_prepared" in prep):   # the fit deforms the object's mesh
-        try:
-            validate.check_welded(V, F, label=f"The template '{template.name}'")
+        try:   # welded, and wound outward for the registration (the results keep the object's own faces)
+            pipeline.template_used_as_it_is(core_template, label=f"The template '{template.name}'")
         except ValueError as exc:
             raise UserError(sentence(exc)) from None
-        # its normals must face out as the scans' do: wound outward for the registration (the
-        # results keep the object's own faces)
-        core_template.mesh, _ = pipeline.outward_faces(core_template.mesh)
     jobs = []
     for o in objs:
         sv, sf = scans.object_mesh_arrays(o)

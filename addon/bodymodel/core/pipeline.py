@@ -261,13 +261,19 @@ def load_template(mesh_path: str | os.PathLike, landmarks_path: str | os.PathLik
     elif target_vertices is not None:
         raise ValueError("--template-vertices sets the prepared template's size; it cannot go with "
                          "--no-prepare-template")
-    if mode == "robust":
-        # used as it is: the fit deforms it as it is (the paper's chain only casts its rays), and its
-        # normals must face out as the scans' do (turned, as a scan's are, where they do not)
-        validate.check_welded(mesh.vertices, mesh.faces, label=f"template {mesh_path}")
-        template.mesh, turned = outward_faces(template.mesh)
-        if turned is not None:
-            template.preparation = {**(template.preparation or {}), "faces_turned_outward": turned["faces_turned"]}
+    if mode == "robust":   # the paper's chain only casts its rays from it
+        template_used_as_it_is(template, label=f"template {mesh_path}")
+    return template
+
+
+def template_used_as_it_is(template: Template, *, label: str) -> Template:
+    """A template the robust fit deforms as it is (not prepared): its faces must share their corners
+    (validate.check_welded: raises InputError naming `label`) and face out as the scans' do (turned,
+    as a scan's are, where they do not: outward_faces; template.preparation counts them)."""
+    validate.check_welded(template.mesh.vertices, template.mesh.faces, label=label)
+    template.mesh, turned = outward_faces(template.mesh)
+    if turned is not None:
+        template.preparation = {**(template.preparation or {}), "faces_turned_outward": turned["faces_turned"]}
     return template
 
 

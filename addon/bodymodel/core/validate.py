@@ -20,6 +20,7 @@ import numpy as np
 
 from .landmarks import mirror_partner
 from .mesh_geometry import face_areas
+from .mesh_io import merge_coincident_vertices
 
 # A person (child to very tall adult) is between these heights, in metres.
 MIN_BODY_HEIGHT_M = 0.3
@@ -142,9 +143,8 @@ def check_welded(vertices, faces, *, label: str, role: str = "template") -> None
     raises InputError when vertices its faces use lie exactly on one another (an unwelded file: a
     triangle soup, split texture seams), which leaves the surface in pieces for the fit's
     smoothness. The preparation (prepare_template_mesh) merges them itself."""
-    V = np.asarray(vertices, dtype=np.float64)
     used = np.unique(np.asarray(faces).ravel())
-    n = int(used.size - np.unique(V[used], axis=0).shape[0])
+    n = merge_coincident_vertices(np.asarray(vertices, dtype=np.float64)[used], np.zeros((0, 3), np.int64))[2]
     if n:
         raise InputError(f"{label}: {n} of the {role}'s {used.size} vertices lie exactly on another one (its "
                          "faces do not share their corners: an unwelded mesh, as a triangle soup or split "
