@@ -36,6 +36,7 @@ for dir in /lib/x86_64-linux-gnu /usr/lib/x86_64-linux-gnu /usr/local/lib; do
     done
   done
 done
+rm -f "$empty"   # the mounts keep the empty file; its name in the temp folder is not needed any more
 export BODYMODEL_HIDDEN_LIBS="$(printf '%s\n' "${hidden[@]:-}")"
 unset BODYMODEL_IN_HIDING_NS
 exec "$@"

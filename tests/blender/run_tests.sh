@@ -60,6 +60,8 @@ case "$which" in
     run_bpy 5.3 "$@" ;;
   ui)
     BLENDER="${BLENDER:-$(command -v blender || true)}"
+    # the smoke test's scans and saved files go into this run's folder, removed at the end
+    mkdir -p "$USER_SCRIPTS/tmp"; export TMPDIR="$USER_SCRIPTS/tmp"
     command -v xvfb-run >/dev/null || { echo "xvfb-run not found (Debian package xvfb): UI smoke test skipped" >&2; exit 77; }
     # three runs: the job to the end; cancelled with ESC; undo and redo as it starts, while it runs and after it
     for mode in run cancel undo; do
@@ -67,9 +69,10 @@ case "$which" in
       CANCEL=$([ $mode = cancel ] && echo 1 || echo 0) UNDO=$([ $mode = undo ] && echo 1 || echo 0) \
         BODYMODEL_UI_RESULT="$RESULT" timeout 300 xvfb-run -a -s "-screen 0 1600x2600x24" \
         "$BLENDER" --factory-startup --window-geometry 0 0 1600 2600 --enable-event-simulate \
-        --python "$ROOT/tests/blender/ui_smoke.py" >"$LOG" 2>&1 || true
-      if grep -q "Traceback" "$LOG" || [ "$(cat "$RESULT" 2>/dev/null)" != "OK" ]; then
-        cat "$LOG" >&2; echo "UI smoke test ($mode) failed: $(cat "$RESULT" 2>/dev/null)" >&2; exit 1
+        --python "$ROOT/tests/blender/ui_smoke.py" >"$LOG" 2>&1 && rc=0 || rc=$?
+      # a crash or a hang on the way out fails too (Blender's exit status: 139 a segfault, 124 the timeout)
+      if grep -q "Traceback" "$LOG" || [ "$(cat "$RESULT" 2>/dev/null)" != "OK" ] || [ $rc -ne 0 ]; then
+        cat "$LOG" >&2; echo "UI smoke test ($mode) failed (exit status $rc): $(cat "$RESULT" 2>/dev/null)" >&2; exit 1
       fi
       grep "^UI:" "$LOG" || true
     done

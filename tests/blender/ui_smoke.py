@@ -209,14 +209,23 @@ def step():
                     assert _all_landmarks() == marks, "the file saved while the job ran lost landmarks"
                     assert _n_registered() == n, (_n_registered(), n)
                     print(f"UI: reopened the file saved while the job ran: landmarks and {n} registered")
-                _result("OK")
-                bpy.ops.wm.quit_blender()
-                return None
+                    # Blender drops this timer with the file it ran in, and quitting in the same call
+                    # as open_mainfile crashes Blender 3.4 (with or without the add-on): quit from a
+                    # timer that outlives the load
+                    bpy.app.timers.register(_quit_ok, first_interval=0.2, persistent=True)
+                    return None
+                return _quit_ok()
     except Exception as exc:
         traceback.print_exc()
         return _fail(f"step {s}: {exc}")
     state["step"] += 1
     return 0.2
+
+
+def _quit_ok():
+    _result("OK")
+    bpy.ops.wm.quit_blender()
+    return None
 
 
 def _fail(msg):
