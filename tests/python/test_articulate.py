@@ -4,7 +4,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bodymodel.core.articulate import LimbRig, rotation_between, axis_rotation
+from bodymodel.core.articulate import (SHAPE_SWING_DEG, LimbRig, axis_rotation, posture_part_deg,
+                                       rotation_angle_deg, rotation_between)
 from bodymodel.core.landmarks import read_landmarks
 from bodymodel.core.mesh_io import Mesh, read_mesh
 from bodymodel.core.pipeline import RegistrationOptions, Template, register_scan
@@ -59,7 +60,7 @@ def test_a_raised_arm_and_a_bent_knee_are_recovered_from_the_landmarks(mannequin
     target = rig.pose(R, t)
     names = list(lms)
     target_lms = dict(zip(names, rig.pose_points(np.array([lms[n] for n in names]), R, t)))
-    posed = rig.pose_like(target_lms)
+    posed = rig.pose_like(target_lms, shape_swing_deg=0.0)   # each swing whole
     before = np.linalg.norm(mesh.vertices - target, axis=1)
     after = np.linalg.norm(posed.vertices - target, axis=1)
     moved = before > 1e-6 * np.linalg.norm(np.ptp(mesh.vertices, axis=0))
@@ -69,6 +70,34 @@ def test_a_raised_arm_and_a_bent_knee_are_recovered_from_the_landmarks(mannequin
     assert posed.pose.swing_deg["upper_arm_l"] == pytest.approx(20.0, abs=6.0)
     assert posed.pose.swing_deg["lower_arm_l"] == pytest.approx(25.0, abs=6.0)
     assert posed.pose.swing_deg["shin_r"] == pytest.approx(12.0, abs=3.0)
+
+
+def test_the_registration_start_leaves_a_shape_sized_swing_to_the_tps_and_takes_a_posture(mannequin):
+    """pose_like turns each bone by posture_part_deg of its swing: little of a few degrees (what
+    shape gives in one posture), nearly all of a posture; scan_pose (the model's posture) all."""
+    assert posture_part_deg(0.0, 10.0) == 0.0 and posture_part_deg(7.0, 0.0) == 7.0
+    assert posture_part_deg(10.0, 10.0) == pytest.approx(5.0)
+    assert posture_part_deg(3.0, 10.0) < 0.1 * 3.0 and posture_part_deg(40.0, 10.0) > 0.9 * 40.0
+    parts = [posture_part_deg(t, SHAPE_SWING_DEG) for t in np.linspace(0.0, 60.0, 121)]
+    assert np.all(np.diff(parts) > 0)                                 # a larger swing turns further
+    mesh, lms, rig = mannequin
+    R, t = posed_copy(rig, {"upper_arm_l": ((0, 1, 0), 3.0), "lower_arm_r": ((1, 0, 0), -35.0)})
+    names = list(lms)
+    scan_lms = dict(zip(names, rig.pose_points(np.array([lms[n] for n in names]), R, t)))
+    start = rig.pose_like(scan_lms)
+    whole = rig.scan_pose(scan_lms)
+    index = {b.name: i for i, b in enumerate(rig.bones)}
+    for bone in ("upper_arm_l", "lower_arm_r"):
+        swing, part = start.pose.swing_deg[bone], start.pose.applied_deg[bone]
+        assert part == pytest.approx(posture_part_deg(swing, SHAPE_SWING_DEG))
+        assert whole.applied_deg[bone] == pytest.approx(whole.swing_deg[bone])
+        b = rig.bones[index[bone]]
+        parent = index[b.parent]
+        # the bone's own turn (relative to its parent) is the applied part, not the whole swing
+        own = start.pose.rotations[parent].T @ start.pose.rotations[index[bone]]
+        assert rotation_angle_deg(own) == pytest.approx(part, abs=1e-6)
+    assert start.pose.applied_deg["upper_arm_l"] < 0.15 * start.pose.swing_deg["upper_arm_l"]
+    assert start.pose.applied_deg["lower_arm_r"] > 0.85 * start.pose.swing_deg["lower_arm_r"]
 
 
 def test_registration_onto_a_reposed_body_is_better_with_the_limbs_prealigned(mannequin):

@@ -23,6 +23,16 @@ weights (core/skinning.py). For a scan:
      bone's own axis is not observable from two points and is left out; a swing over
      MAX_SWING_DEG (a misplaced landmark, not a posture) is not applied;
   4. linear blend skinning with the rig's weights poses the template.
+For the registration's start (pose_like), a swing of the size that bodies' shapes give in one
+posture is mostly left to the TPS: a swing of theta degrees turns the bone by
+theta * theta^2 / (theta^2 + SHAPE_SWING_DEG^2) (half of a 10-degree swing, 80 % of a 20-degree
+one, 94 % of a 40-degree one). In scans of one posture the limbs' directions differ by 2-6 degrees
+(up to ~11) from the template's through shape alone -- a wide pelvis, a thick thigh, a landmark
+placed on the bone -- and turning a thigh or a shoulder rigidly for that bends the crotch,
+buttocks and armpit by the skin weights, where the TPS bends them smoothly. Measured on eight
+populations (bench/ACCURACY.md, "The limb pre-alignment for posture, not shape"): every one
+better in mean and p95 than with the whole swing applied, the re-posed ones too. Posture for the
+model (scan_pose, unpose: model_building, prior_rounds, person_fit) takes the whole swing.
 Then the TPS maps the posed template's landmarks onto the scan's (its affine part takes the
 scan's placement). Scans missing a landmark the rig needs are not pre-aligned (the reason is
 returned, and the registration goes on from the plain TPS).
@@ -41,6 +51,10 @@ TRUNK_LANDMARKS = ("vertex", "sellion", "pronasale", "cervicale", "suprasternale
                    "asis_l", "asis_r", "trochanterion_l", "trochanterion_r")
 LIMB_PREFIXES = ("clavicle_", "upper_arm_", "lower_arm_", "hand_", "thigh_", "shin_", "foot_", "toe_")
 MAX_SWING_DEG = 60.0
+# The size of swing that bodies' shapes give in one posture (degrees), left mostly to the TPS by
+# the registration's pre-alignment (module docstring). Measured: 7, 10 and 14 all better than the
+# whole swing on every population tried (bench/ACCURACY.md); 10 is the middle of that plateau.
+SHAPE_SWING_DEG = 10.0
 
 
 def axis_rotation(axis, degrees: float) -> np.ndarray:
@@ -69,6 +83,15 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.eye(3) + K + K @ K * ((1.0 - c) / (s * s))
 
 
+def posture_part_deg(swing_deg: float, shape_swing_deg: float) -> float:
+    """The part of a swing that the pre-alignment applies: theta^3 / (theta^2 + s^2) for s > 0
+    (smooth, ~theta^3/s^2 for small swings, -> theta for large ones); theta itself for s = 0."""
+    t, m = float(swing_deg), float(shape_swing_deg)
+    if m <= 0.0 or t <= 0.0:
+        return t
+    return t * t * t / (t * t + m * m)
+
+
 def rotation_angle_deg(R: np.ndarray) -> float:
     """The angle of rotation R (3x3), degrees."""
     return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
@@ -80,8 +103,9 @@ class ScanPose:
     t0: np.ndarray                     # (3,)
     rotations: np.ndarray              # (B,3,3) per bone, template frame
     translations: np.ndarray           # (B,3)
-    swing_deg: dict                    # bone name -> applied swing relative to its parent (degrees)
+    swing_deg: dict                    # bone name -> its swing relative to its parent as turned (degrees)
     skipped: list                      # bones whose swing was over MAX_SWING_DEG (not applied)
+    applied_deg: dict = field(default_factory=dict)   # bone name -> the part of it applied (posture_part_deg)
 
 
 @dataclass
@@ -163,10 +187,11 @@ class LimbRig:
         """The inverse of unpose: template frame and posture -> the scan's."""
         return self.pose(pose.rotations, pose.translations, vertices=points) @ pose.R0.T + pose.t0
 
-    def scan_pose(self, scan_landmarks: dict) -> ScanPose:
+    def scan_pose(self, scan_landmarks: dict, shape_swing_deg: float = 0.0) -> ScanPose:
         """The posture of the scan whose landmarks are given, relative to the template's: per-bone
         rotations and translations in the template's frame, and the trunk's rigid placement
-        (template frame -> scan frame). Raises ValueError naming missing landmarks."""
+        (template frame -> scan frame). shape_swing_deg > 0 applies each swing only in part
+        (posture_part_deg; pose_like). Raises ValueError naming missing landmarks."""
         missing = missing_landmarks(scan_landmarks)
         if missing:
             raise ValueError("the scan lacks the landmark(s) the limb pre-alignment needs: " + ", ".join(missing))
@@ -180,7 +205,7 @@ class LimbRig:
         R = np.repeat(np.eye(3)[None], B, axis=0)
         t = np.zeros((B, 3))
         index = {b.name: i for i, b in enumerate(self.bones)}
-        swing, skipped = {}, []
+        swing, applied, skipped = {}, {}, []
         for i, b in enumerate(self.bones):
             if b.parent is None:
                 continue
@@ -196,16 +221,23 @@ class LimbRig:
                     S = rotation_between(d_now, d_scan)
                     ang = rotation_angle_deg(S)
                     if ang <= MAX_SWING_DEG:
+                        part = posture_part_deg(ang, shape_swing_deg)
+                        axis = np.cross(d_now, d_scan)
+                        if part < ang and np.linalg.norm(axis) > 0:   # the same axis, a smaller angle
+                            S = axis_rotation(axis, part)
                         Ri = S @ Rp
-                        swing[b.name] = ang
+                        swing[b.name], applied[b.name] = ang, part
                     else:
                         skipped.append(b.name)
             R[i] = Ri
             t[i] = head_posed - Ri @ b.head
-        return ScanPose(R0=R0, t0=t0, rotations=R, translations=t, swing_deg=swing, skipped=skipped)
+        return ScanPose(R0=R0, t0=t0, rotations=R, translations=t, swing_deg=swing, applied_deg=applied,
+                        skipped=skipped)
 
-    def pose_like(self, scan_landmarks: dict) -> PosedTemplate:
-        pose = self.scan_pose(scan_landmarks)
+    def pose_like(self, scan_landmarks: dict, shape_swing_deg: float = SHAPE_SWING_DEG) -> PosedTemplate:
+        """The template posed like the scan as the registration's start: swings of the size shape
+        gives mostly left to the TPS (shape_swing_deg, module docstring; 0 = each swing whole)."""
+        pose = self.scan_pose(scan_landmarks, shape_swing_deg=shape_swing_deg)
         return PosedTemplate(vertices=self.pose(pose.rotations, pose.translations), pose=pose, _rig=self)
 
     def transforms_from_local(self, local: dict) -> tuple[np.ndarray, np.ndarray]:

@@ -400,6 +400,7 @@ def register_scan(template: Template, scan: Mesh, scan_landmarks: dict[str, np.n
             start, src = posed.vertices, posed.landmark_points(src)
             prealign = {"method": "limbs", "applied": True,
                         "swing_deg": {k: round(v, 2) for k, v in posed.pose.swing_deg.items()},
+                        "applied_deg": {k: round(v, 2) for k, v in posed.pose.applied_deg.items()},
                         "skipped": posed.pose.skipped}
     tps = ThinPlateSpline(kernel=options.kernel, smoothing=options.smoothing).fit(src, dst)
     warped = tps.apply(start)
