@@ -127,7 +127,9 @@ class BODYMODEL_PG_scene(bpy.types.PropertyGroup):
                                   description="Components of the model used as the prior")
     prealign: EnumProperty(name="Pre-align", default="limbs", items=[
         ("limbs", "Limbs", "Pose the template like each scan, limb by limb, from the landmarks, before the "
-                           "TPS (robust correspondence only; scans missing a limb landmark are not pre-aligned)"),
+                           "TPS: the posture part of each limb's swing, the few degrees that shape gives left "
+                           "to the TPS (robust correspondence only; scans missing a limb landmark are not "
+                           "pre-aligned)"),
         ("none", "None", "The plain TPS, as in the paper")])
     remove_floor: BoolProperty(
         name="Remove Floor", default=True,

@@ -479,7 +479,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "none = the rays' correspondence as the paper has it")
     r.add_argument("--prealign", choices=["none", "limbs"], default=None,
                    help="before the TPS: limbs = pose the template like each scan, limb by limb, from "
-                        "the landmarks (default in robust mode; none in paper mode and for a cage)")
+                        "the landmarks, the posture part of each swing (the few degrees shape gives are "
+                        "left to the TPS; default in robust mode; none in paper mode and for a cage)")
     r.add_argument("--floor", choices=["remove", "keep"], default=None,
                    help="robust mode: remove (default) = a flat surface the person stands on or leans "
                         "against (floor, platform, wall: large, reaching far beyond the body, touching it) "
