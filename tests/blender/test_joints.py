@@ -276,15 +276,36 @@ def test_blender_matches_numpy_reference_20_pairs(body):
     rng = np.random.default_rng(11)
     keys = model_object.model_keys(obj)
     errs = []
+    stale = []
     scene = bpy.context.scene
+
+    def measured(label, again):
+        """The largest |Blender - numpy| of the mesh as evaluated now; on Blender 5.x one stale
+        driver value (below) is evaluated once more (again()) and recorded."""
+        ref, _ = reference_mesh(obj, arm, reg, rig, live_joints.coefficients(obj))
+        err = np.abs(_ev(obj) - ref).max()
+        if err > 0.1 and bpy.app.version >= (5, 0, 0):
+            # Blender 5.x, seen under load (bpy 5.3.1, about 1 in 600 evaluations, never in 3.4 or
+            # 4.5): one bone's offset driver keeps the value it had before, although the depsgraph
+            # has the relation to it and the evaluated keys hold the new values; the same state
+            # evaluated again is exact. A lag of our rig would show on every evaluation, not one.
+            stale.append((label, float(err)))
+            again()
+            ref, _ = reference_mesh(obj, arm, reg, rig, live_joints.coefficients(obj))
+            err = np.abs(_ev(obj) - ref).max()
+        return err
+
     # 10 pairs set by hand
-    for _ in range(10):
+    for i in range(10):
         b = rng.uniform(-3, 3, len(keys))
         model_object.set_coefficients(obj, b)
         random_pose(arm, rng)
         bpy.context.view_layer.update()
-        ref, _ = reference_mesh(obj, arm, reg, rig, live_joints.coefficients(obj))
-        errs.append(np.abs(_ev(obj) - ref).max())
+
+        def again(b=b):
+            model_object.set_coefficients(obj, b)
+            bpy.context.view_layer.update()
+        errs.append(measured(f"pair {i}", again))
     # 10 pairs from keyframed b (and keyframed rotations), evaluated with frame_set
     for f in (1, 10, 20):
         scene.frame_set(f)
@@ -296,22 +317,9 @@ def test_blender_matches_numpy_reference_20_pairs(body):
             pb.keyframe_insert("rotation_quaternion" if pb.rotation_mode == "QUATERNION"
                                else "rotation_euler", frame=f)
     frames = (3, 20, 1, 7, 15, 10, 2, 18, 12, 5)
-    stale = []
     for f in frames:
         scene.frame_set(f)
-        b = live_joints.coefficients(obj)
-        ref, _ = reference_mesh(obj, arm, reg, rig, b)
-        err = np.abs(_ev(obj) - ref).max()
-        if err > 0.1 and bpy.app.version >= (5, 0, 0):
-            # Blender 5.x, seen under load (bpy 5.3.1, about 1 in 600 frame evaluations, never in 3.4 or
-            # 4.5): one bone's offset driver of the frame keeps the value it had before, although
-            # the depsgraph has the relation from the keys' animation to it and the evaluated keys
-            # hold the frame's values; the same frame evaluated again is exact. A lag of our rig
-            # would show on every frame, not on one in ten.
-            stale.append((f, float(err)))
-            scene.frame_set(f)
-            err = np.abs(_ev(obj) - ref).max()
-        errs.append(err)
+        errs.append(measured(f"frame {f}", lambda f=f: scene.frame_set(f)))
     assert len(stale) <= 1, stale
     # a keyframed b really changes between frames
     scene.frame_set(1)
@@ -322,7 +330,7 @@ def test_blender_matches_numpy_reference_20_pairs(body):
           f"(Blender {bpy.app.version_string}, auto-run scripts "
           f"{bpy.context.preferences.filepaths.use_scripts_auto_execute})"
           + (f"; a frame evaluated again after one stale driver: {stale}" if stale else ""))
-    assert max(errs) <= 0.1, errs
+    assert max(errs) <= 0.1, (max(errs), int(np.argmax(errs)), stale)
 
 
 def test_without_live_joints_the_reference_is_missed(model_path):
