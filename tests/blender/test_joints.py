@@ -280,15 +280,16 @@ def test_blender_matches_numpy_reference_20_pairs(body):
     scene = bpy.context.scene
 
     def measured(label, again):
-        """The largest |Blender - numpy| of the mesh as evaluated now; on Blender 5.x one stale
+        """The largest |Blender - numpy| of the mesh as evaluated now; on Blender 5.x a stale
         driver value (below) is evaluated once more (again()) and recorded."""
         ref, _ = reference_mesh(obj, arm, reg, rig, live_joints.coefficients(obj))
         err = np.abs(_ev(obj) - ref).max()
         if err > 0.1 and bpy.app.version >= (5, 0, 0):
-            # Blender 5.x, seen under load (bpy 5.3.1, about 1 in 600 evaluations, never in 3.4 or
-            # 4.5): one bone's offset driver keeps the value it had before, although the depsgraph
-            # has the relation to it and the evaluated keys hold the new values; the same state
-            # evaluated again is exact. A lag of our rig would show on every evaluation, not one.
+            # Blender 5.x, seen under load (bpy 5.3.1, about 1 in 600 evaluations on a loaded host,
+            # 1 in 10 with two test suites at once on 2 cores; never in 3.4 or 4.5): one bone's
+            # offset driver keeps the value it had before, although the depsgraph has the relation
+            # to it and the evaluated keys hold the new values; the same state evaluated again is
+            # exact. A lag of our rig would show on every evaluation, not on a few.
             stale.append((label, float(err)))
             again()
             ref, _ = reference_mesh(obj, arm, reg, rig, live_joints.coefficients(obj))
@@ -320,7 +321,9 @@ def test_blender_matches_numpy_reference_20_pairs(body):
     for f in frames:
         scene.frame_set(f)
         errs.append(measured(f"frame {f}", lambda f=f: scene.frame_set(f)))
-    assert len(stale) <= 1, stale
+    # a lag of our rig shows on every evaluation (20 of 20); Blender's stale driver on a few (2 of 20
+    # seen with two test suites running at once on 2 cores), each exact when evaluated again
+    assert len(stale) <= 5, stale
     # a keyframed b really changes between frames
     scene.frame_set(1)
     b1 = live_joints.coefficients(obj)
