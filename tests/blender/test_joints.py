@@ -332,7 +332,7 @@ def test_blender_matches_numpy_reference_20_pairs(body):
     print(f"\nmax |Blender - numpy LBS| over 20 (b, pose) pairs: {max(errs):.2e} mm "
           f"(Blender {bpy.app.version_string}, auto-run scripts "
           f"{bpy.context.preferences.filepaths.use_scripts_auto_execute})"
-          + (f"; a frame evaluated again after one stale driver: {stale}" if stale else ""))
+          + (f"; evaluated again after a stale driver: {stale}" if stale else ""))
     assert max(errs) <= 0.1, (max(errs), int(np.argmax(errs)), stale)
 
 

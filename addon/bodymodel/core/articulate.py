@@ -29,7 +29,7 @@ theta * theta^2 / (theta^2 + SHAPE_SWING_DEG^2) (half of a 10-degree swing, 80 %
 one, 94 % of a 40-degree one). In scans of one posture the limbs' directions differ by 2-6 degrees
 (up to ~11) from the template's through shape alone -- a wide pelvis, a thick thigh, a landmark
 placed on the bone -- and turning a thigh or a shoulder rigidly for that bends the crotch,
-buttocks and armpit by the skin weights, where the TPS bends them smoothly. Measured on eight
+buttocks and armpit by the skin weights, where the TPS bends them smoothly. Measured on nine
 populations (bench/ACCURACY.md, "The limb pre-alignment for posture, not shape"): every one
 better in mean and p95 than with the whole swing applied, the re-posed ones too. Posture for the
 model (scan_pose, unpose: model_building, prior_rounds, person_fit) takes the whole swing.
@@ -222,9 +222,10 @@ class LimbRig:
                     ang = rotation_angle_deg(S)
                     if ang <= MAX_SWING_DEG:
                         part = posture_part_deg(ang, shape_swing_deg)
-                        axis = np.cross(d_now, d_scan)
-                        if part < ang and np.linalg.norm(axis) > 0:   # the same axis, a smaller angle
-                            S = axis_rotation(axis, part)
+                        if part < ang:   # the same axis, a smaller angle
+                            axis = np.cross(d_now, d_scan)
+                            if np.linalg.norm(axis) > 0:
+                                S = axis_rotation(axis, part)
                         Ri = S @ Rp
                         swing[b.name], applied[b.name] = ang, part
                     else:
